@@ -1,0 +1,5 @@
+import sys
+
+from cpmlang.cli import main
+
+sys.exit(main())

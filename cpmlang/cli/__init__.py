@@ -1,0 +1,65 @@
+"""The ``cpmlang`` command: one entry point, one module per group of subcommands.
+
+Each module in :data:`COMMAND_MODULES` defines ``register(subparsers)``, which adds its
+subcommands and sets ``func`` on each. Modules import their heavy dependencies (torch, pybullet)
+inside the command functions, so ``cpmlang check`` never loads a simulator or a network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from cpmlang.errors import CpmError
+
+# Order is the order of `cpmlang --help`.
+COMMAND_MODULES = [
+    "cpmlang.cli.lang_commands",  # check, fmt, primitives
+    "cpmlang.cli.world_commands",  # objects, scene, eval
+    "cpmlang.cli.data_commands",  # data generate|stats|show|examples
+    "cpmlang.cli.train_commands",  # train primitive
+    "cpmlang.cli.run_commands",  # run, demo
+    "cpmlang.cli.bench_commands",  # bench
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the full argument parser from every command module that is present."""
+    parser = argparse.ArgumentParser(
+        prog="cpmlang",
+        description="Composable part-based manipulation: write skills as part constraints, "
+        "run them by composing primitive diffusion models.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as error:
+            if error.name == name:  # that group is not built yet
+                continue
+            raise
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit status (0 ok, 1 user error)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        status = args.func(args)
+    except CpmError as error:
+        print(error.render(), file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return int(status or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,27 @@
+"""SE(3) geometry and frames: the one implementation used by every layer."""
+
+from cpmlang.geometry.se3 import (
+    compose,
+    from_matrix,
+    interpolate,
+    invert,
+    se3_exp,
+    se3_log,
+    so3_exp,
+    so3_log,
+    to_matrix,
+    translation,
+)
+
+__all__ = [
+    "compose",
+    "from_matrix",
+    "interpolate",
+    "invert",
+    "se3_exp",
+    "se3_log",
+    "so3_exp",
+    "so3_log",
+    "to_matrix",
+    "translation",
+]

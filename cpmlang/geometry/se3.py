@@ -1,0 +1,210 @@
+"""Batched SE(3) and so(3) maps in torch, accurate near the identity and near a rotation of pi.
+
+Conventions (DESIGN section 1): a pose is a 4x4 homogeneous matrix ``T`` acting on column
+vectors, ``x' = R x + t``. The tangent 6-vector is ``xi = (v, omega)``: ``omega`` the rotation
+vector (radians), ``v`` the translational part of the se(3) element, so that
+``T = exp([omega]x, v)`` and ``t = V(omega) v``.
+
+Why hand-written rather than a library: the maps are about sixty lines, and the project needs
+them batched over arbitrary leading dimensions, in float32 and float64, differentiable (the
+composed sampler differentiates through them) and with numpy in/out for the simulator. The
+so(3) logarithm goes through a quaternion (Shepperd's method: pick the largest of the four
+candidate components), which stays accurate at a rotation of pi where ``acos((tr R - 1)/2)``
+loses all precision; small-angle terms use Taylor series below a threshold.
+
+All functions accept leading batch dimensions ``*B``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = [
+    "so3_exp",
+    "so3_log",
+    "se3_exp",
+    "se3_log",
+    "to_matrix",
+    "from_matrix",
+    "compose",
+    "invert",
+    "interpolate",
+    "translation",
+]
+
+
+def _small(dtype: torch.dtype) -> float:
+    # Below this angle the closed forms lose digits to cancellation; the series are exact to
+    # round-off there (the next term is ~theta^6).
+    return 1e-2 if dtype == torch.float32 else 1e-3
+
+
+def _hat(w: Tensor) -> Tensor:
+    """Skew matrices ``[w]x`` of shape (*B, 3, 3) for rotation vectors (*B, 3)."""
+    zero = torch.zeros_like(w[..., 0])
+    wx, wy, wz = w.unbind(-1)
+    return torch.stack(
+        [zero, -wz, wy, wz, zero, -wx, -wy, wx, zero], dim=-1
+    ).reshape(*w.shape[:-1], 3, 3)
+
+
+def _coefficients(theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with Taylor series at 0."""
+    small = theta < _small(theta.dtype)
+    t = torch.where(small, torch.ones_like(theta), theta)
+    t2 = theta * theta
+    a = torch.where(small, 1 - t2 / 6 + t2 * t2 / 120, torch.sin(t) / t)
+    # 1 - cos t = 2 sin^2(t/2) avoids cancellation for small t.
+    b = torch.where(small, 0.5 - t2 / 24 + t2 * t2 / 720, 2 * torch.sin(t / 2) ** 2 / (t * t))
+    c = torch.where(small, 1 / 6 - t2 / 120 + t2 * t2 / 5040, (t - torch.sin(t)) / (t * t * t))
+    return a, b, c
+
+
+def _theta(w: Tensor) -> Tensor:
+    # sqrt has an infinite gradient at 0; the epsilon keeps backward finite at the identity.
+    return torch.sqrt((w * w).sum(-1) + torch.finfo(w.dtype).tiny)
+
+
+def so3_exp(w: Tensor) -> Tensor:
+    """Rotation matrices (*B, 3, 3) from rotation vectors (*B, 3) (Rodrigues)."""
+    theta = _theta(w)
+    a, b, _ = _coefficients(theta)
+    k = _hat(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(k.shape)
+    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+def _matrix_to_quaternion(r: Tensor) -> Tensor:
+    """Unit quaternions (*B, 4) as (w, x, y, z) with w >= 0, by Shepperd's method."""
+    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
+    trace = m00 + m11 + m22
+    candidates = torch.stack(
+        [
+            torch.stack([1 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1),
+            torch.stack([r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1),
+            torch.stack([r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], 1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]], -1),
+            torch.stack([r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22], -1),
+        ],
+        dim=-2,
+    )  # (*B, 4 candidates, 4); candidate i has 4 q_i^2 at position i
+    diag = torch.stack([1 + trace, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
+    best = diag.argmax(-1)
+    q = torch.gather(candidates, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
+    q = q / torch.linalg.norm(q, dim=-1, keepdim=True)
+    return torch.where(q[..., :1] < 0, -q, q)
+
+
+def so3_log(r: Tensor) -> Tensor:
+    """Rotation vectors (*B, 3) with angle in [0, pi] from rotation matrices (*B, 3, 3)."""
+    q = _matrix_to_quaternion(r)
+    w, xyz = q[..., 0], q[..., 1:]
+    s = torch.sqrt((xyz * xyz).sum(-1) + torch.finfo(r.dtype).tiny)
+    angle = 2 * torch.atan2(s, w)
+    small = s < _small(r.dtype)
+    # angle / s = 2 atan(s / w) / s = (2 / w)(1 - u / 3 + u^2 / 5) with u = (s / w)^2.
+    safe_s = torch.where(small, torch.ones_like(s), s)
+    u = (s / w) ** 2
+    factor = torch.where(small, 2 / w * (1 - u / 3 + u * u / 5), angle / safe_s)
+    return factor[..., None] * xyz
+
+
+def se3_exp(xi: Tensor) -> Tensor:
+    """Homogeneous matrices (*B, 4, 4) from tangent 6-vectors (*B, 6) = (v, omega)."""
+    v, w = xi[..., :3], xi[..., 3:]
+    theta = _theta(w)
+    a, b, c = _coefficients(theta)
+    k = _hat(w)
+    kk = k @ k
+    eye = torch.eye(3, dtype=xi.dtype, device=xi.device).expand(k.shape)
+    rot = eye + a[..., None, None] * k + b[..., None, None] * kk
+    v_mat = eye + b[..., None, None] * k + c[..., None, None] * kk
+    t = (v_mat @ v[..., None]).squeeze(-1)
+    return to_matrix(rot, t)
+
+
+def se3_log(T: Tensor) -> Tensor:
+    """Tangent 6-vectors (*B, 6) = (v, omega) from homogeneous matrices (*B, 4, 4)."""
+    rot, t = T[..., :3, :3], T[..., :3, 3]
+    w = so3_log(rot)
+    theta = _theta(w)
+    a, b, _ = _coefficients(theta)
+    k = _hat(w)
+    small = theta < _small(T.dtype)
+    safe = torch.where(small, torch.ones_like(theta), theta)
+    # V^-1 = I - K/2 + (1/t^2)(1 - A / (2B)) K^2, with the bracket -> 1/12 + t^2/720 at 0.
+    d = torch.where(small, 1 / 12 + theta * theta / 720 + theta**4 / 30240, (1 - a / (2 * b.clamp_min(1e-30))) / (safe * safe))
+    eye = torch.eye(3, dtype=T.dtype, device=T.device).expand(k.shape)
+    v_inv = eye - 0.5 * k + d[..., None, None] * (k @ k)
+    v = (v_inv @ t[..., None]).squeeze(-1)
+    return torch.cat([v, w], dim=-1)
+
+
+def to_matrix(rot: Tensor, t: Tensor) -> Tensor:
+    """Homogeneous matrices (*B, 4, 4) from rotations (*B, 3, 3) and translations (*B, 3)."""
+    top = torch.cat([rot, t[..., None]], dim=-1)
+    bottom = torch.zeros(*rot.shape[:-2], 1, 4, dtype=rot.dtype, device=rot.device)
+    bottom[..., 0, 3] = 1
+    return torch.cat([top, bottom], dim=-2)
+
+
+def from_matrix(T: Tensor) -> tuple[Tensor, Tensor]:
+    """Split homogeneous matrices (*B, 4, 4) into rotations (*B, 3, 3) and translations (*B, 3)."""
+    return T[..., :3, :3], T[..., :3, 3]
+
+
+def translation(t: Tensor) -> Tensor:
+    """Pure translations (*B, 4, 4) from offsets (*B, 3)."""
+    eye = torch.eye(3, dtype=t.dtype, device=t.device).expand(*t.shape[:-1], 3, 3)
+    return to_matrix(eye, t)
+
+
+def compose(*poses: Tensor) -> Tensor:
+    """Matrix product of poses, left to right (``compose(A, B) = A @ B``)."""
+    out = poses[0]
+    for pose in poses[1:]:
+        out = out @ pose
+    return out
+
+
+def invert(T: Tensor) -> Tensor:
+    """Inverse of rigid transforms (*B, 4, 4), using R^T rather than a general inverse."""
+    rot, t = from_matrix(T)
+    rot_t = rot.transpose(-1, -2)
+    return to_matrix(rot_t, -(rot_t @ t[..., None]).squeeze(-1))
+
+
+def interpolate(start, end, fractions, center=None):
+    """Geodesic waypoints between two poses (DESIGN section 1).
+
+    Rotation is slerped and the moved object's reference point (``center``, its observed
+    centroid in the scene, default the origin) travels on a straight line, so the object turns
+    about itself rather than swinging about the world origin.
+
+    Args:
+        start, end: poses (4, 4), numpy or torch.
+        fractions: (K,) values in [0, 1].
+        center: (3,) point about which the object rotates, in the frame the poses act on.
+
+    Returns:
+        Poses (K, 4, 4) of the input's kind (numpy float64 for numpy inputs); the first equals
+        ``start`` at fraction 0 and the last ``end`` at fraction 1.
+    """
+    as_numpy = isinstance(start, np.ndarray)
+    s = torch.as_tensor(np.asarray(start) if as_numpy else start, dtype=torch.float64)
+    e = torch.as_tensor(np.asarray(end) if as_numpy else end, dtype=torch.float64)
+    f = torch.as_tensor(np.asarray(fractions), dtype=torch.float64).reshape(-1)
+    c = torch.zeros(3, dtype=torch.float64) if center is None else torch.as_tensor(np.asarray(center), dtype=torch.float64)
+    r0, r1 = s[:3, :3], e[:3, :3]
+    w = so3_log(r0.T @ r1)
+    rots = r0 @ so3_exp(f[:, None] * w)
+    p0 = r0 @ c + s[:3, 3]
+    p1 = r1 @ c + e[:3, 3]
+    points = p0 + f[:, None] * (p1 - p0)
+    t = points - (rots @ c)
+    out = to_matrix(rots, t)
+    # Exact end points, free of round-off from the exp/log round trip.
+    out[f == 0] = s
+    out[f == 1] = e
+    return out.numpy() if as_numpy else out
