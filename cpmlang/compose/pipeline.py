@@ -1,0 +1,134 @@
+"""``cpmlang run``: from a skill file and a scene to ranked trajectories (DESIGN section 4)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cpmlang.compose.ranking import rank_samples
+from cpmlang.compose.sampler import ComposedSampler, ConstraintTerm, centred_part_points
+from cpmlang.errors import CpmError
+from cpmlang.geometry import interpolate
+
+NUM_WAYPOINTS = 20
+
+
+@dataclass
+class RunResult:
+    """What one call of :func:`run_skill` produced."""
+
+    graph: object
+    used: list
+    dropped: list  # (constraint, reason)
+    sampler: ComposedSampler
+    poses: np.ndarray  # (K, 2, 4, 4) world frame, best first
+    rank_scores: np.ndarray  # (K,) lower is better
+    seconds: float
+    settings: dict = field(default_factory=dict)
+
+    def waypoints(self, index: int, scene) -> np.ndarray:
+        """Interpolated trajectory (NUM_WAYPOINTS, 4, 4) of sample ``index``."""
+        centre = scene.function.points.astype(np.float64).mean(axis=0)
+        return interpolate(self.poses[index, 0], self.poses[index, 1], np.linspace(0, 1, NUM_WAYPOINTS), center=centre)
+
+
+def load_primitives(relations, registry=None) -> dict:
+    """Load the trained primitives for ``relations``; a clear error for one that is not trained."""
+    from cpmlang.models.io import load_primitive
+    from cpmlang.registry import Registry
+
+    registry = registry or Registry.discover()
+    loaded = {}
+    for relation in sorted(set(relations)):
+        spec = registry.get(relation)
+        if not spec.is_trained:
+            raise CpmError(
+                f"primitive '{relation}' is not trained (no weights in {spec.directory}); "
+                f"train it with `cpmlang train primitive {relation}`"
+            )
+        loaded[relation] = load_primitive(spec.directory)
+    return loaded
+
+
+def build_terms(used, scene, primitives: dict, seed: int = 0) -> list[ConstraintTerm]:
+    """One :class:`ConstraintTerm` per used constraint: its part clouds, centroids and model."""
+    rng = np.random.default_rng(seed)
+    terms = []
+    for constraint in used:
+        primitive = primitives[constraint.relation]
+        count = primitive.config.num_points
+        anchor, anchor_centroid = centred_part_points(scene.anchor.part_points(constraint.anchor_part), count, rng)
+        function, function_centroid = centred_part_points(scene.function.part_points(constraint.function_part), count, rng)
+        terms.append(ConstraintTerm(constraint.relation, constraint.weight, primitive, anchor, function, anchor_centroid, function_centroid))
+    return terms
+
+
+def run_skill(
+    graph,
+    scene,
+    num_samples: int = 5,
+    seed: int = 0,
+    sampler: str = "ddim",
+    steps: int | None = None,
+    naive: bool = False,
+    primitives: dict | None = None,
+    rank: bool = True,
+) -> RunResult:
+    """Sample ``num_samples`` trajectories of a compiled skill in a scene, best first."""
+    from cpmlang.lang import select_constraints
+
+    used, dropped = select_constraints(graph, scene.function.part_names, scene.anchor.part_names)
+    primitives = primitives or load_primitives([c.relation for c in used])
+    torch.manual_seed(seed)
+    start = time.perf_counter()
+    composed = ComposedSampler(build_terms(used, scene, primitives, seed))
+    poses = composed.sample(num_samples, seed=seed, sampler=sampler, steps=steps, naive=naive)
+    if rank:
+        order, scores = rank_samples(composed, poses, scene.function.points, scene.anchor.points, seed=seed)
+    else:
+        order, scores = np.arange(num_samples), np.zeros(num_samples)
+    seconds = time.perf_counter() - start
+    steps_run = composed.schedule.num_steps if sampler == "ddpm" else (steps or 20)
+    return RunResult(
+        graph, used, dropped, composed, poses.numpy()[order], scores[order], seconds,
+        {"name": sampler, "steps": steps_run, "seed": seed},
+    )
+
+
+def trajectory_document(result: RunResult, scene, skill_file: str, scene_file: str) -> dict:
+    """The trajectory file's content, exactly DESIGN section 4."""
+    used_ids = {id(c) for c in result.used}
+    constraints = []
+    reasons = {id(c): reason for c, reason in result.dropped}
+    for constraint in result.graph.constraints:
+        entry = {
+            "relation": constraint.relation,
+            "function_part": constraint.function_part,
+            "anchor_part": constraint.anchor_part,
+            "weight": float(constraint.weight),
+            "used": id(constraint) in used_ids,
+        }
+        if id(constraint) in reasons:
+            entry["reason"] = reasons[id(constraint)]
+        constraints.append(entry)
+    samples = [
+        {"rank": k, "poses": result.poses[k].tolist(), "waypoints": result.waypoints(k, scene).tolist()}
+        for k in range(len(result.poses))
+    ]
+    return {
+        "format_version": 1,
+        "skill": result.graph.skill,
+        "skill_file": str(skill_file),
+        "scene": str(scene_file),
+        "constraints": constraints,
+        "sampler": result.settings,
+        "samples": samples,
+    }
+
+
+def default_output(skill_file: str) -> Path:
+    return Path(Path(skill_file).stem + "-traj.json")

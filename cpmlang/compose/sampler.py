@@ -1,0 +1,254 @@
+"""The composed sampler: reverse diffusion whose noise is the weighted sum of the primitives'.
+
+Paper, section 3.3: at every step each constraint's primitive predicts the noise of the pose
+expressed in *its own* pair of part frames, and the predictions are summed. How a prediction
+made in one frame is brought back to the common frame (our derivation, see also the README):
+
+* The sampler's state ``u`` (K, 2, 6) is the normalised tangent vector of the poses between the
+  part frames of a *reference* constraint (the first with a non-zero weight), in that
+  primitive's normalisation. For constraint j the same poses are
+  ``z_j(u) = normalise_j(log(Trans(-a_j) exp(denormalise_ref(u)) Trans(f_j)))``
+  (:func:`cpmlang.compose.frames.change_part_frame`), a smooth map that is *not* the identity:
+  the translation offsets ``a_j, f_j`` between part centroids couple with the rotation in
+  SE(3)'s tangent coordinates, and the normalisations differ.
+* A primitive's noise prediction is a scaled score, ``eps_j = -sqrt(1 - abar_t) grad_z log p_j``.
+  Scores are covectors, so they pull back through the map with the transposed Jacobian:
+  ``grad_u log p_j(z_j(u)) = J_j(u)^T grad_z log p_j``. The composed noise is therefore
+  ``eps(u) = sum_j w_j J_j(u)^T eps_j(z_j(u))``, computed exactly with one vector-Jacobian
+  product per step (autograd through the SE(3) maps, in float64). The log-determinant term of
+  the change of variables is left out: the map is an isometry of SE(3) and the term only
+  reflects the curvature of the exponential coordinates, which is small at the part offsets
+  met in practice (centimetres).
+* For the reference constraint the map is the identity, so a skill with one constraint samples
+  exactly that primitive alone, and a weight of 0 removes a constraint exactly.
+
+Speed (beyond the paper's 200-step DDPM): every part cloud is encoded once per call, all K
+samples and every constraint that shares a primitive go through one forward pass per step, and
+a DDIM sampler with few steps is available. ``naive=True`` reproduces the paper-style loop
+(re-encoding the clouds at every step, one sample and one constraint per forward pass) for the
+benchmark.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from cpmlang.compose.frames import change_part_frame, part_to_world
+from cpmlang.errors import CpmError
+from cpmlang.geometry import se3_exp, se3_log
+
+
+@dataclass
+class ConstraintTerm:
+    """One used constraint of a skill, ready for sampling.
+
+    Attributes:
+        relation: the primitive's name.
+        weight: the constraint's weight in the sum.
+        primitive: a loaded primitive (``cpmlang.models.io.LoadedPrimitive``): denoiser,
+            normalizer, schedule, config.
+        anchor_points: (P, 3) float32 points of the anchor's part, centred on their centroid.
+        function_points: (P, 3) float32 points of the function object's part, centred.
+        anchor_centroid: (3,) float64 world-frame centroid of the anchor's part.
+        function_centroid: (3,) float64 world-frame centroid of the function object's part.
+    """
+
+    relation: str
+    weight: float
+    primitive: object
+    anchor_points: Tensor
+    function_points: Tensor
+    anchor_centroid: Tensor
+    function_centroid: Tensor
+
+
+SAMPLERS = ("ddpm", "ddim")
+
+
+class ComposedSampler:
+    """Samples the key poses that satisfy all of a skill's constraints at once."""
+
+    def __init__(self, terms: list[ConstraintTerm]):
+        if not terms:
+            raise CpmError("nothing to sample: the skill has no used constraint")
+        active = [term for term in terms if term.weight != 0]
+        if not active:
+            raise CpmError("nothing to sample: every used constraint has weight 0")
+        self.terms = active
+        self.reference = active[0]
+        self.schedule = self.reference.primitive.schedule
+        for term in active[1:]:
+            if term.primitive.schedule.num_steps != self.schedule.num_steps or not torch.allclose(
+                term.primitive.schedule.betas, self.schedule.betas
+            ):
+                raise CpmError(
+                    f"primitives '{self.reference.relation}' and '{term.relation}' were trained "
+                    "with different noise schedules and cannot be composed"
+                )
+        ref = self.reference
+        self._offsets = [
+            (
+                (term.anchor_centroid - ref.anchor_centroid).double(),
+                (term.function_centroid - ref.function_centroid).double(),
+            )
+            for term in active
+        ]
+        self._features: list[tuple[Tensor, Tensor]] | None = None
+
+    # -- the composed noise ------------------------------------------------------------------
+
+    def _encode(self, index: int) -> tuple[Tensor, Tensor]:
+        term = self.terms[index]
+        denoiser = term.primitive.denoiser
+        return (
+            denoiser.encode_points(term.anchor_points[None]),
+            denoiser.encode_points(term.function_points[None]),
+        )
+
+    def _constraint_inputs(self, u: Tensor) -> list[Tensor]:
+        """Each constraint's normalised tangent vectors (K, 2, 6) as functions of ``u``."""
+        ref = self.reference.primitive.normalizer
+        ref_pose = se3_exp(ref.denormalize(u))
+        inputs = []
+        for index, term in enumerate(self.terms):
+            if index == 0:
+                inputs.append(u)
+                continue
+            anchor_offset, function_offset = self._offsets[index]
+            pose = change_part_frame(ref_pose, anchor_offset, function_offset)
+            inputs.append(term.primitive.normalizer.normalize(se3_log(pose)))
+        return inputs
+
+    def _predict(self, index: int, z: Tensor, t: int, naive: bool) -> Tensor:
+        term = self.terms[index]
+        denoiser = term.primitive.denoiser
+        num = z.shape[0]
+        if naive:  # paper-style: re-encode the clouds, one sample per pass
+            outputs = []
+            for k in range(num):
+                anchor, function = self._encode(index)
+                steps = torch.full((1,), t, dtype=torch.long)
+                outputs.append(denoiser.denoise(z[k : k + 1].float(), steps, anchor, function))
+            return torch.cat(outputs)
+        anchor, function = self._features[index]
+        steps = torch.full((num,), t, dtype=torch.long)
+        return denoiser.denoise(z.float(), steps, anchor.expand(num, -1), function.expand(num, -1))
+
+    def composed_noise(self, u: Tensor, t: int, naive: bool = False) -> tuple[Tensor, list[Tensor]]:
+        """The composed noise prediction at state ``u`` (K, 2, 6) and step ``t``.
+
+        Returns:
+            ``sum_j w_j J_j^T eps_j`` (K, 2, 6) float64, and each constraint's own prediction.
+        """
+        u = u.detach().double().requires_grad_(True)
+        with torch.enable_grad():
+            inputs = self._constraint_inputs(u)
+        with torch.no_grad():
+            predictions = [self._predict(i, z.detach(), t, naive).double() for i, z in enumerate(inputs)]
+        with torch.enable_grad():
+            total = sum(term.weight * (z * eps).sum() for term, z, eps in zip(self.terms, inputs, predictions))
+            (noise,) = torch.autograd.grad(total, u)
+        return noise, predictions
+
+    # -- sampling ----------------------------------------------------------------------------
+
+    def sample(
+        self,
+        num_samples: int,
+        seed: int = 0,
+        sampler: str = "ddim",
+        steps: int | None = None,
+        naive: bool = False,
+    ) -> Tensor:
+        """Draw ``num_samples`` pairs of key poses.
+
+        Args:
+            num_samples: K.
+            seed: seeds the initial noise and the sampler's noise.
+            sampler: ``"ddpm"`` (the paper's update, all steps) or ``"ddim"`` (deterministic).
+            steps: number of denoising steps (DDPM: must equal the schedule's; DDIM: default 20).
+            naive: the paper-style loop without caching or batching (for benchmarks).
+
+        Returns:
+            World-frame key poses (K, 2, 4, 4) float64 (DESIGN section 1).
+        """
+        if sampler not in SAMPLERS:
+            raise CpmError(f"unknown sampler '{sampler}': expected one of {', '.join(SAMPLERS)}")
+        schedule = self.schedule
+        if sampler == "ddpm":
+            if steps not in (None, schedule.num_steps):
+                raise CpmError(f"the ddpm sampler runs all {schedule.num_steps} steps; use --sampler ddim for fewer")
+            timesteps = list(range(schedule.num_steps - 1, -1, -1))
+        else:
+            timesteps = schedule.ddim_timesteps(steps or 20)
+        generator = torch.Generator().manual_seed(seed)
+        with torch.no_grad():
+            if not naive:
+                self._features = [self._encode(i) for i in range(len(self.terms))]
+        # 1. start from unit noise in the reference constraint's normalised tangent space
+        u = torch.randn(num_samples, 2, 6, generator=generator, dtype=torch.float64)
+        for position, t in enumerate(timesteps):
+            # 2. compose the primitives' noise predictions, each made in its own part frames
+            noise, _ = self.composed_noise(u, t, naive=naive)
+            # 3. one reverse step (DDPM adds sigma_t noise; DDIM jumps to the next timestep)
+            with torch.no_grad():
+                if sampler == "ddpm":
+                    fresh = torch.randn(u.shape, generator=generator, dtype=torch.float64)
+                    u = schedule.ddpm_step(u, noise, t, fresh)
+                else:
+                    t_prev = timesteps[position + 1] if position + 1 < len(timesteps) else -1
+                    u = schedule.ddim_step(u, noise, t, t_prev)
+        return self.to_world(u)
+
+    def to_world(self, u: Tensor) -> Tensor:
+        """World-frame poses (K, 2, 4, 4) float64 from reference-frame states (K, 2, 6)."""
+        ref = self.reference
+        with torch.no_grad():
+            pose = se3_exp(ref.primitive.normalizer.denormalize(u.double()).double())
+            return part_to_world(pose, ref.anchor_centroid.double(), ref.function_centroid.double())
+
+    def to_state(self, world_poses: Tensor) -> Tensor:
+        """Reference-frame states (K, 2, 6) from world-frame poses (K, 2, 4, 4)."""
+        from cpmlang.compose.frames import world_to_part
+
+        ref = self.reference
+        pose = world_to_part(world_poses.double(), ref.anchor_centroid.double(), ref.function_centroid.double())
+        return ref.primitive.normalizer.normalize(se3_log(pose))
+
+    def denoising_error(self, world_poses: Tensor, t: int, draws: int = 4, seed: int = 0) -> Tensor:
+        """Weighted sum over constraints of each primitive's denoising error (K,) at step t.
+
+        Each sample is noised in each constraint's own normalised frame and denoised by that
+        constraint's primitive; a low error means every primitive finds the sample likely. Used
+        for ranking (:mod:`cpmlang.compose.ranking`).
+        """
+        generator = torch.Generator().manual_seed(seed)
+        with torch.no_grad():
+            if self._features is None:
+                self._features = [self._encode(i) for i in range(len(self.terms))]
+            inputs = self._constraint_inputs(self.to_state(world_poses))
+            total = torch.zeros(world_poses.shape[0], dtype=torch.float64)
+            for index, (term, z0) in enumerate(zip(self.terms, inputs)):
+                for _ in range(draws):
+                    eps = torch.randn(z0.shape, generator=generator, dtype=torch.float64)
+                    z_t = self.schedule.add_noise(z0, eps, torch.full((z0.shape[0],), t, dtype=torch.long))
+                    predicted = self._predict(index, z_t, t, naive=False).double()
+                    total += abs(term.weight) * ((predicted - eps) ** 2).mean(dim=(1, 2)) / draws
+        return total
+
+
+def centred_part_points(points: np.ndarray, num_points: int, generator: np.random.Generator) -> tuple[Tensor, Tensor]:
+    """Resample a part's points to ``num_points`` and centre them on the part's centroid.
+
+    Returns:
+        (num_points, 3) float32 centred points and the (3,) float64 centroid of *all* the
+        part's points (the part frame's origin).
+    """
+    centroid = points.astype(np.float64).mean(axis=0)
+    replace = len(points) < num_points
+    chosen = points[generator.choice(len(points), num_points, replace=replace)]
+    return torch.from_numpy((chosen - centroid).astype(np.float32)), torch.from_numpy(centroid)

@@ -1,0 +1,171 @@
+"""Generating demonstration datasets: plan candidates, simulate, keep successes, shard to disk.
+
+Layout of a dataset folder::
+
+    DIR/<task>/manifest.json         shard size and base seed (a rerun must match them)
+    DIR/<task>/shard-00000.npz       candidates 0 .. shard_size-1 (kept demos + attempts table)
+    DIR/<task>/shard-00001.npz       ...
+
+``--num`` counts *simulated candidates* (the paper's "number of simulations"), rounded up to
+whole shards; the kept demonstrations are the successful ones. Candidate i is fully determined
+by (task, base seed, i) (:func:`cpmlang.data.experts.plan_case`), so a run killed part-way and
+resumed writes the same files as an uninterrupted run: finished shards are skipped and at most
+the shard in progress is lost.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cpmlang.data.experts import expert_poses, plan_case
+from cpmlang.data.shards import Demonstration, atomic_save_npz, read_shard, write_shard
+from cpmlang.errors import CpmError
+
+DEFAULT_SHARD_SIZE = 20
+
+
+def shard_path(task_dir: Path, shard: int) -> Path:
+    return task_dir / f"shard-{shard:05d}.npz"
+
+
+def simulate_shard(task: str, shard: int, shard_size: int, base_seed: int, task_dir: str) -> tuple[int, int, int]:
+    """Simulate one shard's candidates and write the shard; returns (shard, simulated, kept)."""
+    import torch
+
+    from cpmlang.sim import make_scene, score_trajectory
+
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    kept, attempts = [], []
+    for index in range(shard * shard_size, (shard + 1) * shard_size):
+        case = plan_case(task, index, base_seed)
+        scene = make_scene(case.function_category, case.anchor_category, case.scene_seed)
+        poses = expert_poses(case, scene)
+        result = score_trajectory(scene, task, poses)
+        attempts.append(
+            {
+                "index": index,
+                "function_category": case.function_category,
+                "anchor_category": case.anchor_category,
+                "score": result.score,
+                "success": result.success,
+            }
+        )
+        if result.success:
+            kept.append((f"{task}-{index:06d}", case, scene, poses, result.score))
+    write_shard(shard_path(Path(task_dir), shard), kept, attempts)
+    # Wall time is kept beside the shard for the statistics (demonstrations per minute).
+    atomic_save_npz(Path(task_dir) / f".time-{shard:05d}.npz", seconds=np.array(time.perf_counter() - start))
+    return shard, len(attempts), len(kept)
+
+
+def _simulate_shard_args(args):
+    return simulate_shard(*args)
+
+
+def generate_dataset(
+    task: str,
+    num: int,
+    out_dir: str | Path,
+    workers: int = 1,
+    shard_size: int = DEFAULT_SHARD_SIZE,
+    base_seed: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Generate (or resume) the demonstrations of ``task``; returns a summary dict."""
+    from tqdm import tqdm
+
+    if task not in ("pour", "safe_place"):
+        raise CpmError(f"unknown task '{task}': expected pour or safe_place")
+    task_dir = Path(out_dir) / task
+    task_dir.mkdir(parents=True, exist_ok=True)
+    manifest_file = task_dir / "manifest.json"
+    manifest = {"task": task, "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}
+    if manifest_file.exists():
+        existing = json.loads(manifest_file.read_text())
+        for key in ("shard_size", "base_seed"):
+            if existing.get(key) != manifest[key]:
+                raise CpmError(
+                    f"{manifest_file}: existing dataset has {key}={existing.get(key)}, this run asks for "
+                    f"{manifest[key]}; use another --out or the same settings"
+                )
+    else:
+        manifest_file.write_text(json.dumps(manifest, indent=2))
+    num_shards = -(-num // shard_size)
+    pending = [s for s in range(num_shards) if not shard_path(task_dir, s).exists()]
+    jobs = [(task, s, shard_size, base_seed, str(task_dir)) for s in pending]
+    start = time.perf_counter()
+    bar = tqdm(total=len(pending) * shard_size, desc=f"{task} candidates", unit="sim", disable=not progress, mininterval=5)
+    if workers <= 1:
+        results = map(_simulate_shard_args, jobs)
+    else:
+        pool = multiprocessing.get_context("fork").Pool(workers, maxtasksperchild=20)
+        results = pool.imap_unordered(_simulate_shard_args, jobs)
+    kept_now = 0
+    try:
+        for _, simulated, kept in results:
+            kept_now += kept
+            bar.update(simulated)
+            bar.set_postfix(kept=kept_now)
+    finally:
+        bar.close()
+        if workers > 1:
+            pool.terminate()
+    return {"task": task, "shards": num_shards, "new_shards": len(pending), "seconds": time.perf_counter() - start}
+
+
+def load_demonstrations(data_dir: str | Path, task: str | None = None) -> list[Demonstration]:
+    """All kept demonstrations of a dataset folder (one task or every task), in index order."""
+    data_dir = Path(data_dir)
+    tasks = [task] if task else sorted(p.name for p in data_dir.iterdir() if (p / "manifest.json").exists()) if data_dir.exists() else []
+    demos: list[Demonstration] = []
+    for name in tasks:
+        for path in sorted((data_dir / name).glob("shard-*.npz")):
+            demos.extend(read_shard(path)[0])
+    if not demos:
+        raise CpmError(f"{data_dir}: no demonstrations found; run `cpmlang data generate --task pour --out {data_dir}` first")
+    return demos
+
+
+def dataset_statistics(data_dir: str | Path) -> dict:
+    """Per task and function category: candidates simulated, demonstrations kept, success rate."""
+    data_dir = Path(data_dir)
+    if not data_dir.exists():
+        raise CpmError(f"{data_dir}: no such dataset folder")
+    stats: dict = {}
+    for task_dir in sorted(p for p in data_dir.iterdir() if (p / "manifest.json").exists()):
+        per_category: dict[str, dict] = {}
+        seconds = 0.0
+        for path in sorted(task_dir.glob("shard-*.npz")):
+            _, attempts = read_shard(path)
+            for category, success in zip(attempts["function_category"], attempts["success"]):
+                entry = per_category.setdefault(str(category), {"simulated": 0, "kept": 0})
+                entry["simulated"] += 1
+                entry["kept"] += int(success)
+            timing = path.parent / f".time-{path.stem.split('-')[1]}.npz"
+            if timing.exists():
+                seconds += float(np.load(timing)["seconds"])
+        for entry in per_category.values():
+            entry["success_rate"] = entry["kept"] / max(entry["simulated"], 1)
+        simulated = sum(e["simulated"] for e in per_category.values())
+        kept = sum(e["kept"] for e in per_category.values())
+        stats[task_dir.name] = {
+            "categories": per_category,
+            "simulated": simulated,
+            "kept": kept,
+            "worker_seconds": seconds,
+            "kept_per_worker_minute": kept / (seconds / 60) if seconds else None,
+        }
+    if not stats:
+        raise CpmError(f"{data_dir}: no dataset here (expected DIR/<task>/manifest.json)")
+    return stats
+
+
+def default_workers() -> int:
+    return max(1, min(2, os.cpu_count() or 1))

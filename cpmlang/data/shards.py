@@ -1,0 +1,162 @@
+"""Demonstration shards on disk: one ``.npz`` per block of candidates, written atomically.
+
+A shard holds the *kept* (successful) demonstrations of its block of candidate indices and a
+table of every attempt (for the statistics). Point clouds of different sizes are stored
+concatenated with offsets, and part masks use the fixed column order of
+:data:`cpmlang.objects.catalog.PART_NAMES`, so a shard needs no pickle to load.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cpmlang.errors import CpmError
+from cpmlang.objects.catalog import PART_NAMES
+
+
+@dataclass
+class Demonstration:
+    """One successful demonstration, as rendered and simulated."""
+
+    demo_id: str
+    task: str
+    function_category: str
+    anchor_category: str
+    function_seed: int
+    anchor_seed: int
+    scene_seed: int
+    function_points: np.ndarray  # (N_F, 3) float32, world frame, as observed
+    function_masks: np.ndarray  # (N_F, len(PART_NAMES)) bool
+    anchor_points: np.ndarray  # (N_A, 3) float32
+    anchor_masks: np.ndarray  # (N_A, len(PART_NAMES)) bool
+    function_pose: np.ndarray  # (4, 4) canonical-to-world pose of F as observed
+    anchor_pose: np.ndarray  # (4, 4)
+    poses: np.ndarray  # (2, 4, 4) expert key poses (DESIGN section 1)
+    score: float
+
+    def part_points(self, role: str, part: str) -> np.ndarray:
+        """Points (n, 3) of ``part`` of the function (``"F"``) or anchor (``"A"``) object."""
+        points, masks = (self.function_points, self.function_masks) if role == "F" else (self.anchor_points, self.anchor_masks)
+        return points[masks[:, PART_NAMES.index(part)]]
+
+    def parts(self, role: str) -> list[str]:
+        """Names of the parts observed (with at least one point) on F or A."""
+        masks = self.function_masks if role == "F" else self.anchor_masks
+        return [name for j, name in enumerate(PART_NAMES) if masks[:, j].any()]
+
+    def to_scene(self):
+        """The demonstration's scene (points, masks, categories, seeds and poses; no meshes)."""
+        from cpmlang.scene import ObjectObservation, Scene
+
+        def observation(points, masks, category, seed, pose):
+            present = [j for j in range(len(PART_NAMES)) if masks[:, j].any()]
+            return ObjectObservation(
+                points=points,
+                part_names=[PART_NAMES[j] for j in present],
+                part_masks=masks[:, present],
+                category=category,
+                seed=seed,
+                pose=pose,
+            )
+
+        return Scene(
+            anchor=observation(self.anchor_points, self.anchor_masks, self.anchor_category, self.anchor_seed, self.anchor_pose),
+            function=observation(
+                self.function_points, self.function_masks, self.function_category, self.function_seed, self.function_pose
+            ),
+        )
+
+
+def _masks_in_catalogue_order(observation) -> np.ndarray:
+    masks = np.zeros((len(observation.points), len(PART_NAMES)), dtype=bool)
+    for j, name in enumerate(observation.part_names):
+        masks[:, PART_NAMES.index(name)] = observation.part_masks[:, j]
+    return masks
+
+
+def atomic_save_npz(path: Path, **arrays) -> None:
+    """Write an ``.npz`` to a temporary file in the same folder, then rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "wb") as file:
+            np.savez(file, **arrays)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
+def write_shard(path: Path, kept: list[tuple], attempts: list[dict]) -> None:
+    """Write one shard.
+
+    Args:
+        kept: (demo_id, case, scene, poses, score) of each successful candidate.
+        attempts: one dict per candidate: index, function_category, anchor_category, score, success.
+    """
+    arrays: dict[str, np.ndarray] = {
+        "attempt_index": np.array([a["index"] for a in attempts], dtype=np.int64),
+        "attempt_function_category": np.array([a["function_category"] for a in attempts], dtype=str),
+        "attempt_anchor_category": np.array([a["anchor_category"] for a in attempts], dtype=str),
+        "attempt_score": np.array([a["score"] for a in attempts], dtype=np.float64),
+        "attempt_success": np.array([a["success"] for a in attempts], dtype=bool),
+        "demo_ids": np.array([k[0] for k in kept], dtype=str).reshape(-1),
+        "task": np.array([k[1].task for k in kept], dtype=str).reshape(-1),
+        "scene_seed": np.array([k[1].scene_seed for k in kept], dtype=np.int64),
+        "poses": np.array([k[3] for k in kept], dtype=np.float64).reshape(-1, 2, 4, 4),
+        "score": np.array([k[4] for k in kept], dtype=np.float64),
+    }
+    for role in ("function", "anchor"):
+        observations = [getattr(k[2], role) for k in kept]
+        counts = [len(o.points) for o in observations]
+        arrays[f"{role}_offsets"] = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        arrays[f"{role}_points"] = (
+            np.concatenate([o.points for o in observations]).astype(np.float32) if kept else np.zeros((0, 3), np.float32)
+        )
+        arrays[f"{role}_masks"] = (
+            np.concatenate([_masks_in_catalogue_order(o) for o in observations])
+            if kept
+            else np.zeros((0, len(PART_NAMES)), bool)
+        )
+        arrays[f"{role}_category"] = np.array([o.category for o in observations], dtype=str).reshape(-1)
+        arrays[f"{role}_seed"] = np.array([o.seed for o in observations], dtype=np.int64)
+        arrays[f"{role}_pose"] = np.array([o.pose for o in observations], dtype=np.float64).reshape(-1, 4, 4)
+    atomic_save_npz(path, **arrays)
+
+
+def read_shard(path: Path) -> tuple[list[Demonstration], dict[str, np.ndarray]]:
+    """Read one shard: its demonstrations and its attempts table."""
+    try:
+        data = dict(np.load(path, allow_pickle=False))
+    except Exception as error:  # noqa: BLE001 - any unreadable shard is the same user-facing problem
+        raise CpmError(f"{path}: not a readable demonstration shard ({error}); delete it and rerun `cpmlang data generate` to rebuild it") from None
+    demos = []
+    for i, demo_id in enumerate(data["demo_ids"]):
+        f0, f1 = data["function_offsets"][i : i + 2]
+        a0, a1 = data["anchor_offsets"][i : i + 2]
+        demos.append(
+            Demonstration(
+                demo_id=str(demo_id),
+                task=str(data["task"][i]),
+                function_category=str(data["function_category"][i]),
+                anchor_category=str(data["anchor_category"][i]),
+                function_seed=int(data["function_seed"][i]),
+                anchor_seed=int(data["anchor_seed"][i]),
+                scene_seed=int(data["scene_seed"][i]),
+                function_points=data["function_points"][f0:f1],
+                function_masks=data["function_masks"][f0:f1],
+                anchor_points=data["anchor_points"][a0:a1],
+                anchor_masks=data["anchor_masks"][a0:a1],
+                function_pose=data["function_pose"][i],
+                anchor_pose=data["anchor_pose"][i],
+                poses=data["poses"][i],
+                score=float(data["score"][i]),
+            )
+        )
+    attempts = {k[len("attempt_") :]: v for k, v in data.items() if k.startswith("attempt_")}
+    return demos, attempts
