@@ -1,0 +1,98 @@
+"""``cpmlang run`` (sample a skill's trajectories) and ``cpmlang demo`` (the fresh-install demo)."""
+
+from __future__ import annotations
+
+import sys
+
+
+def register(subparsers) -> None:
+    run = subparsers.add_parser("run", help="sample trajectories of a skill by composing its primitives")
+    run.add_argument("skill", help="a .cpm skill file")
+    run.add_argument("--scene", required=True, help="scene.npz (DESIGN section 3)")
+    run.add_argument("--samples", type=int, default=5, help="K, the number of trajectories (default 5)")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--sampler", choices=["ddim", "ddpm"], default="ddim", help="ddim (default, few steps) or ddpm (the paper's 200 steps)")
+    run.add_argument("--steps", type=int, default=None, help="denoising steps (ddim default 20)")
+    run.add_argument("--out", default=None, help="trajectory file (default: <skill>-traj.json)")
+    run.add_argument("--render", default=None, help="picture of the rank-0 trajectory (PNG)")
+    run.add_argument("--explain", default=None, help="picture of each primitive's samples beside the composition (PNG)")
+    run.add_argument("--threads", type=int, default=1, help="torch threads (default 1: measured fastest for the sampling loop)")
+    run.set_defaults(func=_run)
+
+    demo = subparsers.add_parser("demo", help="make a scene, pour from a mug into a bowl, simulate and score it")
+    demo.add_argument("--out-dir", default="demo", help="where the scene, trajectory and picture go (default demo/)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=_demo)
+
+
+def _report_dropped(result) -> None:
+    for constraint, reason in result.dropped:
+        print(
+            f"dropped optional constraint {constraint.relation}({constraint.function_part}(F), {constraint.anchor_part}(A)): {reason}",
+            file=sys.stderr,
+        )
+
+
+def _run(args) -> int:
+    import torch
+
+    from cpmlang.compose.pipeline import default_output, run_skill, trajectory_document
+    from cpmlang.lang import load_skill
+    from cpmlang.scene import load_scene
+    from cpmlang.trajectory import save_trajectory_document
+
+    torch.set_num_threads(args.threads)
+    graph = load_skill(args.skill)
+    scene = load_scene(args.scene)
+    result = run_skill(graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
+    _report_dropped(result)
+    out = args.out or str(default_output(args.skill))
+    save_trajectory_document(trajectory_document(result, scene, args.skill, args.scene), out)
+    print(f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({args.sampler}, {result.settings['steps']} steps); wrote {out}")
+    if args.render:
+        from cpmlang.sim.pictures import draw_trajectory
+
+        draw_trajectory(scene, result.waypoints(0, scene), args.render)
+        print(f"wrote {args.render}")
+    if args.explain:
+        from cpmlang.compose.explain import explain
+        from cpmlang.compose.pipeline import build_terms
+
+        explain(build_terms(result.used, scene, {t.relation: t.primitive for t in result.sampler.terms}, args.seed),
+                scene, args.explain, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
+        print(f"wrote {args.explain}")
+    return 0
+
+
+def _demo(args) -> int:
+    import time
+    from pathlib import Path
+
+    import torch
+
+    from cpmlang.compose.pipeline import run_skill, trajectory_document
+    from cpmlang.lang import load_skill
+    from cpmlang.paths import skills_dir
+    from cpmlang.scene import save_scene
+    from cpmlang.sim import make_scene, score_trajectory
+    from cpmlang.sim.pictures import draw_trajectory
+    from cpmlang.trajectory import save_trajectory_document
+
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scene = make_scene("mug", "bowl", args.seed)
+    save_scene(scene, out / "scene.npz")
+    print(f"1. scene: a mug (F) and a bowl (A), seed {args.seed} -> {out / 'scene.npz'}")
+    skill = skills_dir() / "pour.cpm"
+    graph = load_skill(skill)
+    result = run_skill(graph, scene, num_samples=5, seed=args.seed)
+    _report_dropped(result)
+    save_trajectory_document(trajectory_document(result, scene, str(skill), str(out / "scene.npz")), out / "traj.json")
+    print(f"2. ran {skill.name}: 5 samples in {result.seconds:.1f} s -> {out / 'traj.json'}")
+    trial = score_trajectory(scene, "pour", result.poses[0])
+    draw_trajectory(scene, result.waypoints(0, scene), out / "pour.png")
+    print(f"3. simulated the rank-0 pour in PyBullet: score {trial.score:.0f}/100, {'success' if trial.success else 'failure'}")
+    print(f"4. picture -> {out / 'pour.png'}   (total {time.perf_counter() - start:.0f} s)")
+    return 0
