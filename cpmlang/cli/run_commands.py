@@ -8,7 +8,11 @@ import sys
 def register(subparsers) -> None:
     run = subparsers.add_parser("run", help="sample trajectories of a skill by composing its primitives")
     run.add_argument("skill", help="a .cpm skill file")
-    run.add_argument("--scene", required=True, help="scene.npz (DESIGN section 3)")
+    source = run.add_mutually_exclusive_group(required=True)
+    source.add_argument("--scene", help="scene.npz (DESIGN section 3); without part keys it is segmented first")
+    source.add_argument("--cloud", help="one point cloud of a whole table scene (.npz key 'points', or .ply)")
+    run.add_argument("--function-near", default=None, help="with --cloud: x,y,z near the function object")
+    run.add_argument("--anchor-near", default=None, help="with --cloud: x,y,z near the anchor object")
     run.add_argument("--samples", type=int, default=5, help="K, the number of trajectories (default 5)")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--sampler", choices=["ddim", "ddpm"], default="ddim", help="ddim (default, few steps) or ddpm (the paper's 200 steps)")
@@ -38,16 +42,19 @@ def _run(args) -> int:
 
     from cpmlang.compose.pipeline import default_output, run_skill, trajectory_document
     from cpmlang.lang import load_skill
-    from cpmlang.scene import load_scene
+    from cpmlang.cli.perception_commands import parse_point, scene_from_input
     from cpmlang.trajectory import save_trajectory_document
 
     torch.set_num_threads(args.threads)
     graph = load_skill(args.skill)
-    scene = load_scene(args.scene)
+    scene = scene_from_input(
+        args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near)
+    )
+    scene_file = args.scene or args.cloud
     result = run_skill(graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
     _report_dropped(result)
     out = args.out or str(default_output(args.skill))
-    save_trajectory_document(trajectory_document(result, scene, args.skill, args.scene), out)
+    save_trajectory_document(trajectory_document(result, scene, args.skill, scene_file), out)
     print(f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({args.sampler}, {result.settings['steps']} steps); wrote {out}")
     if args.render:
         from cpmlang.sim.pictures import draw_trajectory

@@ -1,0 +1,57 @@
+"""``cpmlang segment``: label a scene's parts with the learned segmenter."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    segment = subparsers.add_parser("segment", help="predict part masks for a scene (or a raw scene cloud) with the learned segmenter")
+    source = segment.add_mutually_exclusive_group(required=True)
+    source.add_argument("scene", nargs="?", help="scene.npz (its part keys, if any, are replaced)")
+    source.add_argument("--cloud", help="one point cloud of a whole table scene (.npz key 'points', or .ply)")
+    segment.add_argument("--function-near", default=None, help="x,y,z near the function object (with --cloud)")
+    segment.add_argument("--anchor-near", default=None, help="x,y,z near the anchor object (with --cloud)")
+    segment.add_argument("-o", "--out", required=True, help="labelled scene.npz")
+    segment.add_argument("--weights", default=None, help="segmenter folder (default weights/segmenter)")
+    segment.set_defaults(func=_segment)
+
+
+def parse_point(text: str | None):
+    """``"x,y,z"`` in metres as a list of three floats (None stays None)."""
+    from cpmlang.errors import CpmError
+
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise CpmError(f"expected a point as x,y,z in metres, got {text!r}")
+    return values
+
+
+def scene_from_input(scene_path=None, cloud_path=None, function_near=None, anchor_near=None, weights=None, force=False):
+    """A scene with part masks: as loaded, segmented when it lacks part keys (or ``force``), or from a raw cloud."""
+    from cpmlang.perception.raw_scene import label_scene, load_cloud, relabel_scene, split_scene_cloud
+    from cpmlang.perception.segmenter import DEFAULT_DIRECTORY, load_segmenter
+    from cpmlang.scene import load_scene
+
+    if cloud_path is not None:
+        function, anchor = split_scene_cloud(load_cloud(cloud_path), function_near, anchor_near)
+        return label_scene(function, anchor, load_segmenter(weights or DEFAULT_DIRECTORY))
+    scene = load_scene(scene_path, require_parts=False)
+    if force or not (scene.anchor.part_names and scene.function.part_names):
+        relabel_scene(scene, load_segmenter(weights or DEFAULT_DIRECTORY))
+    return scene
+
+
+def _segment(args) -> int:
+    from cpmlang.scene import save_scene
+
+    scene = scene_from_input(
+        args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near), args.weights, force=True
+    )
+    save_scene(scene, args.out)
+    print(f"function object parts: {', '.join(scene.function.part_names) or 'none'}; anchor parts: {', '.join(scene.anchor.part_names) or 'none'}")
+    print(f"wrote {args.out}")
+    return 0
