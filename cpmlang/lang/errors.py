@@ -1,0 +1,197 @@
+"""Errors of the ``.cpm`` language, printed as ``path:line:col: message``, the line, a caret.
+
+Every error a skill file can cause is a :class:`SkillError` (a :class:`~cpmlang.errors.CpmError`),
+so the command line prints it without a traceback. A file with several problems raises one
+:class:`SkillErrors` holding all of them, because fixing one name at a time is tedious.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from cpmlang.errors import CpmError
+from cpmlang.lang.syntax import Span
+
+
+class SkillError(CpmError):
+    """Base class of every error about a skill file."""
+
+    @property
+    def errors(self) -> tuple[SkillError, ...]:
+        """The individual errors this one stands for (itself, unless it is a group)."""
+        return (self,)
+
+
+class SkillFileError(SkillError):
+    """The file itself is the problem: missing, unreadable, not UTF-8. Printed as ``path: message``."""
+
+    def __init__(self, path: str, message: str, *, hint: str | None = None) -> None:
+        super().__init__(f"{path}: {message}")
+        self.path = path
+        self.message = message
+        self.hint = hint
+
+    def render(self) -> str:
+        """``path: message`` and the hint, if any."""
+        text = f"{self.path}: {self.message}"
+        return text + (f"\n  = hint: {self.hint}" if self.hint else "")
+
+
+class SourceError(SkillError):
+    """An error at a place in a source file, rendered with the line and a caret under it.
+
+    Args:
+        message: what is wrong, one line, without the location.
+        span: where; the caret spans it when it fits on one line.
+        hint: how to fix it (printed as ``= hint: ...``).
+        notes: further locations or facts (printed as ``= note: ...``).
+        source: the file's text; when omitted the line is read from ``span.file`` if possible.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        span: Span,
+        *,
+        hint: str | None = None,
+        notes: Sequence[str] = (),
+        source: str | None = None,
+    ) -> None:
+        super().__init__(f"{span}: {message}")
+        self.message = message
+        self.span = span
+        self.hint = hint
+        self.notes = tuple(notes)
+        self._source = source
+
+    @property
+    def sort_key(self) -> tuple[str, int, int]:
+        """Order of errors within a report: by file, then position."""
+        return (self.span.file, self.span.line, self.span.column)
+
+    def render(self) -> str:
+        """``path:line:col: message``, then the numbered source line and a caret."""
+        span = self.span
+        out = [f"{span}: {self.message}"]
+        line = _source_line(self._source, span.file, span.line)
+        if line is not None:
+            number = str(span.line)
+            gutter = " " * len(number)
+            # Tabs would misplace the caret; expand them the same way in both lines.
+            prefix = line[: max(span.column - 1, 0)].expandtabs(4)
+            shown = line.expandtabs(4)
+            if span.end_line == span.line and span.end_column > span.column:
+                width = len(line[span.column - 1 : span.end_column - 1].expandtabs(4))
+            else:
+                width = 1
+            caret = " " * len(prefix) + "^" * max(width, 1)
+            out.append(f" {number} | {shown}")
+            out.append(f" {gutter} | {caret}")
+        for note in self.notes:
+            out.append(f"  = note: {note}")
+        if self.hint:
+            out.append(f"  = hint: {self.hint}")
+        return "\n".join(out)
+
+
+class SkillSyntaxError(SourceError):
+    """The text is not a well-formed skill (an unclosed parenthesis, a stray token, ...)."""
+
+
+class SkillNameError(SourceError):
+    """A name that does not resolve: an unknown relation, part, role or parent skill."""
+
+
+class SkillCheckError(SourceError):
+    """Well-formed names used wrongly: arity, argument roles, duplicates, cycles, weights."""
+
+
+class MissingPartError(SourceError):
+    """At run time, a required constraint names a part the scene's object lacks."""
+
+
+class SkillErrors(SkillError):
+    """Several errors at once (all name errors of a file, or of several files)."""
+
+    def __init__(self, errors: Iterable[SkillError]) -> None:
+        flat = _flatten(errors)
+        self._errors = tuple(flat)
+        count = len(self._errors)
+        super().__init__(f"{count} error{'s' if count != 1 else ''}:\n" + "\n".join(map(str, flat)))
+
+    @property
+    def errors(self) -> tuple[SkillError, ...]:
+        """The individual errors, in report order."""
+        return self._errors
+
+    def render(self) -> str:
+        """Every error rendered, a blank line between them, then a count."""
+        count = len(self._errors)
+        body = "\n\n".join(error.render() for error in self._errors)
+        return f"{body}\n\n{count} error{'s' if count != 1 else ''}"
+
+
+def raise_if_any(errors: Sequence[SkillError]) -> None:
+    """Raise the one error, or a :class:`SkillErrors` for several; do nothing for none."""
+    flat = _flatten(errors)
+    if len(flat) == 1:
+        raise flat[0]
+    if flat:
+        raise SkillErrors(flat)
+
+
+def _flatten(errors: Iterable[SkillError]) -> list[SkillError]:
+    """Expand groups and drop exact repeats (a parent's error reached from two children)."""
+    seen: set[tuple[str, str]] = set()
+    flat: list[SkillError] = []
+    for group in errors:
+        for error in group.errors:
+            key = (type(error).__name__, error.render())
+            if key not in seen:
+                seen.add(key)
+                flat.append(error)
+    return flat
+
+
+def did_you_mean(word: str, known: Iterable[str], *, what: str) -> str:
+    """A suffix for an unknown name: ``"; did you mean 'align'?"`` or the list of known names.
+
+    Args:
+        word: the unknown name.
+        known: the names that would have been accepted.
+        what: the plural noun for the list, e.g. ``"relations"``.
+    """
+    names = sorted(set(known))
+    close = close_matches(word, names)
+    if close:
+        quoted = " or ".join(f"'{name}'" for name in close)
+        return f"; did you mean {quoted}?"
+    if not names:
+        return f"; there are no {what}"
+    return f"; known {what}: " + ", ".join(names)
+
+
+def close_matches(word: str, known: Iterable[str]) -> list[str]:
+    """Up to three known names close to ``word`` (difflib), case slips included."""
+    names = sorted(set(known))
+    close = difflib.get_close_matches(word, names, n=3, cutoff=0.6)
+    if not close:
+        # Case slips ("Rim", "a" for "A") are not close by difflib's ratio; catch them here.
+        close = [name for name in names if name.lower() == word.lower()]
+    return close
+
+
+def _source_line(source: str | None, file: str, line: int) -> str | None:
+    """Line ``line`` (1-based) of ``source``, or of the file at ``file`` if it can be read."""
+    if source is None:
+        try:
+            source = Path(file).read_text(encoding="utf-8-sig")
+        except (OSError, UnicodeDecodeError, ValueError):
+            return None
+    # Split on "\n" only, as the lexer counts lines; splitlines() also splits on \f, \x1c, ...
+    lines = source.split("\n")
+    if not 1 <= line <= len(lines):
+        return None
+    return lines[line - 1].rstrip("\r\n")

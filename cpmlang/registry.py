@@ -1,0 +1,403 @@
+"""The primitive registry: which relations exist, what their arguments are, where their weights live.
+
+One primitive, one folder (``primitives/<name>/``):
+
+* ``spec.yaml``: the relation's name, a one-line description, its signature (which object each
+  argument is a part of) and the model configuration it trains with;
+* once trained: ``model.safetensors`` (the weights), ``config.json`` and ``README.md`` (the
+  model card), written by ``cpmlang train primitive NAME``.
+
+A ``spec.yaml``::
+
+    name: align
+    description: The rim of the function object lines up with the rim of the anchor object.
+    signature: [function, anchor]   # align(<part of F>, <part of A>)
+    model:
+      config: small                 # a named model configuration ...
+      hidden_dim: 64                # ... with inline overrides (or only inline keys)
+
+The relation name in a ``.cpm`` file is the primitive's name. Checking a skill needs the specs
+only: nothing here reads weights or imports torch.
+
+Where primitives come from (:meth:`Registry.discover`): one root folder (the repository's
+``primitives/``, or ``$CPMLANG_PRIMITIVES``, or an explicit ``root``), plus any installed package
+that declares an entry point in the group ``cpmlang.primitives``. The entry point's object is
+either a path (``str`` or ``os.PathLike``) to a primitive folder or to a folder of primitive
+folders, or a callable taking no arguments that returns an iterable of such paths.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import re
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from cpmlang.errors import CpmError
+
+SPEC_FILE = "spec.yaml"
+WEIGHTS_FILE = "model.safetensors"
+CONFIG_FILE = "config.json"
+CARD_FILE = "README.md"
+
+ENV_VAR = "CPMLANG_PRIMITIVES"
+"""Environment variable naming the folder of primitive folders to use instead of the default."""
+
+ENTRY_POINT_GROUP = "cpmlang.primitives"
+"""Entry-point group through which installed packages add primitives."""
+
+FUNCTION = "function"
+ANCHOR = "anchor"
+ROLES = (FUNCTION, ANCHOR)
+"""The two roles an argument can belong to: the function object F (moves), the anchor A (stays)."""
+
+_NAME = re.compile(r"[a-z_][a-z0-9_]*\Z")
+_SPEC_KEYS = ("name", "description", "signature", "model")
+_REQUIRED_KEYS = ("name", "description", "signature")
+
+
+class RegistryError(CpmError):
+    """A primitive that cannot be found or a folder or ``spec.yaml`` that is malformed.
+
+    Printed as ``path[:line:col]: message``, then the hint.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: str | os.PathLike[str] | None = None,
+        line: int | None = None,
+        column: int | None = None,
+        hint: str | None = None,
+    ) -> None:
+        where = _display(path) if path is not None else None
+        if where is not None and line is not None:
+            where += f":{line}:{column or 1}"
+        super().__init__(f"{where}: {message}" if where else message)
+        self.message = message
+        self.path = where
+        self.hint = hint
+
+    def render(self) -> str:
+        """The message with its location, then the hint on its own line."""
+        head = f"{self.path}: {self.message}" if self.path else self.message
+        return head + (f"\n  = hint: {self.hint}" if self.hint else "")
+
+
+class UnknownPrimitiveError(RegistryError, LookupError):
+    """:meth:`Registry.get` with a name no primitive has."""
+
+
+@dataclass(frozen=True)
+class PrimitiveSpec:
+    """One primitive: a spatial relation between a part of F and a part of A.
+
+    Attributes:
+        name: the relation name, as written in ``.cpm`` files (``align``).
+        description: one line, what the relation asks of the two parts.
+        signature: for each argument, the role of the object it is a part of: ``"function"``
+            or ``"anchor"``. Every shipped primitive is ``("function", "anchor")``.
+        model_config: the ``model`` mapping of ``spec.yaml``: ``{"config": "small"}`` names a
+            configuration of the models layer; other keys override its fields.
+        directory: the primitive's folder; weights, config and card are written here.
+    """
+
+    name: str
+    description: str
+    signature: tuple[str, ...]
+    model_config: dict[str, Any] = field(hash=False)
+    directory: Path
+
+    @property
+    def spec_path(self) -> Path:
+        """``<directory>/spec.yaml``."""
+        return self.directory / SPEC_FILE
+
+    @property
+    def weights_path(self) -> Path:
+        """``<directory>/model.safetensors``, present once the primitive is trained."""
+        return self.directory / WEIGHTS_FILE
+
+    @property
+    def config_path(self) -> Path:
+        """``<directory>/config.json``, the trained model's full configuration."""
+        return self.directory / CONFIG_FILE
+
+    @property
+    def card_path(self) -> Path:
+        """``<directory>/README.md``, the model card."""
+        return self.directory / CARD_FILE
+
+    @property
+    def is_trained(self) -> bool:
+        """Whether the weights file exists (its contents are not checked here)."""
+        return self.weights_path.is_file()
+
+    def argument_role(self, index: int) -> str:
+        """The role (``"function"`` or ``"anchor"``) of argument ``index`` (0-based)."""
+        return self.signature[index]
+
+    def describe_signature(self, function_role: str = "F", anchor_role: str = "A") -> str:
+        """``align(part of F, part of A)``: the signature with the skill's role names."""
+        names = {FUNCTION: function_role, ANCHOR: anchor_role}
+        args = ", ".join(f"part of {names[role]}" for role in self.signature)
+        return f"{self.name}({args})"
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready summary (for ``cpmlang primitives --json``)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "signature": list(self.signature),
+            "model": dict(self.model_config),
+            "directory": _display(self.directory),
+            "trained": self.is_trained,
+        }
+
+
+class Registry:
+    """The primitives by name. Build one with :meth:`discover`, or from specs for tests."""
+
+    def __init__(self, specs: Iterable[PrimitiveSpec] = ()) -> None:
+        self._specs: dict[str, PrimitiveSpec] = {}
+        for spec in specs:
+            other = self._specs.get(spec.name)
+            if other is not None:
+                raise RegistryError(
+                    f"primitive '{spec.name}' is defined twice: in {_display(other.directory)} "
+                    f"and in {_display(spec.directory)}",
+                    hint="remove or rename one of the two folders",
+                )
+            self._specs[spec.name] = spec
+
+    @classmethod
+    def discover(cls, root: str | os.PathLike[str] | None = None, *, entry_points: bool = True) -> Registry:
+        """Find every primitive: the folders under ``root``, then installed entry points.
+
+        Args:
+            root: a folder of primitive folders. Default: ``$CPMLANG_PRIMITIVES`` if set, else
+                the repository's ``primitives/`` (next to the ``cpmlang`` package).
+            entry_points: also load primitives registered in the ``cpmlang.primitives`` group.
+
+        Raises:
+            RegistryError: a root that does not exist, a malformed ``spec.yaml``, a name
+                defined twice, or an entry point that fails to load.
+        """
+        if root is not None:
+            folder = Path(root)
+            if not folder.is_dir():
+                raise RegistryError("no such folder of primitives", path=folder)
+        elif os.environ.get(ENV_VAR):
+            folder = Path(os.environ[ENV_VAR])
+            if not folder.is_dir():
+                raise RegistryError(f"no such folder of primitives (from ${ENV_VAR})", path=folder)
+        else:
+            folder = default_root()
+        specs = [load_spec(d) for d in _primitive_folders(folder)] if folder.is_dir() else []
+        if entry_points:
+            specs.extend(_entry_point_specs())
+        return cls(specs)
+
+    def get(self, name: str) -> PrimitiveSpec:
+        """The primitive called ``name``.
+
+        Raises:
+            UnknownPrimitiveError: no such primitive; the message suggests close names.
+        """
+        try:
+            return self._specs[name]
+        except KeyError:
+            raise UnknownPrimitiveError(f"unknown primitive '{name}'{_suggest(name, self.names())}") from None
+
+    def names(self) -> list[str]:
+        """The primitive names, sorted."""
+        return sorted(self._specs)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._specs
+
+    def __iter__(self) -> Iterator[PrimitiveSpec]:
+        return iter(self._specs[name] for name in self.names())
+
+    def __len__(self) -> int:
+        return len(self._specs)
+
+    def __repr__(self) -> str:
+        return f"Registry({', '.join(self.names())})"
+
+
+def default_root() -> Path:
+    """The repository's ``primitives/`` folder, found relative to the installed package."""
+    return Path(__file__).resolve().parent.parent / "primitives"
+
+
+def load_spec(directory: str | os.PathLike[str]) -> PrimitiveSpec:
+    """Read and validate ``<directory>/spec.yaml``.
+
+    Raises:
+        RegistryError: the file is missing, unreadable, not YAML, or a key is missing, unknown
+            or has a bad value; the message names the file, the key and, where known, the line.
+    """
+    directory = Path(directory)
+    path = directory / SPEC_FILE
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RegistryError("missing spec.yaml in primitive folder", path=directory) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise RegistryError(f"cannot read the file: {_reason(error)}", path=path) from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark
+        raise RegistryError(
+            f"not valid YAML: {error.problem}",
+            path=path,
+            line=mark.line + 1 if mark else None,
+            column=mark.column + 1 if mark else None,
+        ) from None
+    except yaml.YAMLError as error:
+        raise RegistryError(f"not valid YAML: {error}", path=path) from None
+    if not isinstance(data, dict):
+        raise RegistryError("expected a mapping with keys " + ", ".join(_SPEC_KEYS), path=path)
+    marks = _key_marks(node)
+
+    def fail(key: str, message: str, hint: str | None = None) -> RegistryError:
+        line, column = marks.get(key, (None, None))
+        return RegistryError(f"key '{key}': {message}", path=path, line=line, column=column, hint=hint)
+
+    for key in data:
+        if key not in _SPEC_KEYS:
+            line, column = marks.get(str(key), (None, None))
+            raise RegistryError(
+                f"unknown key '{key}'{_suggest(str(key), _SPEC_KEYS, what='keys')}",
+                path=path,
+                line=line,
+                column=column,
+            )
+    for key in _REQUIRED_KEYS:
+        if key not in data:
+            raise RegistryError(f"missing key '{key}'", path=path)
+
+    name = data["name"]
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise fail("name", f"expected a lower-case identifier such as align, got {name!r}")
+    from cpmlang.lang.parser import KEYWORDS  # lazy: the language imports this module
+
+    if name in KEYWORDS:
+        raise fail("name", f"'{name}' is a keyword of the skill language", hint="choose another name")
+    if name != directory.name:
+        raise fail("name", f"'{name}' differs from the folder's name '{directory.name}'", hint="rename one")
+
+    description = data["description"]
+    if not isinstance(description, str) or not description.strip():
+        raise fail("description", "expected a one-line description")
+
+    signature = data["signature"]
+    if (
+        not isinstance(signature, list)
+        or len(signature) != 2
+        or sorted(map(str, signature)) != sorted(ROLES)
+    ):
+        raise fail(
+            "signature",
+            f"expected the roles of the two arguments, [function, anchor] or [anchor, function]; got {signature!r}",
+        )
+
+    model = data.get("model", {})
+    if model is None:
+        model = {}
+    if not isinstance(model, dict) or not all(isinstance(k, str) for k in model):
+        raise fail("model", f"expected a mapping such as {{config: small}}, got {model!r}")
+    if "config" in model and not isinstance(model["config"], str):
+        raise fail("model", f"'config' names a model configuration; got {model['config']!r}")
+
+    return PrimitiveSpec(
+        name=name,
+        description=" ".join(description.split()),
+        signature=tuple(signature),
+        model_config=model,
+        directory=directory,
+    )
+
+
+def _primitive_folders(root: Path) -> list[Path]:
+    """The folders directly under ``root`` that hold a ``spec.yaml``, sorted by name."""
+    folders = []
+    for child in sorted(root.iterdir()):
+        if not child.is_dir() or child.name.startswith((".", "_")):
+            continue
+        if (child / SPEC_FILE).is_file():
+            folders.append(child)
+        elif (child / "spec.yml").is_file():
+            raise RegistryError("found spec.yml; the registry reads spec.yaml", path=child / "spec.yml", hint="rename it")
+    return folders
+
+
+def _entry_point_specs() -> list[PrimitiveSpec]:
+    specs = []
+    for entry in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        label = f"entry point '{entry.name} = {entry.value}' (group {ENTRY_POINT_GROUP})"
+        try:
+            target = entry.load()
+            paths = target() if callable(target) else target
+        except Exception as error:  # a third-party package's bug must not become a traceback
+            raise RegistryError(f"{label} failed to load: {type(error).__name__}: {error}") from None
+        if isinstance(paths, (str, os.PathLike)):
+            paths = [paths]
+        try:
+            paths = [Path(p) for p in paths]
+        except TypeError:
+            raise RegistryError(f"{label} gave {paths!r}; expected a folder path or an iterable of them") from None
+        for path in paths:
+            if (path / SPEC_FILE).is_file():
+                specs.append(load_spec(path))
+            elif path.is_dir():
+                specs.extend(load_spec(d) for d in _primitive_folders(path))
+            else:
+                raise RegistryError(f"{label} names a folder that does not exist", path=path)
+    return specs
+
+
+def _key_marks(node: Any) -> dict[str, tuple[int, int]]:
+    """1-based (line, column) of each top-level key of a composed YAML mapping."""
+    marks: dict[str, tuple[int, int]] = {}
+    if isinstance(node, yaml.MappingNode):
+        for key, _ in node.value:
+            if isinstance(key, yaml.ScalarNode):
+                marks[str(key.value)] = (key.start_mark.line + 1, key.start_mark.column + 1)
+    return marks
+
+
+def _suggest(word: str, known: Iterable[str], *, what: str = "primitives") -> str:
+    names = sorted(known)
+    close = difflib.get_close_matches(word, names, n=3, cutoff=0.6)
+    if close:
+        return "; did you mean " + " or ".join(f"'{n}'" for n in close) + "?"
+    return f"; known {what}: " + ", ".join(names) if names else f"; there are no {what}"
+
+
+def _reason(error: BaseException) -> str:
+    if isinstance(error, UnicodeDecodeError):
+        return f"not valid UTF-8 (byte 0x{error.object[error.start]:02x} at offset {error.start})"
+    if isinstance(error, OSError) and error.strerror:
+        return error.strerror
+    return str(error)
+
+
+def _display(path: str | os.PathLike[str]) -> str:
+    """``path`` relative to the working directory when it lies below it (shorter messages)."""
+    path = Path(path)
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve())) if path.is_absolute() else str(path)
+    except (ValueError, OSError):
+        return str(path)
+

@@ -1,0 +1,1 @@
+"""Tests of the .cpm language, the primitive registry and their commands (cpmlang.lang)."""

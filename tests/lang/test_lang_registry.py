@@ -1,0 +1,200 @@
+"""The primitive registry: discovery, specs, errors, entry points."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from cpmlang import registry as registry_module
+from cpmlang.registry import PrimitiveSpec, Registry, RegistryError, UnknownPrimitiveError, load_spec
+
+from .conftest import PRIMITIVES, REPO
+
+PAPER_RELATIONS = ["align", "contain", "facing_up", "place", "tilt", "touch"]
+
+GOOD = """\
+name: {name}
+description: A relation.
+signature: [function, anchor]
+model:
+  config: small
+  hidden_dim: 16
+"""
+
+
+def make(root: Path, name: str, text: str | None = None) -> Path:
+    folder = root / name
+    folder.mkdir(parents=True)
+    (folder / "spec.yaml").write_text(GOOD.format(name=name) if text is None else text)
+    return folder
+
+
+def test_the_six_paper_relations_are_registered(registry):
+    assert registry.names() == PAPER_RELATIONS
+    for spec in registry:
+        assert spec.signature == ("function", "anchor")
+        assert spec.description and "\n" not in spec.description
+        assert spec.model_config.get("config") == "small"
+        assert spec.directory == PRIMITIVES / spec.name
+
+
+def test_discover_default_root_is_the_repository(monkeypatch):
+    assert registry_module.default_root() == PRIMITIVES
+    assert Registry.discover(entry_points=False).names() == PAPER_RELATIONS
+
+
+def test_env_var_overrides_root(tmp_path, monkeypatch):
+    make(tmp_path, "stack")
+    monkeypatch.setenv("CPMLANG_PRIMITIVES", str(tmp_path))
+    assert Registry.discover(entry_points=False).names() == ["stack"]
+    monkeypatch.setenv("CPMLANG_PRIMITIVES", str(tmp_path / "nope"))
+    with pytest.raises(RegistryError, match="CPMLANG_PRIMITIVES"):
+        Registry.discover(entry_points=False)
+
+
+def test_get_suggests(registry):
+    assert registry.get("align").name == "align"
+    with pytest.raises(UnknownPrimitiveError, match="did you mean 'align'"):
+        registry.get("allign")
+    with pytest.raises(UnknownPrimitiveError, match="known primitives: align, contain"):
+        registry.get("zzz")
+    assert "align" in registry and "zzz" not in registry and len(registry) == 6
+
+
+def test_trained_means_weights_exist(tmp_path):
+    folder = make(tmp_path, "stack")
+    spec = load_spec(folder)
+    assert not spec.is_trained and spec.weights_path == folder / "model.safetensors"
+    spec.weights_path.write_bytes(b"")
+    assert spec.is_trained
+    assert spec.to_dict()["trained"] is True
+    assert spec.model_config == {"config": "small", "hidden_dim": 16}
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("description: x\nsignature: [function, anchor]\n", "missing key 'name'"),
+        ("name: stack\nsignature: [function, anchor]\n", "missing key 'description'"),
+        ("name: stack\ndescription: x\n", "missing key 'signature'"),
+        ("name: stack\ndescripton: x\ndescription: x\nsignature: [function, anchor]\n", "unknown key 'descripton'; did you mean 'description'"),
+        ("name: stack\ndescription: x\nsignature: [function, function]\n", "spec.yaml:3:1: key 'signature'"),
+        ("name: stack\ndescription: x\nsignature: [function]\n", "key 'signature'"),
+        ("name: other\ndescription: x\nsignature: [function, anchor]\n", "differs from the folder's name 'stack'"),
+        ("name: stack\ndescription: ''\nsignature: [function, anchor]\n", "key 'description'"),
+        ("name: stack\ndescription: x\nsignature: [function, anchor]\nmodel: [1]\n", "key 'model'"),
+        ("name: stack\ndescription: x\nsignature: [function, anchor]\nmodel: {config: 3}\n", "key 'model'"),
+        ("name: stack\ndescription: x\n  signature: [oops\n", "not valid YAML"),
+        ("- just\n- a list\n", "expected a mapping"),
+        ("name: Stack!\ndescription: x\nsignature: [function, anchor]\n", "key 'name'"),
+    ],
+)
+def test_bad_spec_names_file_and_key(tmp_path, monkeypatch, text, fragment):
+    monkeypatch.chdir(tmp_path)
+    make(tmp_path, "stack", text)
+    with pytest.raises(RegistryError) as caught:
+        Registry.discover(tmp_path, entry_points=False)
+    rendered = caught.value.render()
+    assert "stack/spec.yaml" in rendered
+    assert fragment in rendered
+
+
+def test_keyword_cannot_name_a_primitive(tmp_path):
+    make(tmp_path, "weight")
+    with pytest.raises(RegistryError, match="keyword"):
+        Registry.discover(tmp_path, entry_points=False)
+
+
+def test_spec_yml_is_pointed_out(tmp_path):
+    (tmp_path / "stack").mkdir()
+    (tmp_path / "stack" / "spec.yml").write_text(GOOD.format(name="stack"))
+    with pytest.raises(RegistryError, match="spec.yml"):
+        Registry.discover(tmp_path, entry_points=False)
+
+
+def test_non_utf8_spec(tmp_path):
+    folder = make(tmp_path, "stack")
+    (folder / "spec.yaml").write_bytes(b"name: st\xffack\n")
+    with pytest.raises(RegistryError, match="not valid UTF-8"):
+        load_spec(folder)
+
+
+def test_missing_root(tmp_path):
+    with pytest.raises(RegistryError, match="no such folder"):
+        Registry.discover(tmp_path / "absent", entry_points=False)
+
+
+def test_duplicate_names_are_refused(tmp_path):
+    spec = load_spec(make(tmp_path, "stack"))
+    with pytest.raises(RegistryError, match="defined twice"):
+        Registry([spec, spec])
+
+
+def _fake_entry_points(monkeypatch, *targets):
+    entries = [
+        SimpleNamespace(name=f"ep{i}", value=f"pkg:obj{i}", load=(lambda t=t: t)) for i, t in enumerate(targets)
+    ]
+    monkeypatch.setattr(
+        registry_module.metadata,
+        "entry_points",
+        lambda group: entries if group == "cpmlang.primitives" else [],
+    )
+
+
+def test_entry_point_to_a_primitive_folder(tmp_path, monkeypatch):
+    plugin = make(tmp_path / "plugin", "stack")
+    _fake_entry_points(monkeypatch, str(plugin))
+    reg = Registry.discover(PRIMITIVES)
+    assert "stack" in reg and "align" in reg
+
+
+def test_entry_point_to_a_folder_of_primitives_and_a_callable(tmp_path, monkeypatch):
+    make(tmp_path / "many", "stack")
+    make(tmp_path / "many", "hang")
+    single = make(tmp_path / "one", "insert")
+    _fake_entry_points(monkeypatch, tmp_path / "many", lambda: [single])
+    reg = Registry.discover(PRIMITIVES)
+    assert {"stack", "hang", "insert"} <= set(reg.names())
+
+
+def test_entry_point_failures_are_cpm_errors(tmp_path, monkeypatch):
+    def broken():
+        raise ImportError("no module named plugin_dep")
+
+    _fake_entry_points(monkeypatch, broken)
+    with pytest.raises(RegistryError, match="failed to load: ImportError"):
+        Registry.discover(PRIMITIVES)
+    _fake_entry_points(monkeypatch, str(tmp_path / "nowhere"))
+    with pytest.raises(RegistryError, match="does not exist"):
+        Registry.discover(PRIMITIVES)
+    _fake_entry_points(monkeypatch, 42)
+    with pytest.raises(RegistryError, match="expected a folder path"):
+        Registry.discover(PRIMITIVES)
+
+
+def test_entry_point_clash_with_a_shipped_primitive(tmp_path, monkeypatch):
+    _fake_entry_points(monkeypatch, make(tmp_path, "align"))
+    with pytest.raises(RegistryError, match="'align' is defined twice"):
+        Registry.discover(PRIMITIVES)
+
+
+def test_describe_signature():
+    spec = PrimitiveSpec("hang", "x", ("anchor", "function"), {}, Path("."))
+    assert spec.describe_signature("F", "A") == "hang(part of A, part of F)"
+
+
+def test_checking_needs_no_torch():
+    code = (
+        "import sys\n"
+        "from cpmlang.lang import load_skill\n"
+        "from cpmlang.registry import Registry\n"
+        f"g = load_skill({str(REPO / 'skills' / 'pour.cpm')!r}, Registry.discover())\n"
+        "assert g.skill == 'pour'\n"
+        "heavy = [m for m in ('torch', 'pybullet', 'lightning') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
