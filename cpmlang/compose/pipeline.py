@@ -101,20 +101,9 @@ def run_skill(
 
 def trajectory_document(result: RunResult, scene, skill_file: str, scene_file: str) -> dict:
     """The trajectory file's content, exactly DESIGN section 4."""
-    used_ids = {id(c) for c in result.used}
-    constraints = []
-    reasons = {id(c): reason for c, reason in result.dropped}
-    for constraint in result.graph.constraints:
-        entry = {
-            "relation": constraint.relation,
-            "function_part": constraint.function_part,
-            "anchor_part": constraint.anchor_part,
-            "weight": float(constraint.weight),
-            "used": id(constraint) in used_ids,
-        }
-        if id(constraint) in reasons:
-            entry["reason"] = reasons[id(constraint)]
-        constraints.append(entry)
+    from cpmlang.lang.graph import selection_records
+
+    constraints = selection_records(result.graph, result.used, result.dropped)
     samples = [
         {"rank": k, "poses": result.poses[k].tolist(), "waypoints": result.waypoints(k, scene).tolist()}
         for k in range(len(result.poses))

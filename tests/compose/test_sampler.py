@@ -1,0 +1,115 @@
+"""The composed sampler: single-constraint equality, weight 0, determinism, the Jacobian pull-back."""
+
+import numpy as np
+import pytest
+import torch
+
+from cpmlang.compose.frames import part_to_world
+from cpmlang.compose.sampler import ComposedSampler, ConstraintTerm
+from cpmlang.geometry import se3_exp
+from cpmlang.models.config import preset
+from cpmlang.models.denoiser import PrimitiveDenoiser
+from cpmlang.models.io import LoadedPrimitive
+from cpmlang.models.normalization import TangentNormalizer
+
+
+def _primitive(seed: int, relation: str = "align") -> LoadedPrimitive:
+    torch.manual_seed(seed)
+    config = preset("tiny")
+    poses = se3_exp(0.3 * torch.randn(64, 2, 6, dtype=torch.float64))
+    return LoadedPrimitive(
+        denoiser=PrimitiveDenoiser(config).eval(),
+        normalizer=TangentNormalizer.from_poses(poses),
+        schedule=config.make_schedule(),
+        config=config,
+        relation=relation,
+        directory=None,
+    )
+
+
+def _term(primitive, seed: int, weight: float = 1.0) -> ConstraintTerm:
+    generator = torch.Generator().manual_seed(seed)
+    points = lambda: 0.03 * torch.randn(primitive.config.num_points, 3, generator=generator)  # noqa: E731
+    return ConstraintTerm(
+        primitive.relation, weight, primitive, points(), points(),
+        0.1 * torch.randn(3, generator=generator, dtype=torch.float64),
+        0.1 * torch.randn(3, generator=generator, dtype=torch.float64),
+    )
+
+
+@pytest.fixture(scope="module")
+def primitives():
+    return _primitive(0, "align"), _primitive(1, "tilt")
+
+
+def _sample_alone(term: ConstraintTerm, num: int, seed: int, timesteps) -> torch.Tensor:
+    """A plain DDIM loop on one primitive in its own part frames (no composition code)."""
+    p = term.primitive
+    generator = torch.Generator().manual_seed(seed)
+    z = torch.randn(num, 2, 6, generator=generator, dtype=torch.float64)
+    with torch.no_grad():
+        anchor = p.denoiser.encode_points(term.anchor_points[None]).expand(num, -1)
+        function = p.denoiser.encode_points(term.function_points[None]).expand(num, -1)
+        for i, t in enumerate(timesteps):
+            eps = p.denoiser.denoise(z.float(), torch.full((num,), t, dtype=torch.long), anchor, function).double()
+            z = p.schedule.ddim_step(z, eps, t, timesteps[i + 1] if i + 1 < len(timesteps) else -1)
+        pose = se3_exp(p.normalizer.denormalize(z))
+    return part_to_world(pose, term.anchor_centroid, term.function_centroid)
+
+
+def test_single_constraint_equals_primitive_alone(primitives):
+    term = _term(primitives[0], seed=3)
+    composed = ComposedSampler([term]).sample(4, seed=7, sampler="ddim", steps=8)
+    alone = _sample_alone(term, 4, 7, primitives[0].schedule.ddim_timesteps(8))
+    torch.testing.assert_close(composed, alone, atol=1e-9, rtol=0)
+
+
+def test_weight_zero_removes_a_constraint(primitives):
+    a, b = _term(primitives[0], seed=3), _term(primitives[1], seed=4, weight=0.0)
+    with_zero = ComposedSampler([a, b]).sample(3, seed=1, steps=6)
+    without = ComposedSampler([a]).sample(3, seed=1, steps=6)
+    torch.testing.assert_close(with_zero, without, atol=0, rtol=0)
+    # and a non-zero weight does change the samples
+    b.weight = 1.0
+    assert not torch.allclose(ComposedSampler([a, b]).sample(3, seed=1, steps=6), without)
+
+
+@pytest.mark.parametrize("sampler,steps", [("ddim", 5), ("ddpm", None)])
+def test_same_seed_same_samples(primitives, sampler, steps):
+    terms = [_term(primitives[0], seed=3), _term(primitives[1], seed=4)]
+    first = ComposedSampler(terms).sample(3, seed=5, sampler=sampler, steps=steps)
+    again = ComposedSampler(terms).sample(3, seed=5, sampler=sampler, steps=steps)
+    other = ComposedSampler(terms).sample(3, seed=6, sampler=sampler, steps=steps)
+    torch.testing.assert_close(first, again, atol=0, rtol=0)
+    assert not torch.allclose(first, other)
+    rotations = first[..., :3, :3]
+    identity = torch.eye(3, dtype=torch.float64).expand_as(rotations)
+    torch.testing.assert_close(rotations @ rotations.transpose(-1, -2), identity, atol=1e-9, rtol=0)
+
+
+def test_noise_is_pulled_back_with_the_transposed_jacobian(primitives):
+    """eps(u) = sum_j w_j J_j(u)^T eps_j, J_j the Jacobian of u -> z_j, checked by finite differences."""
+    a, b = _term(primitives[0], seed=3), _term(primitives[1], seed=4, weight=0.7)
+    sampler = ComposedSampler([a, b])
+    sampler._features = [sampler._encode(i) for i in range(2)]
+    u = 0.5 * torch.randn(1, 2, 6, dtype=torch.float64)
+    noise, predictions = sampler.composed_noise(u, t=50)
+    step = 1e-6
+    jacobian = torch.zeros(12, 12, dtype=torch.float64)
+    for k in range(12):
+        delta = torch.zeros(12, dtype=torch.float64)
+        delta[k] = step
+        plus = sampler._constraint_inputs(u + delta.reshape(1, 2, 6))[1]
+        minus = sampler._constraint_inputs(u - delta.reshape(1, 2, 6))[1]
+        jacobian[:, k] = ((plus - minus) / (2 * step)).reshape(12)
+    expected = predictions[0].reshape(12) + 0.7 * jacobian.T @ predictions[1].reshape(12)
+    torch.testing.assert_close(noise.reshape(12), expected, atol=1e-6, rtol=1e-6)
+    # the map is not the identity: raw summing would be wrong here
+    assert (jacobian - torch.eye(12, dtype=torch.float64)).abs().max() > 1e-3
+
+
+def test_unknown_sampler_is_a_clear_error(primitives):
+    from cpmlang.errors import CpmError
+
+    with pytest.raises(CpmError, match="unknown sampler"):
+        ComposedSampler([_term(primitives[0], seed=3)]).sample(1, sampler="euler")
