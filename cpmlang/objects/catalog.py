@@ -28,7 +28,7 @@ CATEGORIES: dict[str, CategoryInfo] = {
     info.name: info
     for info in [
         # Containers: poured from (function) or into (anchor), or holding a placed tool.
-        CategoryInfo("mug", "container", _CONTAINER + ("handle",), ("pour",), ("pour", "safe_place")),
+        CategoryInfo("mug", "container", _CONTAINER + ("handle",), ("pour",), ("safe_place",)),
         CategoryInfo("pan", "container", _CONTAINER + ("handle",), ("pour",)),
         CategoryInfo("bowl", "container", _CONTAINER, ("pour",), ("pour",)),
         CategoryInfo("wine_glass", "container", _CONTAINER, ("pour",)),
