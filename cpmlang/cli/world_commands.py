@@ -1,0 +1,129 @@
+"""``cpmlang objects``, ``cpmlang scene make|show`` and ``cpmlang eval``: the simulated world."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def register(subparsers) -> None:
+    objects = subparsers.add_parser("objects", help="object categories: kind, parts, and the tasks that use them")
+    objects.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    objects.set_defaults(func=_objects)
+
+    scene = subparsers.add_parser("scene", help="make or show a scene file (DESIGN section 3)")
+    verbs = scene.add_subparsers(dest="scene_command", metavar="VERB", required=True)
+    make = verbs.add_parser("make", help="render a procedural scene: partial point clouds with part masks, and meshes")
+    make.add_argument("--function", required=True, metavar="CATEGORY", help="the moved object F, e.g. mug")
+    make.add_argument("--anchor", required=True, metavar="CATEGORY", help="the static object A, e.g. bowl")
+    make.add_argument("--seed", type=int, default=0)
+    make.add_argument("--noise", type=float, default=0.0, metavar="S", help="depth noise standard deviation (m)")
+    make.add_argument("--dropout", type=float, default=0.0, metavar="P", help="fraction of points removed at random")
+    make.add_argument("--cameras", type=int, default=3, help="number of depth cameras (default 3)")
+    make.add_argument("-o", "--out", required=True, help="scene file to write (.npz)")
+    make.set_defaults(func=_scene_make)
+    show = verbs.add_parser("show", help="draw a scene's points coloured by part (PNG)")
+    show.add_argument("scene", help="scene file (.npz)")
+    show.add_argument("-o", "--out", required=True, help="picture to write (.png)")
+    show.set_defaults(func=_scene_show)
+
+    evaluate = subparsers.add_parser("eval", help="simulate a trajectory file's samples in PyBullet and print their task scores")
+    evaluate.add_argument("--scene", required=True, help="scene file (.npz)")
+    evaluate.add_argument("--traj", required=True, help="trajectory file (.json, DESIGN section 4)")
+    evaluate.add_argument("--task", choices=["pour", "safe_place"], default=None,
+                          help="default: the trajectory's skill if it is a task, else the one the scene's categories take part in")
+    evaluate.add_argument("--json", action="store_true", help="print JSON")
+    evaluate.set_defaults(func=_eval)
+
+
+def _objects(args) -> int:
+    from cpmlang.objects.catalog import CATEGORIES
+
+    if args.json:
+        print(json.dumps({name: {"kind": c.kind, "parts": list(c.parts), "function_in": list(c.function_in),
+                                 "anchor_in": list(c.anchor_in)} for name, c in CATEGORIES.items()}, indent=1))
+        return 0
+    rows = [("category", "kind", "parts", "function object in", "anchor in")]
+    rows += [(c.name, c.kind, ", ".join(c.parts), ", ".join(c.function_in) or "-", ", ".join(c.anchor_in) or "-")
+             for c in CATEGORIES.values()]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for k, row in enumerate(rows):
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+        if k == 0:
+            print("  ".join("-" * w for w in widths))
+    return 0
+
+
+def _scene_make(args) -> int:
+    from cpmlang.scene import save_scene
+    from cpmlang.sim import make_scene
+
+    scene = make_scene(args.function, args.anchor, args.seed, num_cameras=args.cameras, noise=args.noise, dropout=args.dropout)
+    save_scene(scene, args.out)
+    for role in ("function", "anchor"):
+        o = scene.role(role)
+        counts = ", ".join(f"{name} {int(o.part_masks[:, j].sum())}" for j, name in enumerate(o.part_names))
+        print(f"{role:<8} {o.category:<12} {len(o.points):5d} points ({counts})")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _scene_show(args) -> int:
+    from cpmlang.scene import load_scene
+    from cpmlang.sim import draw_scene
+
+    draw_scene(load_scene(args.scene, require_parts=False), args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _task_for(trajectory, scene) -> str:
+    """The task to score: the trajectory's skill if it names one, else the scene's categories'."""
+    from cpmlang.errors import CpmError
+    from cpmlang.objects.catalog import CATEGORIES, TASKS
+
+    if trajectory.skill in TASKS:
+        return trajectory.skill
+    f, a = CATEGORIES.get(scene.function.category or ""), CATEGORIES.get(scene.anchor.category or "")
+    candidates = [t for t in TASKS if f and a and t in f.function_in and t in a.anchor_in]
+    if len(candidates) == 1:
+        return candidates[0]
+    raise CpmError(
+        f"cannot tell the task of skill '{trajectory.skill}' in a scene of F={scene.function.category} and "
+        f"A={scene.anchor.category}: pass --task pour or --task safe_place"
+    )
+
+
+def _eval(args) -> int:
+    from cpmlang.scene import load_scene
+    from cpmlang.sim import TaskSimulator
+    from cpmlang.trajectory import load_trajectory
+
+    scene = load_scene(args.scene, require_parts=False)
+    trajectory = load_trajectory(args.traj)
+    task = args.task or _task_for(trajectory, scene)
+    simulator = TaskSimulator(scene)
+    rows = []
+    for sample in trajectory.samples:
+        result = simulator.score(task, sample.poses)
+        rows.append({"rank": sample.rank, "score": round(result.score, 2), "success": result.success, "details": result.details})
+        if not args.json:
+            print(f"rank {sample.rank}: score {result.score:5.1f}  {'success' if result.success else 'failure'}  {_summary(task, result.details)}")
+            sys.stdout.flush()
+    mean = sum(r["score"] for r in rows) / len(rows)
+    rate = sum(r["success"] for r in rows) / len(rows)
+    if args.json:
+        print(json.dumps({"scene": args.scene, "trajectory": args.traj, "task": task, "samples": rows,
+                          "mean_score": round(mean, 2), "success_rate": rate}, indent=1))
+    else:
+        print(f"{task}: mean score {mean:.1f}, success {100 * rate:.0f}% over {len(rows)} samples")
+    return 0
+
+
+def _summary(task: str, details: dict) -> str:
+    if details.get("interpenetration"):
+        return "(F and A interpenetrate)"
+    if task == "pour":
+        return f"({details['transferred']}/{details['particles']} particles into A)"
+    inside = "head inside A" if details["head_inside"] else "head NOT inside A"
+    return f"({100 * details['executed']:.0f}% executed, {inside})"

@@ -1,0 +1,158 @@
+"""The physical model of an observed object: collision pieces, cavity, dense part samples.
+
+Two sources, one result (:class:`ObjectModel`, everything in the world frame as observed):
+
+* a cpmlang-made object (category, seed and pose in the scene): regenerated with
+  :func:`cpmlang.objects.generate`; its exact ``convex_pieces``, its ``info`` cavity and dense
+  samples of its labelled faces are used;
+* a foreign object (only a mesh): V-HACD pieces (:mod:`cpmlang.sim.convex`), a cavity measured
+  from the mesh (:meth:`Cavity.from_mesh`) and the scene's observed part points.
+
+If a scene carries a mesh that does not match what the generator now produces (an older
+generator), the mesh wins and the object is treated as foreign.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from cpmlang.errors import CpmError
+from cpmlang.scene import ObjectObservation
+from cpmlang.sim.cavity import Cavity
+
+__all__ = ["ObjectModel", "object_model", "generated", "transform_points", "sample_faces"]
+
+_PART_SAMPLES = 400  # surface samples per part for the containment test
+
+
+@lru_cache(maxsize=64)
+def generated(category: str, seed: int):
+    """``cpmlang.objects.generate(category, seed)``, memoised: scene making and scoring share it."""
+    try:
+        from cpmlang.objects import generate
+    except ImportError:  # until the package re-exports it
+        from cpmlang.objects.generators import generate
+    return generate(category, int(seed))
+
+
+@lru_cache(maxsize=64)
+def _canonical_cavity(category: str, seed: int) -> Cavity | None:
+    """A generated container's cavity in its canonical frame (measured once per instance)."""
+    obj = generated(category, seed)
+    if "rim_height" not in obj.info:
+        return None
+    return Cavity.from_info(obj.info, np.eye(4), obj.vertices, obj.faces)
+
+
+def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``pose @ x`` for points (n, 3) (float64)."""
+    return np.asarray(points, np.float64) @ pose[:3, :3].T + pose[:3, 3]
+
+
+def sample_faces(vertices: np.ndarray, faces: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` points uniformly on the surface of the triangles ``faces`` (area-weighted)."""
+    triangles = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
+    if len(faces) == 0 or area.sum() <= 0:
+        return np.zeros((0, 3))
+    chosen = rng.choice(len(faces), size=count, p=area / area.sum())
+    u, v = rng.random((2, count))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = triangles[chosen]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+
+
+@dataclass
+class ObjectModel:
+    """What the simulator needs of one object, in the world frame as observed.
+
+    Attributes:
+        pieces: convex vertex arrays (k_i, 3) for collision.
+        vertices, faces: the surface mesh.
+        frame: (4, 4) canonical-to-world pose (generated objects) or the cavity frame /
+            identity (foreign ones); its z axis is the object's up axis.
+        cavity: the inside of a container, or None.
+        parts: part name -> (n, 3) points on that part's surface.
+        info: the generator's ``info`` in the canonical frame (empty for foreign objects).
+        category: the category, or None.
+    """
+
+    pieces: list[np.ndarray]
+    vertices: np.ndarray
+    faces: np.ndarray
+    frame: np.ndarray
+    cavity: Cavity | None
+    parts: dict[str, np.ndarray]
+    info: dict = field(default_factory=dict)
+    category: str | None = None
+
+    @property
+    def generated(self) -> bool:
+        return bool(self.info)
+
+    def moved(self, transform: np.ndarray) -> "ObjectModel":
+        """The same object after ``x -> transform @ x`` (DESIGN section 1 poses)."""
+        cavity = None if self.cavity is None else self.cavity.moved(transform)
+        return ObjectModel(
+            [transform_points(transform, p) for p in self.pieces],
+            transform_points(transform, self.vertices),
+            self.faces,
+            transform @ self.frame,
+            cavity,
+            {k: transform_points(transform, v) for k, v in self.parts.items()},
+            self.info,
+            self.category,
+        )
+
+
+def object_model(observation: ObjectObservation, role: str = "object") -> ObjectModel:
+    """Build the physical model of an observation (see the module docstring for the rules)."""
+    if observation.is_generated:
+        obj = generated(observation.category, int(observation.seed))
+        pose = np.asarray(observation.pose, np.float64)
+        vertices = transform_points(pose, obj.vertices)
+        if not observation.has_mesh or _same_mesh(vertices, obj.faces, observation):
+            rng = np.random.default_rng(0)
+            parts = {
+                name: transform_points(pose, sample_faces(obj.vertices, obj.faces[mask], _PART_SAMPLES, rng))
+                for name, mask in obj.face_parts.items()
+                if mask.any()
+            }
+            cavity = _canonical_cavity(obj.category, obj.seed)
+            cavity = None if cavity is None else cavity.moved(pose)
+            return ObjectModel(
+                [transform_points(pose, p) for p in obj.convex_pieces],
+                vertices,
+                np.asarray(obj.faces, np.int64),
+                pose,
+                cavity,
+                parts,
+                dict(obj.info),
+                obj.category,
+            )
+    if not observation.has_mesh:
+        raise CpmError(
+            f"the scene's {role} object has no mesh and is not a cpmlang-made object (category, seed, pose): "
+            f"simulation needs {role}_mesh_vertices and {role}_mesh_faces (DESIGN section 3)"
+        )
+    from cpmlang.sim.convex import decompose
+
+    vertices = observation.mesh_vertices.astype(np.float64)
+    faces = observation.mesh_faces.astype(np.int64)
+    cavity = Cavity.from_mesh(vertices, faces)
+    parts = {name: observation.part_points(name).astype(np.float64) for name in observation.part_names}
+    frame = cavity.pose if cavity is not None else np.eye(4)
+    return ObjectModel(decompose(vertices, faces), vertices, faces, frame, cavity, parts, {}, observation.category)
+
+
+def _same_mesh(vertices: np.ndarray, faces: np.ndarray, observation: ObjectObservation) -> bool:
+    return (
+        observation.mesh_vertices.shape == vertices.shape
+        and observation.mesh_faces.shape == faces.shape
+        and np.abs(observation.mesh_vertices - vertices).max() < 1e-4
+        and np.array_equal(observation.mesh_faces, faces)
+    )

@@ -1,0 +1,208 @@
+"""The trajectory file (DESIGN section 4): the output of ``cpmlang run``, the input of ``cpmlang eval``.
+
+One set of dataclasses mirrors the JSON document; :func:`load_trajectory` checks every key and
+refuses a malformed file with a :class:`TrajectoryError` naming the file and the key, and
+:func:`save_trajectory` checks before it writes (atomically), so a file cpmlang writes always
+loads back.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cpmlang.errors import CpmError
+from cpmlang.scene import atomic_writer
+
+__all__ = [
+    "ConstraintRecord",
+    "TrajectorySample",
+    "TrajectoryFile",
+    "TrajectoryError",
+    "save_trajectory",
+    "save_trajectory_document",
+    "load_trajectory",
+]
+
+FORMAT_VERSION = 1
+_RIGID_TOLERANCE = 1e-4  # JSON round trips and float32 upstream leave ~1e-7; 1e-4 catches real errors
+_ENDPOINT_TOLERANCE = 1e-6
+
+
+class TrajectoryError(CpmError):
+    """A trajectory file (or document) breaks DESIGN section 4."""
+
+
+@dataclass
+class ConstraintRecord:
+    """One constraint of the skill and whether the sampler used it."""
+
+    relation: str
+    function_part: str
+    anchor_part: str
+    weight: float = 1.0
+    used: bool = True
+    reason: str | None = None  # why an optional constraint was dropped
+
+
+@dataclass
+class TrajectorySample:
+    """One sampled trajectory: key poses (2, 4, 4) and interpolated waypoints (K, 4, 4)."""
+
+    rank: int
+    poses: np.ndarray
+    waypoints: np.ndarray
+
+
+@dataclass
+class TrajectoryFile:
+    """The whole document; ``samples`` best first."""
+
+    skill: str
+    samples: list[TrajectorySample]
+    skill_file: str = ""
+    scene: str = ""
+    constraints: list[ConstraintRecord] = field(default_factory=list)
+    sampler: dict[str, Any] = field(default_factory=dict)
+    format_version: int = FORMAT_VERSION
+
+    def to_document(self) -> dict:
+        """The JSON-ready dict of DESIGN section 4."""
+        constraints = []
+        for c in self.constraints:
+            entry = {"relation": c.relation, "function_part": c.function_part, "anchor_part": c.anchor_part,
+                     "weight": float(c.weight), "used": bool(c.used)}
+            if c.reason is not None:
+                entry["reason"] = c.reason
+            constraints.append(entry)
+        return {
+            "format_version": self.format_version,
+            "skill": self.skill,
+            "skill_file": self.skill_file,
+            "scene": self.scene,
+            "constraints": constraints,
+            "sampler": dict(self.sampler),
+            "samples": [
+                {"rank": s.rank, "poses": np.asarray(s.poses).tolist(), "waypoints": np.asarray(s.waypoints).tolist()}
+                for s in self.samples
+            ],
+        }
+
+    @classmethod
+    def from_document(cls, document: Any, where: str = "trajectory") -> "TrajectoryFile":
+        """Check a parsed document and build the dataclasses; :class:`TrajectoryError` if malformed."""
+        return _parse(document, where)
+
+
+def _fail(where: str, key: str, expected: str, got: Any) -> TrajectoryError:
+    return TrajectoryError(f"{where}: key '{key}': expected {expected}, got {got}")
+
+
+def _field(where: str, obj: dict, key: str, path: str, types: tuple, expected: str, default: Any = ...) -> Any:
+    if key not in obj:
+        if default is not ...:
+            return default
+        raise TrajectoryError(f"{where}: missing key '{path}': expected {expected} (DESIGN section 4)")
+    value = obj[key]
+    # bool is an int in Python; a weight or a rank given as true/false is a mistake.
+    if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+        raise _fail(where, path, expected, f"{type(value).__name__} {value!r:.40}")
+    return value
+
+
+def _poses(where: str, value: Any, path: str, count: int | None) -> np.ndarray:
+    expected = f"({count}, 4, 4) rigid transforms" if count else "(K, 4, 4) rigid transforms with K >= 2"
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise _fail(where, path, expected, "a ragged or non-numeric list") from None
+    if array.ndim != 3 or array.shape[1:] != (4, 4) or (count and len(array) != count) or len(array) < 2:
+        raise _fail(where, path, expected, f"shape {array.shape}")
+    if not np.isfinite(array).all():
+        raise _fail(where, path, expected, "NaN or inf")
+    rot = array[:, :3, :3]
+    orthonormal = np.abs(rot.transpose(0, 2, 1) @ rot - np.eye(3)).max(axis=(1, 2)) < _RIGID_TOLERANCE
+    bottom = np.abs(array[:, 3] - [0, 0, 0, 1]).max(axis=1) < _RIGID_TOLERANCE
+    bad = np.flatnonzero(~(orthonormal & (np.linalg.det(rot) > 0) & bottom))
+    if len(bad):
+        raise _fail(where, f"{path}[{bad[0]}]", expected, "a matrix that is not a rotation and translation")
+    return array
+
+
+def _parse(document: Any, where: str) -> TrajectoryFile:
+    if not isinstance(document, dict):
+        raise TrajectoryError(f"{where}: expected a JSON object (DESIGN section 4), got {type(document).__name__}")
+    version = _field(where, document, "format_version", "format_version", (int,), "the integer 1")
+    if version != FORMAT_VERSION:
+        raise _fail(where, "format_version", str(FORMAT_VERSION), version)
+    skill = _field(where, document, "skill", "skill", (str,), "a string")
+    skill_file = _field(where, document, "skill_file", "skill_file", (str,), "a string", "")
+    scene = _field(where, document, "scene", "scene", (str,), "a string", "")
+    sampler = _field(where, document, "sampler", "sampler", (dict,), "an object", {})
+    constraints = []
+    for i, entry in enumerate(_field(where, document, "constraints", "constraints", (list,), "a list", [])):
+        path = f"constraints[{i}]"
+        if not isinstance(entry, dict):
+            raise _fail(where, path, "an object", type(entry).__name__)
+        weight = _field(where, entry, "weight", f"{path}.weight", (int, float), "a number", 1.0)
+        if not math.isfinite(weight):
+            raise _fail(where, f"{path}.weight", "a finite number", weight)
+        constraints.append(
+            ConstraintRecord(
+                relation=_field(where, entry, "relation", f"{path}.relation", (str,), "a string"),
+                function_part=_field(where, entry, "function_part", f"{path}.function_part", (str,), "a string"),
+                anchor_part=_field(where, entry, "anchor_part", f"{path}.anchor_part", (str,), "a string"),
+                weight=float(weight),
+                used=_field(where, entry, "used", f"{path}.used", (bool,), "true or false", True),
+                reason=_field(where, entry, "reason", f"{path}.reason", (str,), "a string", None),
+            )
+        )
+    raw_samples = _field(where, document, "samples", "samples", (list,), "a non-empty list")
+    if not raw_samples:
+        raise _fail(where, "samples", "a non-empty list", "[]")
+    samples = []
+    for i, entry in enumerate(raw_samples):
+        path = f"samples[{i}]"
+        if not isinstance(entry, dict):
+            raise _fail(where, path, "an object", type(entry).__name__)
+        rank = _field(where, entry, "rank", f"{path}.rank", (int,), "an integer")
+        if rank != i:
+            raise _fail(where, f"{path}.rank", f"{i} (samples ordered best first)", rank)
+        poses = _poses(where, _field(where, entry, "poses", f"{path}.poses", (list,), "(2, 4, 4) numbers"), f"{path}.poses", 2)
+        waypoints = _poses(where, _field(where, entry, "waypoints", f"{path}.waypoints", (list,), "(K, 4, 4) numbers"), f"{path}.waypoints", None)
+        for end, index in (("start", 0), ("end", -1)):
+            if np.abs(waypoints[index] - poses[index]).max() > _ENDPOINT_TOLERANCE:
+                raise _fail(where, f"{path}.waypoints", f"the {'first' if index == 0 else 'last'} waypoint equal to the {end} pose", "a different matrix")
+        samples.append(TrajectorySample(rank, poses, waypoints))
+    return TrajectoryFile(skill, samples, skill_file, scene, constraints, dict(sampler), version)
+
+
+def save_trajectory(trajectory: TrajectoryFile, path: str | Path) -> None:
+    """Check ``trajectory`` and write it as JSON, atomically."""
+    document = trajectory.to_document()
+    _parse(document, str(path))
+    text = json.dumps(document, indent=1, allow_nan=False)
+    with atomic_writer(path, "w") as file:
+        file.write(text + "\n")
+
+
+def save_trajectory_document(document: dict, path: str | Path) -> None:
+    """Check a document dict (as ``cpmlang run`` builds it) and write it, atomically."""
+    save_trajectory(_parse(document, str(path)), path)
+
+
+def load_trajectory(path: str | Path) -> TrajectoryFile:
+    """Read and check a trajectory file; :class:`TrajectoryError` for anything malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise TrajectoryError(f"{path}: no such trajectory file")
+    try:
+        document = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise TrajectoryError(f"{path}: not a JSON trajectory file ({error})") from None
+    return _parse(document, str(path))

@@ -1,0 +1,122 @@
+"""Task physics and scores (DESIGN section 6) on real generated objects, with hand-computed
+trajectories: good ones score high, and each failure mode the paper names scores 0."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cpmlang.errors import CpmError
+from cpmlang.sim import TaskSimulator, make_scene, score_trajectory
+from cpmlang.sim.reference_poses import good_place_poses, good_pour_poses
+
+IDENTITY = np.stack([np.eye(4), np.eye(4)])
+
+
+@pytest.fixture(scope="module")
+def pour_sim(pour_scene):
+    return TaskSimulator(pour_scene)
+
+
+@pytest.fixture(scope="module")
+def place_sim(place_scene):
+    return TaskSimulator(place_scene)
+
+
+def _translated(poses: np.ndarray, offset) -> np.ndarray:
+    moved = poses.copy()
+    moved[:, :3, 3] += offset
+    return moved
+
+
+def test_good_pour_transfers_the_particles(pour_sim, pour_scene):
+    result = pour_sim.pour(good_pour_poses(pour_scene, side_angle=2.0, tilt=np.radians(120)))
+    assert result.score >= 80 and result.success is True
+    assert result.details["interpenetration"] is False and result.details["particles"] >= 50
+    json.dumps(result.details)  # plain Python values, ready for `cpmlang eval --json`
+
+
+@pytest.mark.parametrize("side,tilt", [(0.0, 95.0), (2.5, 135.0)])
+def test_reference_pour_geometry(pour_sim, pour_scene, side, tilt):
+    start, end = good_pour_poses(pour_scene, side_angle=side, tilt=np.radians(tilt))
+    frame = pour_scene.function.pose  # canonical -> world as observed; canonical z is the axis
+    for pose, expected in ((start, 0.0), (end, tilt)):
+        axis = (pose @ frame)[:3, 2]
+        assert np.degrees(np.arccos(np.clip(axis[2], -1, 1))) == pytest.approx(expected, abs=1e-6)
+    # Tilted towards A, F ends on A's side `side`; its handle ends on top.
+    centre = (end @ np.append(pour_scene.function.centroid, 1))[:3]
+    bearing = np.arctan2(*(centre - pour_scene.anchor.centroid)[1::-1])
+    assert np.cos(bearing - side) > 0.5
+    handle = pour_sim.function.parts["handle"] @ end[:3, :3].T + end[:3, 3]
+    assert handle[:, 2].mean() > centre[2]
+
+
+def test_upright_function_object_pours_nothing(pour_sim):
+    result = pour_sim.pour(IDENTITY)
+    assert result.score == 0 and not result.success and not result.details["interpenetration"]
+
+
+def test_pouring_far_from_the_anchor_scores_0(pour_sim, pour_scene):
+    far = good_pour_poses(pour_scene, side_angle=0.5, tilt=np.radians(120))
+    assert pour_sim.pour(_translated(far, [0.4, 0.4, 0.0])).score == 0
+
+
+def test_pouring_through_the_anchor_scores_0(pour_sim, pour_scene):
+    end = np.eye(4)
+    end[:3, 3] = pour_scene.anchor.centroid - pour_scene.function.centroid  # F's centre into A's
+    result = pour_sim.pour(np.stack([np.eye(4), end]))
+    assert result.score == 0 and result.details["interpenetration"] is True
+
+
+def test_scores_are_deterministic(pour_scene):
+    poses = good_pour_poses(pour_scene, side_angle=4.0, tilt=np.radians(105))
+    first = score_trajectory(pour_scene, "pour", poses)
+    again = score_trajectory(make_scene("mug", "bowl", 0), "pour", poses)
+    assert first.score == again.score and first.details == again.details
+
+
+@pytest.mark.parametrize("lean,yaw", [(0.0, 0.0), (np.radians(10), 2.0)])
+def test_head_down_placement_succeeds(place_sim, place_scene, lean, yaw):
+    result = place_sim.safe_place(good_place_poses(place_scene, lean=lean, lean_direction=1.0, yaw=yaw))
+    assert result.score >= 80 and result.success and result.details["head_inside"]
+
+
+def test_placement_through_the_wall_scores_0(place_sim, place_scene):
+    poses = good_place_poses(place_scene)
+    cavity = place_sim.anchor.cavity
+    through = _translated(poses, [float(cavity.radius_at(cavity.rim_height)) + 0.005, 0, 0])  # tip ends in the wall
+    result = place_sim.safe_place(through)
+    assert result.score == 0 and not result.success and 0 < result.details["executed"] < 1
+
+
+def test_head_up_placement_scores_0(place_sim, place_scene):
+    poses = good_place_poses(place_scene)
+    flip = np.eye(4)
+    flip[:3, :3] = np.diag([1.0, -1.0, -1.0])  # half a turn about x, about F's centroid
+    centre = np.append(place_scene.function.centroid, 1.0)
+    flipped = []
+    for pose in poses:
+        c = pose @ centre
+        turn = flip.copy()
+        turn[:3, 3] = c[:3] - flip[:3, :3] @ c[:3]
+        flipped.append(turn @ pose)
+    flipped = _translated(np.array(flipped), [0, 0, 0.12])  # lifted so it cannot touch A
+    result = place_sim.safe_place(flipped)
+    assert result.score == 0 and not result.details["head_inside"]
+
+
+def test_start_inside_the_anchor_scores_0(place_sim, place_scene):
+    poses = good_place_poses(place_scene)
+    start_in_wall = np.stack([poses[1], poses[1]])
+    start_in_wall[:, :3, 3] += [float(place_sim.anchor.cavity.radius_at(0.05)) + 0.003, 0, 0]
+    result = place_sim.safe_place(start_in_wall)
+    assert result.score == 0 and result.details["interpenetration"] is True
+
+
+def test_bad_input_is_a_user_error(place_sim):
+    with pytest.raises(CpmError, match="2 key poses"):
+        place_sim.safe_place(np.eye(4))
+    with pytest.raises(CpmError, match="unknown task"):
+        place_sim.score("juggle", IDENTITY)
