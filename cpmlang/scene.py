@@ -12,17 +12,14 @@ the exact collision geometry instead of decomposing the mesh.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Iterator
 
 import numpy as np
 
 from cpmlang.errors import CpmError
+from cpmlang.files import atomic_writer
 
 __all__ = ["ObjectObservation", "Scene", "SceneError", "load_scene", "save_scene", "atomic_writer", "ROLES"]
 
@@ -176,24 +173,6 @@ def _check_observation(obs: ObjectObservation, role: str, check: _Checker, requi
 
 # ---------------------------------------------------------------------------------------------
 # Files.
-
-
-@contextmanager
-def atomic_writer(path: str | Path, mode: str = "wb") -> Iterator[IO]:
-    """Open a temporary file beside ``path``; on success rename it onto ``path``.
-
-    A reader never sees a half-written file, and a crash leaves the old file (if any) intact.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, mode) as file:
-            yield file
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from cpmlang.errors import CpmError
-from cpmlang.scene import atomic_writer
+from cpmlang.files import atomic_writer
 
 __all__ = [
     "ConstraintRecord",

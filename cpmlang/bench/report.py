@@ -7,10 +7,10 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from cpmlang.files import atomic_write_text
 from cpmlang.paths import REPO_ROOT, results_dir
 
 
@@ -34,21 +34,13 @@ def provenance(command: str | None = None) -> dict:
     }
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(handle, "w") as file:
-        file.write(text)
-    os.replace(temporary, path)
-
-
 def write_result(name: str, data: dict, markdown: str, out_dir: str | Path | None = None, command: str | None = None) -> tuple[Path, Path]:
     """Write ``<out>/<name>.json`` and ``<out>/<name>.md``; both carry the provenance block."""
     out = Path(out_dir) if out_dir else results_dir()
     meta = provenance(command)
     data = {"provenance": meta, **data}
     json_path, md_path = out / f"{name}.json", out / f"{name}.md"
-    _atomic_write(json_path, json.dumps(data, indent=2) + "\n")
+    atomic_write_text(json_path, json.dumps(data, indent=2) + "\n")
     footer = f"\n\nProduced by `{meta['command']}` at commit `{meta['commit']}` on {meta['machine']}, {meta['date']}.\n"
-    _atomic_write(md_path, markdown.rstrip() + footer)
+    atomic_write_text(md_path, markdown.rstrip() + footer)
     return json_path, md_path

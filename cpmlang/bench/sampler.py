@@ -3,7 +3,6 @@ few-step samplers, on the same held-out pour scenes (issue on composition)."""
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import torch

@@ -19,7 +19,6 @@ reference constraint instead of the object centroids; the object frame is the sp
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 
 from cpmlang.geometry import translation

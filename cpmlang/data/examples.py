@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from cpmlang.compose.frames import world_to_part
-from cpmlang.data.shards import atomic_save_npz
+from cpmlang.files import atomic_save_npz
 
 EXAMPLE_POINTS = 512
 

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from cpmlang.data.experts import expert_poses, plan_case
-from cpmlang.data.shards import Demonstration, atomic_save_npz, read_shard, write_shard
+from cpmlang.data.shards import Demonstration, read_shard, write_shard
+from cpmlang.files import atomic_save_npz
 from cpmlang.errors import CpmError
 
 DEFAULT_SHARD_SIZE = 20

@@ -8,14 +8,13 @@ concatenated with offsets, and part masks use the fixed column order of
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from cpmlang.errors import CpmError
+from cpmlang.files import atomic_save_npz
 from cpmlang.objects.catalog import PART_NAMES
 
 
@@ -77,19 +76,6 @@ def _masks_in_catalogue_order(observation) -> np.ndarray:
     for j, name in enumerate(observation.part_names):
         masks[:, PART_NAMES.index(name)] = observation.part_masks[:, j]
     return masks
-
-
-def atomic_save_npz(path: Path, **arrays) -> None:
-    """Write an ``.npz`` to a temporary file in the same folder, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as file:
-            np.savez(file, **arrays)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
 
 
 def write_shard(path: Path, kept: list[tuple], attempts: list[dict]) -> None:

@@ -99,18 +99,16 @@ def predict_masks(model: PartSegmenter, points: np.ndarray, threshold: float = T
 
 def save_segmenter(model: PartSegmenter, directory: str | Path, card: str) -> None:
     """Write ``model.safetensors``, ``config.json`` and the model card ``README.md`` atomically."""
-    from safetensors.torch import save_file
-
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    temporary = directory / ".model.safetensors.tmp"
-    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(temporary))
-    temporary.replace(directory / "model.safetensors")
+    from safetensors.torch import save
+
+    from cpmlang.files import atomic_write_bytes, atomic_write_text
+
+    atomic_write_bytes(directory / "model.safetensors", save({k: v.contiguous() for k, v in model.state_dict().items()}))
     config = {"class_name": "PartSegmenter", "library": "cpmlang", **asdict(model.config)}
-    (directory / ".config.json.tmp").write_text(json.dumps(config, indent=2))
-    (directory / ".config.json.tmp").replace(directory / "config.json")
-    (directory / ".README.md.tmp").write_text(card)
-    (directory / ".README.md.tmp").replace(directory / "README.md")
+    atomic_write_text(directory / "config.json", json.dumps(config, indent=2))
+    atomic_write_text(directory / "README.md", card)
 
 
 def load_segmenter(directory: str | Path = DEFAULT_DIRECTORY) -> PartSegmenter:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cpmlang.scene import atomic_writer
+from cpmlang.files import atomic_writer
 from cpmlang.sim.bullet import pybullet, quiet
 
 __all__ = ["decompose", "cache_dir"]
