@@ -31,10 +31,8 @@ _PART_SAMPLES = 400  # surface samples per part for the containment test
 @lru_cache(maxsize=64)
 def generated(category: str, seed: int):
     """``cpmlang.objects.generate(category, seed)``, memoised: scene making and scoring share it."""
-    try:
-        from cpmlang.objects import generate
-    except ImportError:  # until the package re-exports it
-        from cpmlang.objects.generators import generate
+    from cpmlang.objects import generate
+
     return generate(category, int(seed))
 
 
