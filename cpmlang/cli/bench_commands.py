@@ -19,6 +19,31 @@ def register(subparsers) -> None:
     sampler.add_argument("--out", default=None)
     sampler.set_defaults(func=_sampler)
 
+    primitives = verbs.add_parser("primitives", help="sample each trained primitive alone on held-out examples; fill its card's quality")
+    primitives.add_argument("names", nargs="*", help="primitives (default: every trained one)")
+    primitives.add_argument("--data", default="data")
+    primitives.add_argument("--cases", type=int, default=40)
+    primitives.add_argument("--out", default=None)
+    primitives.set_defaults(func=_primitives)
+
+    tables = verbs.add_parser(
+        "tables",
+        help="the paper's tables 1-4 (and success rates): every baseline, ablation and primitive vs CPM",
+        description="Train (or take from the cache) every method of the paper's tables, evaluate it on held-out "
+        "test cases in simulation, and write results/bench/REPORT.md beside the paper's numbers. Finished "
+        "trainings and evaluations are cached under a key of their inputs; a killed run resumes.",
+    )
+    tables.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "paper"], help="sizes of data, networks and protocol (default smoke)")
+    tables.add_argument("--data", default=None, help="dataset folder (default: smoke simulates one into the cache; cpu and paper use data/)")
+    tables.add_argument("--out", default=None, help="results folder (default results/bench for cpu, results/bench-<scale> otherwise)")
+    tables.add_argument("--only", nargs="+", default=None, metavar="EXPERIMENT", help="tables (table1 .. table4, table1_success, table2_success) or globs over experiment names such as 'pour/category:mug/*'")
+    tables.add_argument("--cache", default=None, help="cache folder (default runs/bench/<scale>)")
+    tables.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    tables.add_argument("--threads", type=int, default=1, help="torch threads per process (default 1)")
+    tables.add_argument("--dry-run", action="store_true", help="list the experiments to train and evaluate, and what is cached")
+    tables.add_argument("--scales", action="store_true", help="print the scales' sizes and costs and exit")
+    tables.set_defaults(func=_tables)
+
 
 def _world(args) -> int:
     from cpmlang.bench.world import run_world_benchmark
@@ -33,4 +58,64 @@ def _sampler(args) -> int:
     data = run_sampler_benchmark(args.data, args.scenes, args.samples, args.threads, args.out)
     for row in data["rows"]:
         print(f"{row['method']:<58} {row['seconds_per_run']:7.2f} s  {row['speedup_vs_naive']:6.1f}x  score {row['task_score_all_samples']:5.1f}")
+    return 0
+
+
+def _tables(args) -> int:
+    from cpmlang.bench.tables import run_tables, scales_markdown
+
+    if args.scales:
+        print(scales_markdown())
+        return 0
+    summary = run_tables(
+        args.scale, data_dir=args.data, out_dir=args.out, only=args.only, cache_dir=args.cache,
+        workers=args.workers, threads=args.threads, dry_run=args.dry_run,
+    )
+    if args.dry_run:
+        for key in ("to_train", "to_evaluate", "train_cached", "eval_cached"):
+            print(f"{key} ({len(summary[key])}):")
+            for name in summary[key]:
+                print(f"  {name}")
+        for name, reason in summary["skipped"].items():
+            print(f"skipped {name}: {reason}")
+        return 0
+    print(
+        f"trained {len(summary['trained'])} (cached {len(summary['train_cached'])}), evaluated {len(summary['evaluated'])} "
+        f"(cached {len(summary['eval_cached'])}), skipped {len(summary['skipped'])}, failed {len(summary['failed'])}; report {summary['report']}"
+    )
+    return 1 if summary["failed"] else 0
+
+
+def _primitives(args) -> int:
+    import json
+
+    import numpy as np
+
+    from cpmlang.bench.report import write_result
+    from cpmlang.compose.pipeline import load_primitives
+    from cpmlang.compose.quality import primitive_quality, write_quality_into_card
+    from cpmlang.models.data import load_examples, load_split
+    from cpmlang.registry import Registry
+
+    registry = Registry.discover()
+    names = args.names or [n for n in registry.names() if registry.get(n).is_trained]
+    split = load_split(args.data, "instance")
+    test_ids = set(split.test)
+    results = {}
+    for name in names:
+        primitive = load_primitives([name], registry)[name]
+        examples = load_examples(args.data, name)
+        held_out = examples.subset(np.isin(examples.demo_ids, list(test_ids)))
+        quality = primitive_quality(primitive, held_out, num_cases=args.cases)
+        write_quality_into_card(registry.get(name).directory, quality)
+        results[name] = quality
+        print(name, json.dumps({k: v for k, v in quality.items() if isinstance(v, dict)}))
+    lines = ["# Primitives sampled alone", "", "Median best-of-5 error against the demonstrated pose on held-out examples (novel instances), and the samples' spread.", "",
+             "| primitive | start: best t (cm) | start: best R (deg) | end: best t (cm) | end: best R (deg) | end: spread t (cm) | end: spread R (deg) |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, q in results.items():
+        lines.append(f"| {name} | {q['best_translation_cm']['start']:.2f} | {q['best_rotation_deg']['start']:.1f} | "
+                     f"{q['best_translation_cm']['end']:.2f} | {q['best_rotation_deg']['end']:.1f} | "
+                     f"{q['spread_translation_cm']['end']:.2f} | {q['spread_rotation_deg']['end']:.1f} |")
+    write_result("primitives", {"primitives": results}, "\n".join(lines), args.out, command=f"cpmlang bench primitives --data {args.data}")
     return 0
