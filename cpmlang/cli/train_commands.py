@@ -1,0 +1,83 @@
+"""``cpmlang train primitive NAME``: train one primitive diffusion model and export it."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``train`` (with its ``primitive`` subcommand)."""
+    train = subparsers.add_parser("train", help="train models (primitive diffusion models)")
+    train_sub = train.add_subparsers(dest="train_command", metavar="WHAT")
+    train.set_defaults(func=lambda args: train.print_help() or 0)
+
+    p = train_sub.add_parser(
+        "primitive",
+        help="train one primitive with Lightning and export it to primitives/NAME/",
+        description="Train the primitive diffusion model of one relation on "
+        "DATA/examples/NAME.npz and export model.safetensors, config.json and README.md "
+        "where the registry finds it.",
+    )
+    p.add_argument("name", metavar="NAME", help="the primitive (relation), e.g. align")
+    p.add_argument("--data", default="data", metavar="DIR", help="data directory (default: data)")
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="small|paper|tiny|FILE",
+        help="model preset or YAML/JSON file (default: the primitive's spec.yaml, else small)",
+    )
+    p.add_argument(
+        "--split",
+        default="instance",
+        metavar="instance|category:NAME",
+        help="demonstration split (default: instance)",
+    )
+    stop = p.add_mutually_exclusive_group()
+    stop.add_argument("--max-epochs", type=int, default=None, metavar="N")
+    stop.add_argument("--max-steps", type=int, default=None, metavar="N")
+    stop.add_argument(
+        "--max-time", default=None, metavar="T", help="DD:HH:MM:SS, or minutes (e.g. 10), or 90s/10m/2h"
+    )
+    p.add_argument("--devices", type=int, default=1, metavar="N", help="CPU processes (default 1)")
+    p.add_argument("--strategy", default="auto", help="Lightning strategy, e.g. ddp (default auto)")
+    p.add_argument("--threads", type=int, default=None, metavar="N", help="torch threads per process")
+    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoints/last.ckpt")
+    p.add_argument("--out", default=None, metavar="DIR", help="export directory (default: primitives/NAME/)")
+    p.add_argument("--run-dir", default=None, metavar="DIR", help="logs and checkpoints (default: runs/NAME-SPLIT)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_train_primitive)
+
+
+def run_train_primitive(args: argparse.Namespace) -> int:
+    from cpmlang.models.train import parse_max_time, train_primitive
+
+    max_time = parse_max_time(args.max_time)  # fail on a bad value before loading anything
+    command = "cpmlang " + shlex.join(sys.argv[1:]) if sys.argv[1:] else None
+    result = train_primitive(
+        args.name,
+        data_dir=args.data,
+        config=args.config,
+        split=args.split,
+        max_epochs=args.max_epochs,
+        max_steps=args.max_steps,
+        max_time=max_time,
+        devices=args.devices,
+        strategy=args.strategy,
+        resume=args.resume,
+        out_dir=args.out,
+        run_dir=args.run_dir,
+        threads=args.threads,
+        progress=not args.no_progress,
+        command=command,
+    )
+    if result.is_global_zero:
+        val = f"{result.best_val_loss:.4f}" if result.best_val_loss is not None else "n/a"
+        print(
+            f"trained {result.relation}: {result.steps} steps, {result.epochs} epochs in "
+            f"{result.seconds:.0f} s ({result.samples_per_second:.0f} samples/s), best val_loss {val}"
+        )
+        print(f"exported {result.weights_path}")
+        print(f"logs and checkpoints in {result.run_dir}")
+    return 0

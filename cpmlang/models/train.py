@@ -1,0 +1,522 @@
+"""Training one primitive with Lightning and exporting it where the registry finds it.
+
+``train_primitive`` builds the data module (examples of one relation under one split), the
+``PrimitiveModule`` and a CPU ``Trainer`` (CSV logs, ``last.ckpt`` for ``--resume``, a progress
+bar fit for non-interactive logs), fits, and on rank 0 exports the weights with the best
+validation loss through :func:`~cpmlang.models.io.save_primitive`.
+
+Distributed training: ``devices=2, strategy="ddp"`` runs two processes (gloo on CPU). Lightning's
+``ddp`` re-launches the current command (``sys.argv``) for the other ranks, so this function must
+be reached the same way in every process: call it from a script or the ``cpmlang`` command, not
+from an interactive session (use ``ddp_spawn`` there).
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime as dt
+import json
+import logging
+import os
+import platform
+import re
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.callbacks.progress.tqdm_progress import Tqdm
+from lightning.pytorch.loggers import CSVLogger
+
+from cpmlang.errors import CpmError
+from cpmlang.models.config import ModelConfig, resolve_config
+from cpmlang.models.data import split_file_name
+from cpmlang.models.io import save_primitive
+from cpmlang.models.module import PrimitiveDataModule, PrimitiveModule
+
+__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "git_commit"]
+
+LAST_CHECKPOINT = "last.ckpt"
+RUN_CONFIG = "model_config.json"
+
+
+@dataclass
+class TrainResult:
+    """What a training run produced (``weights_path`` is None on ranks other than 0)."""
+
+    relation: str
+    run_dir: Path
+    out_dir: Path
+    weights_path: Path | None
+    steps: int
+    epochs: int
+    seconds: float
+    samples_per_second: float
+    final_val_loss: float | None
+    best_val_loss: float | None
+    is_global_zero: bool = True
+    card: dict[str, Any] = field(default_factory=dict)
+
+
+def parse_max_time(text: str | None) -> dt.timedelta | None:
+    """``DD:HH:MM:SS``, ``HH:MM:SS``, a number of minutes (``15``, ``2.5``) or ``90s``/``10m``/``2h``."""
+    if text is None:
+        return None
+    text = str(text).strip()
+    try:
+        if re.fullmatch(r"\d+(\.\d+)?", text):
+            return dt.timedelta(minutes=float(text))
+        match = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([smhd])", text)
+        if match:
+            unit = {"s": "seconds", "m": "minutes", "h": "hours", "d": "days"}[match.group(2)]
+            return dt.timedelta(**{unit: float(match.group(1))})
+        parts = [int(p) for p in text.split(":")]
+        if len(parts) in (3, 4):
+            d, h, m, s = ([0] + parts)[-4:]
+            return dt.timedelta(days=d, hours=h, minutes=m, seconds=s)
+    except ValueError:
+        pass
+    raise CpmError(f"--max-time {text!r}: expected DD:HH:MM:SS, HH:MM:SS, minutes (e.g. 15) or 90s/10m/2h")
+
+
+def _format_duration(delta: dt.timedelta) -> str:
+    """``DD:HH:MM:SS``, Lightning's own format for ``max_time``."""
+    seconds = int(round(delta.total_seconds()))
+    return f"{seconds // 86400:02d}:{seconds // 3600 % 24:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+def default_run_dir(relation: str, split: str) -> Path:
+    """``runs/<relation>-<split>`` (``category:mug`` -> ``category-mug``)."""
+    return Path("runs") / f"{relation}-{split_file_name(split)}"
+
+
+def git_commit(start: Path | None = None) -> str | None:
+    """The commit checked out in the repository around ``start`` (default: the working
+    directory, then the package), read from ``.git`` directly (no git process)."""
+    candidates = [Path(start) if start else Path.cwd(), Path(__file__).resolve().parent]
+    for base in candidates:
+        for directory in [base.resolve(), *base.resolve().parents]:
+            git = directory / ".git"
+            if git.is_file():  # a worktree: "gitdir: <path>"
+                text = git.read_text().strip()
+                if text.startswith("gitdir:"):
+                    git = (directory / text.split(":", 1)[1].strip()).resolve()
+            if git.is_dir():
+                return _read_head(git)
+    return None
+
+
+def _read_head(git: Path) -> str | None:
+    try:
+        head = (git / "HEAD").read_text().strip()
+        if not head.startswith("ref:"):
+            return head
+        ref = head.split(":", 1)[1].strip()
+        common = git
+        if (git / "commondir").is_file():
+            common = (git / (git / "commondir").read_text().strip()).resolve()
+        for root in (git, common):
+            if (root / ref).is_file():
+                return (root / ref).read_text().strip()
+            packed = root / "packed-refs"
+            if packed.is_file():
+                for line in packed.read_text().splitlines():
+                    if line.endswith(" " + ref):
+                        return line.split()[0]
+    except OSError:
+        return None
+    return None
+
+
+def _quiet_lightning() -> None:
+    # Lightning's info lines ("GPU available: False", the litmodels/litlogger tips) and
+    # warnings that are expected here (CPU data loading in-process, short epochs) only add
+    # noise to training logs.
+    logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)
+    logging.getLogger("lightning.fabric.utilities.rank_zero").setLevel(logging.WARNING)
+    for pattern in (
+        r".*does not have many workers.*",
+        r".*The number of training batches .* is smaller than the logging interval.*",
+        r".*Checkpoint directory .* exists and is not empty.*",
+        r".*You are using `torch.load` with `weights_only=False`.*",
+        r".*is supported for historical reasons but its usage is discouraged.*",
+        r".*that has `shuffle=True`, it is strongly recommended.*",
+        r".*isinstance\(treespec, LeafSpec\)` is deprecated.*",
+    ):
+        warnings.filterwarnings("ignore", message=pattern)
+
+
+class BestWeights(pl.Callback):
+    """Keeps a copy of the denoiser's weights at the lowest ``val_loss`` seen (also across
+    ``--resume``, through the checkpoint's callback state)."""
+
+    def __init__(self) -> None:
+        self.best: float | None = None
+        self.best_step: int | None = None
+        self.weights: dict[str, torch.Tensor] | None = None
+        self.last_val: float | None = None
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if trainer.sanity_checking or "val_loss" not in trainer.callback_metrics:
+            return
+        value = float(trainer.callback_metrics["val_loss"])
+        self.last_val = value
+        if self.best is None or value < self.best:
+            self.best, self.best_step = value, trainer.global_step
+            self.weights = {k: v.detach().clone() for k, v in pl_module.denoiser.state_dict().items()}
+
+    def state_dict(self) -> dict:
+        return {"best": self.best, "best_step": self.best_step, "weights": self.weights, "last_val": self.last_val}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.best, self.best_step = state.get("best"), state.get("best_step")
+        self.weights, self.last_val = state.get("weights"), state.get("last_val")
+
+
+class Timing(pl.Callback):
+    """Wall time and examples seen while training (this process), for the card."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.samples = 0
+        self._start: float | None = None
+
+    def on_train_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self._start = time.perf_counter()
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        self.samples += int(batch["xi"].shape[0])
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if self._start is not None:
+            self.seconds = time.perf_counter() - self._start
+
+
+class FinalCheckpoint(pl.Callback):
+    """Writes ``last.ckpt`` when training ends, whatever stopped it (steps, epochs, time), so
+    ``--resume`` continues from the very end."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        trainer.save_checkpoint(self.path, weights_only=False)
+
+
+class RunProgressBar(TQDMProgressBar):
+    """One bar over the whole run (steps, not epochs), refreshed every ``refresh_rate`` steps,
+    without a validation bar: epochs here are a few batches long, and a bar per epoch floods
+    non-interactive logs."""
+
+    def init_validation_tqdm(self):
+        return Tqdm(disable=True)
+
+    def on_train_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self.train_progress_bar = self.init_train_tqdm()
+        total = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
+        if total is None and trainer.max_epochs and trainer.max_epochs > 0:
+            batches = trainer.num_training_batches
+            total = trainer.max_epochs * batches if batches != float("inf") else None
+        self.train_progress_bar.reset(total=total)
+        self.train_progress_bar.n = trainer.global_step
+        self.train_progress_bar.set_description("train")
+
+    def on_train_epoch_start(self, trainer, *_) -> None:
+        pass
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        step = trainer.global_step
+        if step % self.refresh_rate == 0 or step == self.train_progress_bar.total:
+            self.train_progress_bar.n = step
+            self.train_progress_bar.set_postfix(self._metrics(trainer, pl_module))
+
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        pass
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        self.val_progress_bar.close()
+        self.reset_dataloader_idx_tracker()
+
+    def _metrics(self, trainer, pl_module) -> dict:
+        metrics = self.get_metrics(trainer, pl_module)
+        metrics.pop("v_num", None)
+        return {"epoch": trainer.current_epoch, **metrics}
+
+
+def _registry_entry(relation: str) -> tuple[Path | None, dict | None]:
+    """(directory, ``model:`` entry of ``spec.yaml``) of a primitive from the registry, or
+    (None, None) while the registry module does not exist."""
+    try:
+        from cpmlang.registry import Registry  # another layer's; imported only when training
+    except ImportError:
+        return None, None
+    spec = Registry.discover().get(relation)  # raises CpmError for an unknown primitive
+    model = getattr(spec, "model_config", None)
+    return Path(spec.directory), dict(model) if isinstance(model, dict) else None
+
+
+def resolve_output(relation: str, out_dir: str | Path | None) -> tuple[Path, Path | None, dict | None]:
+    """(export directory, the primitive's registry directory, its spec's model entry).
+
+    The export goes to ``out_dir`` if given, else to the registry's ``primitives/<name>/``
+    (else that path relative to the working directory, without a registry). An explicit
+    ``out_dir`` may train a primitive the registry does not list.
+    """
+    try:
+        directory, model_entry = _registry_entry(relation)
+    except CpmError:
+        if out_dir is None:
+            raise
+        directory, model_entry = None, None
+    if out_dir is not None:
+        return Path(out_dir), directory, model_entry
+    return (directory or Path("primitives") / relation), directory, model_entry
+
+
+def train_primitive(
+    relation: str,
+    *,
+    data_dir: str | Path = "data",
+    config: str | Path | dict | ModelConfig | None = None,
+    split: str = "instance",
+    max_epochs: int | None = None,
+    max_steps: int | None = None,
+    max_time: str | dt.timedelta | None = None,
+    devices: int = 1,
+    strategy: str = "auto",
+    resume: bool = False,
+    out_dir: str | Path | None = None,
+    run_dir: str | Path | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> TrainResult:
+    """Train the primitive ``relation`` and export it.
+
+    Args:
+        relation: the primitive (relation) name; its examples are
+            ``<data_dir>/examples/<relation>.npz``.
+        data_dir: the data directory.
+        config: preset name, YAML/JSON path, dict or ModelConfig. ``None``: the primitive's
+            ``spec.yaml`` model entry if the registry has one, else the run directory's saved
+            config when resuming, else ``small``.
+        split: ``instance`` or ``category:<name>``.
+        max_epochs, max_steps, max_time: stopping rule; any of them given replaces the
+            config's rule (the others then do not limit).
+        devices, strategy: Lightning's (``devices=2, strategy="ddp"``: two CPU processes).
+        resume: continue from ``<run_dir>/checkpoints/last.ckpt``.
+        out_dir: export directory (default: the registry's ``primitives/<relation>/``).
+        run_dir: logs and checkpoints (default ``runs/<relation>-<split>``).
+        threads: torch threads per process (default: CPU cores / devices).
+        progress: show the progress bar.
+        command: the command line, for the model card.
+
+    Raises:
+        CpmError: missing data or split, bad config, nothing to resume.
+    """
+    # torch's thread count is process-wide: restore it, so calling this from Python (a test, a
+    # notebook) leaves the caller's setting alone.
+    previous = torch.get_num_threads()
+    try:
+        return _train_primitive(
+            relation, data_dir=data_dir, config=config, split=split, max_epochs=max_epochs,
+            max_steps=max_steps, max_time=max_time, devices=devices, strategy=strategy, resume=resume,
+            out_dir=out_dir, run_dir=run_dir, threads=threads, progress=progress, command=command,
+        )
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _train_primitive(
+    relation: str,
+    *,
+    data_dir: str | Path = "data",
+    config: str | Path | dict | ModelConfig | None = None,
+    split: str = "instance",
+    max_epochs: int | None = None,
+    max_steps: int | None = None,
+    max_time: str | dt.timedelta | None = None,
+    devices: int = 1,
+    strategy: str = "auto",
+    resume: bool = False,
+    out_dir: str | Path | None = None,
+    run_dir: str | Path | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> TrainResult:
+    """The body of :func:`train_primitive`."""
+    _quiet_lightning()
+    run_dir = Path(run_dir) if run_dir is not None else default_run_dir(relation, split)
+    out_dir, spec_dir, model_entry = resolve_output(relation, out_dir)
+    checkpoint_dir = run_dir / "checkpoints"
+    last_ckpt = checkpoint_dir / LAST_CHECKPOINT
+    if resume and not last_ckpt.is_file():
+        raise CpmError(f"{last_ckpt}: nothing to resume (no checkpoint); drop --resume to start a new run")
+
+    # 1. The config: explicit > resumed run's > the primitive's spec > small.
+    if config is None and resume and (run_dir / RUN_CONFIG).is_file():
+        config = ModelConfig.from_file(run_dir / RUN_CONFIG)
+    elif config is None and model_entry:
+        try:
+            config = resolve_config(model_entry)
+        except CpmError as error:
+            raise CpmError(f"{(spec_dir or out_dir) / 'spec.yaml'}: model: {error}") from None
+    config = resolve_config(config)
+    limits_given = any(v is not None for v in (max_epochs, max_steps, max_time))
+    if limits_given:
+        limit = max_time if isinstance(max_time, dt.timedelta) else parse_max_time(max_time)
+        config = config.replace(
+            max_epochs=max_epochs,
+            max_steps=max_steps if max_steps is not None else -1,
+            max_time=_format_duration(limit) if limit is not None else None,
+        )
+    time_limit = parse_max_time(config.max_time)
+    if devices < 1:
+        raise CpmError(f"--devices must be at least 1, got {devices}")
+
+    torch.set_num_threads(threads or max(1, (os.cpu_count() or 1) // devices))
+    pl.seed_everything(config.seed, workers=True, verbose=False)
+
+    # 2. Data (raises CpmError naming the missing file) and the normaliser's statistics.
+    data = PrimitiveDataModule.from_config(data_dir, relation, split, config)
+    data.setup("fit")
+    model = PrimitiveModule.from_parts(config, data.normalizer, relation)
+
+    # 3. The Trainer.
+    run_dir.mkdir(parents=True, exist_ok=True)
+    rank = int(os.environ.get("LOCAL_RANK", "0")) + int(os.environ.get("NODE_RANK", "0"))
+    if rank == 0:
+        (run_dir / RUN_CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    has_val = data.val_set is not None
+    batches_per_epoch = max(1, len(data.train_dataloader()) // devices)
+    best = BestWeights()
+    timing = Timing()
+    callbacks = [
+        # last.ckpt every 200 steps and on an exception (Ctrl-C), and (FinalCheckpoint) at the end.
+        ModelCheckpoint(
+            dirpath=checkpoint_dir,
+            save_last=True,
+            save_top_k=0,
+            every_n_train_steps=200,
+            enable_version_counter=False,
+            save_on_exception=True,
+        ),
+        FinalCheckpoint(last_ckpt),
+        best,
+        timing,
+    ]
+    if progress:
+        callbacks.append(RunProgressBar(refresh_rate=50))
+    trainer = pl.Trainer(
+        accelerator="cpu",
+        devices=devices,
+        strategy=strategy,
+        precision=config.precision,
+        gradient_clip_val=config.grad_clip or None,
+        max_epochs=config.max_epochs if config.max_epochs is not None else -1,
+        max_steps=config.max_steps,
+        max_time=time_limit,
+        check_val_every_n_epoch=config.check_val_every_n_epoch,
+        limit_val_batches=1.0 if has_val else 0,
+        num_sanity_val_steps=0,
+        log_every_n_steps=max(1, min(50, batches_per_epoch)),
+        logger=CSVLogger(save_dir=run_dir, name="logs"),
+        callbacks=callbacks,
+        enable_progress_bar=progress,
+        enable_model_summary=False,
+        default_root_dir=run_dir,
+    )
+
+    # 4. Fit.
+    try:
+        trainer.fit(model, datamodule=data, ckpt_path=str(last_ckpt) if resume else None)
+    except RuntimeError as error:
+        if resume and ("size mismatch" in str(error) or "Missing key" in str(error) or "Unexpected key" in str(error)):
+            raise CpmError(
+                f"{last_ckpt}: the checkpoint was trained with a different model config; "
+                "resume with the run's own config (omit --config) or start a new run"
+            ) from None
+        raise
+
+    # 5. Export (rank 0 only; the other ranks hold identical weights).
+    final_val = best.last_val
+    result = TrainResult(
+        relation=relation,
+        run_dir=run_dir,
+        out_dir=out_dir,
+        weights_path=None,
+        steps=int(trainer.global_step),
+        epochs=int(trainer.current_epoch),
+        seconds=timing.seconds,
+        samples_per_second=timing.samples * trainer.world_size / timing.seconds if timing.seconds else 0.0,
+        final_val_loss=final_val,
+        best_val_loss=best.best,
+        is_global_zero=trainer.is_global_zero,
+    )
+    if not trainer.is_global_zero:
+        return result
+    denoiser = model.denoiser
+    exported = "final weights"
+    if best.weights is not None:
+        denoiser = copy.deepcopy(model.denoiser)
+        denoiser.load_state_dict(best.weights)
+        exported = f"lowest validation loss (step {best.best_step})"
+    card = _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir)
+    result.card = card
+    result.weights_path = save_primitive(
+        out_dir, denoiser.float().cpu(), data.normalizer, config, card, relation=relation
+    )
+    return result
+
+
+def _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir) -> dict:
+    summary = dict(data.summary)
+    split = {
+        "name": summary.pop("split"),
+        "file": summary.pop("split_file"),
+        "train_demos": summary.pop("train_demos"),
+        "val_demos": summary.pop("val_demos"),
+        "val_held_out_from_train": summary.pop("val_held_out_from_train"),
+    }
+    return {
+        "relation": relation,
+        "data": {"data_dir": str(data_dir), **summary},
+        "split": split,
+        "training": {
+            "preset": config.name,
+            "steps": result.steps,
+            "epochs": result.epochs,
+            "batch_size_per_device": config.batch_size,
+            "devices": devices,
+            "strategy": strategy,
+            "precision": config.precision,
+            "optimizer": f"Adam lr={config.lr:g}, grad clip {config.grad_clip:g}",
+            "loss": config.loss,
+            "stopping_rule": {
+                "max_epochs": config.max_epochs,
+                "max_steps": config.max_steps,
+                "max_time": config.max_time,
+            },
+            "exported_weights": exported,
+        },
+        "validation": {
+            "final_val_loss": result.final_val_loss,
+            "best_val_loss": result.best_val_loss,
+        },
+        "timing": {
+            "train_seconds": round(result.seconds, 1),
+            "samples_per_second": round(result.samples_per_second, 1),
+            "torch_threads_per_process": torch.get_num_threads(),
+            "machine": f"{platform.machine()} {platform.processor() or ''} ({os.cpu_count()} cores)".strip(),
+            "finished": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        },
+        "command": command or "(called from Python)",
+        "git_commit": git_commit() or "unknown",
+        "quality": "Not measured yet: sample this primitive alone with the composed sampler and record "
+        "its pose errors here.",
+    }

@@ -1,0 +1,107 @@
+"""``cpmlang bench tables``: the smoke scale end to end, the cache, invalidation and resume."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+
+import pytest
+
+from cpmlang.bench.experiments import SCALES, Cache, Experiment
+from cpmlang.bench.tables import TABLES, all_experiments, run_tables, select_experiments
+
+SCALE = SCALES["smoke"]
+
+
+def _copy(smoke_data, smoke_run, tmp_path):
+    """A private copy of the dataset and of the smoke run's cache (the tests below modify them)."""
+    data, cache = tmp_path / "data", tmp_path / "cache"
+    shutil.copytree(smoke_data, data)
+    shutil.copytree(smoke_run[0], cache)
+    return data, cache
+
+
+def test_smoke_scale_runs_end_to_end_and_writes_well_formed_tables(smoke_run):
+    _, out, summary, _ = smoke_run
+    assert not summary["failed"], summary["failed"]
+    expected = {e.name for e in all_experiments(SCALE)} - set(summary["skipped"])
+    assert len(expected) >= 20
+    assert {name.rsplit("@", 1)[0] for name in summary["evaluated"]} == expected
+    report = (out / "REPORT.md").read_text()
+    for table in TABLES.values():
+        assert table.title in report
+    assert "Produced by" in report and "paper" in report
+    assert "| CPM (ours) |" in report and "⟨align, rim, rim⟩" in report
+    for image in ("table2.png", "table2_success.png", "table4.png"):
+        assert (out / image).stat().st_size > 1000
+    data = json.loads((out / "REPORT.json").read_text())
+    assert data["scale"] == "smoke" and set(data["tables"]) == set(TABLES)
+    for name in expected:
+        result = json.loads((out / "experiments" / f"{Experiment(*name.split('/')).slug}.json").read_text())
+        assert result["experiment"] == name and "commit" in result["provenance"]
+        (seed,) = result["seeds"]
+        assert seed["trials"] == seed["cases"] * SCALE.samples and 1 <= seed["cases"] <= SCALE.cases[result["task"]]
+        assert 0 <= result["score"] <= 100 and 0 <= result["success_rate"] <= 100
+
+
+def test_a_second_run_recomputes_nothing(smoke_data, smoke_run):
+    cache, out, first, seconds = smoke_run
+    done = {p: p.stat().st_mtime_ns for p in cache.glob("models/*/done.json")}
+    evaluations = {p: p.stat().st_mtime_ns for p in cache.glob("evaluations/*.json")}
+    start = time.perf_counter()
+    again = run_tables("smoke", data_dir=smoke_data, out_dir=out, cache_dir=cache, log=None)
+    assert again["trained"] == [] and again["evaluated"] == [] and not again["failed"]
+    assert len(again["eval_cached"]) == len(first["evaluated"])
+    assert {p: p.stat().st_mtime_ns for p in cache.glob("models/*/done.json")} == done
+    assert {p: p.stat().st_mtime_ns for p in cache.glob("evaluations/*.json")} == evaluations
+    assert time.perf_counter() - start < seconds / 2
+
+
+def test_changing_a_split_file_invalidates_only_its_experiments(smoke_data, smoke_run, tmp_path):
+    data, cache = _copy(smoke_data, smoke_run, tmp_path)
+    only = ["safe_place/category:fork/pc_ddpm", "safe_place/instance/pc_ddpm"]
+    # The key hashes contents, not paths: the copied dataset is the same dataset.
+    assert run_tables("smoke", data_dir=data, out_dir=tmp_path / "out", cache_dir=cache, only=only, log=None)["trained"] == []
+    split = data / "splits" / "category-fork.json"
+    parts = json.loads(split.read_text())
+    parts["train"] = parts["train"][1:]
+    split.write_text(json.dumps(parts))
+    summary = run_tables("smoke", data_dir=data, out_dir=tmp_path / "out", cache_dir=cache, only=only, log=None)
+    assert summary["trained"] == ["safe_place/category:fork/pc_ddpm"]
+    assert sorted(summary["evaluated"]) == ["safe_place/category:fork/pc_ddpm@0"]
+    assert "safe_place/instance/pc_ddpm@0" in summary["eval_cached"]
+
+
+def test_changing_a_config_value_invalidates_the_training(smoke_data, smoke_run, tmp_path):
+    data, cache = _copy(smoke_data, smoke_run, tmp_path)
+    experiment = Experiment("safe_place", "instance", "transformer_bc")
+    before = Cache(cache, SCALE, data).training_key(experiment)
+    changed = SCALE.with_changes(model_overrides={"lr": 0.01})
+    assert Cache(cache, changed, data).training_key(experiment) != before
+    assert Cache(cache, SCALE.with_changes(train_steps=21), data).training_key(experiment) != before
+    # Data of the other task does not belong to this experiment's inputs.
+    (data / "pour" / "shard-00000.npz").unlink()
+    assert Cache(cache, SCALE, data).training_key(experiment) == before
+    summary = run_tables(changed, data_dir=data, out_dir=tmp_path / "out", cache_dir=cache, only=[experiment.name], log=None)
+    assert summary["trained"] == [experiment.name] and summary["evaluated"] == [f"{experiment.name}@0"]
+
+
+def test_a_killed_run_resumes_at_the_unfinished_experiments(smoke_data, smoke_run, tmp_path):
+    data, cache = _copy(smoke_data, smoke_run, tmp_path)
+    experiment = Experiment("safe_place", "instance", "pc_ddpm")
+    store = Cache(cache, SCALE, data)
+    # As if killed while training one experiment and before evaluating another.
+    (store.model_folder(experiment) / "done.json").unlink()
+    other = Experiment("safe_place", "category:fork", "primitive:touch")
+    store.evaluation_path(other, 0).unlink()
+    summary = run_tables("smoke", data_dir=data, out_dir=tmp_path / "out", cache_dir=cache, log=None)
+    assert summary["trained"] == [experiment.name]
+    assert sorted(summary["evaluated"]) == sorted([f"{experiment.name}@0", f"{other.name}@0"])
+
+
+def test_only_selects_tables_and_globs():
+    assert {e.method for e in select_experiments(SCALE, ["table3"])} == {"cpm_6d", "cpm_train_composed", "cpm"}
+    assert [e.name for e in select_experiments(SCALE, ["pour/instance/cpm"])] == ["pour/instance/cpm"]
+    with pytest.raises(Exception, match="matches no experiment"):
+        select_experiments(SCALE, ["nothing/*"])
