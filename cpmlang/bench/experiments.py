@@ -211,7 +211,7 @@ def data_fingerprint(data_dir: str | Path, task: str) -> str:
 
 def split_digest(data_dir: str | Path, split: str) -> str | None:
     """Digest of a split file's contents, or None if the dataset has no such split."""
-    from cpmlang.data.splits import split_name
+    from cpmlang.data.splits import split_file_name as split_name
 
     path = Path(data_dir) / "splits" / f"{split_name(split)}.json"
     return file_digest(path) if path.is_file() else None

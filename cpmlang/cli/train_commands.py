@@ -49,6 +49,40 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train_primitive)
 
+    seg = train_sub.add_parser(
+        "segmenter",
+        help="train the learned part segmenter g_phi on the rendered clouds",
+        description="Train the per-point part segmenter on DATA's demonstrations (instance split) and "
+        "export weights/segmenter/ (model.safetensors, config.json, model card with IoU).",
+    )
+    seg.add_argument("--data", default="data", metavar="DIR")
+    seg.add_argument("--holdout", default="wine_glass,pen", help="categories withheld from training (comma-separated; '' for none)")
+    seg.add_argument("--max-steps", type=int, default=1500)
+    seg.add_argument("--max-time", type=float, default=10.0, help="minutes")
+    seg.add_argument("--threads", type=int, default=None)
+    seg.add_argument("--out", default=None, metavar="DIR", help="export directory (default weights/segmenter)")
+    seg.add_argument("--no-progress", action="store_true")
+    seg.set_defaults(func=run_train_segmenter)
+
+
+def run_train_segmenter(args: argparse.Namespace) -> int:
+    """``cpmlang train segmenter``."""
+    import torch
+
+    from cpmlang.models.train import _quiet_lightning
+    from cpmlang.perception.training import train_segmenter
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    _quiet_lightning()
+    holdout = tuple(c for c in args.holdout.split(",") if c)
+    result = train_segmenter(args.data, args.out, holdout, args.max_steps, args.max_time, progress=not args.no_progress)
+    print(
+        f"segmenter: {result['steps']} steps in {result['seconds'] / 60:.1f} min; mean IoU seen {result['mean_iou_seen']:.3f}, "
+        f"held-out categories ({', '.join(holdout) or 'none'}) {result['mean_iou_holdout'] or float('nan'):.3f}"
+    )
+    return 0
+
 
 def run_train_primitive(args: argparse.Namespace) -> int:
     from cpmlang.models.train import parse_max_time, train_primitive

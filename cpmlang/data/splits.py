@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 from cpmlang.errors import CpmError
@@ -24,17 +25,6 @@ VAL_FRACTION = 0.1
 
 def _unit(key: str) -> float:
     return int(hashlib.sha256(key.encode()).hexdigest()[:12], 16) / 16**12
-
-
-def split_name(spec: str) -> str:
-    """File name stem of a split given on the command line (``instance`` or ``category:mug``)."""
-    if spec == "instance":
-        return "instance"
-    if spec.startswith("category:") and len(spec) > len("category:"):
-        return "category-" + spec.split(":", 1)[1]
-    if spec.startswith("category-"):
-        return spec
-    raise CpmError(f"unknown split '{spec}': expected 'instance' or 'category:<function category>'")
 
 
 def make_splits(demos) -> dict[str, dict]:
@@ -73,9 +63,55 @@ def write_splits(demos, data_dir: str | Path) -> list[Path]:
     return paths
 
 
-def load_split(data_dir: str | Path, spec: str) -> dict:
-    """Read a split file; ``spec`` as on the command line."""
-    path = Path(data_dir) / "splits" / f"{split_name(spec)}.json"
-    if not path.exists():
-        raise CpmError(f"{path}: no such split; run `cpmlang data examples --data {data_dir}` to write the splits")
-    return json.loads(path.read_text())
+@dataclass
+class Split:
+    """A demonstration split: the demo ids of each part (``val`` may be empty)."""
+
+    name: str
+    path: Path
+    train: list[str]
+    val: list[str]
+    test: list[str]
+
+    def __getitem__(self, part: str) -> list[str]:
+        """``split["train"]``: the ids of one part, as in the JSON file."""
+        return {"train": self.train, "val": self.val, "test": self.test}[part]
+
+
+def split_file_name(split: str) -> str:
+    """File stem of a split: ``instance`` -> ``instance``, ``category:mug`` -> ``category-mug``."""
+    split = split.strip()
+    if split.startswith("category:"):
+        name = split.split(":", 1)[1]
+        if not name:
+            raise CpmError("split 'category:' needs a category name, e.g. category:mug")
+        return f"category-{name}"
+    return split
+
+
+def load_split(data_dir: str | Path, split: str) -> Split:
+    """Read ``<data_dir>/splits/<split>.json`` (``split`` in CLI or file form)."""
+    stem = split_file_name(split)
+    path = Path(data_dir) / "splits" / f"{stem}.json"
+    if not path.is_file():
+        known = sorted(p.stem for p in (Path(data_dir) / "splits").glob("*.json"))
+        cli = [k.replace("category-", "category:", 1) for k in known]
+        have = f"; available: {', '.join(cli)}" if cli else "; run `cpmlang data generate` first"
+        raise CpmError(f"{path}: no split {split!r}{have}")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CpmError(f"{path}: cannot read the split file: {error}") from None
+    if not isinstance(data, dict):
+        raise CpmError(f"{path}: expected a JSON object with train, val and test lists")
+    parts = {}
+    for key in ("train", "val", "test"):
+        value = data.get(key, [])
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise CpmError(f"{path}: {key!r} must be a list of demo id strings")
+        parts[key] = value
+    if not parts["train"]:
+        raise CpmError(f"{path}: the split has no training demonstrations")
+    return Split(name=str(data.get("name", stem)), path=path, **parts)
+
+

@@ -17,7 +17,6 @@ Split names are ``instance`` and ``category-<name>`` on disk; the command line w
 
 from __future__ import annotations
 
-import json
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,9 @@ import numpy as np
 from cpmlang.errors import CpmError
 
 __all__ = ["RelationExamples", "Split", "load_examples", "load_split", "split_file_name", "available_relations"]
+
+# Splits have one home, cpmlang.data.splits; re-exported here for the training code.
+from cpmlang.data.splits import Split, load_split, split_file_name  # noqa: E402
 
 _REQUIRED = ("anchor_points", "function_points", "poses", "demo_ids")
 _OPTIONAL_STR = ("function_category", "anchor_category", "skill")
@@ -57,17 +59,6 @@ class RelationExamples:
             self.demo_ids[mask],
             {k: v[mask] for k, v in self.extra.items()},
         )
-
-
-@dataclass
-class Split:
-    """A demonstration split: the demo ids of each part (``val`` may be empty)."""
-
-    name: str
-    path: Path
-    train: list[str]
-    val: list[str]
-    test: list[str]
 
 
 def available_relations(data_dir: str | Path) -> list[str]:
@@ -126,43 +117,6 @@ def load_examples(data_dir: str | Path, relation: str) -> RelationExamples:
         demo_ids=ids.astype(str),
         extra=extra,
     )
-
-
-def split_file_name(split: str) -> str:
-    """File stem of a split: ``instance`` -> ``instance``, ``category:mug`` -> ``category-mug``."""
-    split = split.strip()
-    if split.startswith("category:"):
-        name = split.split(":", 1)[1]
-        if not name:
-            raise CpmError("split 'category:' needs a category name, e.g. category:mug")
-        return f"category-{name}"
-    return split
-
-
-def load_split(data_dir: str | Path, split: str) -> Split:
-    """Read ``<data_dir>/splits/<split>.json`` (``split`` in CLI or file form)."""
-    stem = split_file_name(split)
-    path = Path(data_dir) / "splits" / f"{stem}.json"
-    if not path.is_file():
-        known = sorted(p.stem for p in (Path(data_dir) / "splits").glob("*.json"))
-        cli = [k.replace("category-", "category:", 1) for k in known]
-        have = f"; available: {', '.join(cli)}" if cli else "; run `cpmlang data generate` first"
-        raise CpmError(f"{path}: no split {split!r}{have}")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as error:
-        raise CpmError(f"{path}: cannot read the split file: {error}") from None
-    if not isinstance(data, dict):
-        raise CpmError(f"{path}: expected a JSON object with train, val and test lists")
-    parts = {}
-    for key in ("train", "val", "test"):
-        value = data.get(key, [])
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise CpmError(f"{path}: {key!r} must be a list of demo id strings")
-        parts[key] = value
-    if not parts["train"]:
-        raise CpmError(f"{path}: the split has no training demonstrations")
-    return Split(name=str(data.get("name", stem)), path=path, **parts)
 
 
 def choose_validation_ids(train_ids: list[str], fraction: float, seed: int) -> list[str]:
