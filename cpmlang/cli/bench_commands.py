@@ -19,6 +19,11 @@ def register(subparsers) -> None:
     sampler.add_argument("--out", default=None)
     sampler.set_defaults(func=_sampler)
 
+    data = verbs.add_parser("data", help="demonstrations simulated and kept per category, kept per minute")
+    data.add_argument("--data", default="data")
+    data.add_argument("--out", default=None)
+    data.set_defaults(func=_data)
+
     primitives = verbs.add_parser("primitives", help="sample each trained primitive alone on held-out examples; fill its card's quality")
     primitives.add_argument("names", nargs="*", help="primitives (default: every trained one)")
     primitives.add_argument("--data", default="data")
@@ -118,4 +123,23 @@ def _primitives(args) -> int:
                      f"{q['best_translation_cm']['end']:.2f} | {q['best_rotation_deg']['end']:.1f} | "
                      f"{q['spread_translation_cm']['end']:.2f} | {q['spread_rotation_deg']['end']:.1f} |")
     write_result("primitives", {"primitives": results}, "\n".join(lines), args.out, command=f"cpmlang bench primitives --data {args.data}")
+    return 0
+
+
+def _data(args) -> int:
+    from cpmlang.bench.report import write_result
+    from cpmlang.data.generate import dataset_statistics
+
+    stats = dataset_statistics(args.data)
+    lines = ["# Demonstrations", "", "Candidates simulated by the experts and successful demonstrations kept (the paper's table of simulations and successful demonstrations).", "",
+             "| task | function category | simulated | kept | success rate |", "|---|---|---:|---:|---:|"]
+    for task, entry in stats.items():
+        for category, row in sorted(entry["categories"].items()):
+            lines.append(f"| {task} | {category} | {row['simulated']} | {row['kept']} | {row['success_rate']:.0%} |")
+        rate = entry["kept_per_worker_minute"]
+        lines.append(f"| **{task}** | all | **{entry['simulated']}** | **{entry['kept']}** | {entry['kept'] / max(entry['simulated'], 1):.0%} |")
+        if rate:
+            lines.append(f"| | kept per worker-minute | | {rate:.1f} | |")
+    write_result("data", {"tasks": stats}, "\n".join(lines), args.out, command=f"cpmlang bench data --data {args.data}")
+    print("\n".join(lines))
     return 0
