@@ -62,7 +62,7 @@ def split_demonstrations(data_dir: str | Path, task: str, split: str) -> dict[st
     parts = load_split(data_dir, split)
     demos = _task_demonstrations(str(Path(data_dir).resolve()), task)
     by_id = {d.demo_id: d for d in demos}
-    out = {key: sorted((by_id[i] for i in parts.get(key, []) if i in by_id), key=lambda d: d.demo_id) for key in ("train", "val", "test")}
+    out = {key: sorted((by_id[i] for i in parts[key] if i in by_id), key=lambda d: d.demo_id) for key in ("train", "val", "test")}
     if not out["train"]:
         raise CpmError(f"{data_dir}: split {split!r} has no training demonstrations of task {task!r}")
     return out

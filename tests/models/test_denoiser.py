@@ -18,11 +18,13 @@ def clouds(B: int, P: int, seed: int = 0) -> torch.Tensor:
     return (torch.rand(B, P, 3, generator=g) - 0.5) * 0.1
 
 
-def test_every_encoder_has_tiny_test_options():
-    assert set(ENCODERS) == set(TINY_ENCODER_OPTIONS) and {"pointnet", "pct"} <= set(ENCODERS)
+def test_every_encoder_of_the_models_has_tiny_test_options():
+    # Other packages (the baselines' mask-channel encoders) may register more encoders.
+    own = {name for name, cls in ENCODERS.items() if cls.__module__ == "cpmlang.models.encoders"}
+    assert own == set(TINY_ENCODER_OPTIONS) and {"pointnet", "pct"} <= own
 
 
-@pytest.mark.parametrize("name", sorted(ENCODERS))
+@pytest.mark.parametrize("name", sorted(TINY_ENCODER_OPTIONS))
 def test_encoder_shapes_and_gradients(name):
     encoder = build_encoder(name, 10, **TINY_ENCODER_OPTIONS[name])
     points = clouds(3, 40).requires_grad_()
