@@ -105,12 +105,12 @@ def check_names(
         result = _check_constraint(statement.constraint, registry, part_names, role_kind, role_names, error)
         if isinstance(statement, (Require, Override)) and statement.weight is not None:
             value = statement.weight.value
-            if not math.isfinite(value) or value <= 0:
+            if not math.isfinite(value) or value < 0:
                 error(
                     SkillCheckError,
-                    f"a weight must be a positive finite number, got {value:g}",
+                    f"a weight must be a finite number >= 0, got {value:g}",
                     statement.weight.span,
-                    hint="to leave a constraint out, drop it (in a derived skill) or delete the line",
+                    hint="weight 0 keeps the constraint but gives it no effect; to leave it out, drop it or delete the line",
                 )
         if result is not None and len(errors) == before:
             resolved[index] = result

@@ -85,7 +85,7 @@ class ConstraintExpr:
 
 @dataclass(frozen=True)
 class Weight:
-    """``weight NUMBER``; ``value`` is the parsed float (the checker requires it positive)."""
+    """``weight NUMBER``; ``value`` is the parsed float (the checker requires it finite and >= 0)."""
 
     value: float
     span: Span = _span()

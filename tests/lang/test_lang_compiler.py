@@ -175,13 +175,18 @@ def test_unknown_name_lists_known_names_when_nothing_is_close(registry):
         ("align(rim(F), rim(A))\n align(rim(F), rim(A)) weight 2", "duplicate constraint align(rim(F), rim(A))"),
         ("drop align(rim(F), rim(A))", "extends no skill"),
         ("override align(rim(F), rim(A)) weight 2", "extends no skill"),
-        ("align(rim(F), rim(A)) weight 1e999", "positive finite"),
+        ("align(rim(F), rim(A)) weight 1e999", "finite number >= 0"),
     ],
 )
 def test_check_errors(registry, body, fragment):
     with pytest.raises(SkillError) as caught:
         load_skill_source(f"skill s(F, A) {{\n {body}\n}}", registry=registry)
     assert fragment in caught.value.render()
+
+
+def test_weight_zero_is_allowed_and_kept(registry):
+    graph = load_skill_source("skill s(F, A) {\n align(rim(F), rim(A)) weight 0\n tilt(body(F), body(A))\n}", registry=registry)
+    assert [c.weight for c in graph.constraints] == [0.0, 1.0]
 
 
 def test_roles_must_be_two_and_distinct(registry):
