@@ -147,7 +147,7 @@ def test_all_name_errors_at_once(registry):
     text = """skill s(F, A) {
         algn(rim(F), rim(A))
         tilt(bdy(F), body(B))
-        touch(tip(F), bottom(A)) weight 0
+        touch(tip(F), bottom(A)) weight -1
     }"""
     with pytest.raises(SkillErrors) as caught:
         load_skill_source(text, "s.cpm", registry)
