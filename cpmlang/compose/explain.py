@@ -20,7 +20,7 @@ def explain(terms, scene, path: str, num_samples: int = 5, seed: int = 0, sample
 
     panels = [(f"{t.relation} alone", ComposedSampler([t])) for t in terms]
     panels.append(("composition", ComposedSampler(terms)))
-    figure = plt.figure(figsize=(4 * len(panels), 4.2))
+    figure = plt.figure(figsize=(3.6 * len(panels), 3.8))
     anchor = scene.anchor.points
     function = scene.function.points
     cloud = [anchor]
@@ -31,7 +31,8 @@ def explain(terms, scene, path: str, num_samples: int = 5, seed: int = 0, sample
         cloud += [function @ p[1, :3, :3].T + p[1, :3, 3] for p in poses]
     everything = np.concatenate(cloud)
     centre = np.median(everything, axis=0)
-    radius = 0.25
+    # Frame the bulk of the points; a stray sample should not shrink every panel.
+    radius = float(np.clip(np.percentile(np.abs(everything - centre), 98), 0.08, 0.3))
     colours = plt.get_cmap("tab10")
     for index, (title, poses) in enumerate(drawn):
         axes = figure.add_subplot(1, len(panels), index + 1, projection="3d")
