@@ -19,6 +19,13 @@ def register(subparsers) -> None:
     sampler.add_argument("--out", default=None)
     sampler.set_defaults(func=_sampler)
 
+    perception = verbs.add_parser("perception", help="CPM with true vs predicted part masks, with and without depth noise and dropout")
+    perception.add_argument("--data", default="data")
+    perception.add_argument("--pour-cases", type=int, default=10)
+    perception.add_argument("--place-cases", type=int, default=20)
+    perception.add_argument("--out", default=None)
+    perception.set_defaults(func=_perception)
+
     data = verbs.add_parser("data", help="demonstrations simulated and kept per category, kept per minute")
     data.add_argument("--data", default="data")
     data.add_argument("--out", default=None)
@@ -142,4 +149,13 @@ def _data(args) -> int:
             lines.append(f"| | kept per worker-minute | | {rate:.1f} | |")
     write_result("data", {"tasks": stats}, "\n".join(lines), args.out, command=f"cpmlang bench data --data {args.data}")
     print("\n".join(lines))
+    return 0
+
+
+def _perception(args) -> int:
+    from cpmlang.bench.perception import run_perception_benchmark
+
+    data = run_perception_benchmark(args.data, {"pour": args.pour_cases, "safe_place": args.place_cases}, out_dir=args.out)
+    for row in data["rows"]:
+        print(f"{row['task']:<11} {row['condition']:<44} score {row['score']:5.1f}  success {row['success_rate']:.0%}  failed {row['runs_failed']}")
     return 0
