@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import datetime as dt
+import functools
 import json
 import logging
 import os
@@ -277,6 +278,22 @@ def resolve_output(relation: str, out_dir: str | Path | None) -> tuple[Path, Pat
     return (directory or Path("primitives") / relation), directory, model_entry
 
 
+def _restores_torch_threads(function):
+    """Restore torch's thread count after ``function``: it is process-wide, and calling
+    :func:`train_primitive` from Python (a test, a notebook) should leave the caller's setting alone."""
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        previous = torch.get_num_threads()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            torch.set_num_threads(previous)
+
+    return wrapper
+
+
+@_restores_torch_threads
 def train_primitive(
     relation: str,
     *,
@@ -318,38 +335,6 @@ def train_primitive(
     Raises:
         CpmError: missing data or split, bad config, nothing to resume.
     """
-    # torch's thread count is process-wide: restore it, so calling this from Python (a test, a
-    # notebook) leaves the caller's setting alone.
-    previous = torch.get_num_threads()
-    try:
-        return _train_primitive(
-            relation, data_dir=data_dir, config=config, split=split, max_epochs=max_epochs,
-            max_steps=max_steps, max_time=max_time, devices=devices, strategy=strategy, resume=resume,
-            out_dir=out_dir, run_dir=run_dir, threads=threads, progress=progress, command=command,
-        )
-    finally:
-        torch.set_num_threads(previous)
-
-
-def _train_primitive(
-    relation: str,
-    *,
-    data_dir: str | Path = "data",
-    config: str | Path | dict | ModelConfig | None = None,
-    split: str = "instance",
-    max_epochs: int | None = None,
-    max_steps: int | None = None,
-    max_time: str | dt.timedelta | None = None,
-    devices: int = 1,
-    strategy: str = "auto",
-    resume: bool = False,
-    out_dir: str | Path | None = None,
-    run_dir: str | Path | None = None,
-    threads: int | None = None,
-    progress: bool = True,
-    command: str | None = None,
-) -> TrainResult:
-    """The body of :func:`train_primitive`."""
     _quiet_lightning()
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(relation, split)
     out_dir, spec_dir, model_entry = resolve_output(relation, out_dir)
