@@ -24,6 +24,8 @@ def atomic_writer(path: str | Path, mode: str = "wb") -> Iterator[IO]:
     try:
         with os.fdopen(handle, mode) as file:
             yield file
+            file.flush()
+            os.fsync(file.fileno())  # the data is on disk before the rename makes it visible
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):

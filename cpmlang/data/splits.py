@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cpmlang.errors import CpmError
+from cpmlang.files import atomic_write_text
 
 TEST_FRACTION = 0.2
 VAL_FRACTION = 0.1
@@ -56,9 +57,7 @@ def write_splits(demos, data_dir: str | Path) -> list[Path]:
     paths = []
     for name, split in make_splits(demos).items():
         path = out / f"{name}.json"
-        temporary = path.with_suffix(".json.tmp")
-        temporary.write_text(json.dumps(split, indent=1))
-        temporary.replace(path)
+        atomic_write_text(path, json.dumps(split, indent=1))
         paths.append(path)
     return paths
 
