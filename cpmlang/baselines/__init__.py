@@ -12,6 +12,7 @@ Registered names (``build_method(name)``):
 | ``part_aware_pc_ddpm`` | PC-DDPM with part masks as extra input channels |
 | ``transformer_bc`` | Transformer-BC: encoder-decoder, autoregressive regression of the two poses |
 | ``taxpose`` | TAX-Pose: soft correspondences + weighted SVD, one model per key pose |
+| ``replay`` | reference, not in the paper: random training poses replayed in the test scene's object frames |
 
 Modules are imported on first use, so ``method_names()`` needs no torch.
 """

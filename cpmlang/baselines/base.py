@@ -47,6 +47,7 @@ _BUILTIN: dict[str, str] = {
     "part_aware_pc_ddpm": "cpmlang.baselines.pc_ddpm:PartAwarePCDDPM",
     "transformer_bc": "cpmlang.baselines.transformer_bc:TransformerBC",
     "taxpose": "cpmlang.baselines.taxpose:TaxPose",
+    "replay": "cpmlang.baselines.replay:Replay",
 }
 _REGISTERED: dict[str, type[PoseModel]] = {}
 

@@ -106,14 +106,13 @@ SCALES: dict[str, Scale] = {
         "(~1 s each), 30 experiments x 2-4 cases x 2 samples (pour trials ~1 s each dominate)",
     ),
     "cpu": Scale(
-        name="cpu", model="small", train_steps=800, train_time="00:00:05:00",
-        cases={"pour": 10, "safe_place": 50}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
+        name="cpu", model="small", train_steps=500, train_time="00:00:02:30",
+        cases={"pour": 8, "safe_place": 40}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
         categories=_PAPER_CATEGORIES,
-        cost="about 6 hours on one core, about 3 with `--workers 2` (measured on this 2-core machine, loaded): "
-        "59 trainings of ~105 `small` networks, ~3.3 h in all (800 steps: PC-DDPM ~110 s, Transformer-BC ~90 s, "
-        "CPM's three primitives ~300 s, cpm_6d ~270 s, training-time composition ~245 s; TAX-Pose, ~1.3 s per "
-        "step, stops at the 5-minute cap after ~230 steps); 80 experiments x 3 seeds x K = 5: pour 10 cases "
-        "(0.2-2 s per simulated trial) ~2 h, safe_place 50 cases (~0.05 s per trial, ~0.15 s sampling per case) ~35 min",
+        cost="about 2 hours with `--workers 2` on this 2-core machine (see results/bench/REPORT.md for the measured "
+        "costs): 59 trainings of ~105 `small` networks at 500 steps each (PC-DDPM ~70 s, CPM's three primitives "
+        "~190 s; TAX-Pose, ~1.3 s per step, stops at the 2.5-minute cap), then 80 experiments x 3 seeds x K = 5: "
+        "pour 8 cases (~1 s per simulated trial) dominates, safe_place 40 cases (~0.05 s per trial)",
     ),
     "paper": Scale(
         name="paper", model="paper", train_steps=None, train_time=None,

@@ -46,7 +46,8 @@ from cpmlang.files import atomic_write_text
 __all__ = ["TABLES", "Table", "default_cache", "default_out", "run_tables", "select_experiments", "table_experiments"]
 
 TASKS = ("pour", "safe_place")
-BASELINES = ("transformer_bc", "taxpose", "pc_ddpm", "part_aware_pc_ddpm", "cpm")
+# ``replay`` is not in the paper: a no-learning reference row that shows what the scorer forgives.
+BASELINES = ("replay", "transformer_bc", "taxpose", "pc_ddpm", "part_aware_pc_ddpm", "cpm")
 ABLATIONS = ("cpm_6d", "cpm_train_composed", "cpm")
 
 
@@ -303,6 +304,9 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
         "budgets are much smaller than the paper's."
     )
     lines = [f"# Benchmark tables ({scale.name} scale)", "", introduction, "", caveats, ""]
+    if (out / "READING.md").is_file():
+        # Written by a person after looking at the numbers (why they differ from the paper's).
+        lines += ["**How to read these numbers** (what was measured about why they differ from the paper's): [READING.md](READING.md).", ""]
     tables = {}
     for table in TABLES.values():
         table_lines, cells = render_table(table, results, scale)

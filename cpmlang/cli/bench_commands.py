@@ -21,8 +21,12 @@ def register(subparsers) -> None:
 
     perception = verbs.add_parser("perception", help="CPM with true vs predicted part masks, with and without depth noise and dropout")
     perception.add_argument("--data", default="data")
-    perception.add_argument("--pour-cases", type=int, default=10)
-    perception.add_argument("--place-cases", type=int, default=20)
+    perception.add_argument("--setting", default="instance", choices=["instance", "category"],
+                            help="instance: the shipped primitives on novel instances (default); category: the novel-category CPMs of a `bench tables` run")
+    perception.add_argument("--scale", default="cpu", help="the `bench tables` scale whose cached models --setting category uses (default cpu)")
+    perception.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
+    perception.add_argument("--pour-cases", type=int, default=None, help="default: 10 (instance) or the scale's cases (category)")
+    perception.add_argument("--place-cases", type=int, default=None, help="default: 20 (instance) or the scale's cases (category)")
     perception.add_argument("--out", default=None)
     perception.set_defaults(func=_perception)
 
@@ -153,9 +157,21 @@ def _data(args) -> int:
 
 
 def _perception(args) -> int:
+    import sys
+
+    from cpmlang.bench.experiments import get_scale
     from cpmlang.bench.perception import run_perception_benchmark
 
-    data = run_perception_benchmark(args.data, {"pour": args.pour_cases, "safe_place": args.place_cases}, out_dir=args.out)
+    defaults = {"pour": 10, "safe_place": 20} if args.setting == "instance" else None
+    cases = None
+    if args.pour_cases is not None or args.place_cases is not None or defaults:
+        base = defaults or get_scale(args.scale).cases
+        cases = {"pour": args.pour_cases if args.pour_cases is not None else base["pour"],
+                 "safe_place": args.place_cases if args.place_cases is not None else base["safe_place"]}
+    data = run_perception_benchmark(args.data, cases, out_dir=args.out, setting=args.setting, scale=args.scale,
+                                    cache_dir=args.cache, log=lambda message: print(message, file=sys.stderr, flush=True))
     for row in data["rows"]:
-        print(f"{row['task']:<11} {row['condition']:<44} score {row['score']:5.1f}  success {row['success_rate']:.0%}  failed {row['runs_failed']}")
+        score = "n/a" if row["score"] is None else f"{row['score']:5.1f}"
+        success = "n/a" if row["success_rate"] is None else f"{row['success_rate']:.0%}"
+        print(f"{row['task']:<11} {row['split']:<20} {row['condition']:<44} score {score}  success {success}  failed {row['runs_failed']}")
     return 0

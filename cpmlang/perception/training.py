@@ -89,7 +89,7 @@ def train_segmenter(
     points, masks, _ = _clouds(train, config.num_points, seed)
     dataset = torch.utils.data.TensorDataset(torch.from_numpy(points), torch.from_numpy(masks))
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=len(dataset) > batch_size)
-    model = SegmenterModule(config)
+    model = SegmenterModule(config, part_pos_weight(masks))
     trainer = L.Trainer(
         accelerator="cpu",
         max_steps=max_steps,
@@ -159,15 +159,30 @@ def _lightning_module():
     import lightning as L
 
     class _SegmenterModule(L.LightningModule):
-        """Binary cross-entropy per point and part; Adam."""
+        """Binary cross-entropy per point and part, positives weighted per part; Adam.
 
-        def __init__(self, config: SegmenterConfig):
+        Two things the first shipped segmenter lacked (it found most tools' tips on no point at
+        all, and a required ``touch(tip(F), ...)`` then cannot run):
+
+        * ``pos_weight``: a part's positive points weigh sqrt(negatives / positives) over the
+          training masks (capped at 10), so a tip covering 3% of a tool's points is not learnt
+          as "never";
+        * yaw augmentation: every training cloud is turned about the vertical by a random
+          angle (objects lie on the table at any yaw; up stays up, as in the input frame).
+        """
+
+        def __init__(self, config: SegmenterConfig, pos_weight: torch.Tensor | None = None):
             super().__init__()
             self.network = PartSegmenter(config)
+            self.register_buffer("pos_weight", pos_weight if pos_weight is not None else torch.ones(len(config.part_names)))
 
         def training_step(self, batch, _):
             points, masks = batch
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(self.network(points), masks)
+            angle = torch.rand(points.shape[0], device=points.device) * (2 * np.pi)
+            cos, sin = torch.cos(angle)[:, None], torch.sin(angle)[:, None]
+            x, y = points[..., 0], points[..., 1]
+            points = torch.stack([cos * x - sin * y, sin * x + cos * y, points[..., 2]], dim=-1)
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(self.network(points), masks, pos_weight=self.pos_weight)
             self.log("train_loss", loss, prog_bar=True)
             return loss
 
@@ -177,6 +192,14 @@ def _lightning_module():
     return _SegmenterModule
 
 
-def SegmenterModule(config: SegmenterConfig):  # noqa: N802 - a factory that reads like the class
+def SegmenterModule(config: SegmenterConfig, pos_weight: torch.Tensor | None = None):  # noqa: N802 - a factory that reads like the class
     """The Lightning module (built lazily so importing this file does not import Lightning)."""
-    return _lightning_module()(config)
+    return _lightning_module()(config, pos_weight)
+
+
+def part_pos_weight(masks: np.ndarray, cap: float = 10.0) -> torch.Tensor:
+    """Per-part positive weight sqrt(negatives / positives) over masks (C, N, P), in [1, cap]."""
+    positives = masks.reshape(-1, masks.shape[-1]).sum(axis=0).astype(np.float64)
+    negatives = masks.shape[0] * masks.shape[1] - positives
+    ratio = np.sqrt(negatives / np.maximum(positives, 1.0))
+    return torch.from_numpy(np.clip(ratio, 1.0, cap).astype(np.float32))

@@ -11,7 +11,7 @@ import torch
 from cpmlang.baselines import build_method, method_names
 from cpmlang.errors import CpmError
 
-METHODS = ["cpm", "primitive:align", "primitive:touch", "cpm_6d", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose"]
+METHODS = ["cpm", "primitive:align", "primitive:touch", "cpm_6d", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose", "replay"]
 
 
 def _task(name: str) -> str:
@@ -52,6 +52,24 @@ def test_method_trains_samples_and_reloads(name, smoke_data, tmp_path):
     _assert_rigid(poses, 3)
     again = build_method(name, sampler="ddim", sampler_steps=3).load(artifacts).sample(scene, 3, seed=5)
     np.testing.assert_allclose(again, poses, atol=1e-5)
+
+
+def test_replay_returns_training_poses_in_the_scenes_object_frames(smoke_data, tmp_path):
+    """Replayed on a training demonstration's own scene, a replayed pose is one of the
+    training demonstrations' poses; the one drawn from that demonstration is its own pose."""
+    from cpmlang.baselines.data import split_demonstrations
+    from cpmlang.models.config import preset
+
+    method = build_method("replay")
+    method.train(smoke_data, "instance", "pour", preset("tiny"), tmp_path)
+    train = split_demonstrations(smoke_data, "pour", "instance")["train"]
+    assert len(method.poses) == len(train)
+    demo = train[0]
+    poses = method.sample(demo.to_scene(), 64, seed=0)
+    _assert_rigid(poses, 64)
+    # With 64 draws (seeded) from a handful of training poses, demo 0's own is among them and
+    # maps back to its world-frame poses exactly.
+    assert min(np.abs(p - demo.poses).max() for p in poses) < 1e-6
 
 
 def test_six_d_vectors_round_trip_and_gram_schmidt_is_rigid():
