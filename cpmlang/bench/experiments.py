@@ -107,12 +107,12 @@ SCALES: dict[str, Scale] = {
     ),
     "cpu": Scale(
         name="cpu", model="small", train_steps=500, train_time="00:00:02:30",
-        cases={"pour": 8, "safe_place": 40}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
+        cases={"pour": 6, "safe_place": 30}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
         categories=_PAPER_CATEGORIES,
         cost="about 2 hours with `--workers 2` on this 2-core machine (see results/bench/REPORT.md for the measured "
         "costs): 59 trainings of ~105 `small` networks at 500 steps each (PC-DDPM ~70 s, CPM's three primitives "
         "~190 s; TAX-Pose, ~1.3 s per step, stops at the 2.5-minute cap), then 80 experiments x 3 seeds x K = 5: "
-        "pour 8 cases (~1 s per simulated trial) dominates, safe_place 40 cases (~0.05 s per trial)",
+        "pour 6 cases (~1 s per simulated trial) dominates, safe_place 30 cases (~0.05 s per trial)",
     ),
     "paper": Scale(
         name="paper", model="paper", train_steps=None, train_time=None,
