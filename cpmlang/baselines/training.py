@@ -72,7 +72,7 @@ def fit(
         run_dir: where the CSV logs go.
         max_steps, max_time: the budget; either replaces the config's rule.
     """
-    from cpmlang.models.train import _quiet_lightning, parse_max_time
+    from cpmlang.models.train import _quiet_lightning, parse_max_time, trainer_accelerator
 
     _quiet_lightning()
     import lightning.pytorch as pl
@@ -94,7 +94,7 @@ def fit(
     every = max(1, total // VALIDATIONS_PER_RUN // batches)
     best = _best_state_callback()
     trainer = pl.Trainer(
-        accelerator="cpu",
+        accelerator=trainer_accelerator(),
         devices=1,
         precision=config.precision,
         gradient_clip_val=config.grad_clip or None,

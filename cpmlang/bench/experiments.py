@@ -109,10 +109,10 @@ SCALES: dict[str, Scale] = {
         name="cpu", model="small", train_steps=500, train_time="00:00:02:30",
         cases={"pour": 6, "safe_place": 30}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
         categories=_PAPER_CATEGORIES,
-        cost="about 2 hours with `--workers 2` on this 2-core machine (see results/bench/REPORT.md for the measured "
-        "costs): 59 trainings of ~105 `small` networks at 500 steps each (PC-DDPM ~70 s, CPM's three primitives "
-        "~190 s; TAX-Pose, ~1.3 s per step, stops at the 2.5-minute cap), then 80 experiments x 3 seeds x K = 5: "
-        "pour 6 cases (~1 s per simulated trial) dominates, safe_place 30 cases (~0.05 s per trial)",
+        cost="about 2.5 hours with `--workers 2` on this 2-core machine (measured in the committed run): 68 trainings "
+        "at 500 steps per network, ~80 min in all (PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives "
+        "230-420 s; TAX-Pose, ~1.9 s per step, stops at the 2.5-minute cap after ~80 steps; replay 1 s), then "
+        "89 experiments x 3 seeds x K = 5 in ~35 min: pour 6 cases (~1 s per simulated trial), safe_place 30 cases",
     ),
     "paper": Scale(
         name="paper", model="paper", train_steps=None, train_time=None,

@@ -39,10 +39,25 @@ from cpmlang.models.data import split_file_name
 from cpmlang.models.io import save_primitive
 from cpmlang.models.module import PrimitiveDataModule, PrimitiveModule
 
-__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "git_commit"]
+__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "git_commit", "trainer_accelerator"]
 
 LAST_CHECKPOINT = "last.ckpt"
 RUN_CONFIG = "model_config.json"
+ACCELERATOR_VARIABLE = "CPMLANG_ACCELERATOR"
+
+
+def trainer_accelerator() -> str:
+    """Lightning's ``accelerator`` for every training of cpmlang (primitives, baselines, segmenter).
+
+    ``cpu`` unless the environment variable ``CPMLANG_ACCELERATOR`` says otherwise (``gpu`` or
+    ``auto`` on a GPU machine, for the ``paper`` scale). CPU is the default so that a machine
+    with a GPU reproduces the committed CPU numbers unless asked. Exported weights are always
+    moved to the CPU, and sampling runs on the CPU.
+    """
+    value = os.environ.get(ACCELERATOR_VARIABLE, "cpu").strip() or "cpu"
+    if value not in ("cpu", "gpu", "cuda", "mps", "auto"):
+        raise CpmError(f"{ACCELERATOR_VARIABLE}={value!r}: expected cpu, gpu, cuda, mps or auto")
+    return value
 
 
 @dataclass
@@ -398,7 +413,7 @@ def train_primitive(
     if progress:
         callbacks.append(RunProgressBar(refresh_rate=50))
     trainer = pl.Trainer(
-        accelerator="cpu",
+        accelerator=trainer_accelerator(),
         devices=devices,
         strategy=strategy,
         precision=config.precision,

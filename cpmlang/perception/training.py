@@ -72,6 +72,7 @@ def train_segmenter(
 
     from cpmlang.data.generate import load_demonstrations
     from cpmlang.data.splits import load_split
+    from cpmlang.models.train import trainer_accelerator
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
 
     config = config or SegmenterConfig()
@@ -91,7 +92,7 @@ def train_segmenter(
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=len(dataset) > batch_size)
     model = SegmenterModule(config, part_pos_weight(masks))
     trainer = L.Trainer(
-        accelerator="cpu",
+        accelerator=trainer_accelerator(),
         max_steps=max_steps,
         max_time={"minutes": max_time_minutes} if max_time_minutes else None,
         logger=False,
@@ -103,6 +104,7 @@ def train_segmenter(
     start = time.perf_counter()
     trainer.fit(model, loader)
     seconds = time.perf_counter() - start
+    model.cpu()  # evaluated and exported on the CPU whatever it was trained on
 
     def mean_iou(table):
         values = [v for parts in table.values() for v in parts.values()]
