@@ -34,6 +34,7 @@ __all__ = [
     "CloudDataset",
     "demo_rng",
     "object_cloud",
+    "object_cloud_batch",
     "object_frame_poses",
     "object_frame_to_world",
     "object_tables",
@@ -94,6 +95,14 @@ def object_cloud(observation, count: int, rng: np.random.Generator) -> tuple[np.
     chosen = rng.choice(len(observation.points), count, replace=len(observation.points) < count)
     xyz = (observation.points[chosen].astype(np.float64) - centroid).astype(np.float32)
     return np.concatenate([xyz, catalogue_masks(observation)[chosen]], axis=1), centroid
+
+
+def object_cloud_batch(scene, count: int, num_samples: int, rng: np.random.Generator) -> tuple[Tensor, Tensor]:
+    """``num_samples`` independent draws of both whole objects' object-frame points (no masks):
+    anchor and function clouds, each (num_samples, count, 3) float32. The deterministic
+    methods' K samples differ only through these draws."""
+    clouds = [(object_cloud(scene.anchor, count, rng)[0][:, :3], object_cloud(scene.function, count, rng)[0][:, :3]) for _ in range(num_samples)]
+    return torch.from_numpy(np.stack([a for a, _ in clouds])), torch.from_numpy(np.stack([f for _, f in clouds]))
 
 
 def part_cloud(observation, part: str, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -26,7 +26,7 @@ from torch import Tensor, nn
 from cpmlang.baselines.base import PoseModel
 from cpmlang.baselines.data import (
     CloudDataset,
-    object_cloud,
+    object_cloud_batch,
     object_frame_to_world,
     object_tables,
     split_demonstrations,
@@ -158,10 +158,6 @@ class TransformerBC(PoseModel):
         return self
 
     def sample(self, scene, num_samples: int, seed: int) -> np.ndarray:
-        rng = np.random.default_rng(seed)
-        count = self.network.config.num_points
-        clouds = [(object_cloud(scene.anchor, count, rng)[0][:, :3], object_cloud(scene.function, count, rng)[0][:, :3]) for _ in range(num_samples)]
-        anchor = torch.from_numpy(np.stack([a for a, _ in clouds]))
-        function = torch.from_numpy(np.stack([f for _, f in clouds]))
+        anchor, function = object_cloud_batch(scene, self.network.config.num_points, num_samples, np.random.default_rng(seed))
         poses = vector_to_pose(self.normalizer.denormalize(self.network.generate(anchor, function).double()))
         return object_frame_to_world(poses, scene.anchor.centroid, scene.function.centroid)
