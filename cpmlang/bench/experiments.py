@@ -53,7 +53,7 @@ class Scale:
     """How big one run of the tables is: data, models, training budget and protocol.
 
     Attributes:
-        name: ``smoke``, ``cpu`` or ``paper``.
+        name: ``smoke``, ``cpu``, ``cpu-4x`` or ``paper``.
         model: the ModelConfig preset of every network.
         train_steps: optimiser steps per network (``None``: the config's own rule).
         train_time: wall-clock cap per network (``DD:HH:MM:SS``, or None).
@@ -113,6 +113,16 @@ SCALES: dict[str, Scale] = {
         "at 500 steps per network, ~80 min in all (PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives "
         "230-420 s; TAX-Pose, ~1.9 s per step, stops at the 2.5-minute cap after ~80 steps; replay 1 s), then "
         "89 experiments x 3 seeds x K = 5 in ~35 min: pour 6 cases (~1 s per simulated trial), safe_place 30 cases",
+    ),
+    # The training-budget study of issue 7 (README, results/bench-cpu-4x): the `cpu` scale with four
+    # times the optimiser steps, run for CPM and the best baseline of each task only. The time cap
+    # is loose so that the step count, not the machine's load, sets the budget.
+    "cpu-4x": Scale(
+        name="cpu-4x", model="small", train_steps=2000, train_time="00:00:15:00",
+        cases={"pour": 6, "safe_place": 30}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
+        categories=_PAPER_CATEGORIES,
+        cost="the study's selection (`--only` in README): 31 trainings at 2000 steps (CPM's primitives ~6 min each), "
+        "about 1.5 hours with `--workers 2`",
     ),
     "paper": Scale(
         name="paper", model="paper", train_steps=None, train_time=None,

@@ -49,7 +49,7 @@ def register(subparsers) -> None:
         "test cases in simulation, and write results/bench/REPORT.md beside the paper's numbers. Finished "
         "trainings and evaluations are cached under a key of their inputs; a killed run resumes.",
     )
-    tables.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "paper"], help="sizes of data, networks and protocol (default smoke)")
+    tables.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "cpu-4x", "paper"], help="sizes of data, networks and protocol (default smoke)")
     tables.add_argument("--data", default=None, help="dataset folder (default: smoke simulates one into the cache; cpu and paper use data/)")
     tables.add_argument("--out", default=None, help="results folder (default results/bench for cpu, results/bench-<scale> otherwise)")
     tables.add_argument("--only", nargs="+", default=None, metavar="EXPERIMENT", help="tables (table1 .. table4, table1_success, table2_success) or globs over experiment names such as 'pour/category:mug/*'")
