@@ -140,6 +140,11 @@ class PoseModel(ABC):
         """Whether the method can be asked about this scene (a single primitive needs its parts)."""
         return True
 
+    def reweight(self, weights: dict[str, float]) -> PoseModel:
+        """Change the composition weights of a loaded method (``{"facing_up": 0.5}``); returns
+        ``self``. Only methods composed at inference have weights."""
+        raise CpmError(f"method '{self.full_name}' is not composed at inference, so it has no composition weights")
+
     # -- helpers for subclasses ------------------------------------------------------------------
 
     def write_info(self, artifacts: Path, task: str, split: str, config, **extra: Any) -> None:

@@ -95,6 +95,10 @@ class CPM(PoseModel):
     def applicable(self, scene) -> bool:
         return skill_supported(self.graph, scene)
 
+    def reweight(self, weights: dict[str, float]) -> CPM:
+        self.graph = self.graph.reweighted(weights)
+        return self
+
     def sample(self, scene, num_samples: int, seed: int) -> np.ndarray:
         from cpmlang.compose.pipeline import run_skill
 

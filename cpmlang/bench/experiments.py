@@ -248,11 +248,19 @@ class Cache:
         data_dir: the dataset folder.
     """
 
-    def __init__(self, root: str | Path, scale: Scale, data_dir: str | Path) -> None:
+    def __init__(
+        self, root: str | Path, scale: Scale, data_dir: str | Path, *, weights: dict[str, float] | None = None, part: str = "test"
+    ) -> None:
+        if part not in ("test", "val"):
+            raise CpmError(f"evaluation part must be 'test' or 'val', got {part!r}")
         self.root = Path(root)
         self.scale = scale
         self.data_dir = Path(data_dir)
         self.config = scale.config()
+        # Evaluation-only variants (the studies of cpmlang.bench.study): other composition
+        # weights, or the split's validation demonstrations instead of its test ones.
+        self.weights = dict(weights or {})
+        self.part = part
 
     def training_inputs(self, experiment: Experiment) -> dict:
         from cpmlang.baselines import method_class
@@ -299,6 +307,9 @@ class Cache:
             "samples": s.samples,
             "sampler": s.sampler,
             "sampler_steps": s.sampler_steps,
+            # Only when set, so that the plain evaluations keep their keys.
+            **({"weights": self.weights} if self.weights else {}),
+            **({"part": self.part} if self.part != "test" else {}),
         }
 
     def evaluation_path(self, experiment: Experiment, seed: int) -> Path:
@@ -326,6 +337,7 @@ class Cache:
             "artifacts": str(self.model_folder(experiment) / "artifacts"), "cases": s.cases[experiment.task],
             "samples": s.samples, "sampler": s.sampler, "sampler_steps": s.sampler_steps,
             "path": str(self.evaluation_path(experiment, seed)), "inputs": self.evaluation_inputs(experiment, seed), "threads": threads,
+            "weights": self.weights, "part": self.part,
         }
 
 
@@ -402,9 +414,14 @@ def eval_job(spec: dict) -> dict:
     start = time.perf_counter()
     try:
         method = build_method(experiment.method, sampler=spec["sampler"], sampler_steps=spec["sampler_steps"]).load(spec["artifacts"])
+        if spec.get("weights"):
+            method.reweight(spec["weights"])
         graph = load_task_skill(task)
-        test = split_demonstrations(spec["data_dir"], task, experiment.split)["test"]
-        cases = draw_cases(test, task, experiment.split, seed, spec["cases"], lambda s: skill_supported(graph, s) and method.applicable(s))
+        part = spec.get("part", "test")
+        demonstrations = split_demonstrations(spec["data_dir"], task, experiment.split)[part]
+        # Validation cases are drawn in their own order (so they never coincide with test ones).
+        order_split = experiment.split if part == "test" else f"{experiment.split}/{part}"
+        cases = draw_cases(demonstrations, task, order_split, seed, spec["cases"], lambda s: skill_supported(graph, s) and method.applicable(s))
         records = []
         for index, (demo, scene) in enumerate(cases):
             record = {"demo_id": demo.demo_id, "function_category": demo.function_category, "anchor_category": demo.anchor_category, "error": None}

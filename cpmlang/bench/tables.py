@@ -353,6 +353,8 @@ def run_tables(
     dry_run: bool = False,
     command: str | None = None,
     log: Callable[[str], None] | None = _log,
+    sampler: str | None = None,
+    sampler_steps: int | None = None,
 ) -> dict:
     """Compute (or take from the cache) the selected experiments and write the report.
 
@@ -365,6 +367,9 @@ def run_tables(
         workers: processes running jobs in parallel.
         threads: torch threads per job.
         dry_run: list what would run (and what is cached); compute nothing.
+        sampler, sampler_steps: evaluate the diffusion methods with another sampler than the
+            scale's (``ddpm``, ``ddim``). Only the evaluations change: the scale's cached
+            trainings are reused, and the report goes to ``<default out>-<sampler><steps>``.
 
     Returns:
         A summary: ``trained``, ``train_cached``, ``evaluated``, ``eval_cached``, ``skipped``
@@ -374,6 +379,12 @@ def run_tables(
     log = log or (lambda message: None)
     cache_root = Path(cache_dir) if cache_dir else default_cache(scale.name)
     out = Path(out_dir) if out_dir else default_out(scale.name)
+    if sampler is not None:
+        if sampler not in ("ddpm", "ddim"):
+            raise CpmError(f"--sampler must be 'ddpm' or 'ddim', got {sampler!r}")
+        scale = scale.with_changes(sampler=sampler, sampler_steps=sampler_steps)
+        if not out_dir:
+            out = out.with_name(f"{out.name}-{sampler}{sampler_steps or ''}")
     if data_dir is None:
         data_dir = ensure_smoke_data(cache_root / "data", scale.generate) if scale.generate else Path("data")
     data_dir = Path(data_dir)

@@ -42,6 +42,21 @@ def register(subparsers) -> None:
     primitives.add_argument("--out", default=None)
     primitives.set_defaults(func=_primitives)
 
+    weights = verbs.add_parser(
+        "weights",
+        help="composition weights chosen on validation demonstrations, evaluated once on the tables' test cases",
+        description="For the CPMs a `bench tables` run trained (one per split), score each candidate weighting of the skill "
+        "on the split's validation demonstrations, keep the best, and evaluate it on the test cases (results/bench/weights.md).",
+    )
+    weights.add_argument("--scale", default="cpu", choices=["smoke", "cpu", "cpu-4x", "paper"], help="the `bench tables` run whose CPMs are used (default cpu)")
+    weights.add_argument("--data", default="data", help="that run's dataset (default data/)")
+    weights.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
+    weights.add_argument("--out", default=None, help="results folder (default the scale's, results/bench for cpu)")
+    weights.add_argument("--pour-cases", type=int, default=12, help="validation cases for pour (default 12)")
+    weights.add_argument("--place-cases", type=int, default=30, help="validation cases for safe_place (default 30)")
+    weights.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    weights.set_defaults(func=_weights)
+
     tables = verbs.add_parser(
         "tables",
         help="the paper's tables 1-4 (and success rates): every baseline, ablation and primitive vs CPM",
@@ -56,6 +71,8 @@ def register(subparsers) -> None:
     tables.add_argument("--cache", default=None, help="cache folder (default runs/bench/<scale>)")
     tables.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     tables.add_argument("--threads", type=int, default=1, help="torch threads per process (default 1)")
+    tables.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="evaluate the diffusion methods with this sampler instead of the scale's (the trainings are reused)")
+    tables.add_argument("--sampler-steps", type=int, default=None, help="denoising steps of --sampler (default: all 200 for ddpm, 20 for ddim)")
     tables.add_argument("--dry-run", action="store_true", help="list the experiments to train and evaluate, and what is cached")
     tables.add_argument("--scales", action="store_true", help="print the scales' sizes and costs and exit")
     tables.set_defaults(func=_tables)
@@ -77,6 +94,21 @@ def _sampler(args) -> int:
     return 0
 
 
+def _weights(args) -> int:
+    import sys
+
+    from cpmlang.bench.weights import run_weight_study
+
+    data = run_weight_study(
+        args.scale, args.data, cache_dir=args.cache, out_dir=args.out,
+        validation_cases={"pour": args.pour_cases, "safe_place": args.place_cases}, workers=args.workers,
+        log=lambda message: print(message, file=sys.stderr, flush=True),
+    )
+    for row in data["rows"]:
+        print(f"{row['task']:<11} {row['split']:<20} chosen {row['chosen'] or 'skill weights'}: test {row['test_score_chosen']} (skill weights {row['test_score_skill_weights']})")
+    return 0
+
+
 def _tables(args) -> int:
     from cpmlang.bench.tables import run_tables, scales_markdown
 
@@ -85,7 +117,7 @@ def _tables(args) -> int:
         return 0
     summary = run_tables(
         args.scale, data_dir=args.data, out_dir=args.out, only=args.only, cache_dir=args.cache,
-        workers=args.workers, threads=args.threads, dry_run=args.dry_run,
+        workers=args.workers, threads=args.threads, dry_run=args.dry_run, sampler=args.sampler, sampler_steps=args.sampler_steps,
     )
     if args.dry_run:
         for key in ("to_train", "to_evaluate", "train_cached", "eval_cached"):

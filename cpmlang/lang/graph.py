@@ -9,10 +9,12 @@ reason recorded in the trajectory file), a required one is an error.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+from cpmlang.errors import CpmError
 from cpmlang.lang.errors import MissingPartError, SkillError, raise_if_any
 from cpmlang.lang.syntax import Span
 
@@ -91,6 +93,18 @@ class CompositionGraph:
     def relations(self) -> tuple[str, ...]:
         """The distinct relation names used, in first-use order (the primitives to load)."""
         return tuple(dict.fromkeys(c.relation for c in self.constraints))
+
+    def reweighted(self, weights: dict[str, float]) -> CompositionGraph:
+        """The same skill with the constraints of the named relations weighted anew
+        (``{"facing_up": 0.5}``); relations not named keep their weights."""
+        unknown = sorted(set(weights) - set(self.relations))
+        if unknown:
+            raise CpmError(f"skill '{self.skill}' has no constraint with relation {', '.join(map(repr, unknown))} (it uses {', '.join(self.relations)})")
+        for relation, weight in weights.items():
+            if not (math.isfinite(weight) and weight >= 0):
+                raise CpmError(f"weight of {relation!r} must be finite and >= 0, got {weight!r}")
+        constraints = tuple(replace(c, weight=float(weights.get(c.relation, c.weight))) for c in self.constraints)
+        return replace(self, constraints=constraints)
 
     def select(
         self, function_parts: Iterable[str], anchor_parts: Iterable[str]
