@@ -42,6 +42,7 @@ _BUILTIN: dict[str, str] = {
     "cpm": "cpmlang.baselines.cpm:CPM",
     "primitive": "cpmlang.baselines.cpm:SinglePrimitive",
     "cpm_6d": "cpmlang.baselines.cpm_6d:CPM6D",
+    "cpm_object_frames": "cpmlang.baselines.cpm_6d:CPMObjectFrames",
     "cpm_train_composed": "cpmlang.baselines.train_composed:TrainComposedCPM",
     "pc_ddpm": "cpmlang.baselines.pc_ddpm:PCDDPM",
     "part_aware_pc_ddpm": "cpmlang.baselines.pc_ddpm:PartAwarePCDDPM",

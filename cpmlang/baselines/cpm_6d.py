@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import lightning.pytorch as pl
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -40,8 +39,9 @@ from cpmlang.baselines.rotation6d import (
 from cpmlang.baselines.training import fit, load_network, save_network
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.denoiser import PrimitiveDenoiser
+from cpmlang.models.module import LossModule
 
-__all__ = ["CPM6D", "VectorDenoiser", "VectorDiffusionModule", "reverse_diffusion"]
+__all__ = ["CPM6D", "CPMObjectFrames", "VectorDenoiser", "VectorDiffusionModule", "reverse_diffusion"]
 
 
 class VectorDenoiser(PrimitiveDenoiser):
@@ -68,13 +68,15 @@ class VectorDenoiser(PrimitiveDenoiser):
         return self.head(out[:, 2:]).to(x_t.dtype)
 
 
-class VectorDiffusionModule(pl.LightningModule):
+class VectorDiffusionModule(LossModule):
     """The DDPM objective (Huber on the noise) on already-normalised pose vectors ``z``."""
 
-    def __init__(self, config: dict) -> None:
+    optimised = "denoiser"
+
+    def __init__(self, config: dict, pose_dim: int = POSE_DIM) -> None:
         super().__init__()
         self.model_config = ModelConfig.from_dict(config)
-        self.denoiser = VectorDenoiser(self.model_config)
+        self.denoiser = VectorDenoiser(self.model_config, pose_dim)
         self.schedule = self.model_config.make_schedule()
 
     def loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
@@ -83,19 +85,6 @@ class VectorDiffusionModule(pl.LightningModule):
         noise = torch.randn(z0.shape, generator=generator, dtype=z0.dtype).to(z0.device)
         eps = self.denoiser(self.schedule.add_noise(z0, noise, t), t, batch["anchor_points"], batch["function_points"])
         return F.huber_loss(eps.float(), noise.float(), delta=self.model_config.huber_delta)
-
-    def training_step(self, batch, batch_idx):
-        loss = self.loss(batch)
-        self.log("train_loss", loss, batch_size=batch["z"].shape[0])
-        return loss
-
-    def validation_step(self, batch, batch_idx):
-        loss = self.loss(batch, torch.Generator().manual_seed(1000 + batch_idx))
-        self.log("val_loss", loss, batch_size=batch["z"].shape[0])
-        return loss
-
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.denoiser.parameters(), lr=self.model_config.lr, weight_decay=self.model_config.weight_decay)
 
 
 def reverse_diffusion(schedule, predict_noise, shape: tuple[int, ...], seed: int, sampler: str = "ddim", steps: int | None = None) -> Tensor:
@@ -130,10 +119,25 @@ def reverse_diffusion(schedule, predict_noise, shape: tuple[int, ...], seed: int
 
 
 class CPM6D(PoseModel):
-    """Per-relation diffusion over object-frame 6D-rotation + translation vectors, summed."""
+    """Per-relation diffusion over object-frame 6D-rotation + translation vectors, summed.
+
+    The pose vector is a class-level choice (:meth:`to_vector`, :meth:`to_pose`,
+    :attr:`pose_dim`), so :class:`CPMObjectFrames` changes the representation and nothing else.
+    """
 
     name = "cpm_6d"
     display_name = "6D rot + 3D trans, no part frames, inference-time composition"
+    pose_dim: int = POSE_DIM
+
+    @staticmethod
+    def to_vector(poses: Tensor) -> Tensor:
+        """(*B, 4, 4) poses -> (*B, pose_dim) vectors."""
+        return pose_to_vector(poses)
+
+    @staticmethod
+    def to_pose(vectors: Tensor) -> Tensor:
+        """(*B, pose_dim) vectors -> (*B, 4, 4) rigid poses."""
+        return vector_to_pose(vectors)
 
     def train(self, data_dir, split, task, config, run_dir, *, max_steps=None, max_time=None) -> Path:
         run_dir = Path(run_dir)
@@ -141,7 +145,7 @@ class CPM6D(PoseModel):
         graph = load_task_skill(task)
         demos = split_demonstrations(data_dir, task, split)
         tables = {part: self._tables(graph, demos[part]) for part in ("train", "val")}
-        all_train = torch.from_numpy(np.concatenate([v["vector"] for v in tables["train"].values()] or [np.zeros((0, 2, POSE_DIM))]))
+        all_train = torch.from_numpy(np.concatenate([v["vector"] for v in tables["train"].values()] or [np.zeros((0, 2, self.pose_dim))]))
         normalizer = VectorNormalizer.from_vectors(all_train)
         stats = {}
         for relation in graph.relations:
@@ -151,22 +155,22 @@ class CPM6D(PoseModel):
                 z = normalizer.normalize(torch.from_numpy(table["vector"])).numpy()
                 clouds = {"anchor_points": table["anchor_points"], "function_points": table["function_points"]}
                 sets.append(CloudDataset(clouds, {"z": z}, config.num_points, random=random, seed=config.seed) if len(z) else None)
-            module = VectorDiffusionModule(config.to_dict())
+            module = VectorDiffusionModule(config.to_dict(), self.pose_dim)
             stats[relation] = fit(module, sets[0], sets[1], config, run_dir / "runs" / relation, max_steps, max_time)
-            save_network(artifacts / relation, module.denoiser, {"relation": relation, "model": config.to_dict(), "normalizer": normalizer.to_dict(), "training": stats[relation]})
+            save_network(artifacts / relation, module.denoiser, {"relation": relation, "model": config.to_dict(), "pose_dim": self.pose_dim, "normalizer": normalizer.to_dict(), "training": stats[relation]})
         self.write_info(artifacts, task, split, config, training=stats)
         self.load(artifacts)
         return artifacts
 
-    @staticmethod
-    def _tables(graph, demos: list) -> dict[str, dict[str, np.ndarray]]:
-        """Per relation: part clouds of the demos that have both parts, and the 9-vector targets
+    @classmethod
+    def _tables(cls, graph, demos: list) -> dict[str, dict[str, np.ndarray]]:
+        """Per relation: part clouds of the demos that have both parts, and the vector targets
         (pose between the object frames; the same for every relation of a demo)."""
         columns = {r: {"anchor_points": [], "function_points": [], "vector": []} for r in graph.relations}
         for demo in demos:
             scene = demo.to_scene()
             pose = object_frame_poses(demo.poses, scene.anchor.centroid, scene.function.centroid)
-            vector = pose_to_vector(torch.from_numpy(pose)).numpy()
+            vector = cls.to_vector(torch.from_numpy(pose)).numpy()
             for constraint in graph.constraints:
                 if constraint.function_part not in scene.function.part_names or constraint.anchor_part not in scene.anchor.part_names:
                     continue
@@ -174,7 +178,7 @@ class CPM6D(PoseModel):
                 columns[constraint.relation]["anchor_points"].append(part_cloud(scene.anchor, constraint.anchor_part, STORED_POINTS, rng)[0])
                 columns[constraint.relation]["function_points"].append(part_cloud(scene.function, constraint.function_part, STORED_POINTS, rng)[0])
                 columns[constraint.relation]["vector"].append(vector)
-        empty = {"anchor_points": (0, STORED_POINTS, 3), "function_points": (0, STORED_POINTS, 3), "vector": (0, 2, POSE_DIM)}
+        empty = {"anchor_points": (0, STORED_POINTS, 3), "function_points": (0, STORED_POINTS, 3), "vector": (0, 2, cls.pose_dim)}
         return {r: {k: np.stack(v) if v else np.zeros(empty[k], np.float32) for k, v in c.items()} for r, c in columns.items()}
 
     def load(self, artifacts) -> CPM6D:
@@ -183,7 +187,7 @@ class CPM6D(PoseModel):
         self.graph = load_task_skill(info["task"])
         self.models, infos = {}, {}
         for relation in self.graph.relations:
-            self.models[relation], infos[relation] = load_network(artifacts / relation, lambda i: VectorDenoiser(ModelConfig.from_dict(i["model"])))
+            self.models[relation], infos[relation] = load_network(artifacts / relation, lambda i: VectorDenoiser(ModelConfig.from_dict(i["model"]), i.get("pose_dim", POSE_DIM)))
         first = infos[self.graph.relations[0]]
         self.normalizer = VectorNormalizer.from_dict(first["normalizer"])
         self.schedule = ModelConfig.from_dict(first["model"]).make_schedule()
@@ -211,6 +215,33 @@ class CPM6D(PoseModel):
             # All models predict the noise of the same variable: sum directly, no change of frame.
             return sum(w * m.denoise(x.float(), steps, a, f).double() for m, w, a, f in terms)
 
-        z = reverse_diffusion(self.schedule, composed_noise, (num_samples, 2, POSE_DIM), seed, self.sampler, self.sampler_steps)
-        poses = vector_to_pose(self.normalizer.denormalize(z))
+        z = reverse_diffusion(self.schedule, composed_noise, (num_samples, 2, self.pose_dim), seed, self.sampler, self.sampler_steps)
+        poses = self.to_pose(self.normalizer.denormalize(z))
         return object_frame_to_world(poses, scene.anchor.centroid, scene.function.centroid)
+
+
+class CPMObjectFrames(CPM6D):
+    """Ablation ``cpm_object_frames``: CPM's SE(3) tangent vectors (``se3_log``, 6 numbers per
+    key pose) but between the *object* frames, the noise predictions summed directly.
+
+    Not a row of the paper's table 3: it separates that table's first row from CPM, which
+    differ in two things at once (the rotation representation and the frames). Against
+    ``cpm_6d`` only the representation differs; against ``cpm`` only the frames (and with them
+    the change of variables of the composition).
+    """
+
+    name = "cpm_object_frames"
+    display_name = "SE(3), no part frames, inference-time composition"
+    pose_dim = 6
+
+    @staticmethod
+    def to_vector(poses: Tensor) -> Tensor:
+        from cpmlang.geometry.se3 import se3_log
+
+        return se3_log(poses)
+
+    @staticmethod
+    def to_pose(vectors: Tensor) -> Tensor:
+        from cpmlang.geometry.se3 import se3_exp
+
+        return se3_exp(vectors)

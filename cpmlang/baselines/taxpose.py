@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import lightning.pytorch as pl
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -42,6 +41,7 @@ from cpmlang.baselines.training import fit, load_network, save_network
 from cpmlang.errors import CpmError
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.encoders import lbr
+from cpmlang.models.module import LossModule
 
 __all__ = ["TaxPose", "TaxPoseNet", "weighted_kabsch"]
 
@@ -161,13 +161,16 @@ def _move(pose: Tensor, points: Tensor, scale: float) -> Tensor:
     return points @ pose[:, :3, :3].transpose(1, 2) + scale * pose[:, None, :3, 3]
 
 
-class TaxPoseModule(pl.LightningModule):
+class TaxPoseModule(LossModule):
+    batch_key = "poses"
+    optimised = "networks"
+
     def __init__(self, config: dict) -> None:
         super().__init__()
         self.model_config = ModelConfig.from_dict(config)
         self.networks = TaxPoseNetworks(self.model_config)
 
-    def _loss(self, batch) -> Tensor:
+    def loss(self, batch, generator=None) -> Tensor:
         scale = self.model_config.point_scale
         anchor, function, poses = batch["anchor_points"], batch["function_points"], batch["poses"].double()
         a, f = anchor.double() * scale, function.double() * scale
@@ -179,19 +182,6 @@ class TaxPoseModule(pl.LightningModule):
             anchor_in_f = (a - scale * truth[:, None, :3, 3]) @ truth[:, :3, :3]  # T^-1 a, row vectors
             total = total + F.mse_loss(_move(pose, f, scale), moved) + F.mse_loss(virtual_f.double(), moved) + F.mse_loss(virtual_a.double(), anchor_in_f)
         return total.float()
-
-    def training_step(self, batch, batch_idx):
-        loss = self._loss(batch)
-        self.log("train_loss", loss, batch_size=batch["poses"].shape[0])
-        return loss
-
-    def validation_step(self, batch, batch_idx):
-        loss = self._loss(batch)
-        self.log("val_loss", loss, batch_size=batch["poses"].shape[0])
-        return loss
-
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.networks.parameters(), lr=self.model_config.lr, weight_decay=self.model_config.weight_decay)
 
 
 class TaxPose(PoseModel):

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import lightning.pytorch as pl
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -38,12 +37,13 @@ from cpmlang.compose.frames import change_part_frame
 from cpmlang.geometry import se3_exp, se3_log
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.denoiser import PrimitiveDenoiser
+from cpmlang.models.module import LossModule
 from cpmlang.models.normalization import TangentNormalizer
 
 __all__ = ["JointModule", "TrainComposedCPM", "joint_tables"]
 
 
-class JointModule(pl.LightningModule):
+class JointModule(LossModule):
     """The skill's primitives and the training-time composed objective.
 
     Args:
@@ -54,6 +54,9 @@ class JointModule(pl.LightningModule):
         means, stds: each constraint's normaliser statistics (N, 6) as nested lists.
         min_std: their floors.
     """
+
+    batch_key = "xi"
+    optimised = "denoisers"
 
     def __init__(self, config: dict, relations: list[str], weights: list[float], means: list, stds: list, min_std: list) -> None:
         super().__init__()
@@ -90,19 +93,6 @@ class JointModule(pl.LightningModule):
             # sum_j w_j J_j^T eps_j, differentiable in the networks' parameters (create_graph).
             (composed,) = torch.autograd.grad(total, u, create_graph=True)
         return F.huber_loss(composed.float(), noise.float(), delta=self.model_config.huber_delta)
-
-    def training_step(self, batch, batch_idx):
-        loss = self.loss(batch)
-        self.log("train_loss", loss, batch_size=batch["xi"].shape[0])
-        return loss
-
-    def validation_step(self, batch, batch_idx):
-        loss = self.loss(batch, torch.Generator().manual_seed(1000 + batch_idx))
-        self.log("val_loss", loss, batch_size=batch["xi"].shape[0])
-        return loss
-
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.denoisers.parameters(), lr=self.model_config.lr, weight_decay=self.model_config.weight_decay)
 
 
 def joint_tables(graph, demos: list, count: int = STORED_POINTS) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[np.ndarray]]:

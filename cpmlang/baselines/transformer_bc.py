@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import lightning.pytorch as pl
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -41,6 +40,7 @@ from cpmlang.baselines.training import fit, load_network, save_network
 from cpmlang.errors import CpmError
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.encoders import build_encoder
+from cpmlang.models.module import LossModule
 
 __all__ = ["BCNetwork", "TransformerBC"]
 
@@ -99,7 +99,7 @@ class BCNetwork(nn.Module):
         return poses
 
 
-class BCModule(pl.LightningModule):
+class BCModule(LossModule):
     """Mean squared error on the normalised pose vectors, teacher forcing."""
 
     def __init__(self, config: dict) -> None:
@@ -107,22 +107,10 @@ class BCModule(pl.LightningModule):
         self.model_config = ModelConfig.from_dict(config)
         self.network = BCNetwork(self.model_config)
 
-    def _loss(self, batch) -> Tensor:
+    def loss(self, batch, generator=None) -> Tensor:
+        # Deterministic: teacher forcing draws nothing, so the generator is not needed.
         prediction = self.network(batch["anchor_points"], batch["function_points"], batch["z"])
         return F.mse_loss(prediction.float(), batch["z"].float())
-
-    def training_step(self, batch, batch_idx):
-        loss = self._loss(batch)
-        self.log("train_loss", loss, batch_size=batch["z"].shape[0])
-        return loss
-
-    def validation_step(self, batch, batch_idx):
-        loss = self._loss(batch)
-        self.log("val_loss", loss, batch_size=batch["z"].shape[0])
-        return loss
-
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.network.parameters(), lr=self.model_config.lr, weight_decay=self.model_config.weight_decay)
 
 
 class TransformerBC(PoseModel):

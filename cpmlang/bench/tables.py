@@ -48,7 +48,8 @@ __all__ = ["TABLES", "Table", "default_cache", "default_out", "run_tables", "sel
 TASKS = ("pour", "safe_place")
 # ``replay`` is not in the paper: a no-learning reference row that shows what the scorer forgives.
 BASELINES = ("replay", "transformer_bc", "taxpose", "pc_ddpm", "part_aware_pc_ddpm", "cpm")
-ABLATIONS = ("cpm_6d", "cpm_train_composed", "cpm")
+# ``cpm_object_frames`` is not in the paper: it separates the 6D row's two changes.
+ABLATIONS = ("cpm_6d", "cpm_object_frames", "cpm_train_composed", "cpm")
 
 
 def _primitives(task: str) -> tuple[str, ...]:

@@ -24,11 +24,48 @@ from torch.utils.data import DataLoader, Dataset
 from cpmlang.errors import CpmError
 from cpmlang.geometry.se3 import se3_log
 from cpmlang.models.config import ModelConfig
-from cpmlang.models.data import RelationExamples, choose_validation_ids, load_examples, load_split
+from cpmlang.models.data import (
+    RelationExamples,
+    choose_validation_ids,
+    load_examples,
+    load_split,
+)
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.normalization import DEFAULT_MIN_STD, TangentNormalizer
 
-__all__ = ["PrimitiveModule", "PrimitiveDataModule", "PrimitiveExamples"]
+__all__ = ["LossModule", "PrimitiveModule", "PrimitiveDataModule", "PrimitiveExamples"]
+
+
+class LossModule(pl.LightningModule):
+    """A LightningModule defined by its loss: the training and validation steps and the Adam
+    optimiser that every network of cpmlang (primitives, ablations, baselines) shares.
+
+    Subclasses set ``self.model_config`` (a :class:`ModelConfig`: learning rate, weight decay)
+    and implement :meth:`loss`. Class attributes: ``batch_key``, a batch entry whose first
+    dimension is the batch size; ``optimised``, the attribute holding the trained networks.
+    """
+
+    batch_key: str = "z"
+    optimised: str = "network"
+
+    def loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
+        """The scalar loss of a batch; ``generator``, when given, fixes its random draws."""
+        raise NotImplementedError
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        loss = self.loss(batch)
+        self.log("train_loss", loss, prog_bar=True, batch_size=batch[self.batch_key].shape[0])
+        return loss
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        # Fixed timesteps and noise per batch, so val_loss moves only when the model does.
+        loss = self.loss(batch, torch.Generator().manual_seed(1000 + batch_idx))
+        self.log("val_loss", loss, prog_bar=True, sync_dist=True, batch_size=batch[self.batch_key].shape[0])
+        return loss
+
+    def configure_optimizers(self):
+        parameters = getattr(self, self.optimised).parameters()
+        return torch.optim.Adam(parameters, lr=self.model_config.lr, weight_decay=self.model_config.weight_decay)
 
 
 class PrimitiveExamples(Dataset):
@@ -191,7 +228,7 @@ class PrimitiveDataModule(pl.LightningDataModule):
         return DataLoader(self.val_set, batch_size=self.batch_size, shuffle=False, num_workers=0)
 
 
-class PrimitiveModule(pl.LightningModule):
+class PrimitiveModule(LossModule):
     """The denoiser, its noise schedule and normaliser, and the DDPM training objective.
 
     Args:
@@ -201,6 +238,9 @@ class PrimitiveModule(pl.LightningModule):
         min_std: the floors that produced ``normalizer_std``.
         relation: the primitive's name (for the record).
     """
+
+    batch_key = "xi"
+    optimised = "denoiser"
 
     def __init__(
         self,
@@ -252,19 +292,4 @@ class PrimitiveModule(pl.LightningModule):
             return F.huber_loss(eps.float(), noise.float(), delta=self.model_config.huber_delta)
         return F.mse_loss(eps.float(), noise.float())
 
-    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        loss = self.diffusion_loss(batch)
-        self.log("train_loss", loss, prog_bar=True, batch_size=batch["xi"].shape[0])
-        return loss
-
-    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        # Fixed timesteps and noise per batch, so val_loss moves only when the model does.
-        generator = torch.Generator().manual_seed(1000 + batch_idx)
-        loss = self.diffusion_loss(batch, generator)
-        self.log("val_loss", loss, prog_bar=True, sync_dist=True, batch_size=batch["xi"].shape[0])
-        return loss
-
-    def configure_optimizers(self):
-        return torch.optim.Adam(
-            self.denoiser.parameters(), lr=self.model_config.lr, weight_decay=self.model_config.weight_decay
-        )
+    loss = diffusion_loss

@@ -11,7 +11,7 @@ import torch
 from cpmlang.baselines import build_method, method_names
 from cpmlang.errors import CpmError
 
-METHODS = ["cpm", "primitive:align", "primitive:touch", "cpm_6d", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose", "replay"]
+METHODS = ["cpm", "primitive:align", "primitive:touch", "cpm_6d", "cpm_object_frames", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose", "replay"]
 
 
 def _task(name: str) -> str:
@@ -27,7 +27,7 @@ def _assert_rigid(poses: np.ndarray, samples: int) -> None:
 
 
 def test_registry_lists_every_method_and_suggests_names():
-    assert {"cpm", "primitive", "cpm_6d", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose"} <= set(method_names())
+    assert {"cpm", "primitive", "cpm_6d", "cpm_object_frames", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose"} <= set(method_names())
     with pytest.raises(CpmError, match="did you mean 'taxpose'"):
         build_method("taxpos")
     with pytest.raises(CpmError, match="primitive:<relation>"):
