@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 import traceback
 from dataclasses import asdict, dataclass, field, replace
@@ -53,7 +54,7 @@ class Scale:
     """How big one run of the tables is: data, models, training budget and protocol.
 
     Attributes:
-        name: ``smoke``, ``cpu``, ``cpu-4x`` or ``paper``.
+        name: ``smoke``, ``cpu``, ``cpu-2x`` or ``paper``.
         model: the ModelConfig preset of every network.
         train_steps: optimiser steps per network (``None``: the config's own rule).
         train_time: wall-clock cap per network (``DD:HH:MM:SS``, or None).
@@ -114,15 +115,15 @@ SCALES: dict[str, Scale] = {
         "230-420 s; TAX-Pose, ~1.9 s per step, stops at the 2.5-minute cap after ~80 steps; replay 1 s), then "
         "89 experiments x 3 seeds x K = 5 in ~35 min: pour 6 cases (~1 s per simulated trial), safe_place 30 cases",
     ),
-    # The training-budget study of issue 7 (README, results/bench-cpu-4x): the `cpu` scale with four
-    # times the optimiser steps, run for CPM and the best baseline of each task only. The time cap
-    # is loose so that the step count, not the machine's load, sets the budget.
-    "cpu-4x": Scale(
-        name="cpu-4x", model="small", train_steps=2000, train_time="00:00:15:00",
+    # The training-budget study of issue 7 (README, results/bench-cpu-2x): the `cpu` scale with
+    # twice the optimiser steps, run for CPM and the best baseline of each task only. The time
+    # cap is loose so that the step count, not the machine's load, sets the budget.
+    "cpu-2x": Scale(
+        name="cpu-2x", model="small", train_steps=1000, train_time="00:00:10:00",
         cases={"pour": 6, "safe_place": 30}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
         categories=_PAPER_CATEGORIES,
-        cost="the study's selection (`--only` in README): 31 trainings at 2000 steps (CPM's primitives ~6 min each), "
-        "about 1.5 hours with `--workers 2`",
+        cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with "
+        "`--workers 2`",
     ),
     "paper": Scale(
         name="paper", model="paper", train_steps=None, train_time=None,
@@ -458,6 +459,22 @@ def eval_job(spec: dict) -> dict:
     return result
 
 
+def _die_with_parent() -> None:
+    """Worker initializer: on Linux, have the kernel kill the worker when its parent dies.
+
+    A killed ``bench tables`` would otherwise leave its workers training on (Lightning installs
+    a SIGTERM handler in them, and the pool's own cleanup never runs in a killed parent).
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
 def run_jobs(function, specs: list[dict], workers: int = 1, progress=None) -> list[dict]:
     """Run jobs in this process (``workers <= 1``) or in a pool of fresh (spawned) processes."""
     if workers <= 1 or len(specs) <= 1:
@@ -471,7 +488,7 @@ def run_jobs(function, specs: list[dict], workers: int = 1, progress=None) -> li
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     results = []
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_die_with_parent) as pool:
         for future in as_completed([pool.submit(function, spec) for spec in specs]):
             results.append(future.result())
             if progress:

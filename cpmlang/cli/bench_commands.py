@@ -48,7 +48,7 @@ def register(subparsers) -> None:
         description="For the CPMs a `bench tables` run trained (one per split), score each candidate weighting of the skill "
         "on the split's validation demonstrations, keep the best, and evaluate it on the test cases (results/bench/weights.md).",
     )
-    weights.add_argument("--scale", default="cpu", choices=["smoke", "cpu", "cpu-4x", "paper"], help="the `bench tables` run whose CPMs are used (default cpu)")
+    weights.add_argument("--scale", default="cpu", choices=["smoke", "cpu", "cpu-2x", "paper"], help="the `bench tables` run whose CPMs are used (default cpu)")
     weights.add_argument("--data", default="data", help="that run's dataset (default data/)")
     weights.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
     weights.add_argument("--out", default=None, help="results folder (default the scale's, results/bench for cpu)")
@@ -64,7 +64,7 @@ def register(subparsers) -> None:
         "test cases in simulation, and write results/bench/REPORT.md beside the paper's numbers. Finished "
         "trainings and evaluations are cached under a key of their inputs; a killed run resumes.",
     )
-    tables.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "cpu-4x", "paper"], help="sizes of data, networks and protocol (default smoke)")
+    tables.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "cpu-2x", "paper"], help="sizes of data, networks and protocol (default smoke)")
     tables.add_argument("--data", default=None, help="dataset folder (default: smoke simulates one into the cache; cpu and paper use data/)")
     tables.add_argument("--out", default=None, help="results folder (default results/bench for cpu, results/bench-<scale> otherwise)")
     tables.add_argument("--only", nargs="+", default=None, metavar="EXPERIMENT", help="tables (table1 .. table4, table1_success, table2_success) or globs over experiment names such as 'pour/category:mug/*'")
