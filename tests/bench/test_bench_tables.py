@@ -105,3 +105,46 @@ def test_only_selects_tables_and_globs():
     assert [e.name for e in select_experiments(SCALE, ["pour/instance/cpm"])] == ["pour/instance/cpm"]
     with pytest.raises(Exception, match="matches no experiment"):
         select_experiments(SCALE, ["nothing/*"])
+
+
+def test_killing_a_parallel_run_leaves_no_workers(tmp_path):
+    """Workers that ignore SIGTERM (as Lightning's trainers do) still end with their parent."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "pool.py"
+    pids = tmp_path / "pids"
+    script.write_text(
+        "import os, signal, sys, time\n"
+        "from cpmlang.bench.experiments import run_jobs\n"
+        "def job(path):\n"
+        "    signal.signal(signal.SIGTERM, lambda *a: None)\n"
+        "    with open(path, 'a') as f: f.write(f'{os.getpid()}\\n')\n"
+        "    time.sleep(120)\n"
+        "if __name__ == '__main__':\n"
+        "    run_jobs(job, [sys.argv[1], sys.argv[1]], workers=2)\n"
+    )
+    parent = subprocess.Popen([sys.executable, str(script), str(pids)], cwd=tmp_path)
+    deadline = time.time() + 60
+    while time.time() < deadline and (not pids.exists() or len(pids.read_text().split()) < 2):
+        time.sleep(0.2)
+    workers = [int(p) for p in pids.read_text().split()]
+    assert len(workers) == 2
+    parent.send_signal(signal.SIGTERM)
+    parent.wait(timeout=30)
+
+    def alive(pid: int) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        # A zombie of an already-dead process counts as gone.
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().split(")")[-1].split()[0] != "Z"
+
+    deadline = time.time() + 10
+    while time.time() < deadline and any(alive(p) for p in workers):
+        time.sleep(0.2)
+    assert not any(alive(p) for p in workers)
