@@ -7,7 +7,8 @@ Reads only cached evaluations (nothing is trained, sampled or simulated here):
 * `cpu`, DDPM-200: the same trainings, evaluated with the paper's sampler
   (`cpmlang bench tables --scale cpu --sampler ddpm --only ...`);
 * `cpu-2x`: CPM and the best baseline of each task trained for 1000 instead of 500 steps
-  (`cpmlang bench tables --scale cpu-2x --only ...`);
+  (`cpmlang bench tables --scale cpu-2x --only ...`), with DDIM-20 and with DDPM-200
+  (`... --sampler ddpm`);
 * weights: CPM with the composition weights chosen on validation demonstrations
   (`cpmlang bench weights --scale cpu`).
 
@@ -35,6 +36,7 @@ configs = {
     "cpu, DDIM-20 (the tables)": (Cache("runs/bench/cpu", cpu, "data"), None),
     "cpu, DDPM-200": (Cache("runs/bench/cpu", cpu.with_changes(sampler="ddpm", sampler_steps=None), "data"), "ddpm"),
     "cpu-2x (1000 steps), DDIM-20": (Cache("runs/bench/cpu-2x", SCALES["cpu-2x"], "data"), None),
+    "cpu-2x (1000 steps), DDPM-200": (Cache("runs/bench/cpu-2x", SCALES["cpu-2x"].with_changes(sampler="ddpm", sampler_steps=None), "data"), "ddpm"),
 }
 weights_file = Path("results/bench/weights.json")
 chosen = {(r["task"], r["split"]): r["chosen"] for r in json.loads(weights_file.read_text())["rows"]} if weights_file.is_file() else {}
@@ -71,7 +73,8 @@ for setting in ("category", "instance"):
                 cells = []
                 for method in BASELINES:
                     if sampler and method in DETERMINISTIC:
-                        cells.append(fmt(cell(configs["cpu, DDIM-20 (the tables)"][0], task, splits, method, metric), "= "))
+                        ddim = Cache(cache.root, cache.scale.with_changes(sampler="ddim", sampler_steps=20), "data")
+                        cells.append(fmt(cell(ddim, task, splits, method, metric), "= "))
                     else:
                         cells.append(fmt(cell(cache, task, splits, method, metric)))
                 print(f"| {name} | {task} | " + " | ".join(cells) + " |")
@@ -93,7 +96,7 @@ best = {"pour": "transformer_bc", "safe_place": "part_aware_pc_ddpm"}
 for task, categories in cpu.categories.items():
     for category in categories:
         for name, (cache, sampler) in configs.items():
-            baseline_cache = configs["cpu, DDIM-20 (the tables)"][0] if sampler and best[task] in DETERMINISTIC else cache
+            baseline_cache = Cache(cache.root, cache.scale.with_changes(sampler="ddim", sampler_steps=20), "data") if sampler and best[task] in DETERMINISTIC else cache
             ours = cell(cache, task, [f"category:{category}"], "cpm")
             theirs = cell(baseline_cache, task, [f"category:{category}"], best[task])
             print(f"| {name} | {task} | {category} | {fmt(ours)} | {LABELS[best[task]]} {fmt(theirs)} |")
