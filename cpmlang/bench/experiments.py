@@ -115,16 +115,6 @@ SCALES: dict[str, Scale] = {
         "230-420 s; TAX-Pose, ~1.9 s per step, stops at the 2.5-minute cap after ~80 steps; replay 1 s), then "
         "89 experiments x 3 seeds x K = 5 in ~35 min: pour 6 cases (~1 s per simulated trial), safe_place 30 cases",
     ),
-    # The training-budget study of issue 7 (README, results/bench-cpu-2x): the `cpu` scale with
-    # twice the optimiser steps, run for CPM and the best baseline of each task only. The time
-    # cap is loose so that the step count, not the machine's load, sets the budget.
-    "cpu-2x": Scale(
-        name="cpu-2x", model="small", train_steps=1000, train_time="00:00:10:00",
-        cases={"pour": 6, "safe_place": 30}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
-        categories=_PAPER_CATEGORIES,
-        cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with "
-        "`--workers 2`",
-    ),
     "paper": Scale(
         name="paper", model="paper", train_steps=None, train_time=None,
         cases={"pour": 100, "safe_place": 100}, samples=5, seeds=(0, 1, 2), sampler="ddpm", sampler_steps=None,
@@ -134,6 +124,15 @@ SCALES: dict[str, Scale] = {
         "on this CPU), the 200-step DDPM, 100 cases x 5 samples x 3 seeds (1500 trials per experiment)",
     ),
 }
+
+
+# The training-budget study of issue 7 (README, results/bench-cpu-2x): the `cpu` scale with twice
+# the optimiser steps, run for CPM and the best baseline of each task only. The time cap is
+# loose so that the step count, not the machine's load, sets the budget.
+SCALES["cpu-2x"] = SCALES["cpu"].with_changes(
+    name="cpu-2x", train_steps=1000, train_time="00:00:10:00",
+    cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with `--workers 2`",
+)
 
 
 def get_scale(name: str) -> Scale:

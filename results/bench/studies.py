@@ -42,7 +42,7 @@ weights_file = Path("results/bench/weights.json")
 chosen = {(r["task"], r["split"]): r["chosen"] for r in json.loads(weights_file.read_text())["rows"]} if weights_file.is_file() else {}
 
 
-def cell(cache, task, splits, method, metric="score", fallback=None):
+def cell(cache, task, splits, method, metric="score"):
     per_split = []
     for split in splits:
         experiment = Experiment(task, split, method)
