@@ -40,8 +40,9 @@ from cpmlang.baselines.training import fit, load_network, save_network
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.module import LossModule
+from cpmlang.models.sampling import reverse_diffusion
 
-__all__ = ["CPM6D", "CPMObjectFrames", "VectorDenoiser", "VectorDiffusionModule", "reverse_diffusion"]
+__all__ = ["CPM6D", "CPMObjectFrames", "VectorDenoiser", "VectorDiffusionModule"]
 
 
 class VectorDenoiser(PrimitiveDenoiser):
@@ -85,37 +86,6 @@ class VectorDiffusionModule(LossModule):
         noise = torch.randn(z0.shape, generator=generator, dtype=z0.dtype).to(z0.device)
         eps = self.denoiser(self.schedule.add_noise(z0, noise, t), t, batch["anchor_points"], batch["function_points"])
         return F.huber_loss(eps.float(), noise.float(), delta=self.model_config.huber_delta)
-
-
-def reverse_diffusion(schedule, predict_noise, shape: tuple[int, ...], seed: int, sampler: str = "ddim", steps: int | None = None) -> Tensor:
-    """Run a reverse diffusion from unit noise of ``shape``; ``predict_noise(x, t)`` gives eps.
-
-    Returns:
-        The final sample (float64), in the model's normalised coordinates.
-    """
-    from cpmlang.errors import CpmError
-
-    if sampler == "ddpm":
-        if steps not in (None, schedule.num_steps):
-            raise CpmError(f"the ddpm sampler runs all {schedule.num_steps} steps; use ddim for fewer")
-        timesteps = list(range(schedule.num_steps - 1, -1, -1))
-    elif sampler == "ddim":
-        timesteps = schedule.ddim_timesteps(steps or 20)
-    else:
-        raise CpmError(f"unknown sampler '{sampler}': expected ddpm or ddim")
-    generator = torch.Generator().manual_seed(seed)
-    # 1. unit noise
-    x = torch.randn(shape, generator=generator, dtype=torch.float64)
-    with torch.no_grad():
-        for position, t in enumerate(timesteps):
-            # 2. the (composed) noise prediction
-            eps = predict_noise(x, t)
-            # 3. one reverse step
-            if sampler == "ddpm":
-                x = schedule.ddpm_step(x, eps, t, torch.randn(shape, generator=generator, dtype=torch.float64))
-            else:
-                x = schedule.ddim_step(x, eps, t, timesteps[position + 1] if position + 1 < len(timesteps) else -1)
-    return x
 
 
 class CPM6D(PoseModel):

@@ -1,81 +1,271 @@
-"""``cpmlang bench sampler``: the paper's naive 200-step DDPM against the cached, batched and
-few-step samplers, on the same held-out pour scenes (issue on composition)."""
+"""``cpmlang bench sampler``: which sampler `cpmlang run` should use, measured.
+
+Protocol (fixed before the run; the report prints it at its top):
+
+* Primitives: the shipped ones (``primitives/``), trained on the instance split's training set.
+* Cases: the instance split of both tasks, drawn as the benchmark harness draws them
+  (:func:`cpmlang.bench.experiments.draw_cases`, seed 0): **validation** demonstrations to
+  choose the default (``--part val``), **test** demonstrations to report it (``--part test``).
+  Never the other way round.
+* Per case: K = 5 samples, sample seed ``100003 * 0 + case index`` as the harness, every sample
+  simulated and scored (``cpmlang.sim``); "all K" is the mean over the five samples, "rank 0"
+  the sample the ranking puts first.
+* Intervals: 95% bootstrap over cases (2000 resamples); "vs ddpm-200" is the paired difference
+  on the same cases, with its interval.
+* Time: one thread, a separate timing pass (``--time-scenes`` scenes per task, every variant
+  run on each scene in turn so that load on the machine falls on all variants alike);
+  seconds of one ``run`` (sampling and ranking), median over scenes.
+
+Each (part, task, variant) result is written to ``--cache`` as soon as it is done, so a killed
+run resumes where it stopped.
+"""
 
 from __future__ import annotations
 
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-METHODS = [
-    # name, sampler, steps, naive
-    ("ddpm-200 naive (paper: re-encode every step, unbatched)", "ddpm", None, True),
-    ("ddpm-200 cached+batched", "ddpm", None, False),
-    ("ddim-20 cached+batched", "ddim", 20, False),
-    ("ddim-10 cached+batched", "ddim", 10, False),
+from cpmlang.files import atomic_write_text
+from cpmlang.models.sampling import SAMPLERS, SamplerSpec, get_sampler
+
+TASKS = ("safe_place", "pour")
+BOOTSTRAP = 2000
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One sampler configuration of the study."""
+
+    label: str
+    spec: SamplerSpec
+    naive: bool = False
+    composition: str = "pullback"
+    ranking: str = "start"
+
+
+def _corrected(steps: int, size: float, count: int = 1) -> SamplerSpec:
+    return SamplerSpec(f"ddpm-{steps}+ula{count}x{size:g}", "ddpm", steps, corrector_steps=count, corrector_size=size)
+
+
+# Everything tried (chosen before the run). The default is picked from these on validation.
+VARIANTS = [
+    Variant("ddpm-200", get_sampler("ddpm")),
+    Variant("ddim-20", get_sampler("ddim", 20)),
+    Variant("ddim-40", get_sampler("ddim", 40)),
+    Variant("ddim-40-eta0.5", SamplerSpec("ddim-40-eta0.5", "ddim", 40, eta=0.5)),
+    Variant("ddpm-40", get_sampler("ddpm", 40)),
+    Variant("ddpm-40-quadratic", SamplerSpec("ddpm-40-quadratic", "ddpm", 40, spacing=2.0)),
+    Variant("dpmpp-2m-40", get_sampler("dpmpp-2m", 40)),
+    Variant("dpmpp-2m-sde-40", get_sampler("dpmpp-2m-sde", 40)),
+    Variant("ddpm-20+ula1x0.05", _corrected(20, 0.05)),
+]
+# Reported beside them on the test cases: the naive loop (speed), the paper's direct sum
+# (ablation), the default with the path-contact ranking.
+EXTRA = [
+    Variant("ddpm-200 naive", get_sampler("ddpm"), naive=True),
+    Variant("ddpm-200 direct sum", get_sampler("ddpm"), composition="sum"),
 ]
 
 
-def test_scenes(data_dir: str, task: str, count: int, split: str = "instance"):
-    """The first ``count`` held-out demonstrations of ``task`` (by id) as scenes."""
-    from cpmlang.data.generate import load_demonstrations
-    from cpmlang.data.splits import load_split
+def all_variants(default: str | None = None) -> dict[str, Variant]:
+    variants = {v.label: v for v in VARIANTS + EXTRA}
+    if default:
+        spec = get_sampler(default)
+        variants[f"default ({default})"] = Variant(f"default ({default})", spec)
+        variants[f"default ({default}) direct sum"] = Variant(f"default ({default}) direct sum", spec, composition="sum")
+        variants[f"default ({default}) path ranking"] = Variant(f"default ({default}) path ranking", spec, ranking="path")
+    return variants
 
-    test_ids = set(load_split(data_dir, split)["test"])
-    demos = [d for d in load_demonstrations(data_dir, task) if d.demo_id in test_ids]
-    demos.sort(key=lambda d: d.demo_id)
-    return demos[:count]
+
+def cases(data_dir: str, task: str, part: str, count: int) -> list:
+    """The (demo, scene) cases of the instance split's ``part``, as the benchmark draws them."""
+    from cpmlang.baselines.cpm import load_task_skill, skill_supported
+    from cpmlang.baselines.data import split_demonstrations
+    from cpmlang.bench.experiments import draw_cases
+
+    graph = load_task_skill(task)
+    demos = split_demonstrations(data_dir, task, "instance")[part]
+    order_split = "instance" if part == "test" else f"instance/{part}"
+    return draw_cases(demos, task, order_split, 0, count, lambda scene: skill_supported(graph, scene))
 
 
-def run_sampler_benchmark(data_dir: str = "data", num_scenes: int = 20, samples: int = 5, threads: int = 1, out_dir=None) -> dict:
+def _run(variant: Variant, graph, scene, samples: int, seed: int, primitives: dict):
+    from cpmlang.compose.pipeline import run_skill
+
+    return run_skill(
+        graph, scene, samples, seed=seed, sampler=variant.spec, naive=variant.naive, primitives=primitives,
+        composition=variant.composition, ranking=variant.ranking,
+    )
+
+
+def score_variant(variant: Variant, task: str, part: str, data_dir: str, count: int, samples: int, primitives: dict) -> dict:
+    """Scores of one variant on one task's cases: per case all K scores, in rank order."""
+    from cpmlang.baselines.cpm import load_task_skill
+    from cpmlang.sim import score_trajectories
+
+    graph = load_task_skill(task)
+    records = []
+    for index, (demo, scene) in enumerate(cases(data_dir, task, part, count)):
+        result = _run(variant, graph, scene, samples, index, primitives)
+        trials = score_trajectories(scene, task, result.poses)
+        records.append({
+            "demo_id": demo.demo_id, "function_category": demo.function_category,
+            "scores": [float(t.score) for t in trials], "successes": [bool(t.success) for t in trials],
+            "seconds": round(result.seconds, 4),
+        })
+    return {"variant": variant.label, "sampler": variant.spec.to_dict(), "naive": variant.naive,
+            "composition": variant.composition, "ranking": variant.ranking, "task": task, "part": part, "cases": records}
+
+
+def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: int, primitives: dict, tasks=TASKS) -> dict:
+    """Median seconds of one run per (task, variant): one thread, variants interleaved per scene."""
+    from cpmlang.baselines.cpm import load_task_skill
+
+    torch.set_num_threads(1)
+    seconds: dict[str, dict[str, list[float]]] = {task: {v.label: [] for v in variants} for task in tasks}
+    for task in tasks:
+        graph = load_task_skill(task)
+        for index, (_, scene) in enumerate(cases(data_dir, task, "val", scenes)):
+            for variant in variants:
+                start = time.perf_counter()
+                _run(variant, graph, scene, samples, index, primitives)
+                seconds[task][variant.label].append(time.perf_counter() - start)
+    return {task: {label: float(np.median(values)) for label, values in rows.items()} for task, rows in seconds.items()}
+
+
+def bootstrap_interval(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
+    """95% percentile bootstrap interval of the mean over the first axis (cases)."""
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), size=(BOOTSTRAP, len(values)))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def summarise(result: dict, reference: dict | None) -> dict:
+    """Mean, interval and paired difference (vs ``reference``, same cases) of all-K and rank-0 scores."""
+    scores = np.asarray([case["scores"] for case in result["cases"]])
+    out = {"cases": len(scores)}
+    for key, values in (("all", scores.mean(axis=1)), ("rank0", scores[:, 0])):
+        out[key] = float(values.mean())
+        out[f"{key}_ci"] = bootstrap_interval(values)
+        if reference is not None:
+            ref = np.asarray([case["scores"] for case in reference["cases"]])
+            ref_values = ref.mean(axis=1) if key == "all" else ref[:, 0]
+            diff = values - ref_values
+            out[f"{key}_diff"] = float(diff.mean())
+            out[f"{key}_diff_ci"] = bootstrap_interval(diff)
+    out["success_all"] = float(np.mean([case["successes"] for case in result["cases"]]))
+    return out
+
+
+def _verdict(interval: tuple[float, float]) -> str:
+    low, high = interval
+    return "ahead" if low > 0 else "behind" if high < 0 else "tie"
+
+
+def run_sampler_benchmark(
+    data_dir: str = "data",
+    part: str = "val",
+    cases_per_task: dict[str, int] | None = None,
+    samples: int = 5,
+    variants: list[str] | None = None,
+    time_scenes: int = 0,
+    cache: str = "runs/sampler",
+    out_dir=None,
+    default: str | None = None,
+    tasks: tuple[str, ...] = TASKS,
+) -> dict:
+    """Score (and optionally time) sampler variants; writes ``results/sampler[-val].{json,md}``."""
     from cpmlang.bench.report import write_result
-    from cpmlang.compose.pipeline import load_primitives, run_skill
-    from cpmlang.lang import load_skill
-    from cpmlang.paths import skills_dir
-    from cpmlang.sim import score_trajectory
+    from cpmlang.compose.pipeline import load_primitives
+    from cpmlang.models.sampling import DEFAULT_SAMPLER
 
-    torch.set_num_threads(threads)
-    graph = load_skill(skills_dir() / "pour.cpm")
-    primitives = load_primitives([c.relation for c in graph.constraints])
-    demos = test_scenes(data_dir, "pour", num_scenes)
-    rows = []
-    for name, sampler, steps, naive in METHODS:
-        seconds, scores, top = [], [], []
-        for demo in demos:
-            scene = demo.to_scene()
-            result = run_skill(graph, scene, samples, seed=0, sampler=sampler, steps=steps, naive=naive, primitives=primitives)
-            seconds.append(result.seconds)
-            trial_scores = [score_trajectory(scene, "pour", pose).score for pose in result.poses]
-            scores.append(float(np.mean(trial_scores)))
-            top.append(trial_scores[0])
-        rows.append(
-            {
-                "method": name,
-                "sampler": sampler,
-                "steps": steps or 200,
-                "naive": naive,
-                "seconds_per_run": float(np.mean(seconds)),
-                "task_score_all_samples": float(np.mean(scores)),
-                "task_score_rank0": float(np.mean(top)),
-            }
-        )
-    base = rows[0]["seconds_per_run"]
-    for row in rows:
-        row["speedup_vs_naive"] = base / row["seconds_per_run"]
-    data = {"task": "pour", "scenes": len(demos), "samples": samples, "threads": threads, "rows": rows}
-    lines = [
-        "# Composed sampler: speed and task score",
-        "",
-        f"{len(demos)} held-out pour scenes (instance split), K = {samples} samples each, torch threads = {threads}. "
-        "Wall time of one `run` (sampling and ranking), task score over all K samples and of the rank-0 sample.",
-        "",
-        "| method | s / run | speed-up | score (all K) | score (rank 0) |",
-        "|---|---:|---:|---:|---:|",
-    ]
-    for row in rows:
-        lines.append(
-            f"| {row['method']} | {row['seconds_per_run']:.2f} | {row['speedup_vs_naive']:.1f}x | "
-            f"{row['task_score_all_samples']:.1f} | {row['task_score_rank0']:.1f} |"
-        )
-    write_result("sampler", data, "\n".join(lines), out_dir, command=f"cpmlang bench sampler --data {data_dir} --scenes {num_scenes}")
+    torch.set_num_threads(1)
+    counts = cases_per_task or {"safe_place": 30, "pour": 20}
+    default = default or (DEFAULT_SAMPLER if part == "test" else None)
+    known = all_variants(default)
+    chosen = [known[label] for label in (variants or list(known))]
+    reference_label = "ddpm-200"
+    if reference_label not in [v.label for v in chosen]:
+        chosen.insert(0, known[reference_label])
+    relations = {"align", "tilt", "facing_up", "contain", "touch", "place"}
+    primitives = load_primitives(sorted(relations))
+    folder = Path(cache) / part
+    folder.mkdir(parents=True, exist_ok=True)
+    results: dict[str, dict[str, dict]] = {task: {} for task in tasks}
+    for task in tasks:
+        for variant in chosen:
+            path = folder / f"{task}__{variant.label.replace(' ', '_').replace('(', '').replace(')', '')}__{counts[task]}x{samples}.json"
+            if path.is_file():
+                results[task][variant.label] = json.loads(path.read_text())
+                continue
+            start = time.perf_counter()
+            result = score_variant(variant, task, part, data_dir, counts[task], samples, primitives)
+            result["wall_seconds"] = round(time.perf_counter() - start, 1)
+            atomic_write_text(path, json.dumps(result) + "\n")
+            results[task][variant.label] = result
+            print(f"{part} {task} {variant.label}: {np.mean([c['scores'] for c in result['cases']]):.1f} ({result['wall_seconds']} s)", flush=True)
+    timing = {}
+    if time_scenes:
+        timing_path = folder / f"timing__{time_scenes}x{samples}.json"
+        if timing_path.is_file():
+            timing = json.loads(timing_path.read_text())
+        else:
+            timing = time_variants(chosen, data_dir, time_scenes, samples, primitives, tasks)
+            atomic_write_text(timing_path, json.dumps(timing) + "\n")
+    rows = {task: {label: summarise(r, results[task][reference_label] if label != reference_label else None) for label, r in by.items()} for task, by in results.items()}
+    for task in tasks:
+        for label, row in rows[task].items():
+            row["evaluations"] = known[label].spec.evaluations(200)
+            if timing:
+                row["seconds_per_run"] = timing[task][label]
+                row["time_vs_ddpm200"] = timing[task][label] / timing[task][reference_label]
+    data = {"part": part, "cases": counts, "samples": samples, "reference": reference_label, "rows": rows,
+            "variants": {v.label: {"sampler": v.spec.to_dict(), "naive": v.naive, "composition": v.composition, "ranking": v.ranking} for v in chosen}}
+    name = "sampler" if part == "test" else f"sampler-{part}"
+    command = f"cpmlang bench sampler --part {part} --time-scenes {time_scenes}" + (f" --default {default}" if default and part != "test" else "")
+    write_result(name, data, _markdown(data, timing), out_dir, command=command)
     return data
+
+
+def _markdown(data: dict, timing: dict) -> str:
+    part = "validation" if data["part"] == "val" else "test"
+    lines = [
+        f"# Composed sampler: score and time by variant ({part} cases)",
+        "",
+        f"Protocol: shipped primitives; instance split, {part} demonstrations drawn as the benchmark draws them "
+        f"(seed 0): safe_place {data['cases']['safe_place']} cases, pour {data['cases']['pour']} cases; K = {data['samples']} "
+        "samples per case, each simulated and scored; \"all K\" = mean over the samples, \"rank 0\" = the ranked-first "
+        "sample. [a, b] = 95% bootstrap interval over cases; \"vs ddpm-200\" = paired difference on the same cases "
+        "(ahead / tie / behind by whether its interval excludes 0). Evaluations = noise predictions of the composition "
+        "per run (ranking not counted)."
+        + (" Time: median seconds of one `run` (sampling + ranking) on one thread, variants interleaved over "
+           "the same scenes." if timing else ""),
+        "",
+    ]
+    for task in data["rows"]:
+        lines += [f"## {task}", "", "| variant | evals | s / run | time / ddpm-200 | all K [95% CI] | vs ddpm-200 | rank 0 [95% CI] | vs ddpm-200 |",
+                  "|---|---:|---:|---:|---|---|---|---|"]
+        for label, row in data["rows"][task].items():
+            def cell(key):
+                low, high = row[f"{key}_ci"]
+                return f"{row[key]:.1f} [{low:.1f}, {high:.1f}]"
+
+            def diff(key):
+                if f"{key}_diff" not in row:
+                    return "reference"
+                low, high = row[f"{key}_diff_ci"]
+                return f"{row[f'{key}_diff']:+.1f} [{low:+.1f}, {high:+.1f}] {_verdict((low, high))}"
+
+            seconds = f"{row['seconds_per_run']:.2f}" if "seconds_per_run" in row else "-"
+            ratio = f"{row['time_vs_ddpm200']:.2f}" if "time_vs_ddpm200" in row else "-"
+            lines.append(f"| {label} | {row['evaluations']} | {seconds} | {ratio} | {cell('all')} | {diff('all')} | {cell('rank0')} | {diff('rank0')} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+__all__ = ["SAMPLERS", "VARIANTS", "Variant", "run_sampler_benchmark"]

@@ -11,11 +11,17 @@ def register(subparsers) -> None:
     world.add_argument("--out", default=None, help="results folder (default results/)")
     world.set_defaults(func=_world)
 
-    sampler = verbs.add_parser("sampler", help="naive 200-step DDPM vs cached/batched vs DDIM on held-out pour scenes")
+    sampler = verbs.add_parser("sampler", help="sampler variants (naive, DDPM-200, few-step, correctors, direct sum): score and time")
     sampler.add_argument("--data", default="data")
-    sampler.add_argument("--scenes", type=int, default=20)
+    sampler.add_argument("--part", choices=["val", "test"], default="test", help="val: choose the default; test: report it")
+    sampler.add_argument("--safe-place-cases", type=int, default=30)
+    sampler.add_argument("--pour-cases", type=int, default=20)
     sampler.add_argument("--samples", type=int, default=5)
-    sampler.add_argument("--threads", type=int, default=1)
+    sampler.add_argument("--variants", nargs="*", default=None, help="labels of the variants to run (default: all)")
+    sampler.add_argument("--time-scenes", type=int, default=0, help="scenes per task for the timing pass (0: none)")
+    sampler.add_argument("--default", default=None, help="the sampler reported as the default (test part: the shipped default)")
+    sampler.add_argument("--tasks", nargs="+", choices=["safe_place", "pour"], default=["safe_place", "pour"])
+    sampler.add_argument("--cache", default="runs/sampler", help="finished (part, task, variant) results; a rerun resumes")
     sampler.add_argument("--out", default=None)
     sampler.set_defaults(func=_sampler)
 
@@ -88,9 +94,14 @@ def _world(args) -> int:
 def _sampler(args) -> int:
     from cpmlang.bench.sampler import run_sampler_benchmark
 
-    data = run_sampler_benchmark(args.data, args.scenes, args.samples, args.threads, args.out)
-    for row in data["rows"]:
-        print(f"{row['method']:<58} {row['seconds_per_run']:7.2f} s  {row['speedup_vs_naive']:6.1f}x  score {row['task_score_all_samples']:5.1f}")
+    data = run_sampler_benchmark(
+        args.data, args.part, {"safe_place": args.safe_place_cases, "pour": args.pour_cases}, args.samples,
+        args.variants, args.time_scenes, args.cache, args.out, args.default, tuple(args.tasks),
+    )
+    for task, rows in data["rows"].items():
+        for label, row in rows.items():
+            seconds = f"{row['seconds_per_run']:6.2f} s" if "seconds_per_run" in row else "      -"
+            print(f"{task:<10} {label:<40} {seconds}  all K {row['all']:5.1f}  rank 0 {row['rank0']:5.1f}")
     return 0
 
 

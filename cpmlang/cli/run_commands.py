@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from cpmlang.models.sampling import DEFAULT_SAMPLER, SAMPLERS
+
 
 def register(subparsers) -> None:
     run = subparsers.add_parser("run", help="sample trajectories of a skill by composing its primitives")
@@ -15,8 +17,9 @@ def register(subparsers) -> None:
     run.add_argument("--anchor-near", default=None, help="with --cloud: x,y,z near the anchor object")
     run.add_argument("--samples", type=int, default=5, help="K, the number of trajectories (default 5)")
     run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--sampler", choices=["ddim", "ddpm"], default="ddim", help="ddim (default, few steps) or ddpm (the paper's 200 steps)")
-    run.add_argument("--steps", type=int, default=None, help="denoising steps (ddim default 20)")
+    run.add_argument("--sampler", default=DEFAULT_SAMPLER, metavar="NAME",
+                     help="; ".join(f"{name}: {spec.description}" for name, spec in SAMPLERS.items()))
+    run.add_argument("--steps", type=int, default=None, help="denoising steps, replacing the sampler's own")
     run.add_argument("--out", default=None, help="trajectory file (default: <skill>-traj.json)")
     run.add_argument("--render", default=None, help="picture of the rank-0 trajectory (PNG)")
     run.add_argument("--explain", default=None, help="picture of each primitive's samples beside the composition (PNG)")
@@ -45,7 +48,10 @@ def _run(args) -> int:
     from cpmlang.cli.perception_commands import parse_point, scene_from_input
     from cpmlang.trajectory import save_trajectory_document
 
+    from cpmlang.models.sampling import get_sampler
+
     torch.set_num_threads(args.threads)
+    get_sampler(args.sampler, args.steps)  # an unknown name fails here, before any loading
     graph = load_skill(args.skill)
     scene = scene_from_input(
         args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near)
@@ -55,7 +61,7 @@ def _run(args) -> int:
     _report_dropped(result)
     out = args.out or str(default_output(args.skill))
     save_trajectory_document(trajectory_document(result, scene, args.skill, scene_file), out)
-    print(f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({args.sampler}, {result.settings['steps']} steps); wrote {out}")
+    print(f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({result.settings['name']}, {result.settings['steps']} steps); wrote {out}")
     if args.render:
         from cpmlang.sim.pictures import draw_trajectory
 

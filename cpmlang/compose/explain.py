@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from cpmlang.compose.sampler import ComposedSampler
+from cpmlang.models.sampling import DEFAULT_SAMPLER
 
 
-def explain(terms, scene, path: str, num_samples: int = 5, seed: int = 0, sampler: str = "ddim", steps: int | None = None) -> None:
+def explain(terms, scene, path: str, num_samples: int = 5, seed: int = 0, sampler: str = DEFAULT_SAMPLER, steps: int | None = None) -> None:
     """Draw, per used constraint, samples of its primitive alone, and samples of the composition.
 
     Each panel shows A's points (grey), F's points at the end pose of every sample (one colour

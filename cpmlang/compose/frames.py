@@ -15,13 +15,27 @@ so between the part frames of two constraints i and j
 That is ``(T_{A,P_A})^-1 T_AF T_{F,P_F}`` of the paper with the offsets taken relative to the
 reference constraint instead of the object centroids; the object frame is the special case of a
 "part" that is the whole object.
+
+The map's Jacobian in SE(3)'s exponential coordinates (:func:`frame_change_jacobian`): write
+``xi = (v, w)`` for ``log T_i`` and ``xi'`` for ``log T_j``. Perturbing ``xi`` by ``d`` moves
+``T_i`` to ``exp(J_l(xi) d) T_i`` (the left Jacobian), hence ``T_j`` to
+``exp(Ad_L J_l(xi) d) T_j`` with ``L = Trans(-a)``, so
+
+    d xi' / d xi = J_l(xi')^-1 Ad_L J_l(xi),      Ad_L = [[I, -[a]x], [0, I]].
+
+While ``|w| < pi`` the log returns ``w' = w`` and ``J_l(xi')``, ``J_l(xi)`` share their
+rotation blocks, so the product is ``[[I, M], [0, I]]``: the rotation passes through, the
+translation shifts, and the one non-trivial block ``M = dv'/dw`` grows with the offsets. Its
+determinant is exactly 1, so the change of variables adds no log-determinant term. (Past
+``|w| = pi`` the principal log re-charts the rotation, ``w' = w (1 - 2 pi / |w|)``, and the same
+formula, still exact, includes that re-charting.)
 """
 
 from __future__ import annotations
 
 from torch import Tensor
 
-from cpmlang.geometry import translation
+from cpmlang.geometry import se3_left_jacobian, se3_left_jacobian_inverse, translation, translation_adjoint
 
 
 def change_part_frame(pose: Tensor, anchor_offset: Tensor, function_offset: Tensor) -> Tensor:
@@ -43,3 +57,26 @@ def part_to_world(pose: Tensor, anchor_part_centroid: Tensor, function_part_cent
 def world_to_part(pose: Tensor, anchor_part_centroid: Tensor, function_part_centroid: Tensor) -> Tensor:
     """Poses between one constraint's part frames from world-frame poses (*B, 4, 4)."""
     return change_part_frame(pose, anchor_part_centroid, function_part_centroid)
+
+
+def frame_change_jacobian(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor) -> Tensor:
+    """Jacobians (*B, 6, 6) of ``xi -> log(change_part_frame(exp(xi), a, f))``, in closed form.
+
+    Args:
+        xi: tangent vectors (*B, 6) = (v, w) of the poses between the reference part frames
+            (any rotation angle).
+        xi_changed: their images ``log(change_part_frame(exp(xi), a, f))`` (*B, 6), principal.
+        anchor_offset: (3,) ``a``. The function offset enters through ``xi_changed`` only.
+    """
+    adjoint = translation_adjoint(-anchor_offset.to(xi))
+    return se3_left_jacobian_inverse(xi_changed) @ adjoint @ se3_left_jacobian(xi)
+
+
+def pull_back_covector(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor, covector: Tensor) -> Tensor:
+    """``J^T g`` (*B, 6) for the map's Jacobian ``J`` at ``xi`` and covectors ``g`` (*B, 6).
+
+    A score (or a noise prediction, a scaled score) computed in a constraint's own part frames
+    becomes a score in the reference frames this way (the chain rule for gradients).
+    """
+    jacobian = frame_change_jacobian(xi, xi_changed, anchor_offset)
+    return (jacobian.transpose(-1, -2) @ covector[..., None]).squeeze(-1)

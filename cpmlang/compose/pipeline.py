@@ -13,6 +13,7 @@ from cpmlang.compose.ranking import rank_samples
 from cpmlang.compose.sampler import ComposedSampler, ConstraintTerm, centred_part_points
 from cpmlang.errors import CpmError
 from cpmlang.geometry import interpolate
+from cpmlang.models.sampling import DEFAULT_SAMPLER, get_sampler
 
 NUM_WAYPOINTS = 20
 
@@ -72,30 +73,37 @@ def run_skill(
     scene,
     num_samples: int = 5,
     seed: int = 0,
-    sampler: str = "ddim",
+    sampler: str = DEFAULT_SAMPLER,
     steps: int | None = None,
     naive: bool = False,
     primitives: dict | None = None,
     rank: bool = True,
+    composition: str = "pullback",
+    ranking: str = "start",
 ) -> RunResult:
-    """Sample ``num_samples`` trajectories of a compiled skill in a scene, best first."""
+    """Sample ``num_samples`` trajectories of a compiled skill in a scene, best first.
+
+    ``sampler`` names one of :data:`cpmlang.models.sampling.SAMPLERS` (or is a ``SamplerSpec``);
+    ``steps`` replaces its step count. ``composition="sum"`` is the paper's direct sum (ablation); ``ranking`` is the contact
+    term of :func:`cpmlang.compose.ranking.rank_samples` (``"start"`` or ``"path"``).
+    """
     from cpmlang.lang import select_constraints
 
     used, dropped = select_constraints(graph, scene.function.part_names, scene.anchor.part_names)
     primitives = primitives or load_primitives([c.relation for c in used])
     torch.manual_seed(seed)
     start = time.perf_counter()
-    composed = ComposedSampler(build_terms(used, scene, primitives, seed))
-    poses = composed.sample(num_samples, seed=seed, sampler=sampler, steps=steps, naive=naive)
+    spec = get_sampler(sampler, steps)
+    composed = ComposedSampler(build_terms(used, scene, primitives, seed), composition=composition)
+    poses = composed.sample(num_samples, seed=seed, sampler=spec, naive=naive)
     if rank:
-        order, scores = rank_samples(composed, poses, scene.function.points, scene.anchor.points, seed=seed)
+        order, scores = rank_samples(composed, poses, scene.function.points, scene.anchor.points, seed=seed, contact=ranking)
     else:
         order, scores = np.arange(num_samples), np.zeros(num_samples)
     seconds = time.perf_counter() - start
-    steps_run = composed.schedule.num_steps if sampler == "ddpm" else (steps or 20)
     return RunResult(
         graph, used, dropped, composed, poses.numpy()[order], scores[order], seconds,
-        {"name": sampler, "steps": steps_run, "seed": seed},
+        {"name": spec.name, "steps": spec.steps or composed.schedule.num_steps, "seed": seed},
     )
 
 

@@ -12,6 +12,9 @@ scene (no meshes, no simulator):
 * ``start_collision``: the fraction of F's observed points that, moved to the start pose, lie
   within ``CONTACT_DISTANCE`` of A's observed points. Both tasks score 0 when the objects
   interpenetrate at the start, and a start pose that touches A is a likely interpenetration.
+* ``contact="path"`` (an option, measured in results/sampler.md) uses instead the mean of that
+  fraction over the start pose, the end pose and the interpolated poses between them
+  (:data:`PATH_FRACTIONS`).
 """
 
 from __future__ import annotations
@@ -21,10 +24,14 @@ import torch
 from scipy.spatial import cKDTree
 
 from cpmlang.compose.sampler import ComposedSampler
+from cpmlang.errors import CpmError
+from cpmlang.geometry import interpolate
 
 RANKING_STEP = 10  # of 200: a small t, where the error measures the sample itself
 COLLISION_WEIGHT = 10.0
 CONTACT_DISTANCE = 0.004  # metres
+PATH_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
+CONTACTS = ("start", "path")
 
 
 def start_collision(world_poses: np.ndarray, function_points: np.ndarray, anchor_points: np.ndarray) -> np.ndarray:
@@ -38,19 +45,43 @@ def start_collision(world_poses: np.ndarray, function_points: np.ndarray, anchor
     return np.asarray(fractions)
 
 
+def path_collision(world_poses: np.ndarray, function_points: np.ndarray, anchor_points: np.ndarray) -> np.ndarray:
+    """Mean (K,) over the poses of :data:`PATH_FRACTIONS` along each sample's trajectory of the
+    fraction of F's points within CONTACT_DISTANCE of A's points."""
+    centre = function_points.astype(np.float64).mean(axis=0)
+    tree = cKDTree(anchor_points)
+    fractions = []
+    for pose in world_poses:
+        path = interpolate(pose[0], pose[1], np.asarray(PATH_FRACTIONS), center=centre)
+        touching = []
+        for waypoint in path:
+            moved = function_points @ waypoint[:3, :3].T + waypoint[:3, 3]
+            distance, _ = tree.query(moved, k=1, distance_upper_bound=CONTACT_DISTANCE)
+            touching.append(np.isfinite(distance).mean())
+        fractions.append(float(np.mean(touching)))
+    return np.asarray(fractions)
+
+
 def rank_samples(
     sampler: ComposedSampler,
     world_poses: torch.Tensor,
     function_points: np.ndarray,
     anchor_points: np.ndarray,
     seed: int = 0,
+    contact: str = "start",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Order samples best first.
+
+    Args:
+        contact: ``"start"`` (the default) or ``"path"`` (see the module docstring).
 
     Returns:
         The permutation (K,) that sorts the samples best first, and each sample's rank score.
     """
+    if contact not in CONTACTS:
+        raise CpmError(f"unknown ranking contact '{contact}': expected one of {', '.join(CONTACTS)}")
     error = sampler.denoising_error(world_poses, RANKING_STEP, seed=seed).numpy()
-    collision = start_collision(world_poses.numpy(), function_points, anchor_points)
+    measure = start_collision if contact == "start" else path_collision
+    collision = measure(world_poses.numpy(), function_points, anchor_points)
     score = error + COLLISION_WEIGHT * collision
     return np.argsort(score, kind="stable"), score

@@ -14,19 +14,25 @@ made in one frame is brought back to the common frame (our derivation, see also 
 * A primitive's noise prediction is a scaled score, ``eps_j = -sqrt(1 - abar_t) grad_z log p_j``.
   Scores are covectors, so they pull back through the map with the transposed Jacobian:
   ``grad_u log p_j(z_j(u)) = J_j(u)^T grad_z log p_j``. The composed noise is therefore
-  ``eps(u) = sum_j w_j J_j(u)^T eps_j(z_j(u))``, computed exactly with one vector-Jacobian
-  product per step (autograd through the SE(3) maps, in float64). The log-determinant term of
-  the change of variables is left out: the map is an isometry of SE(3) and the term only
-  reflects the curvature of the exponential coordinates, which is small at the part offsets
-  met in practice (centimetres).
+  ``eps(u) = sum_j w_j J_j(u)^T eps_j(z_j(u))``, with
+  ``J_j = diag(1 / std_j) J_l(xi_j)^-1 Ad_{Trans(-a_j)} J_l(xi) diag(std_ref)`` in closed form
+  (:func:`cpmlang.compose.frames.frame_change_jacobian`), batched over samples and constraints.
+  :meth:`ComposedSampler.composed_noise_autograd` computes the same product with autograd; it
+  is the tests' oracle (agreement to 1e-9 in float64) and the paper-style ``naive`` loop's.
+* No log-determinant term is missing: while the rotation angle stays below pi the map's
+  Jacobian in the exponential coordinates is unit upper-triangular, of determinant exactly 1
+  (the normalisations only scale it by a constant). Past pi the principal log re-charts the
+  rotation; that changes the coordinates, not the frames, and is left out.
 * For the reference constraint the map is the identity, so a skill with one constraint samples
   exactly that primitive alone, and a weight of 0 removes a constraint exactly.
+* ``composition="sum"`` is the paper's literal update for the ablation: the predictions are
+  added as they are, with no pull-back (each in its own constraint's coordinates).
 
 Speed (beyond the paper's 200-step DDPM): every part cloud is encoded once per call, all K
-samples and every constraint that shares a primitive go through one forward pass per step, and
-a DDIM sampler with few steps is available. ``naive=True`` reproduces the paper-style loop
-(re-encoding the clouds at every step, one sample and one constraint per forward pass) for the
-benchmark.
+samples and every constraint that shares a primitive go through one forward pass per step, the
+pull-back is closed-form, and the few-step samplers of :mod:`cpmlang.models.sampling` are
+available. ``naive=True`` reproduces the paper-style loop (re-encoding the clouds at every
+step, one sample and one constraint per forward pass, the autograd pull-back) for the benchmark.
 """
 
 from __future__ import annotations
@@ -37,9 +43,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from cpmlang.compose.frames import change_part_frame, part_to_world
+from cpmlang.compose.frames import change_part_frame, part_to_world, pull_back_covector, world_to_part
 from cpmlang.errors import CpmError
 from cpmlang.geometry import se3_exp, se3_log
+from cpmlang.models.sampling import DEFAULT_SAMPLER, SamplerSpec, get_sampler, reverse_diffusion
 
 
 @dataclass
@@ -66,13 +73,22 @@ class ConstraintTerm:
     function_centroid: Tensor
 
 
-SAMPLERS = ("ddpm", "ddim")
+COMPOSITIONS = ("pullback", "sum")
 
 
 class ComposedSampler:
-    """Samples the key poses that satisfy all of a skill's constraints at once."""
+    """Samples the key poses that satisfy all of a skill's constraints at once.
 
-    def __init__(self, terms: list[ConstraintTerm]):
+    Args:
+        terms: the used constraints.
+        composition: ``"pullback"`` (this project's, exact) or ``"sum"`` (the paper's direct
+            sum of noise predictions, for the ablation).
+    """
+
+    def __init__(self, terms: list[ConstraintTerm], composition: str = "pullback"):
+        if composition not in COMPOSITIONS:
+            raise CpmError(f"unknown composition '{composition}': expected one of {', '.join(COMPOSITIONS)}")
+        self.composition = composition
         if not terms:
             raise CpmError("nothing to sample: the skill has no used constraint")
         active = [term for term in terms if term.weight != 0]
@@ -109,18 +125,22 @@ class ComposedSampler:
             denoiser.encode_points(term.function_points[None]),
         )
 
+    def _constraint_tangents(self, u: Tensor) -> tuple[Tensor, Tensor | None]:
+        """The reference tangents ``xi`` (K, 2, 6) and, stacked, every other constraint's
+        principal tangents (C - 1, K, 2, 6) (``None`` for a single constraint)."""
+        xi = self.reference.primitive.normalizer.denormalize(u)
+        if len(self.terms) == 1:
+            return xi, None
+        anchor = torch.stack([offset[0] for offset in self._offsets[1:]])[:, None, None]  # (C-1, 1, 1, 3)
+        function = torch.stack([offset[1] for offset in self._offsets[1:]])[:, None, None]
+        return xi, se3_log(change_part_frame(se3_exp(xi), anchor, function))
+
     def _constraint_inputs(self, u: Tensor) -> list[Tensor]:
         """Each constraint's normalised tangent vectors (K, 2, 6) as functions of ``u``."""
-        ref = self.reference.primitive.normalizer
-        ref_pose = se3_exp(ref.denormalize(u))
-        inputs = []
-        for index, term in enumerate(self.terms):
-            if index == 0:
-                inputs.append(u)
-                continue
-            anchor_offset, function_offset = self._offsets[index]
-            pose = change_part_frame(ref_pose, anchor_offset, function_offset)
-            inputs.append(term.primitive.normalizer.normalize(se3_log(pose)))
+        xi, others = self._constraint_tangents(u)
+        inputs = [u]
+        for index, term in enumerate(self.terms[1:]):
+            inputs.append(term.primitive.normalizer.normalize(others[index]))
         return inputs
 
     def _predict(self, index: int, z: Tensor, t: int, naive: bool) -> Tensor:
@@ -141,14 +161,43 @@ class ComposedSampler:
     def composed_noise(self, u: Tensor, t: int, naive: bool = False) -> tuple[Tensor, list[Tensor]]:
         """The composed noise prediction at state ``u`` (K, 2, 6) and step ``t``.
 
+        The pull-back is closed-form; ``naive=True`` runs the paper-style loop, whose pull-back
+        is :meth:`composed_noise_autograd`'s.
+
         Returns:
             ``sum_j w_j J_j^T eps_j`` (K, 2, 6) float64, and each constraint's own prediction.
         """
+        if naive:
+            return self.composed_noise_autograd(u, t, naive=True)
+        u = u.detach().double()
+        with torch.no_grad():
+            xi, others = self._constraint_tangents(u)
+            ref = self.reference.primitive.normalizer
+            predictions = [self._predict(0, u, t, naive=False).double()]
+            noise = self.reference.weight * predictions[0]
+            for index, term in enumerate(self.terms[1:], start=1):
+                normalizer = term.primitive.normalizer
+                eps = self._predict(index, normalizer.normalize(others[index - 1]), t, naive=False).double()
+                predictions.append(eps)
+                if self.composition == "sum":
+                    noise = noise + term.weight * eps
+                    continue
+                # z_j = (xi_j - mean_j) / std_j and xi = std_ref u + mean_ref: the chain rule
+                # scales the covector by 1 / std_j before and by std_ref after the SE(3) part.
+                pulled = pull_back_covector(xi, others[index - 1], self._offsets[index][0], eps / normalizer.std)
+                noise = noise + term.weight * ref.std * pulled
+        return noise, predictions
+
+    def composed_noise_autograd(self, u: Tensor, t: int, naive: bool = False) -> tuple[Tensor, list[Tensor]]:
+        """:meth:`composed_noise` with the pull-back by autograd (one vector-Jacobian product
+        through the SE(3) maps): the oracle of the closed form, and the naive loop's."""
         u = u.detach().double().requires_grad_(True)
         with torch.enable_grad():
             inputs = self._constraint_inputs(u)
         with torch.no_grad():
             predictions = [self._predict(i, z.detach(), t, naive).double() for i, z in enumerate(inputs)]
+        if self.composition == "sum":
+            return sum(term.weight * eps for term, eps in zip(self.terms, predictions)), predictions
         with torch.enable_grad():
             total = sum(term.weight * (z * eps).sum() for term, z, eps in zip(self.terms, inputs, predictions))
             (noise,) = torch.autograd.grad(total, u)
@@ -160,7 +209,7 @@ class ComposedSampler:
         self,
         num_samples: int,
         seed: int = 0,
-        sampler: str = "ddim",
+        sampler: str | SamplerSpec = DEFAULT_SAMPLER,
         steps: int | None = None,
         naive: bool = False,
     ) -> Tensor:
@@ -169,39 +218,24 @@ class ComposedSampler:
         Args:
             num_samples: K.
             seed: seeds the initial noise and the sampler's noise.
-            sampler: ``"ddpm"`` (the paper's update, all steps) or ``"ddim"`` (deterministic).
-            steps: number of denoising steps (DDPM: must equal the schedule's; DDIM: default 20).
-            naive: the paper-style loop without caching or batching (for benchmarks).
+            sampler: a name of :data:`cpmlang.models.sampling.SAMPLERS` (``"ddpm"`` is the
+                paper's 200-step update) or a :class:`~cpmlang.models.sampling.SamplerSpec`.
+            steps: number of denoising steps, replacing the sampler's own.
+            naive: the paper-style loop without caching, batching or the closed-form
+                pull-back (for benchmarks).
 
         Returns:
             World-frame key poses (K, 2, 4, 4) float64 (DESIGN section 1).
         """
-        if sampler not in SAMPLERS:
-            raise CpmError(f"unknown sampler '{sampler}': expected one of {', '.join(SAMPLERS)}")
-        schedule = self.schedule
-        if sampler == "ddpm":
-            if steps not in (None, schedule.num_steps):
-                raise CpmError(f"the ddpm sampler runs all {schedule.num_steps} steps; use --sampler ddim for fewer")
-            timesteps = list(range(schedule.num_steps - 1, -1, -1))
-        else:
-            timesteps = schedule.ddim_timesteps(steps or 20)
-        generator = torch.Generator().manual_seed(seed)
+        spec = get_sampler(sampler, steps)
         with torch.no_grad():
             if not naive:
                 self._features = [self._encode(i) for i in range(len(self.terms))]
-        # 1. start from unit noise in the reference constraint's normalised tangent space
-        u = torch.randn(num_samples, 2, 6, generator=generator, dtype=torch.float64)
-        for position, t in enumerate(timesteps):
-            # 2. compose the primitives' noise predictions, each made in its own part frames
-            noise, _ = self.composed_noise(u, t, naive=naive)
-            # 3. one reverse step (DDPM adds sigma_t noise; DDIM jumps to the next timestep)
-            with torch.no_grad():
-                if sampler == "ddpm":
-                    fresh = torch.randn(u.shape, generator=generator, dtype=torch.float64)
-                    u = schedule.ddpm_step(u, noise, t, fresh)
-                else:
-                    t_prev = timesteps[position + 1] if position + 1 < len(timesteps) else -1
-                    u = schedule.ddim_step(u, noise, t, t_prev)
+        # Start from unit noise in the reference constraint's normalised tangent space; at each
+        # step compose the primitives' predictions, each made in its own part frames.
+        u = reverse_diffusion(
+            self.schedule, lambda x, t: self.composed_noise(x, t, naive=naive)[0], (num_samples, 2, 6), seed, spec
+        )
         return self.to_world(u)
 
     def to_world(self, u: Tensor) -> Tensor:
@@ -213,8 +247,6 @@ class ComposedSampler:
 
     def to_state(self, world_poses: Tensor) -> Tensor:
         """Reference-frame states (K, 2, 6) from world-frame poses (K, 2, 4, 4)."""
-        from cpmlang.compose.frames import world_to_part
-
         ref = self.reference
         pose = world_to_part(world_poses.double(), ref.anchor_centroid.double(), ref.function_centroid.double())
         return ref.primitive.normalizer.normalize(se3_log(pose))

@@ -6,11 +6,16 @@ from cpmlang.geometry.se3 import (
     interpolate,
     invert,
     se3_exp,
+    se3_left_jacobian,
+    se3_left_jacobian_inverse,
     se3_log,
     so3_exp,
+    so3_left_jacobian,
+    so3_left_jacobian_inverse,
     so3_log,
     to_matrix,
     translation,
+    translation_adjoint,
 )
 
 __all__ = [
@@ -19,9 +24,14 @@ __all__ = [
     "interpolate",
     "invert",
     "se3_exp",
+    "se3_left_jacobian",
+    "se3_left_jacobian_inverse",
     "se3_log",
     "so3_exp",
+    "so3_left_jacobian",
+    "so3_left_jacobian_inverse",
     "so3_log",
     "to_matrix",
     "translation",
+    "translation_adjoint",
 ]

@@ -32,6 +32,11 @@ __all__ = [
     "invert",
     "interpolate",
     "translation",
+    "so3_left_jacobian",
+    "so3_left_jacobian_inverse",
+    "se3_left_jacobian",
+    "se3_left_jacobian_inverse",
+    "translation_adjoint",
 ]
 
 
@@ -60,6 +65,15 @@ def _coefficients(theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     b = torch.where(small, 0.5 - t2 / 24 + t2 * t2 / 720, 2 * torch.sin(t / 2) ** 2 / (t * t))
     c = torch.where(small, 1 / 6 - t2 / 120 + t2 * t2 / 5040, (t - torch.sin(t)) / (t * t * t))
     return a, b, c
+
+
+def _series(theta: Tensor, closed: Tensor, coefficients: tuple[float, ...], threshold: float) -> Tensor:
+    """``closed`` where ``theta >= threshold``, else the even power series ``sum c_k theta^(2k)``."""
+    t2 = theta * theta
+    series = torch.zeros_like(theta)
+    for c in reversed(coefficients):
+        series = series * t2 + c
+    return torch.where(theta < threshold, series, closed)
 
 
 def _theta(w: Tensor) -> Tensor:
@@ -139,6 +153,90 @@ def se3_log(T: Tensor) -> Tensor:
     v_inv = eye - 0.5 * k + d[..., None, None] * (k @ k)
     v = (v_inv @ t[..., None]).squeeze(-1)
     return torch.cat([v, w], dim=-1)
+
+
+# -- Jacobians of the exponential map -----------------------------------------------------------
+#
+# The left Jacobian J_l(xi) is defined by exp(xi + d) = exp(J_l(xi) d) exp(xi) to first order in
+# d. On SO(3) it is the V matrix of :func:`se3_exp` (t = V(w) v); on SE(3) (Barfoot, "State
+# Estimation for Robotics", 2017, eqs. 7.85-7.86) it is [[J, Q], [0, J]] in (v, w) order.
+# The closed forms below lose digits to cancellation at small angles (the numerator of the
+# last Q coefficient is O(theta^5)), so they switch to series (four terms, next term below
+# 1e-15 relative) under _SERIES_BELOW.
+
+_SERIES_BELOW = 0.1
+
+
+def so3_left_jacobian(w: Tensor) -> Tensor:
+    """J_l(w) (*B, 3, 3) = I + B [w]x + C [w]x^2 for rotation vectors (*B, 3)."""
+    _, b, c = _coefficients(_theta(w))
+    k = _hat(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(k.shape)
+    return eye + b[..., None, None] * k + c[..., None, None] * (k @ k)
+
+
+def so3_left_jacobian_inverse(w: Tensor) -> Tensor:
+    """J_l(w)^-1 (*B, 3, 3) = I - [w]x / 2 + D [w]x^2, D = (1 - (t/2) cot(t/2)) / t^2.
+
+    Singular at angles 2 pi k (k > 0); principal rotation vectors (angle <= pi) are safe.
+    """
+    theta = _theta(w)
+    safe = torch.where(theta < _SERIES_BELOW, torch.ones_like(theta), theta)
+    closed = (1 - (safe / 2) / torch.tan(safe / 2)) / (safe * safe)
+    d = _series(theta, closed, (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600), _SERIES_BELOW)
+    k = _hat(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(k.shape)
+    return eye - 0.5 * k + d[..., None, None] * (k @ k)
+
+
+def _se3_q(xi: Tensor) -> Tensor:
+    """Barfoot's Q(v, w) (*B, 3, 3), the coupling block of the SE(3) left Jacobian."""
+    v, w = xi[..., :3], xi[..., 3:]
+    theta = _theta(w)
+    safe = torch.where(theta < _SERIES_BELOW, torch.ones_like(theta), theta)
+    s, c = torch.sin(safe), torch.cos(safe)
+    c1 = _series(theta, (safe - s) / safe**3, (1 / 6, -1 / 120, 1 / 5040, -1 / 362880), _SERIES_BELOW)
+    c2 = _series(theta, (safe**2 + 2 * c - 2) / (2 * safe**4), (1 / 24, -1 / 720, 1 / 40320, -1 / 3628800), _SERIES_BELOW)
+    c3 = _series(
+        theta, (2 * safe - 3 * s + safe * c) / (2 * safe**5), (1 / 120, -1 / 2520, 1 / 120960, -1 / 9979200), _SERIES_BELOW
+    )
+    W, V = _hat(w), _hat(v)
+    WV, VW = W @ V, V @ W
+    WVW = WV @ W
+    return (
+        0.5 * V
+        + c1[..., None, None] * (WV + VW + WVW)
+        + c2[..., None, None] * (W @ WV + VW @ W - 3 * WVW)
+        + c3[..., None, None] * (WVW @ W + W @ WVW)
+    )
+
+
+def se3_left_jacobian(xi: Tensor) -> Tensor:
+    """J_l(xi) (*B, 6, 6) = [[J, Q], [0, J]] for tangent vectors (*B, 6) = (v, omega)."""
+    j = so3_left_jacobian(xi[..., 3:])
+    return _blocks(j, _se3_q(xi), j)
+
+
+def se3_left_jacobian_inverse(xi: Tensor) -> Tensor:
+    """J_l(xi)^-1 (*B, 6, 6) = [[J^-1, -J^-1 Q J^-1], [0, J^-1]] (angle of omega below 2 pi)."""
+    j_inv = so3_left_jacobian_inverse(xi[..., 3:])
+    return _blocks(j_inv, -j_inv @ _se3_q(xi) @ j_inv, j_inv)
+
+
+def translation_adjoint(t: Tensor) -> Tensor:
+    """Ad of pure translations (*B, 6, 6) = [[I, [t]x], [0, I]] for offsets (*B, 3), in (v, w) order.
+
+    ``Trans(t) exp(d) = exp(Ad d) Trans(t)``.
+    """
+    eye = torch.eye(3, dtype=t.dtype, device=t.device).expand(*t.shape[:-1], 3, 3)
+    return _blocks(eye, _hat(t), eye)
+
+
+def _blocks(top_left: Tensor, top_right: Tensor, bottom_right: Tensor) -> Tensor:
+    """The block upper-triangular (*B, 6, 6) matrix [[top_left, top_right], [0, bottom_right]]."""
+    top = torch.cat([top_left, top_right], dim=-1)
+    bottom = torch.cat([torch.zeros_like(bottom_right), bottom_right], dim=-1)
+    return torch.cat([top, bottom], dim=-2)
 
 
 def to_matrix(rot: Tensor, t: Tensor) -> Tensor:

@@ -13,13 +13,6 @@ Public API (see each module's docstring):
   imported on first use) and :func:`train_primitive` (``cpmlang.models.train``)
 """
 
-from cpmlang.models.config import PRESETS, ModelConfig, resolve_config
-from cpmlang.models.denoiser import PrimitiveDenoiser
-from cpmlang.models.encoders import ENCODERS, build_encoder, register_encoder
-from cpmlang.models.io import LoadedPrimitive, WeightsError, load_primitive, save_primitive
-from cpmlang.models.normalization import TangentNormalizer
-from cpmlang.models.schedule import NoiseSchedule, ScheduleConfig
-
 __all__ = [
     "ENCODERS",
     "PRESETS",
@@ -41,15 +34,23 @@ __all__ = [
 ]
 
 
+# Every name is imported on first use: `cpmlang.models.sampling`'s table of samplers is read by
+# the CLI without torch, and code that samples never pays for `import lightning`.
+_HOMES = {
+    "PRESETS": "config", "ModelConfig": "config", "resolve_config": "config",
+    "PrimitiveDenoiser": "denoiser",
+    "ENCODERS": "encoders", "build_encoder": "encoders", "register_encoder": "encoders",
+    "LoadedPrimitive": "io", "WeightsError": "io", "load_primitive": "io", "save_primitive": "io",
+    "TangentNormalizer": "normalization",
+    "NoiseSchedule": "schedule", "ScheduleConfig": "schedule",
+    "PrimitiveModule": "module", "PrimitiveDataModule": "module",
+    "train_primitive": "train",
+}
+
+
 def __getattr__(name: str):
-    # Lightning is imported only by code that trains: the composed sampler loads weights
-    # without paying for `import lightning`.
-    if name in ("PrimitiveModule", "PrimitiveDataModule"):
-        from cpmlang.models import module
+    if name in _HOMES:
+        import importlib
 
-        return getattr(module, name)
-    if name == "train_primitive":
-        from cpmlang.models.train import train_primitive
-
-        return train_primitive
+        return getattr(importlib.import_module(f"cpmlang.models.{_HOMES[name]}"), name)
     raise AttributeError(f"module 'cpmlang.models' has no attribute {name!r}")

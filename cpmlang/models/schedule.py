@@ -251,6 +251,57 @@ class NoiseSchedule:
             out = out + var.sqrt() * noise
         return out
 
+    # -- DPM-Solver++ ------------------------------------------------------------------------
+
+    def _log_snr(self, t: int) -> float:
+        """lambda_t = log(alpha_t / sigma_t) with alpha_t^2 = alpha_bar_t (half the log-SNR)."""
+        ab = float(self.alpha_bars[t])
+        return 0.5 * math.log(ab / (1.0 - ab))
+
+    def dpmpp_2m_step(
+        self,
+        x_t: Tensor,
+        x0: Tensor,
+        t: int,
+        t_prev: int,
+        previous: tuple[int, Tensor] | None = None,
+        noise: Tensor | None = None,
+    ) -> Tensor:
+        """One DPM-Solver++(2M) step x_t -> x_{t_prev} (Lu et al. 2022, algorithm 2, midpoint).
+
+        Args:
+            x_t: current samples (B, ...).
+            x0: the data prediction at ``t`` (:meth:`predict_x0`).
+            t, t_prev: the current timestep and the next one (-1: the data; the step returns
+                ``x0`` there, first order as diffusers' ``lower_order_final``).
+            previous: ``(t_last, x0_last)`` of the step before, for the second-order term;
+                ``None`` at the first step (first order).
+            noise: standard normal noise for the SDE variant (SDE-DPM-Solver++(2M)); ``None``
+                gives the ODE variant.
+        """
+        self._check_t(t)
+        if not -1 <= t_prev < t:
+            raise ValueError(f"need -1 <= t_prev < t, got t={t}, t_prev={t_prev}")
+        if t_prev < 0:
+            return x0
+        ab_s = float(self.alpha_bars[t_prev])
+        alpha_s, sigma_s = math.sqrt(ab_s), math.sqrt(1.0 - ab_s)
+        sigma_t = math.sqrt(1.0 - float(self.alpha_bars[t]))
+        h = self._log_snr(t_prev) - self._log_snr(t)
+        data = x0
+        if previous is not None:
+            t_last, x0_last = previous
+            ratio = (self._log_snr(t) - self._log_snr(t_last)) / h
+            data = x0 + (x0 - x0_last) / (2 * ratio)
+        if noise is None:
+            return (sigma_s / sigma_t) * x_t - alpha_s * math.expm1(-h) * data
+        decay = math.exp(-h)
+        return (
+            (sigma_s / sigma_t) * decay * x_t
+            - alpha_s * math.expm1(-2 * h) * data
+            + sigma_s * math.sqrt(-math.expm1(-2 * h)) * noise
+        )
+
 
 def _make_betas(config: ScheduleConfig) -> Tensor:
     T = config.num_steps

@@ -112,23 +112,6 @@ def test_masked_encoders_read_masks():
             encoder(points[..., :3])
 
 
-@pytest.mark.parametrize("sampler", ["ddim", "ddpm"])
-def test_reverse_diffusion_with_an_oracle_returns_the_target(sampler):
-    """With the exact noise of a point mass at x*, the sampler lands on x*."""
-    from cpmlang.baselines.cpm_6d import reverse_diffusion
-    from cpmlang.models.schedule import NoiseSchedule
-
-    schedule = NoiseSchedule(num_steps=50)
-    target = torch.tensor([[1.0, -2.0, 0.5]], dtype=torch.float64)
-
-    def oracle(x, t):
-        ab = schedule.alpha_bars[t]
-        return (x - ab.sqrt() * target) / (1 - ab).sqrt()
-
-    out = reverse_diffusion(schedule, oracle, (4, 1, 3), seed=0, sampler=sampler, steps=10 if sampler == "ddim" else None)
-    torch.testing.assert_close(out, target.expand(4, 1, 3), atol=1e-6, rtol=0)
-
-
 def test_training_time_composition_of_one_constraint_is_the_primitive_objective():
     """With one constraint J = I, so the composed loss is exactly PrimitiveModule's."""
     from cpmlang.baselines.train_composed import JointModule

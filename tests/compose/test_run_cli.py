@@ -16,6 +16,7 @@ from cpmlang.geometry import se3_exp
 from cpmlang.models.config import preset
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.io import save_primitive
+from cpmlang.models.sampling import DEFAULT_SAMPLER, SAMPLERS
 from cpmlang.models.normalization import TangentNormalizer
 from cpmlang.paths import REPO_ROOT
 from cpmlang.scene import load_scene, save_scene
@@ -64,7 +65,9 @@ def test_run_writes_the_trajectory_contract(capsys, monkeypatch, registry, scene
     assert document["format_version"] == 1 and document["skill"] == "pour"
     assert [c["used"] for c in document["constraints"]] == [True, True, False]
     assert document["constraints"][2]["reason"] == "function object has no part 'handle'"
-    assert document["sampler"] == {"name": "ddim", "steps": 20, "seed": 1}
+    default = SAMPLERS[DEFAULT_SAMPLER]
+    assert document["sampler"] == {"name": DEFAULT_SAMPLER, "steps": default.steps or 200, "seed": 1}
+    assert "3 samples in " in captured.out and f"({DEFAULT_SAMPLER}, {default.steps or 200} steps)" in captured.out
     trajectory = load_trajectory(out)  # the validating reader accepts it
     assert [s.rank for s in trajectory.samples] == [0, 1, 2]
     for sample in trajectory.samples:
@@ -100,6 +103,20 @@ def test_invalid_scene_is_a_clear_error(capsys, monkeypatch, registry, tmp_path)
     np.savez(tmp_path / "bad.npz", anchor_points=np.zeros((3, 3), np.float32))
     status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", tmp_path / "bad.npz")
     assert status == 1 and "function_points" in captured.err
+
+
+def test_unknown_sampler_is_a_clear_error(capsys, monkeypatch, registry, scenes, tmp_path):
+    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "bowl.npz",
+                           "--sampler", "ddmp", "--out", tmp_path / "t.json")
+    assert status == 1 and "unknown sampler 'ddmp'" in captured.err and "expected one of ddpm, ddim" in captured.err
+
+
+def test_named_samplers_run(capsys, monkeypatch, registry, scenes, tmp_path):
+    for name in ("ddpm", "dpmpp-2m"):
+        status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "bowl.npz",
+                               "--samples", 2, "--sampler", name, "--steps", 4, "--out", tmp_path / f"{name}.json")
+        assert status == 0, captured.err
+        assert json.loads((tmp_path / f"{name}.json").read_text())["sampler"] == {"name": name, "steps": 4, "seed": 0}
 
 
 def test_skill_with_errors_is_a_clear_error(capsys, monkeypatch, registry, scenes, tmp_path):

@@ -113,3 +113,78 @@ def test_unknown_sampler_is_a_clear_error(primitives):
 
     with pytest.raises(CpmError, match="unknown sampler"):
         ComposedSampler([_term(primitives[0], seed=3)]).sample(1, sampler="euler")
+
+
+def _wide_sampler(primitives, weights=(1.0, 0.7, 1.3), seed=0):
+    """Three constraints with centimetre-to-decimetre offsets and an identity normaliser on the
+    reference, so that u reaches rotation angles past pi (the principal log re-charts there)."""
+    terms = [_term(primitives[i % 2], seed=seed + i, weight=w) for i, w in enumerate(weights)]
+    sampler = ComposedSampler(terms)
+    sampler._features = [sampler._encode(i) for i in range(len(terms))]
+    return sampler
+
+
+@pytest.mark.parametrize("scale", [0.05, 1.0, 3.0, 8.0])
+def test_closed_form_pull_back_equals_autograd(primitives, scale):
+    generator = torch.Generator().manual_seed(int(scale * 10))
+    for seed in range(3):
+        sampler = _wide_sampler(primitives, weights=(1.0, 0.3 + seed, 2.0 - 0.5 * seed), seed=seed)
+        u = scale * torch.randn(6, 2, 6, generator=generator, dtype=torch.float64)
+        for t in (0, 120, 199):
+            closed, _ = sampler.composed_noise(u, t)
+            oracle, _ = sampler.composed_noise_autograd(u, t)
+            torch.testing.assert_close(closed, oracle, atol=1e-9, rtol=0)
+
+
+def test_frame_change_has_unit_determinant_below_pi():
+    from cpmlang.compose.frames import change_part_frame, frame_change_jacobian
+    from cpmlang.geometry import se3_log
+
+    generator = torch.Generator().manual_seed(0)
+    xi = torch.randn(200, 6, generator=generator, dtype=torch.float64)
+    xi[:, 3:] *= 3.0 * torch.rand(200, 1, generator=generator, dtype=torch.float64) / xi[:, 3:].norm(dim=-1, keepdim=True)
+    a, f = 0.2 * torch.randn(3, generator=generator, dtype=torch.float64), 0.2 * torch.randn(3, generator=generator, dtype=torch.float64)
+    changed = se3_log(change_part_frame(se3_exp(xi), a, f))
+    jacobian = frame_change_jacobian(xi, changed, a)
+    torch.testing.assert_close(torch.linalg.det(jacobian), torch.ones(200, dtype=torch.float64), atol=1e-10, rtol=0)
+    # unit upper-triangular: only the translation-by-rotation block dv'/dw is not trivial
+    eye = torch.eye(3, dtype=torch.float64).expand(200, 3, 3)
+    torch.testing.assert_close(jacobian[:, :3, :3], eye, atol=1e-10, rtol=0)
+    torch.testing.assert_close(jacobian[:, 3:, 3:], eye, atol=1e-10, rtol=0)
+    torch.testing.assert_close(jacobian[:, 3:, :3], torch.zeros_like(eye), atol=1e-12, rtol=0)
+    assert jacobian[:, :3, 3:].abs().max() > 0.05
+
+
+def test_direct_sum_adds_the_raw_predictions(primitives):
+    a, b = _term(primitives[0], seed=3), _term(primitives[1], seed=4, weight=0.7)
+    pulled, summed = ComposedSampler([a, b]), ComposedSampler([a, b], composition="sum")
+    for sampler in (pulled, summed):
+        sampler._features = [sampler._encode(i) for i in range(2)]
+    u = 0.5 * torch.randn(3, 2, 6, dtype=torch.float64)
+    noise, predictions = summed.composed_noise(u, t=50)
+    torch.testing.assert_close(noise, predictions[0] + 0.7 * predictions[1], atol=1e-12, rtol=0)
+    assert not torch.allclose(noise, pulled.composed_noise(u, t=50)[0])
+    with pytest.raises(Exception, match="unknown composition"):
+        ComposedSampler([a], composition="product")
+
+
+@pytest.mark.parametrize("name", ["ddpm", "ddim", "ddpm-fast", "dpmpp-2m", "dpmpp-2m-sde"])
+def test_every_named_sampler_is_deterministic_and_rigid(primitives, name):
+    from cpmlang.models.sampling import SAMPLERS
+
+    if name not in SAMPLERS:
+        pytest.skip(f"{name} is not a named sampler")
+    terms = [_term(primitives[0], seed=3), _term(primitives[1], seed=4)]
+    first = ComposedSampler(terms).sample(2, seed=5, sampler=name, steps=6)
+    again = ComposedSampler(terms).sample(2, seed=5, sampler=name, steps=6)
+    torch.testing.assert_close(first, again, atol=0, rtol=0)
+    rotations = first[..., :3, :3]
+    torch.testing.assert_close(rotations @ rotations.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand_as(rotations), atol=1e-9, rtol=0)
+
+
+def test_naive_loop_draws_the_same_samples(primitives):
+    """The paper-style loop (autograd pull-back, re-encoding, unbatched) and the fast one agree."""
+    terms = [_term(primitives[0], seed=3), _term(primitives[1], seed=4, weight=0.6)]
+    fast = ComposedSampler(terms).sample(3, seed=2, sampler="ddpm", steps=None)
+    naive = ComposedSampler(terms).sample(3, seed=2, sampler="ddpm", steps=None, naive=True)
+    torch.testing.assert_close(fast, naive, atol=1e-6, rtol=0)

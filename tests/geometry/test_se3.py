@@ -171,3 +171,21 @@ def test_interpolate_end_points_and_numpy():
     assert np.array_equal(path[0], start) and np.array_equal(path[-1], end)
     for pose in path:
         assert np.allclose(pose[:3, :3].T @ pose[:3, :3], np.eye(3), atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-6, 0.0999, 0.1001, 0.7, 3.1, 3.2, 5.0])
+def test_left_jacobians_match_the_definition(angle):
+    """exp(xi + d) = exp(J_l(xi) d) exp(xi) to first order, J_l^-1 J_l = I, on both sides of
+    the series threshold and past pi."""
+    from torch.autograd.functional import jacobian
+
+    from cpmlang.geometry import invert, se3_left_jacobian, se3_left_jacobian_inverse
+
+    generator = torch.Generator().manual_seed(int(angle * 1000))
+    xi = torch.randn(6, generator=generator, dtype=torch.float64)
+    xi[3:] = angle * xi[3:] / xi[3:].norm()
+    numeric = jacobian(lambda d: se3_log(se3_exp(xi + d) @ invert(se3_exp(xi))), torch.zeros(6, dtype=torch.float64))
+    torch.testing.assert_close(se3_left_jacobian(xi), numeric, atol=1e-9, rtol=0)
+    if angle < 3.14:
+        eye = torch.eye(6, dtype=torch.float64)
+        torch.testing.assert_close(se3_left_jacobian_inverse(xi) @ se3_left_jacobian(xi), eye, atol=1e-9, rtol=0)

@@ -1,0 +1,212 @@
+"""Reverse diffusion: the one sampling loop of every diffusion model in the project.
+
+A sampler is a :class:`SamplerSpec`: an update rule, a number of steps and, optionally,
+Langevin corrector steps. The loop, :func:`reverse_diffusion`, asks a ``predict_noise(x, t)``
+callable for the noise at each step; the composed sampler passes its weighted, pulled-back
+sum of primitives (:mod:`cpmlang.compose.sampler`), a single model passes itself. Every rule
+is stateless in the sense diffusers' schedulers are not: the loop holds the little history a
+multistep rule needs (the previous x0 prediction), so any sum of noise predictions can drive it.
+
+Update rules (``x`` in a model's normalised coordinates, ``ab_t`` the cumulative alpha):
+
+* ``ddpm``: ancestral sampling (Ho et al. 2020; the paper's update). With all of the
+  schedule's steps it is :meth:`NoiseSchedule.ddpm_step`; with fewer it is the respaced
+  chain of Nichol & Dhariwal (2021), whose posterior is DDIM's step with ``eta = 1``.
+* ``ddim``: Song et al. (2021), deterministic at ``eta = 0``, stochastic for ``eta > 0``.
+* ``dpmpp-2m`` and ``dpmpp-2m-sde``: DPM-Solver++(2M) of Lu et al. (2022), the ODE and the
+  SDE variant (as diffusers' ``DPMSolverMultistepScheduler`` with ``algorithm_type``
+  ``dpmsolver++``/``sde-dpmsolver++``, midpoint, first order at the last step).
+* Correctors: after the step to a level ``s >= 0``, ``corrector_steps`` steps of the
+  unadjusted Langevin algorithm at that level, ``x <- x + h grad log p_s(x) + sqrt(2 h) z``
+  with ``grad log p_s = -eps / sigma_s`` and ``h = corrector_size * sigma_s^2``
+  (Du et al. 2023, "Reduce, Reuse, Recycle": summed noise predictions are only approximately
+  the composed score, and MCMC at each level corrects the samples towards the product).
+
+Timesteps: ``steps`` evenly spaced over ``[0, T - 1]`` including both ends
+(:meth:`NoiseSchedule.ddim_timesteps`), the last one followed by the data (``t = -1``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING
+
+from cpmlang.errors import CpmError
+
+if TYPE_CHECKING:  # the CLI lists the samplers without importing torch
+    from torch import Tensor
+
+__all__ = ["SAMPLERS", "UPDATES", "SamplerSpec", "get_sampler", "reverse_diffusion", "spaced_timesteps"]
+
+UPDATES = ("ddpm", "ddim", "dpmpp-2m", "dpmpp-2m-sde")
+
+
+@dataclass(frozen=True)
+class SamplerSpec:
+    """One way to run the reverse diffusion.
+
+    Attributes:
+        name: a label (the preset's name in :data:`SAMPLERS`).
+        update: one of :data:`UPDATES`.
+        steps: denoising steps; ``None`` means all of the schedule's.
+        eta: DDIM's noise scale (``update == "ddim"`` only).
+        corrector_steps: Langevin steps after each predictor step (0: none).
+        corrector_size: ``h / sigma_s^2`` of those steps.
+        spacing: the timesteps are ``(T - 1) x^spacing`` for ``x`` evenly spaced in [0, 1]:
+            1 is even, 2 (DDIM's "quadratic") spends more steps at low noise, below 1 more
+            at high noise.
+        description: one line for ``--help`` and the README.
+    """
+
+    name: str
+    update: str
+    steps: int | None = None
+    eta: float = 0.0
+    corrector_steps: int = 0
+    corrector_size: float = 0.0
+    spacing: float = 1.0
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.update not in UPDATES:
+            raise CpmError(f"sampler '{self.name}': unknown update '{self.update}'; expected one of {', '.join(UPDATES)}")
+        if self.steps is not None and self.steps < 1:
+            raise CpmError(f"sampler '{self.name}': steps must be at least 1, got {self.steps}")
+        if self.eta < 0 or self.corrector_steps < 0 or self.corrector_size < 0:
+            raise CpmError(f"sampler '{self.name}': eta, corrector_steps and corrector_size must be at least 0")
+        if self.spacing <= 0:
+            raise CpmError(f"sampler '{self.name}': spacing must be positive, got {self.spacing}")
+        if self.eta and self.update != "ddim":
+            raise CpmError(f"sampler '{self.name}': eta applies to the ddim update only")
+
+    def with_steps(self, steps: int | None) -> SamplerSpec:
+        """The same sampler with another step count (``None`` keeps this one's)."""
+        return self if steps is None else replace(self, steps=steps)
+
+    def evaluations(self, num_steps: int) -> int:
+        """Noise predictions one run makes with a schedule of ``num_steps`` steps."""
+        steps = self.steps or num_steps
+        return steps + self.corrector_steps * (steps - 1)
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in asdict(self).items() if k != "description"}
+
+
+# The named samplers of `cpmlang run --sampler`. The default and the advice of which to use when
+# follow results/sampler.md (chosen on validation demonstrations, reported on test cases).
+SAMPLERS: dict[str, SamplerSpec] = {
+    spec.name: spec
+    for spec in (
+        SamplerSpec("ddpm", "ddpm", None, description="the paper's ancestral DDPM, all 200 steps (fewer with --steps: respaced)"),
+        SamplerSpec("ddim", "ddim", 20, description="deterministic DDIM, 20 steps"),
+        SamplerSpec("ddpm-fast", "ddpm", 25, corrector_steps=1, corrector_size=0.1,
+                    description="respaced DDPM, 25 steps, one Langevin corrector step per level (the default)"),
+        SamplerSpec("dpmpp-2m", "dpmpp-2m", 20, description="DPM-Solver++(2M), 20 steps"),
+        SamplerSpec("dpmpp-2m-sde", "dpmpp-2m-sde", 20, description="SDE-DPM-Solver++(2M), 20 steps"),
+    )
+}
+
+DEFAULT_SAMPLER = "ddpm-fast"
+
+
+def get_sampler(sampler: str | SamplerSpec, steps: int | None = None) -> SamplerSpec:
+    """The named sampler (or the given spec), with ``steps`` replacing its step count if given.
+
+    Raises:
+        CpmError: for an unknown name, listing the known ones.
+    """
+    if isinstance(sampler, SamplerSpec):
+        return sampler.with_steps(steps)
+    if sampler not in SAMPLERS:
+        close = difflib.get_close_matches(str(sampler), list(SAMPLERS), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise CpmError(f"unknown sampler '{sampler}'{hint} expected one of {', '.join(SAMPLERS)}")
+    return SAMPLERS[sampler].with_steps(steps)
+
+
+def spaced_timesteps(num_train_steps: int, count: int, spacing: float = 1.0) -> list[int]:
+    """``count`` descending timesteps from ``T - 1`` to 0, at ``(T - 1) x^spacing``.
+
+    ``spacing == 1`` is :meth:`NoiseSchedule.ddim_timesteps`. Rounded values that would
+    repeat are pushed up by one, so the steps stay distinct.
+    """
+    if not 1 <= count <= num_train_steps:
+        raise ValueError(f"count must be in [1, {num_train_steps}], got {count}")
+    if count == 1:
+        return [num_train_steps - 1]
+    last = num_train_steps - 1
+    if spacing == 1.0:
+        step = last / (count - 1)
+        return [int(round(i * step)) for i in range(count - 1, -1, -1)]
+    values: list[int] = []
+    for i in range(count):
+        t = int(round(last * (i / (count - 1)) ** spacing))
+        # distinct, and leave room for the remaining steps below T - 1
+        t = max(t, values[-1] + 1 if values else 0)
+        values.append(min(t, last - (count - 1 - i)))
+    return values[::-1]
+
+
+def reverse_diffusion(
+    schedule,
+    predict_noise: Callable[[Tensor, int], Tensor],
+    shape: tuple[int, ...],
+    seed: int,
+    sampler: str | SamplerSpec = DEFAULT_SAMPLER,
+    steps: int | None = None,
+) -> Tensor:
+    """Run a reverse diffusion from unit noise of ``shape``.
+
+    Args:
+        schedule: the :class:`~cpmlang.models.schedule.NoiseSchedule` the models were trained with.
+        predict_noise: ``(x (shape) float64, t int) -> eps (shape)``.
+        shape: the state's shape, e.g. (K, 2, 6).
+        seed: seeds the initial noise and every noise the sampler adds.
+        sampler: a name of :data:`SAMPLERS` or a :class:`SamplerSpec`.
+        steps: overrides the sampler's step count.
+
+    Returns:
+        The final state (float64, ``shape``), in the models' normalised coordinates.
+    """
+    import torch
+
+    spec = get_sampler(sampler, steps)
+    count = spec.steps or schedule.num_steps
+    if count > schedule.num_steps:
+        raise CpmError(f"sampler '{spec.name}': {count} steps asked, the schedule has {schedule.num_steps}")
+    timesteps = spaced_timesteps(schedule.num_steps, count, spec.spacing)
+    generator = torch.Generator().manual_seed(seed)
+
+    def fresh() -> Tensor:
+        return torch.randn(shape, generator=generator, dtype=torch.float64)
+
+    # 1. unit noise
+    x = fresh()
+    previous: tuple[int, Tensor] | None = None  # (t, x0) of the last step, for the multistep rules
+    with torch.no_grad():
+        for position, t in enumerate(timesteps):
+            t_next = timesteps[position + 1] if position + 1 < len(timesteps) else -1
+            # 2. the (composed) noise prediction
+            eps = predict_noise(x, t)
+            # 3. one reverse step
+            if spec.update == "ddpm" and count == schedule.num_steps:
+                x = schedule.ddpm_step(x, eps, t, fresh())
+            elif spec.update == "ddpm":
+                x = schedule.ddim_step(x, eps, t, t_next, eta=1.0, noise=fresh())
+            elif spec.update == "ddim":
+                x = schedule.ddim_step(x, eps, t, t_next, eta=spec.eta, noise=fresh() if spec.eta > 0 else None)
+            else:
+                x0 = schedule.predict_x0(x, eps, t)
+                sde = spec.update == "dpmpp-2m-sde"
+                x = schedule.dpmpp_2m_step(x, x0, t, t_next, previous, noise=fresh() if sde else None)
+                previous = (t, x0)
+            # 4. Langevin correctors at the level just reached
+            if t_next >= 0:
+                sigma = math.sqrt(1.0 - float(schedule.alpha_bars[t_next]))
+                for _ in range(spec.corrector_steps):
+                    h = spec.corrector_size * sigma * sigma
+                    x = x - h / sigma * predict_noise(x, t_next) + math.sqrt(2 * h) * fresh()
+    return x
