@@ -8,6 +8,7 @@ Registered names (``build_method(name)``):
 | ``primitive:<relation>`` | one of CPM's primitives alone (table 4) |
 | ``cpm_6d`` | ablation: 6D rotation + translation, object frames, inference-time sum (table 3) |
 | ``cpm_train_composed`` | ablation: SE(3) part frames, composed at training time (table 3) |
+| ``cpm_direct_sum`` | ablation: CPM's primitives summed as the paper writes it, no pull-back (table 3) |
 | ``pc_ddpm`` | PC-DDPM: the primitive network on whole-object clouds |
 | ``part_aware_pc_ddpm`` | PC-DDPM with part masks as extra input channels |
 | ``transformer_bc`` | Transformer-BC: encoder-decoder, autoregressive regression of the two poses |

@@ -41,6 +41,7 @@ METHOD_INFO = "method.json"
 _BUILTIN: dict[str, str] = {
     "cpm": "cpmlang.baselines.cpm:CPM",
     "primitive": "cpmlang.baselines.cpm:SinglePrimitive",
+    "cpm_direct_sum": "cpmlang.baselines.cpm:DirectSumCPM",
     "cpm_6d": "cpmlang.baselines.cpm_6d:CPM6D",
     "cpm_object_frames": "cpmlang.baselines.cpm_6d:CPMObjectFrames",
     "cpm_train_composed": "cpmlang.baselines.train_composed:TrainComposedCPM",

@@ -107,6 +107,24 @@ class CPM(PoseModel):
         return result.poses
 
 
+class DirectSumCPM(CPM):
+    """Ablation: CPM's primitives composed by the paper's literal update, the sum of the noise
+    predictions with no pull-back between part frames (table 3; trains as ``cpm``)."""
+
+    name = "cpm_direct_sum"
+    display_name = "CPM, direct sum of noise predictions (paper's update, no pull-back)"
+    trains_as = "cpm"
+
+    def sample(self, scene, num_samples: int, seed: int) -> np.ndarray:
+        from cpmlang.compose.pipeline import run_skill
+
+        result = run_skill(
+            self.graph, scene, num_samples, seed=seed, sampler=self.sampler, steps=self.sampler_steps,
+            primitives=self.primitives, rank=False, composition="sum",
+        )
+        return result.poses
+
+
 class SinglePrimitive(CPM):
     """One of the skill's primitives alone (``primitive:<relation>``)."""
 

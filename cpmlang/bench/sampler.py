@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
 from cpmlang.models.sampling import SAMPLERS, SamplerSpec, get_sampler
 
@@ -52,7 +53,8 @@ def _corrected(steps: int, size: float, count: int = 1) -> SamplerSpec:
     return SamplerSpec(f"ddpm-{steps}+ula{count}x{size:g}", "ddpm", steps, corrector_steps=count, corrector_size=size)
 
 
-# Everything tried (chosen before the run). The default is picked from these on validation.
+# Everything tried, in two rounds on validation cases (round 2 chosen after round 1's numbers);
+# the default is picked from these on validation only.
 VARIANTS = [
     Variant("ddpm-200", get_sampler("ddpm")),
     Variant("ddim-20", get_sampler("ddim", 20)),
@@ -63,6 +65,14 @@ VARIANTS = [
     Variant("dpmpp-2m-40", get_sampler("dpmpp-2m", 40)),
     Variant("dpmpp-2m-sde-40", get_sampler("dpmpp-2m-sde", 40)),
     Variant("ddpm-20+ula1x0.05", _corrected(20, 0.05)),
+    # Round 2, after round 1's validation numbers: DDIM with eta > 0 at a budget of 30-35 steps.
+    Variant("ddim-35-eta0.3", SamplerSpec("ddim-35-eta0.3", "ddim", 35, eta=0.3)),
+    Variant("ddim-35-eta0.5", SamplerSpec("ddim-35-eta0.5", "ddim", 35, eta=0.5)),
+    Variant("ddim-35-eta0.7", SamplerSpec("ddim-35-eta0.7", "ddim", 35, eta=0.7)),
+    Variant("ddim-30-eta0.5", SamplerSpec("ddim-30-eta0.5", "ddim", 30, eta=0.5)),
+    # Round 3: the largest step count under one fifth of DDPM-200's time (38 + ranking).
+    Variant("ddim-38-eta0.3", SamplerSpec("ddim-38-eta0.3", "ddim", 38, eta=0.3)),
+    Variant("ddim-38-eta0.5", SamplerSpec("ddim-38-eta0.5", "ddim", 38, eta=0.5)),
 ]
 # Reported beside them on the test cases: the naive loop (speed), the paper's direct sum
 # (ablation), the default with the path-contact ranking.
@@ -82,15 +92,16 @@ def all_variants(default: str | None = None) -> dict[str, Variant]:
     return variants
 
 
-def cases(data_dir: str, task: str, part: str, count: int) -> list:
-    """The (demo, scene) cases of the instance split's ``part``, as the benchmark draws them."""
+def cases(data_dir: str, task: str, part: str, count: int, split: str = "instance") -> list:
+    """The (demo, scene) cases of a split's ``part``, as the benchmark draws them (seed 0)."""
     from cpmlang.baselines.cpm import load_task_skill, skill_supported
     from cpmlang.baselines.data import split_demonstrations
     from cpmlang.bench.experiments import draw_cases
 
     graph = load_task_skill(task)
-    demos = split_demonstrations(data_dir, task, "instance")[part]
-    order_split = "instance" if part == "test" else f"instance/{part}"
+    split = split.replace("category-", "category:", 1)
+    demos = split_demonstrations(data_dir, task, split)[part]
+    order_split = split if part == "test" else f"{split}/{part}"
     return draw_cases(demos, task, order_split, 0, count, lambda scene: skill_supported(graph, scene))
 
 
@@ -103,18 +114,25 @@ def _run(variant: Variant, graph, scene, samples: int, seed: int, primitives: di
     )
 
 
-def score_variant(variant: Variant, task: str, part: str, data_dir: str, count: int, samples: int, primitives: dict) -> dict:
-    """Scores of one variant on one task's cases: per case all K scores, in rank order."""
+def score_variant(
+    variant: Variant, task: str, part: str, data_dir: str, count: int, samples: int, primitives: dict[str, dict]
+) -> dict:
+    """Scores of one variant on one task's cases: per case all K scores, in rank order.
+
+    ``primitives`` maps each split (``instance``, ``category-fork``, ...) to the primitives
+    evaluated on its cases; ``count`` cases are drawn from each split and pooled.
+    """
     from cpmlang.baselines.cpm import load_task_skill
     from cpmlang.sim import score_trajectories
 
     graph = load_task_skill(task)
     records = []
-    for index, (demo, scene) in enumerate(cases(data_dir, task, part, count)):
-        result = _run(variant, graph, scene, samples, index, primitives)
+    drawn = [(split, case) for split in primitives for case in cases(data_dir, task, part, count, split)]
+    for index, (split, (demo, scene)) in enumerate(drawn):
+        result = _run(variant, graph, scene, samples, index, primitives[split])
         trials = score_trajectories(scene, task, result.poses)
         records.append({
-            "demo_id": demo.demo_id, "function_category": demo.function_category,
+            "split": split, "demo_id": demo.demo_id, "function_category": demo.function_category,
             "scores": [float(t.score) for t in trials], "successes": [bool(t.success) for t in trials],
             "seconds": round(result.seconds, 4),
         })
@@ -133,7 +151,7 @@ def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: 
         for index, (_, scene) in enumerate(cases(data_dir, task, "val", scenes)):
             for variant in variants:
                 start = time.perf_counter()
-                _run(variant, graph, scene, samples, index, primitives)
+                _run(variant, graph, scene, samples, index, primitives["instance"])
                 seconds[task][variant.label].append(time.perf_counter() - start)
     return {task: {label: float(np.median(values)) for label, values in rows.items()} for task, rows in seconds.items()}
 
@@ -178,8 +196,15 @@ def run_sampler_benchmark(
     out_dir=None,
     default: str | None = None,
     tasks: tuple[str, ...] = TASKS,
+    categories: tuple[str, ...] = (),
+    category_primitives: str | None = None,
 ) -> dict:
-    """Score (and optionally time) sampler variants; writes ``results/sampler[-val].{json,md}``."""
+    """Score (and optionally time) sampler variants; writes ``results/sampler[-val|-category].{json,md}``.
+
+    With ``categories`` the cases are those categories' held-out test demonstrations, pooled,
+    each evaluated with primitives trained without that category
+    (``<category_primitives>/category-<name>/<relation>/``), never the shipped ones.
+    """
     from cpmlang.bench.report import write_result
     from cpmlang.compose.pipeline import load_primitives
     from cpmlang.models.sampling import DEFAULT_SAMPLER
@@ -193,8 +218,20 @@ def run_sampler_benchmark(
     if reference_label not in [v.label for v in chosen]:
         chosen.insert(0, known[reference_label])
     relations = {"align", "tilt", "facing_up", "contain", "touch", "place"}
-    primitives = load_primitives(sorted(relations))
-    folder = Path(cache) / part
+    if categories:
+        from cpmlang.models.io import load_primitive
+
+        root = Path(category_primitives or "runs/sampler-primitives")
+        primitives = {}
+        for category in categories:
+            folder = root / f"category-{category}"
+            primitives[f"category-{category}"] = {p.name: load_primitive(p) for p in sorted(folder.iterdir()) if (p / "config.json").is_file()}
+        if part != "test":
+            raise CpmError("category splits are for reporting: use --part test (choose on the instance split's validation cases)")
+    else:
+        primitives = {"instance": load_primitives(sorted(relations))}
+    split_label = "category-" + "+".join(categories) if categories else "instance"
+    folder = Path(cache) / split_label / part
     folder.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, dict]] = {task: {} for task in tasks}
     for task in tasks:
@@ -205,6 +242,7 @@ def run_sampler_benchmark(
                 continue
             start = time.perf_counter()
             result = score_variant(variant, task, part, data_dir, counts[task], samples, primitives)
+            result["split"] = split_label
             result["wall_seconds"] = round(time.perf_counter() - start, 1)
             atomic_write_text(path, json.dumps(result) + "\n")
             results[task][variant.label] = result
@@ -224,21 +262,33 @@ def run_sampler_benchmark(
             if timing:
                 row["seconds_per_run"] = timing[task][label]
                 row["time_vs_ddpm200"] = timing[task][label] / timing[task][reference_label]
-    data = {"part": part, "cases": counts, "samples": samples, "reference": reference_label, "rows": rows,
+    data = {"part": part, "split": split_label, "cases": counts, "samples": samples, "reference": reference_label, "rows": rows,
             "variants": {v.label: {"sampler": v.spec.to_dict(), "naive": v.naive, "composition": v.composition, "ranking": v.ranking} for v in chosen}}
     name = "sampler" if part == "test" else f"sampler-{part}"
-    command = f"cpmlang bench sampler --part {part} --time-scenes {time_scenes}" + (f" --default {default}" if default and part != "test" else "")
+    if categories:
+        name = f"sampler-category-{'-'.join(tasks)}"
+    command = (
+        f"cpmlang bench sampler --part {part} --tasks {' '.join(tasks)} --time-scenes {time_scenes}"
+        + (f" --categories {' '.join(categories)}" if categories else "")
+        + (f" --default {default}" if default and part != "test" else "")
+    )
     write_result(name, data, _markdown(data, timing), out_dir, command=command)
     return data
 
 
 def _markdown(data: dict, timing: dict) -> str:
     part = "validation" if data["part"] == "val" else "test"
+    if data["split"] == "instance":
+        where = f"shipped primitives; instance split (novel instances), {part} demonstrations"
+    else:
+        names = data["split"].removeprefix("category-").split("+")
+        where = (f"held-out categories {', '.join(names)} (novel categories), each with primitives trained without "
+                 f"it (`runs/sampler-primitives/category-<name>`, 1,500 steps each), {part} demonstrations, per category")
     lines = [
-        f"# Composed sampler: score and time by variant ({part} cases)",
+        f"# Composed sampler: score and time by variant ({part} cases, {data['split']})",
         "",
-        f"Protocol: shipped primitives; instance split, {part} demonstrations drawn as the benchmark draws them "
-        f"(seed 0): safe_place {data['cases']['safe_place']} cases, pour {data['cases']['pour']} cases; K = {data['samples']} "
+        f"Protocol: {where} drawn as the benchmark draws them "
+        f"(seed 0): safe_place {data['cases'].get('safe_place', '-')} cases, pour {data['cases'].get('pour', '-')} cases; K = {data['samples']} "
         "samples per case, each simulated and scored; \"all K\" = mean over the samples, \"rank 0\" = the ranked-first "
         "sample. [a, b] = 95% bootstrap interval over cases; \"vs ddpm-200\" = paired difference on the same cases "
         "(ahead / tie / behind by whether its interval excludes 0). Evaluations = noise predictions of the composition "

@@ -48,8 +48,9 @@ __all__ = ["TABLES", "Table", "default_cache", "default_out", "run_tables", "sel
 TASKS = ("pour", "safe_place")
 # ``replay`` is not in the paper: a no-learning reference row that shows what the scorer forgives.
 BASELINES = ("replay", "transformer_bc", "taxpose", "pc_ddpm", "part_aware_pc_ddpm", "cpm")
-# ``cpm_object_frames`` is not in the paper: it separates the 6D row's two changes.
-ABLATIONS = ("cpm_6d", "cpm_object_frames", "cpm_train_composed", "cpm")
+# ``cpm_object_frames`` is not in the paper: it separates the 6D row's two changes;
+# ``cpm_direct_sum`` measures this project's pull-back against the paper's literal sum.
+ABLATIONS = ("cpm_6d", "cpm_object_frames", "cpm_train_composed", "cpm_direct_sum", "cpm")
 
 
 def _primitives(task: str) -> tuple[str, ...]:
@@ -381,8 +382,9 @@ def run_tables(
     cache_root = Path(cache_dir) if cache_dir else default_cache(scale.name)
     out = Path(out_dir) if out_dir else default_out(scale.name)
     if sampler is not None:
-        if sampler not in ("ddpm", "ddim"):
-            raise CpmError(f"--sampler must be 'ddpm' or 'ddim', got {sampler!r}")
+        from cpmlang.models.sampling import get_sampler
+
+        get_sampler(sampler, sampler_steps)  # an unknown name is a clear error, with the choices
         scale = scale.with_changes(sampler=sampler, sampler_steps=sampler_steps)
         if not out_dir:
             out = out.with_name(f"{out.name}-{sampler}{sampler_steps or ''}")

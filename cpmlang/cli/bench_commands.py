@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from cpmlang.models.sampling import SAMPLERS
+
 
 def register(subparsers) -> None:
     bench = subparsers.add_parser("bench", help="benchmarks: world timings, sampler speed and score")
@@ -20,6 +22,8 @@ def register(subparsers) -> None:
     sampler.add_argument("--variants", nargs="*", default=None, help="labels of the variants to run (default: all)")
     sampler.add_argument("--time-scenes", type=int, default=0, help="scenes per task for the timing pass (0: none)")
     sampler.add_argument("--default", default=None, help="the sampler reported as the default (test part: the shipped default)")
+    sampler.add_argument("--categories", nargs="*", default=[], help="held-out categories: their test cases, with primitives trained without them")
+    sampler.add_argument("--category-primitives", default="runs/sampler-primitives", help="holds category-<name>/<relation>/ primitive folders")
     sampler.add_argument("--tasks", nargs="+", choices=["safe_place", "pour"], default=["safe_place", "pour"])
     sampler.add_argument("--cache", default="runs/sampler", help="finished (part, task, variant) results; a rerun resumes")
     sampler.add_argument("--out", default=None)
@@ -77,8 +81,8 @@ def register(subparsers) -> None:
     tables.add_argument("--cache", default=None, help="cache folder (default runs/bench/<scale>)")
     tables.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     tables.add_argument("--threads", type=int, default=1, help="torch threads per process (default 1)")
-    tables.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="evaluate the diffusion methods with this sampler instead of the scale's (the trainings are reused)")
-    tables.add_argument("--sampler-steps", type=int, default=None, help="denoising steps of --sampler (default: all 200 for ddpm, 20 for ddim)")
+    tables.add_argument("--sampler", choices=list(SAMPLERS), default=None, help="evaluate the diffusion methods with this sampler instead of the scale's (the trainings are reused)")
+    tables.add_argument("--sampler-steps", type=int, default=None, help="denoising steps of --sampler (default: the sampler's own)")
     tables.add_argument("--dry-run", action="store_true", help="list the experiments to train and evaluate, and what is cached")
     tables.add_argument("--scales", action="store_true", help="print the scales' sizes and costs and exit")
     tables.set_defaults(func=_tables)
@@ -97,6 +101,7 @@ def _sampler(args) -> int:
     data = run_sampler_benchmark(
         args.data, args.part, {"safe_place": args.safe_place_cases, "pour": args.pour_cases}, args.samples,
         args.variants, args.time_scenes, args.cache, args.out, args.default, tuple(args.tasks),
+        tuple(args.categories), args.category_primitives,
     )
     for task, rows in data["rows"].items():
         for label, row in rows.items():

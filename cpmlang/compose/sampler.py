@@ -175,17 +175,21 @@ class ComposedSampler:
             ref = self.reference.primitive.normalizer
             predictions = [self._predict(0, u, t, naive=False).double()]
             noise = self.reference.weight * predictions[0]
+            if others is None:
+                return noise, predictions
             for index, term in enumerate(self.terms[1:], start=1):
                 normalizer = term.primitive.normalizer
-                eps = self._predict(index, normalizer.normalize(others[index - 1]), t, naive=False).double()
-                predictions.append(eps)
-                if self.composition == "sum":
-                    noise = noise + term.weight * eps
-                    continue
-                # z_j = (xi_j - mean_j) / std_j and xi = std_ref u + mean_ref: the chain rule
-                # scales the covector by 1 / std_j before and by std_ref after the SE(3) part.
-                pulled = pull_back_covector(xi, others[index - 1], self._offsets[index][0], eps / normalizer.std)
-                noise = noise + term.weight * ref.std * pulled
+                predictions.append(self._predict(index, normalizer.normalize(others[index - 1]), t, naive=False).double())
+            weights = torch.tensor([term.weight for term in self.terms[1:]], dtype=torch.float64)[:, None, None, None]
+            eps = torch.stack(predictions[1:])  # (C - 1, K, 2, 6)
+            if self.composition == "sum":
+                return noise + (weights * eps).sum(0), predictions
+            # z_j = (xi_j - mean_j) / std_j and xi = std_ref u + mean_ref: the chain rule scales
+            # the covector by 1 / std_j before and by std_ref after the SE(3) part.
+            stds = torch.stack([term.primitive.normalizer.std for term in self.terms[1:]])[:, None]  # (C - 1, 1, 2, 6)
+            anchor_offsets = torch.stack([offset[0] for offset in self._offsets[1:]])[:, None, None]  # (C - 1, 1, 1, 3)
+            pulled = pull_back_covector(xi, others, anchor_offsets, eps / stds)
+            noise = noise + ref.std * (weights * pulled).sum(0)
         return noise, predictions
 
     def composed_noise_autograd(self, u: Tensor, t: int, naive: bool = False) -> tuple[Tensor, list[Tensor]]:
@@ -265,11 +269,12 @@ class ComposedSampler:
             inputs = self._constraint_inputs(self.to_state(world_poses))
             total = torch.zeros(world_poses.shape[0], dtype=torch.float64)
             for index, (term, z0) in enumerate(zip(self.terms, inputs)):
-                for _ in range(draws):
-                    eps = torch.randn(z0.shape, generator=generator, dtype=torch.float64)
-                    z_t = self.schedule.add_noise(z0, eps, torch.full((z0.shape[0],), t, dtype=torch.long))
-                    predicted = self._predict(index, z_t, t, naive=False).double()
-                    total += abs(term.weight) * ((predicted - eps) ** 2).mean(dim=(1, 2)) / draws
+                # the draws of one constraint go through the primitive in one batch
+                eps = torch.stack([torch.randn(z0.shape, generator=generator, dtype=torch.float64) for _ in range(draws)])
+                steps = torch.full((draws * z0.shape[0],), t, dtype=torch.long)
+                z_t = self.schedule.add_noise(z0.expand(draws, *z0.shape).reshape(-1, *z0.shape[1:]), eps.reshape(-1, *z0.shape[1:]), steps)
+                predicted = self._predict(index, z_t, t, naive=False).double().reshape(eps.shape)
+                total += abs(term.weight) * ((predicted - eps) ** 2).mean(dim=(2, 3)).mean(dim=0)
         return total
 
 

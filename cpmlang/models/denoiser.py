@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from cpmlang.models.config import ModelConfig
@@ -42,6 +43,28 @@ class SinusoidalEmbedding(nn.Module):
     def forward(self, t: Tensor) -> Tensor:
         angles = t.to(self.freqs.dtype)[:, None] * self.freqs[None]
         return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+def _encoder_inference(encoder: nn.TransformerEncoder, x: Tensor) -> Tensor:
+    """``encoder(x)`` in eval mode without autograd, for the post-norm ReLU layers built here.
+
+    The sampler calls the denoiser hundreds of times on sequences of four tokens; there
+    ``nn.TransformerEncoderLayer.forward`` spends more time checking whether its fast path
+    applies than computing. This is the same arithmetic (self-attention, residual, LayerNorm,
+    ReLU feed-forward, residual, LayerNorm), checked against the module in the tests.
+    """
+    for layer in encoder.layers:
+        attention = layer.self_attn
+        batch, length, width = x.shape
+        heads = attention.num_heads
+        qkv = F.linear(x, attention.in_proj_weight, attention.in_proj_bias)
+        q, k, v = qkv.reshape(batch, length, 3, heads, width // heads).permute(2, 0, 3, 1, 4)
+        attended = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(batch, length, width)
+        x = layer.norm1(x + attention.out_proj(attended))
+        x = layer.norm2(x + layer.linear2(F.relu(layer.linear1(x))))
+    if encoder.norm is not None:
+        x = encoder.norm(x)
+    return x
 
 
 class PrimitiveDenoiser(nn.Module):
@@ -127,7 +150,10 @@ class PrimitiveDenoiser(nn.Module):
         positions = self.position(self.positions).expand(B, -1, -1)  # (B, 2 + N, pos_dim)
         time = self.time(t)[:, None].expand(-1, 2 + N, -1)  # (B, 2 + N, time_dim)
         tokens = self.project(torch.cat([features, positions, time], dim=-1))
-        out = self.transformer(tokens)
+        if self.training or torch.is_grad_enabled():
+            out = self.transformer(tokens)
+        else:
+            out = _encoder_inference(self.transformer, tokens)
         return self.head(out[:, 2:]).to(x_t.dtype)
 
     def forward(self, x_t: Tensor, t: Tensor, anchor_points: Tensor, function_points: Tensor) -> Tensor:

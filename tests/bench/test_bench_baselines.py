@@ -11,7 +11,7 @@ import torch
 from cpmlang.baselines import build_method, method_names
 from cpmlang.errors import CpmError
 
-METHODS = ["cpm", "primitive:align", "primitive:touch", "cpm_6d", "cpm_object_frames", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose", "replay"]
+METHODS = ["cpm", "primitive:align", "primitive:touch", "cpm_6d", "cpm_object_frames", "cpm_train_composed", "cpm_direct_sum", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose", "replay"]
 
 
 def _task(name: str) -> str:

@@ -67,5 +67,5 @@ def test_another_sampler_reuses_the_trainings(smoke_data, smoke_run, tmp_path):
     summary = run_tables("smoke", data_dir=smoke_data, cache_dir=cache, out_dir=tmp_path / "out", only=only, sampler="ddim", sampler_steps=2, log=None)
     assert summary["trained"] == [] and summary["evaluated"] == ["safe_place/instance/cpm@0"]
     assert "ddim-2" in (tmp_path / "out" / "REPORT.md").read_text()
-    with pytest.raises(CpmError, match="--sampler"):
+    with pytest.raises(CpmError, match="unknown sampler 'euler'.*expected one of"):
         run_tables("smoke", data_dir=smoke_data, cache_dir=cache, only=only, sampler="euler", log=None)

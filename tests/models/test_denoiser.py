@@ -133,3 +133,15 @@ def test_sample_and_group_equals_the_direct_formula(norm):
     expected = group.mlp(torch.cat([neighbours - centre, centre], dim=-1)).amax(dim=2)
     assert torch.equal(centres, index_points(xyz, centre_idx))
     assert torch.allclose(out, expected, atol=1e-5)
+
+
+def test_inference_encoder_equals_the_module():
+    """The sampler's hand-written eval path computes what nn.TransformerEncoder does."""
+    from cpmlang.models.config import preset
+    from cpmlang.models.denoiser import PrimitiveDenoiser, _encoder_inference
+
+    for name in ("tiny", "small"):
+        model = PrimitiveDenoiser(preset(name)).eval()
+        tokens = torch.randn(5, 4, model.config.width)
+        with torch.no_grad():
+            torch.testing.assert_close(_encoder_inference(model.transformer, tokens), model.transformer(tokens), atol=1e-5, rtol=1e-5)
