@@ -114,6 +114,7 @@ class ComposedSampler:
             for term in active
         ]
         self._features: list[tuple[Tensor, Tensor]] | None = None
+        self._stacked = None
 
     # -- the composed noise ------------------------------------------------------------------
 
@@ -142,6 +143,25 @@ class ComposedSampler:
         for index, term in enumerate(self.terms[1:]):
             inputs.append(term.primitive.normalizer.normalize(others[index]))
         return inputs
+
+    def _prepare(self) -> None:
+        """Encode every part cloud once; stack the denoisers when they share an architecture."""
+        from cpmlang.models.denoiser import StackedDenoisers
+
+        with torch.no_grad():
+            self._features = [self._encode(i) for i in range(len(self.terms))]
+            denoisers = [term.primitive.denoiser for term in self.terms]
+            self._stacked = None
+            if len(denoisers) > 1 and StackedDenoisers.compatible(denoisers):
+                self._stacked = StackedDenoisers(
+                    denoisers, torch.cat([f[0] for f in self._features]), torch.cat([f[1] for f in self._features])
+                )
+
+    def _predict_all(self, inputs: list[Tensor], t: int) -> list[Tensor]:
+        """Each constraint's noise prediction (float64) for its inputs (B, 2, 6), equal B."""
+        if self._stacked is not None:
+            return list(self._stacked.denoise(torch.stack(inputs), t).double().unbind(0))
+        return [self._predict(i, z, t, naive=False).double() for i, z in enumerate(inputs)]
 
     def _predict(self, index: int, z: Tensor, t: int, naive: bool) -> Tensor:
         term = self.terms[index]
@@ -173,13 +193,11 @@ class ComposedSampler:
         with torch.no_grad():
             xi, others = self._constraint_tangents(u)
             ref = self.reference.primitive.normalizer
-            predictions = [self._predict(0, u, t, naive=False).double()]
+            inputs = [u] + [term.primitive.normalizer.normalize(others[j]) for j, term in enumerate(self.terms[1:])]
+            predictions = self._predict_all(inputs, t)
             noise = self.reference.weight * predictions[0]
             if others is None:
                 return noise, predictions
-            for index, term in enumerate(self.terms[1:], start=1):
-                normalizer = term.primitive.normalizer
-                predictions.append(self._predict(index, normalizer.normalize(others[index - 1]), t, naive=False).double())
             weights = torch.tensor([term.weight for term in self.terms[1:]], dtype=torch.float64)[:, None, None, None]
             eps = torch.stack(predictions[1:])  # (C - 1, K, 2, 6)
             if self.composition == "sum":
@@ -199,7 +217,10 @@ class ComposedSampler:
         with torch.enable_grad():
             inputs = self._constraint_inputs(u)
         with torch.no_grad():
-            predictions = [self._predict(i, z.detach(), t, naive).double() for i, z in enumerate(inputs)]
+            if naive:
+                predictions = [self._predict(i, z.detach(), t, naive=True).double() for i, z in enumerate(inputs)]
+            else:
+                predictions = self._predict_all([z.detach() for z in inputs], t)
         if self.composition == "sum":
             return sum(term.weight * eps for term, eps in zip(self.terms, predictions)), predictions
         with torch.enable_grad():
@@ -232,9 +253,8 @@ class ComposedSampler:
             World-frame key poses (K, 2, 4, 4) float64 (DESIGN section 1).
         """
         spec = get_sampler(sampler, steps)
-        with torch.no_grad():
-            if not naive:
-                self._features = [self._encode(i) for i in range(len(self.terms))]
+        if not naive:
+            self._prepare()
         # Start from unit noise in the reference constraint's normalised tangent space; at each
         # step compose the primitives' predictions, each made in its own part frames.
         u = reverse_diffusion(
@@ -263,18 +283,19 @@ class ComposedSampler:
         for ranking (:mod:`cpmlang.compose.ranking`).
         """
         generator = torch.Generator().manual_seed(seed)
+        if self._features is None:
+            self._prepare()
         with torch.no_grad():
-            if self._features is None:
-                self._features = [self._encode(i) for i in range(len(self.terms))]
             inputs = self._constraint_inputs(self.to_state(world_poses))
-            total = torch.zeros(world_poses.shape[0], dtype=torch.float64)
-            for index, (term, z0) in enumerate(zip(self.terms, inputs)):
-                # the draws of one constraint go through the primitive in one batch
+            # every draw of every constraint goes through the primitives in one batch
+            noises, noised = [], []
+            for z0 in inputs:
                 eps = torch.stack([torch.randn(z0.shape, generator=generator, dtype=torch.float64) for _ in range(draws)])
-                steps = torch.full((draws * z0.shape[0],), t, dtype=torch.long)
-                z_t = self.schedule.add_noise(z0.expand(draws, *z0.shape).reshape(-1, *z0.shape[1:]), eps.reshape(-1, *z0.shape[1:]), steps)
-                predicted = self._predict(index, z_t, t, naive=False).double().reshape(eps.shape)
-                total += abs(term.weight) * ((predicted - eps) ** 2).mean(dim=(2, 3)).mean(dim=0)
+                noises.append(eps)
+                noised.append(self.schedule.add_noise(z0.expand(draws, *z0.shape), eps, t).reshape(-1, *z0.shape[1:]))
+            total = torch.zeros(world_poses.shape[0], dtype=torch.float64)
+            for term, eps, predicted in zip(self.terms, noises, self._predict_all(noised, t)):
+                total += abs(term.weight) * ((predicted.reshape(eps.shape) - eps) ** 2).mean(dim=(2, 3)).mean(dim=0)
         return total
 
 

@@ -27,7 +27,7 @@ from torch import Tensor, nn
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.encoders import build_encoder
 
-__all__ = ["PrimitiveDenoiser", "SinusoidalEmbedding"]
+__all__ = ["PrimitiveDenoiser", "SinusoidalEmbedding", "StackedDenoisers"]
 
 
 class SinusoidalEmbedding(nn.Module):
@@ -173,3 +173,102 @@ class PrimitiveDenoiser(nn.Module):
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+class StackedDenoisers:
+    """Several denoisers of one architecture evaluated as one batched network (inference only).
+
+    The composed sampler asks C primitives for their noise at every step. Separately that is
+    C small forward passes whose cost is mostly per-operation overhead; with the weights
+    stacked along a leading axis every linear layer becomes one batched matrix product, so the
+    C predictions cost about as much as one. The arithmetic is :meth:`PrimitiveDenoiser.denoise`'s
+    (the tests compare them).
+
+    Args:
+        denoisers: eval-mode :class:`PrimitiveDenoiser` s with equal network configs
+            (:meth:`compatible` says whether they are).
+        anchor_features, function_features: (C, D) encoded part clouds, one row per denoiser.
+    """
+
+    def __init__(self, denoisers: list[PrimitiveDenoiser], anchor_features: Tensor, function_features: Tensor) -> None:
+        if not self.compatible(denoisers):
+            raise ValueError("stacked denoisers need one network architecture")
+        first = denoisers[0]
+        self.num_poses = first.config.num_poses
+        self.time_embedding = first.time[0]
+        dtype = first.head[0].weight.dtype
+
+        def stack(get) -> Tensor:
+            return torch.stack([get(d).detach().to(dtype) for d in denoisers])
+
+        def linear(get) -> tuple[Tensor, Tensor]:
+            return stack(lambda d: get(d).weight.transpose(0, 1)), stack(lambda d: get(d).bias)[:, None]
+
+        self.pose = [linear(lambda d: d.pose_encoder[0]), linear(lambda d: d.pose_encoder[2])]
+        self.time = [linear(lambda d: d.time[1]), linear(lambda d: d.time[3])]
+        self.project = None if isinstance(first.project, nn.Identity) else linear(lambda d: d.project)
+        self.head = [linear(lambda d: d.head[0]), linear(lambda d: d.head[2])]
+        self.layers = []
+        for i, layer in enumerate(first.transformer.layers):
+            self.layers.append({
+                "heads": layer.self_attn.num_heads,
+                "eps": (layer.norm1.eps, layer.norm2.eps),
+                "in": (stack(lambda d: d.transformer.layers[i].self_attn.in_proj_weight.transpose(0, 1)),
+                       stack(lambda d: d.transformer.layers[i].self_attn.in_proj_bias)[:, None]),
+                "out": linear(lambda d: d.transformer.layers[i].self_attn.out_proj),
+                "ff1": linear(lambda d: d.transformer.layers[i].linear1),
+                "ff2": linear(lambda d: d.transformer.layers[i].linear2),
+                "norm1": (stack(lambda d: d.transformer.layers[i].norm1.weight)[:, None], stack(lambda d: d.transformer.layers[i].norm1.bias)[:, None]),
+                "norm2": (stack(lambda d: d.transformer.layers[i].norm2.weight)[:, None], stack(lambda d: d.transformer.layers[i].norm2.bias)[:, None]),
+            })
+        self.final_norm = first.transformer.norm
+        # The anchor, function and position parts of the tokens do not change between steps.
+        positions = stack(lambda d: d.position(d.positions))  # (C, 2 + N, pos_dim)
+        self.parts = torch.stack([anchor_features.to(dtype), function_features.to(dtype)], dim=1)  # (C, 2, D)
+        self.positions = positions
+        self.dtype = dtype
+
+    @staticmethod
+    def compatible(denoisers: list[PrimitiveDenoiser]) -> bool:
+        """Whether the denoisers share one architecture the stacked path implements."""
+        first = denoisers[0]
+        keys = ("feature_dim", "pose_hidden_dim", "pos_dim", "time_dim", "model_dim", "num_layers", "num_heads", "ff_dim", "num_poses")
+        same = all(all(getattr(d.config, k) == getattr(first.config, k) for k in keys) for d in denoisers)
+        return same and first.transformer.norm is None and not any(d.training for d in denoisers)
+
+    def denoise(self, x_t: Tensor, t: int) -> Tensor:
+        """Predicted noise (C, B, N, 6) of each denoiser for its poses ``x_t`` (C, B, N, 6) at step ``t``."""
+        C, B, N, _ = x_t.shape
+        x = x_t.to(self.dtype).reshape(C, B * N, 6)
+        poses = _stacked_linear(torch.relu(_stacked_linear(x, *self.pose[0])), *self.pose[1]).reshape(C, B, N, -1)
+        steps = torch.full((1,), t, dtype=torch.long)
+        time = _stacked_linear(F.gelu(_stacked_linear(self.time_embedding(steps).expand(C, 1, -1).to(self.dtype), *self.time[0])), *self.time[1])
+        L = 2 + N
+        tokens = torch.cat([
+            torch.cat([self.parts[:, None].expand(C, B, 2, -1), poses], dim=2),
+            self.positions[:, None].expand(C, B, L, -1),
+            time[:, None].expand(C, B, L, -1),
+        ], dim=-1).reshape(C, B * L, -1)
+        if self.project is not None:
+            tokens = _stacked_linear(tokens, *self.project)
+        width = tokens.shape[-1]
+        for layer in self.layers:
+            heads = layer["heads"]
+            qkv = _stacked_linear(tokens, *layer["in"]).reshape(C * B, L, 3, heads, width // heads)
+            q, k, v = qkv.permute(2, 0, 3, 1, 4)
+            attended = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(C, B * L, width)
+            tokens = _stacked_norm(tokens + _stacked_linear(attended, *layer["out"]), *layer["norm1"], layer["eps"][0])
+            feed = _stacked_linear(torch.relu(_stacked_linear(tokens, *layer["ff1"])), *layer["ff2"])
+            tokens = _stacked_norm(tokens + feed, *layer["norm2"], layer["eps"][1])
+        pose_tokens = tokens.reshape(C, B, L, width)[:, :, 2:].reshape(C, B * N, width)
+        out = _stacked_linear(torch.relu(_stacked_linear(pose_tokens, *self.head[0])), *self.head[1])
+        return out.reshape(C, B, N, 6).to(x_t.dtype)
+
+
+def _stacked_linear(x: Tensor, weight_t: Tensor, bias: Tensor) -> Tensor:
+    """``x @ W^T + b`` per stack entry: x (C, M, in), weight_t (C, in, out), bias (C, 1, out)."""
+    return torch.baddbmm(bias, x, weight_t)
+
+
+def _stacked_norm(x: Tensor, weight: Tensor, bias: Tensor, eps: float) -> Tensor:
+    return F.layer_norm(x, x.shape[-1:], eps=eps) * weight + bias

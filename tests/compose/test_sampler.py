@@ -91,7 +91,7 @@ def test_noise_is_pulled_back_with_the_transposed_jacobian(primitives):
     """eps(u) = sum_j w_j J_j(u)^T eps_j, J_j the Jacobian of u -> z_j, checked by finite differences."""
     a, b = _term(primitives[0], seed=3), _term(primitives[1], seed=4, weight=0.7)
     sampler = ComposedSampler([a, b])
-    sampler._features = [sampler._encode(i) for i in range(2)]
+    sampler._prepare()
     u = 0.5 * torch.randn(1, 2, 6, dtype=torch.float64)
     noise, predictions = sampler.composed_noise(u, t=50)
     step = 1e-6
@@ -120,7 +120,7 @@ def _wide_sampler(primitives, weights=(1.0, 0.7, 1.3), seed=0):
     reference, so that u reaches rotation angles past pi (the principal log re-charts there)."""
     terms = [_term(primitives[i % 2], seed=seed + i, weight=w) for i, w in enumerate(weights)]
     sampler = ComposedSampler(terms)
-    sampler._features = [sampler._encode(i) for i in range(len(terms))]
+    sampler._prepare()
     return sampler
 
 
@@ -159,7 +159,7 @@ def test_direct_sum_adds_the_raw_predictions(primitives):
     a, b = _term(primitives[0], seed=3), _term(primitives[1], seed=4, weight=0.7)
     pulled, summed = ComposedSampler([a, b]), ComposedSampler([a, b], composition="sum")
     for sampler in (pulled, summed):
-        sampler._features = [sampler._encode(i) for i in range(2)]
+        sampler._prepare()
     u = 0.5 * torch.randn(3, 2, 6, dtype=torch.float64)
     noise, predictions = summed.composed_noise(u, t=50)
     torch.testing.assert_close(noise, predictions[0] + 0.7 * predictions[1], atol=1e-12, rtol=0)

@@ -145,3 +145,26 @@ def test_inference_encoder_equals_the_module():
         tokens = torch.randn(5, 4, model.config.width)
         with torch.no_grad():
             torch.testing.assert_close(_encoder_inference(model.transformer, tokens), model.transformer(tokens), atol=1e-5, rtol=1e-5)
+
+
+def test_stacked_denoisers_equal_each_denoiser():
+    """Three primitives evaluated as one batched network predict what each predicts alone."""
+    from cpmlang.models.config import preset
+    from cpmlang.models.denoiser import PrimitiveDenoiser, StackedDenoisers
+
+    for name in ("tiny", "small"):
+        models = []
+        for seed in range(3):
+            torch.manual_seed(seed)
+            models.append(PrimitiveDenoiser(preset(name)).eval())
+        points = [torch.randn(2, models[0].config.num_points, 3) * 0.05 for _ in models]
+        with torch.no_grad():
+            features = [m.encode_points(p) for m, p in zip(models, points)]
+            stacked = StackedDenoisers(models, torch.stack([f[0] for f in features]), torch.stack([f[1] for f in features]))
+            x = torch.randn(3, 5, 2, 6, dtype=torch.float64)
+            for t in (0, 77, 199):
+                together = stacked.denoise(x, t)
+                for c, model in enumerate(models):
+                    alone = model.denoise(x[c].float(), torch.full((5,), t), features[c][0:1], features[c][1:2]).double()
+                    torch.testing.assert_close(together[c], alone, atol=2e-5, rtol=1e-4)
+    assert not StackedDenoisers.compatible([models[0], PrimitiveDenoiser(preset("tiny")).eval()])
