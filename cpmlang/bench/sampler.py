@@ -140,8 +140,16 @@ def score_variant(
             "composition": variant.composition, "ranking": variant.ranking, "task": task, "part": part, "cases": records}
 
 
+def timing_key(variant: Variant) -> str:
+    """What a variant's time depends on (not its label): the same sampler under two labels is timed once."""
+    spec = {k: v for k, v in variant.spec.to_dict().items() if k != "name"}
+    return json.dumps({**spec, "naive": variant.naive, "composition": variant.composition, "ranking": variant.ranking}, sort_keys=True)
+
+
 def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: int, primitives: dict, tasks=TASKS) -> dict:
-    """Median seconds of one run per (task, variant): one thread, variants interleaved per scene."""
+    """Median seconds of one run per (task, timing key): one thread, variants interleaved per scene."""
+    unique = {timing_key(v): v for v in variants}
+    variants = list(unique.values())
     from cpmlang.baselines.cpm import load_task_skill
 
     torch.set_num_threads(1)
@@ -153,7 +161,10 @@ def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: 
                 start = time.perf_counter()
                 _run(variant, graph, scene, samples, index, primitives["instance"])
                 seconds[task][variant.label].append(time.perf_counter() - start)
-    return {task: {label: float(np.median(values)) for label, values in rows.items()} for task, rows in seconds.items()}
+    return {
+        task: {timing_key(v): {"label": v.label, "median": float(np.median(rows[v.label])), "all": rows[v.label]} for v in variants}
+        for task, rows in seconds.items()
+    }
 
 
 def bootstrap_interval(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
@@ -177,6 +188,9 @@ def summarise(result: dict, reference: dict | None) -> dict:
             out[f"{key}_diff"] = float(diff.mean())
             out[f"{key}_diff_ci"] = bootstrap_interval(diff)
     out["success_all"] = float(np.mean([case["successes"] for case in result["cases"]]))
+    if reference is not None:
+        # e.g. the naive loop against the cached one: the same samples give the same scores
+        out["max_score_change_vs_reference"] = float(np.abs(scores - np.asarray([c["scores"] for c in reference["cases"]])).max())
     return out
 
 
@@ -198,6 +212,7 @@ def run_sampler_benchmark(
     tasks: tuple[str, ...] = TASKS,
     categories: tuple[str, ...] = (),
     category_primitives: str | None = None,
+    time_only: bool = False,
 ) -> dict:
     """Score (and optionally time) sampler variants; writes ``results/sampler[-val|-category].{json,md}``.
 
@@ -233,6 +248,18 @@ def run_sampler_benchmark(
     split_label = "category-" + "+".join(categories) if categories else "instance"
     folder = Path(cache) / split_label / part
     folder.mkdir(parents=True, exist_ok=True)
+    timing = {}
+    if time_scenes:
+        # Timed on the instance split's validation scenes, every variant the study knows.
+        timing_path = Path(cache) / f"timing__{'-'.join(tasks)}__{time_scenes}x{samples}.json"
+        if timing_path.is_file():
+            timing = json.loads(timing_path.read_text())
+        else:
+            shipped = primitives if "instance" in primitives else {"instance": load_primitives(sorted(relations))}
+            timing = time_variants(list(all_variants(default or DEFAULT_SAMPLER).values()), data_dir, time_scenes, samples, shipped, tasks)
+            atomic_write_text(timing_path, json.dumps(timing) + "\n")
+        if time_only:
+            return {"timing": timing}
     results: dict[str, dict[str, dict]] = {task: {} for task in tasks}
     for task in tasks:
         for variant in chosen:
@@ -247,21 +274,14 @@ def run_sampler_benchmark(
             atomic_write_text(path, json.dumps(result) + "\n")
             results[task][variant.label] = result
             print(f"{part} {task} {variant.label}: {np.mean([c['scores'] for c in result['cases']]):.1f} ({result['wall_seconds']} s)", flush=True)
-    timing = {}
-    if time_scenes:
-        timing_path = folder / f"timing__{time_scenes}x{samples}.json"
-        if timing_path.is_file():
-            timing = json.loads(timing_path.read_text())
-        else:
-            timing = time_variants(chosen, data_dir, time_scenes, samples, primitives, tasks)
-            atomic_write_text(timing_path, json.dumps(timing) + "\n")
     rows = {task: {label: summarise(r, results[task][reference_label] if label != reference_label else None) for label, r in by.items()} for task, by in results.items()}
     for task in tasks:
         for label, row in rows[task].items():
             row["evaluations"] = known[label].spec.evaluations(200)
-            if timing:
-                row["seconds_per_run"] = timing[task][label]
-                row["time_vs_ddpm200"] = timing[task][label] / timing[task][reference_label]
+            key = timing_key(known[label])
+            if timing and key in timing.get(task, {}):
+                row["seconds_per_run"] = timing[task][key]["median"]
+                row["time_vs_ddpm200"] = row["seconds_per_run"] / timing[task][timing_key(known[reference_label])]["median"]
     data = {"part": part, "split": split_label, "cases": counts, "samples": samples, "reference": reference_label, "rows": rows,
             "variants": {v.label: {"sampler": v.spec.to_dict(), "naive": v.naive, "composition": v.composition, "ranking": v.ranking} for v in chosen}}
     name = "sampler" if part == "test" else f"sampler-{part}"

@@ -167,12 +167,12 @@ class ComposedSampler:
         term = self.terms[index]
         denoiser = term.primitive.denoiser
         num = z.shape[0]
-        if naive:  # paper-style: re-encode the clouds, one sample per pass
+        if naive:  # paper-style: re-encode the clouds, one sample per pass, torch's own modules
             outputs = []
             for k in range(num):
                 anchor, function = self._encode(index)
                 steps = torch.full((1,), t, dtype=torch.long)
-                outputs.append(denoiser.denoise(z[k : k + 1].float(), steps, anchor, function))
+                outputs.append(denoiser.denoise(z[k : k + 1].float(), steps, anchor, function, module_forward=True))
             return torch.cat(outputs)
         anchor, function = self._features[index]
         steps = torch.full((num,), t, dtype=torch.long)

@@ -126,7 +126,9 @@ class PrimitiveDenoiser(nn.Module):
             raise ValueError(f"points must have shape (B, P, 3), got {tuple(points.shape)}")
         return self.point_encoder(points * self.config.point_scale)
 
-    def denoise(self, x_t: Tensor, t: Tensor, anchor_features: Tensor, function_features: Tensor) -> Tensor:
+    def denoise(
+        self, x_t: Tensor, t: Tensor, anchor_features: Tensor, function_features: Tensor, module_forward: bool = False
+    ) -> Tensor:
         """Predicted noise (B, N, 6) for noisy normalised poses ``x_t`` (B, N, 6) at steps ``t``.
 
         Args:
@@ -134,6 +136,9 @@ class PrimitiveDenoiser(nn.Module):
             t: long tensor (B,) of timesteps in [0, T - 1] (an int or a 0-d tensor is broadcast).
             anchor_features, function_features: :meth:`encode_points` outputs (B, D); a batch of
                 one broadcasts over the B noisy samples.
+            module_forward: use ``nn.TransformerEncoder``'s own forward even in inference (the
+                benchmark's paper-style loop); by default inference takes the faster
+                :func:`_encoder_inference`, with the same arithmetic.
         """
         B, N = x_t.shape[0], self.config.num_poses
         if x_t.ndim != 3 or x_t.shape[1:] != (N, 6):
@@ -150,7 +155,7 @@ class PrimitiveDenoiser(nn.Module):
         positions = self.position(self.positions).expand(B, -1, -1)  # (B, 2 + N, pos_dim)
         time = self.time(t)[:, None].expand(-1, 2 + N, -1)  # (B, 2 + N, time_dim)
         tokens = self.project(torch.cat([features, positions, time], dim=-1))
-        if self.training or torch.is_grad_enabled():
+        if module_forward or self.training or torch.is_grad_enabled():
             out = self.transformer(tokens)
         else:
             out = _encoder_inference(self.transformer, tokens)
