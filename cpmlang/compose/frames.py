@@ -33,9 +33,16 @@ formula, still exact, includes that re-charting.)
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor
 
-from cpmlang.geometry import se3_left_jacobian, se3_left_jacobian_inverse, translation, translation_adjoint
+from cpmlang.geometry import (
+    se3_left_jacobian,
+    se3_left_jacobian_blocks,
+    se3_left_jacobian_inverse,
+    translation,
+    translation_adjoint,
+)
 
 
 def change_part_frame(pose: Tensor, anchor_offset: Tensor, function_offset: Tensor) -> Tensor:
@@ -72,11 +79,29 @@ def frame_change_jacobian(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor)
     return se3_left_jacobian_inverse(xi_changed) @ adjoint @ se3_left_jacobian(xi)
 
 
-def pull_back_covector(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor, covector: Tensor) -> Tensor:
+def pull_back_covector(
+    xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor, covector: Tensor, blocks: tuple[Tensor, Tensor] | None = None
+) -> Tensor:
     """``J^T g`` (*B, 6) for the map's Jacobian ``J`` at ``xi`` and covectors ``g`` (*B, 6).
 
     A score (or a noise prediction, a scaled score) computed in a constraint's own part frames
-    becomes a score in the reference frames this way (the chain rule for gradients).
+    becomes a score in the reference frames this way (the chain rule for gradients). The
+    product is taken block by block, ``J^T = J_l(xi)^T Ad^T J_l(xi')^-T``, without forming the
+    6x6 matrices of :func:`frame_change_jacobian` (the same numbers; the tests compare them).
+
+    Args:
+        blocks: :func:`~cpmlang.geometry.se3_left_jacobian_blocks` of ``xi``, when the caller
+            shares them between constraints.
     """
-    jacobian = frame_change_jacobian(xi, xi_changed, anchor_offset)
-    return (jacobian.transpose(-1, -2) @ covector[..., None]).squeeze(-1)
+    j, q = blocks if blocks is not None else se3_left_jacobian_blocks(xi)
+    j_inv, q_changed = se3_left_jacobian_blocks(xi_changed, inverse=True)
+
+    def t_apply(matrix: Tensor, vector: Tensor) -> Tensor:  # matrix^T @ vector, batched
+        return (vector[..., None, :] @ matrix).squeeze(-2)
+
+    g_v, g_w = covector[..., :3], covector[..., 3:]
+    y_v = t_apply(j_inv, g_v)
+    y_w = t_apply(j_inv, g_w - t_apply(q_changed, y_v))
+    # Ad(Trans(-a))^T = [[I, 0], [[a]x, I]]
+    y_w = y_w + torch.linalg.cross(anchor_offset.to(y_v).expand_as(y_v), y_v, dim=-1)
+    return torch.cat([t_apply(j, y_v), t_apply(q, y_v) + t_apply(j, y_w)], dim=-1)

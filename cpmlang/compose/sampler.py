@@ -115,6 +115,12 @@ class ComposedSampler:
         ]
         self._features: list[tuple[Tensor, Tensor]] | None = None
         self._stacked = None
+        if len(active) > 1:  # what every step needs of the other constraints, stacked once
+            others = active[1:]
+            self._anchor_offsets = torch.stack([offset[0] for offset in self._offsets[1:]])[:, None, None]  # (C-1, 1, 1, 3)
+            self._function_offsets = torch.stack([offset[1] for offset in self._offsets[1:]])[:, None, None]
+            self._weights = torch.tensor([term.weight for term in others], dtype=torch.float64)[:, None, None, None]
+            self._stds = torch.stack([term.primitive.normalizer.std for term in others])[:, None]  # (C-1, 1, 2, 6)
 
     # -- the composed noise ------------------------------------------------------------------
 
@@ -132,9 +138,7 @@ class ComposedSampler:
         xi = self.reference.primitive.normalizer.denormalize(u)
         if len(self.terms) == 1:
             return xi, None
-        anchor = torch.stack([offset[0] for offset in self._offsets[1:]])[:, None, None]  # (C-1, 1, 1, 3)
-        function = torch.stack([offset[1] for offset in self._offsets[1:]])[:, None, None]
-        return xi, se3_log(change_part_frame(se3_exp(xi), anchor, function))
+        return xi, se3_log(change_part_frame(se3_exp(xi), self._anchor_offsets, self._function_offsets))
 
     def _constraint_inputs(self, u: Tensor) -> list[Tensor]:
         """Each constraint's normalised tangent vectors (K, 2, 6) as functions of ``u``."""
@@ -198,16 +202,13 @@ class ComposedSampler:
             noise = self.reference.weight * predictions[0]
             if others is None:
                 return noise, predictions
-            weights = torch.tensor([term.weight for term in self.terms[1:]], dtype=torch.float64)[:, None, None, None]
             eps = torch.stack(predictions[1:])  # (C - 1, K, 2, 6)
             if self.composition == "sum":
-                return noise + (weights * eps).sum(0), predictions
+                return noise + (self._weights * eps).sum(0), predictions
             # z_j = (xi_j - mean_j) / std_j and xi = std_ref u + mean_ref: the chain rule scales
             # the covector by 1 / std_j before and by std_ref after the SE(3) part.
-            stds = torch.stack([term.primitive.normalizer.std for term in self.terms[1:]])[:, None]  # (C - 1, 1, 2, 6)
-            anchor_offsets = torch.stack([offset[0] for offset in self._offsets[1:]])[:, None, None]  # (C - 1, 1, 1, 3)
-            pulled = pull_back_covector(xi, others, anchor_offsets, eps / stds)
-            noise = noise + ref.std * (weights * pulled).sum(0)
+            pulled = pull_back_covector(xi, others, self._anchor_offsets, eps / self._stds)
+            noise = noise + ref.std * (self._weights * pulled).sum(0)
         return noise, predictions
 
     def composed_noise_autograd(self, u: Tensor, t: int, naive: bool = False) -> tuple[Tensor, list[Tensor]]:

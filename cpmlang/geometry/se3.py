@@ -36,6 +36,7 @@ __all__ = [
     "so3_left_jacobian_inverse",
     "se3_left_jacobian",
     "se3_left_jacobian_inverse",
+    "se3_left_jacobian_blocks",
     "translation_adjoint",
 ]
 
@@ -169,10 +170,7 @@ _SERIES_BELOW = 0.1
 
 def so3_left_jacobian(w: Tensor) -> Tensor:
     """J_l(w) (*B, 3, 3) = I + B [w]x + C [w]x^2 for rotation vectors (*B, 3)."""
-    _, b, c = _coefficients(_theta(w))
-    k = _hat(w)
-    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(k.shape)
-    return eye + b[..., None, None] * k + c[..., None, None] * (k @ k)
+    return _so3_jacobian(w, _theta(w), inverse=False)
 
 
 def so3_left_jacobian_inverse(w: Tensor) -> Tensor:
@@ -180,19 +178,25 @@ def so3_left_jacobian_inverse(w: Tensor) -> Tensor:
 
     Singular at angles 2 pi k (k > 0); principal rotation vectors (angle <= pi) are safe.
     """
-    theta = _theta(w)
+    return _so3_jacobian(w, _theta(w), inverse=True)
+
+
+def _so3_jacobian(w: Tensor, theta: Tensor, inverse: bool) -> Tensor:
+    k = _hat(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(k.shape)
+    if not inverse:
+        _, b, c = _coefficients(theta)
+        return eye + b[..., None, None] * k + c[..., None, None] * (k @ k)
     safe = torch.where(theta < _SERIES_BELOW, torch.ones_like(theta), theta)
     closed = (1 - (safe / 2) / torch.tan(safe / 2)) / (safe * safe)
     d = _series(theta, closed, (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600), _SERIES_BELOW)
-    k = _hat(w)
-    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(k.shape)
     return eye - 0.5 * k + d[..., None, None] * (k @ k)
 
 
-def _se3_q(xi: Tensor) -> Tensor:
+def _se3_q(xi: Tensor, theta: Tensor | None = None) -> Tensor:
     """Barfoot's Q(v, w) (*B, 3, 3), the coupling block of the SE(3) left Jacobian."""
     v, w = xi[..., :3], xi[..., 3:]
-    theta = _theta(w)
+    theta = _theta(w) if theta is None else theta
     safe = torch.where(theta < _SERIES_BELOW, torch.ones_like(theta), theta)
     s, c = torch.sin(safe), torch.cos(safe)
     c1 = _series(theta, (safe - s) / safe**3, (1 / 6, -1 / 120, 1 / 5040, -1 / 362880), _SERIES_BELOW)
@@ -211,16 +215,23 @@ def _se3_q(xi: Tensor) -> Tensor:
     )
 
 
+def se3_left_jacobian_blocks(xi: Tensor, inverse: bool = False) -> tuple[Tensor, Tensor]:
+    """The blocks ``(J, Q)`` of J_l(xi) = [[J, Q], [0, J]] (*B, 3, 3) each; with
+    ``inverse=True``, ``(J^-1, Q)``, from which J_l^-1 = [[J^-1, -J^-1 Q J^-1], [0, J^-1]]."""
+    theta = _theta(xi[..., 3:])
+    return _so3_jacobian(xi[..., 3:], theta, inverse), _se3_q(xi, theta)
+
+
 def se3_left_jacobian(xi: Tensor) -> Tensor:
     """J_l(xi) (*B, 6, 6) = [[J, Q], [0, J]] for tangent vectors (*B, 6) = (v, omega)."""
-    j = so3_left_jacobian(xi[..., 3:])
-    return _blocks(j, _se3_q(xi), j)
+    j, q = se3_left_jacobian_blocks(xi)
+    return _blocks(j, q, j)
 
 
 def se3_left_jacobian_inverse(xi: Tensor) -> Tensor:
     """J_l(xi)^-1 (*B, 6, 6) = [[J^-1, -J^-1 Q J^-1], [0, J^-1]] (angle of omega below 2 pi)."""
-    j_inv = so3_left_jacobian_inverse(xi[..., 3:])
-    return _blocks(j_inv, -j_inv @ _se3_q(xi) @ j_inv, j_inv)
+    j_inv, q = se3_left_jacobian_blocks(xi, inverse=True)
+    return _blocks(j_inv, -j_inv @ q @ j_inv, j_inv)
 
 
 def translation_adjoint(t: Tensor) -> Tensor:
