@@ -95,21 +95,23 @@ class SamplerSpec:
         return {k: v for k, v in asdict(self).items() if k != "description"}
 
 
-# The named samplers of `cpmlang run --sampler`. The default and the advice of which to use when
-# follow results/sampler.md (chosen on validation demonstrations, reported on test cases).
+# The named samplers of `cpmlang run --sampler`. The default was chosen on validation
+# demonstrations by a rule fixed before the timing pass (results/sampler-val.md): the best mean
+# score over both tasks among the samplers measured at no more than one fifth of DDPM-200's
+# time per run; results/sampler.md reports it on the test cases.
 SAMPLERS: dict[str, SamplerSpec] = {
     spec.name: spec
     for spec in (
+        SamplerSpec("ddim-eta", "ddim", 35, eta=0.5,
+                    description="DDIM with eta = 0.5, 35 steps (the default: about a fifth of ddpm's time)"),
         SamplerSpec("ddpm", "ddpm", None, description="the paper's ancestral DDPM, all 200 steps (fewer with --steps: respaced)"),
-        SamplerSpec("ddim", "ddim", 20, description="deterministic DDIM, 20 steps"),
-        SamplerSpec("ddpm-fast", "ddpm", 25, corrector_steps=1, corrector_size=0.1,
-                    description="respaced DDPM, 25 steps, one Langevin corrector step per level (the default)"),
-        SamplerSpec("dpmpp-2m", "dpmpp-2m", 20, description="DPM-Solver++(2M), 20 steps"),
-        SamplerSpec("dpmpp-2m-sde", "dpmpp-2m-sde", 20, description="SDE-DPM-Solver++(2M), 20 steps"),
+        SamplerSpec("ddim", "ddim", 20, description="deterministic DDIM, 20 steps (fastest; worst on composed skills)"),
+        SamplerSpec("dpmpp-2m", "dpmpp-2m", 20, description="DPM-Solver++(2M), 20 steps (poor on composed skills)"),
+        SamplerSpec("dpmpp-2m-sde", "dpmpp-2m-sde", 20, description="SDE-DPM-Solver++(2M), 20 steps (poor on composed skills)"),
     )
 }
 
-DEFAULT_SAMPLER = "ddpm-fast"
+DEFAULT_SAMPLER = "ddim-eta"
 
 
 def get_sampler(sampler: str | SamplerSpec, steps: int | None = None) -> SamplerSpec:

@@ -108,7 +108,7 @@ def test_invalid_scene_is_a_clear_error(capsys, monkeypatch, registry, tmp_path)
 def test_unknown_sampler_is_a_clear_error(capsys, monkeypatch, registry, scenes, tmp_path):
     status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "bowl.npz",
                            "--sampler", "ddmp", "--out", tmp_path / "t.json")
-    assert status == 1 and "unknown sampler 'ddmp'" in captured.err and "expected one of ddpm, ddim" in captured.err
+    assert status == 1 and "unknown sampler 'ddmp'" in captured.err and "expected one of ddim-eta, ddpm, ddim" in captured.err
 
 
 def test_named_samplers_run(capsys, monkeypatch, registry, scenes, tmp_path):

@@ -168,7 +168,7 @@ def test_direct_sum_adds_the_raw_predictions(primitives):
         ComposedSampler([a], composition="product")
 
 
-@pytest.mark.parametrize("name", ["ddpm", "ddim", "ddpm-fast", "dpmpp-2m", "dpmpp-2m-sde"])
+@pytest.mark.parametrize("name", ["ddim-eta", "ddpm", "ddim", "dpmpp-2m", "dpmpp-2m-sde"])
 def test_every_named_sampler_is_deterministic_and_rigid(primitives, name):
     from cpmlang.models.sampling import SAMPLERS
 

@@ -95,7 +95,7 @@ def test_each_sampler_is_deterministic_for_a_seed(schedule, name):
 
 
 def test_unknown_sampler_names_the_choices():
-    with pytest.raises(CpmError, match="unknown sampler 'ddpn'; did you mean 'ddpm'.*expected one of ddpm, ddim"):
+    with pytest.raises(CpmError, match="unknown sampler 'ddpn'; did you mean 'ddpm'.*expected one of ddim-eta, ddpm, ddim"):
         get_sampler("ddpn")
     with pytest.raises(CpmError, match="expected one of"):
         get_sampler("euler")
