@@ -194,6 +194,27 @@ def summarise(result: dict, reference: dict | None) -> dict:
     return out
 
 
+TIME_BUDGET = 0.2  # of DDPM-200's seconds per run
+
+
+def choose_default(rows: dict[str, dict[str, dict]]) -> dict:
+    """The rule that picks the default sampler, fixed before the timing pass: among the variants
+    run on every task whose time per run is at most TIME_BUDGET of DDPM-200's on every task, the
+    one with the best mean all-K score over the tasks (validation cases only)."""
+    tasks = list(rows)
+    labels = [label for label in rows[tasks[0]] if all(label in rows[task] for task in tasks)]
+    candidates = []
+    for label in labels:
+        if any(rows[task][label].get("time_vs_ddpm200", 1e9) > TIME_BUDGET for task in tasks):
+            continue
+        candidates.append((float(np.mean([rows[task][label]["all"] for task in tasks])), label))
+    candidates.sort(reverse=True)
+    rule = choose_default.__doc__.split(":", 1)[1].strip().replace("\n    ", " ").replace("TIME_BUDGET", f"{TIME_BUDGET:g}")
+    return {"rule": rule, "budget": TIME_BUDGET,
+            "ranking": [{"variant": label, "mean_all": score} for score, label in candidates],
+            "chosen": candidates[0][1] if candidates else None}
+
+
 def _verdict(interval: tuple[float, float]) -> str:
     low, high = interval
     return "ahead" if low > 0 else "behind" if high < 0 else "tie"
@@ -213,6 +234,7 @@ def run_sampler_benchmark(
     categories: tuple[str, ...] = (),
     category_primitives: str | None = None,
     time_only: bool = False,
+    cached_only: bool = False,
 ) -> dict:
     """Score (and optionally time) sampler variants; writes ``results/sampler[-val|-category].{json,md}``.
 
@@ -267,6 +289,8 @@ def run_sampler_benchmark(
             if path.is_file():
                 results[task][variant.label] = json.loads(path.read_text())
                 continue
+            if cached_only:  # a report of what was run (e.g. a variant run on one task only)
+                continue
             start = time.perf_counter()
             result = score_variant(variant, task, part, data_dir, counts[task], samples, primitives)
             result["split"] = split_label
@@ -282,7 +306,8 @@ def run_sampler_benchmark(
             if timing and key in timing.get(task, {}):
                 row["seconds_per_run"] = timing[task][key]["median"]
                 row["time_vs_ddpm200"] = row["seconds_per_run"] / timing[task][timing_key(known[reference_label])]["median"]
-    data = {"part": part, "split": split_label, "cases": counts, "samples": samples, "reference": reference_label, "rows": rows,
+    choice = choose_default(rows) if part == "val" and timing else None
+    data = {"part": part, "split": split_label, "choice": choice, "cases": counts, "samples": samples, "reference": reference_label, "rows": rows,
             "variants": {v.label: {"sampler": v.spec.to_dict(), "naive": v.naive, "composition": v.composition, "ranking": v.ranking} for v in chosen}}
     name = "sampler" if part == "test" else f"sampler-{part}"
     if categories:
@@ -317,6 +342,15 @@ def _markdown(data: dict, timing: dict) -> str:
            "the same scenes." if timing else ""),
         "",
     ]
+    if data.get("choice"):
+        choice = data["choice"]
+        ranked = ", ".join(f"{c['variant']} {c['mean_all']:.1f}" for c in choice["ranking"])
+        lines += ["## Choice of the default", "",
+                  "Variants were run in three rounds on these validation cases (round 2 and 3 chosen after the rounds "
+                  "before; see `VARIANTS` in `cpmlang/bench/sampler.py`). Pour ran a subset: the DPM-Solver++ variants, "
+                  "quadratic spacing and the rounds' dominated settings were far behind on safe_place and were not run "
+                  "on pour. No test case was used.", "", f"Rule: {choice['rule']}", "",
+                  f"Within the budget (mean all-K over the tasks): {ranked}.", "", f"Chosen: **{choice['chosen']}**.", ""]
     for task in data["rows"]:
         lines += [f"## {task}", "", "| variant | evals | s / run | time / ddpm-200 | all K [95% CI] | vs ddpm-200 | rank 0 [95% CI] | vs ddpm-200 |",
                   "|---|---:|---:|---:|---|---|---|---|"]

@@ -25,6 +25,7 @@ def register(subparsers) -> None:
     sampler.add_argument("--categories", nargs="*", default=[], help="held-out categories: their test cases, with primitives trained without them")
     sampler.add_argument("--category-primitives", default="runs/sampler-primitives", help="holds category-<name>/<relation>/ primitive folders")
     sampler.add_argument("--time-only", action="store_true", help="run (or read) the timing pass only")
+    sampler.add_argument("--cached-only", action="store_true", help="report the finished results only, run nothing new")
     sampler.add_argument("--tasks", nargs="+", choices=["safe_place", "pour"], default=["safe_place", "pour"])
     sampler.add_argument("--cache", default="runs/sampler", help="finished (part, task, variant) results; a rerun resumes")
     sampler.add_argument("--out", default=None)
@@ -102,7 +103,7 @@ def _sampler(args) -> int:
     data = run_sampler_benchmark(
         args.data, args.part, {"safe_place": args.safe_place_cases, "pour": args.pour_cases}, args.samples,
         args.variants, args.time_scenes, args.cache, args.out, args.default, tuple(args.tasks),
-        tuple(args.categories), args.category_primitives, args.time_only,
+        tuple(args.categories), args.category_primitives, args.time_only, args.cached_only,
     )
     if args.time_only:
         for task, rows in data["timing"].items():
