@@ -232,6 +232,7 @@ class StackedDenoisers:
         self.parts = torch.stack([anchor_features.to(dtype), function_features.to(dtype)], dim=1)  # (C, 2, D)
         self.positions = positions
         self.dtype = dtype
+        self._times: dict[int, Tensor] = {}
 
     @staticmethod
     def compatible(denoisers: list[PrimitiveDenoiser]) -> bool:
@@ -246,8 +247,11 @@ class StackedDenoisers:
         C, B, N, _ = x_t.shape
         x = x_t.to(self.dtype).reshape(C, B * N, 6)
         poses = _stacked_linear(torch.relu(_stacked_linear(x, *self.pose[0])), *self.pose[1]).reshape(C, B, N, -1)
-        steps = torch.full((1,), t, dtype=torch.long)
-        time = _stacked_linear(F.gelu(_stacked_linear(self.time_embedding(steps).expand(C, 1, -1).to(self.dtype), *self.time[0])), *self.time[1])
+        time = self._times.get(t)
+        if time is None:  # each step's time features, once per sampler run
+            steps = torch.full((1,), t, dtype=torch.long)
+            embedded = self.time_embedding(steps).expand(C, 1, -1).to(self.dtype)
+            time = self._times[t] = _stacked_linear(F.gelu(_stacked_linear(embedded, *self.time[0])), *self.time[1])
         L = 2 + N
         tokens = torch.cat([
             torch.cat([self.parts[:, None].expand(C, B, 2, -1), poses], dim=2),

@@ -183,6 +183,13 @@ class NoiseSchedule:
             x_{t-1}, same shape as ``x_t``.
         """
         self._check_t(t)
+        if isinstance(t, int):  # the samplers' case: plain floats, a handful of tensor operations
+            beta, alpha, ab = float(self.betas[t]), float(self.alphas[t]), float(self.alpha_bars[t])
+            mean = (x_t - beta / math.sqrt(1 - ab) * eps) / math.sqrt(alpha)
+            if t == 0:
+                return mean
+            sigma = math.sqrt(float(self.posterior_variance[t] if self.config.variance == "posterior" else self.betas[t]))
+            return mean + sigma * (torch.randn_like(x_t) if noise is None else noise)
         beta = self._at(self.betas, t, x_t)
         alpha = self._at(self.alphas, t, x_t)
         ab = self._at(self.alpha_bars, t, x_t)
@@ -239,16 +246,16 @@ class NoiseSchedule:
         self._check_t(t)
         if not -1 <= t_prev < t:
             raise ValueError(f"need -1 <= t_prev < t, got t={t}, t_prev={t_prev}")
-        ab = self._at(self.alpha_bars, t, x_t)
-        ab_prev = self._at(self.alpha_bars, t_prev, x_t) if t_prev >= 0 else torch.ones_like(ab)
-        x0 = (x_t - (1 - ab).sqrt() * eps) / ab.sqrt()
+        # The coefficients are plain floats: t is one step for the whole batch.
+        ab = float(self.alpha_bars[t])
+        ab_prev = float(self.alpha_bars[t_prev]) if t_prev >= 0 else 1.0
+        x0 = (x_t - math.sqrt(1 - ab) * eps) / math.sqrt(ab)
         var = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
-        direction = (1 - ab_prev - var).clamp_min(0).sqrt() * eps
-        out = ab_prev.sqrt() * x0 + direction
+        out = math.sqrt(ab_prev) * x0 + math.sqrt(max(1 - ab_prev - var, 0.0)) * eps
         if eta > 0:
             if noise is None:
                 noise = torch.randn_like(x_t)
-            out = out + var.sqrt() * noise
+            out = out + math.sqrt(var) * noise
         return out
 
     # -- DPM-Solver++ ------------------------------------------------------------------------
