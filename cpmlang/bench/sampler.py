@@ -73,6 +73,10 @@ VARIANTS = [
     # Round 3: the largest step count under one fifth of DDPM-200's time (38 + ranking).
     Variant("ddim-38-eta0.3", SamplerSpec("ddim-38-eta0.3", "ddim", 38, eta=0.3)),
     Variant("ddim-38-eta0.5", SamplerSpec("ddim-38-eta0.5", "ddim", 38, eta=0.5)),
+    # Round 4 (validation only; prompted by the test run, so it does not change the default this
+    # round): draw twice the samples with fewer steps and keep the best ranked half.
+    Variant("ddim-30-eta0.5-x2", SamplerSpec("ddim-30-eta0.5-x2", "ddim", 30, eta=0.5, oversample=2)),
+    Variant("ddim-25-eta0.5-x2", SamplerSpec("ddim-25-eta0.5-x2", "ddim", 25, eta=0.5, oversample=2)),
 ]
 # Reported beside them on the test cases: the naive loop (speed), the paper's direct sum
 # (ablation), the default with the path-contact ranking.
@@ -80,6 +84,13 @@ EXTRA = [
     Variant("ddpm-200 naive", get_sampler("ddpm"), naive=True),
     Variant("ddpm-200 direct sum", get_sampler("ddpm"), composition="sum"),
 ]
+
+
+# What the test report shows (DEFAULT: the shipped default sampler).
+TEST_VARIANTS = (
+    "ddpm-200", "ddpm-200 naive", "default (DEFAULT)", "ddim-20", "ddim-40-eta0.5",
+    "default (DEFAULT) path ranking", "default (DEFAULT) direct sum", "ddpm-200 direct sum",
+)
 
 
 def all_variants(default: str | None = None) -> dict[str, Variant]:
@@ -250,7 +261,14 @@ def run_sampler_benchmark(
     counts = cases_per_task or {"safe_place": 30, "pour": 20}
     default = default or (DEFAULT_SAMPLER if part == "test" else None)
     known = all_variants(default)
-    chosen = [known[label] for label in (variants or list(known))]
+    if not variants:
+        variants = [v.label for v in VARIANTS] + ["ddpm-200 direct sum"] if part == "val" else list(TEST_VARIANTS)
+        if part == "test":
+            variants = [label.replace("DEFAULT", default) for label in variants]
+    unknown = [label for label in variants if label not in known]
+    if unknown:
+        raise CpmError(f"unknown sampler variant {unknown[0]!r}; known: {', '.join(known)}")
+    chosen = [known[label] for label in variants]
     reference_label = "ddpm-200"
     if reference_label not in [v.label for v in chosen]:
         chosen.insert(0, known[reference_label])
@@ -307,7 +325,7 @@ def run_sampler_benchmark(
                 row["seconds_per_run"] = timing[task][key]["median"]
                 row["time_vs_ddpm200"] = row["seconds_per_run"] / timing[task][timing_key(known[reference_label])]["median"]
     choice = choose_default(rows) if part == "val" and timing else None
-    data = {"part": part, "split": split_label, "choice": choice, "cases": counts, "samples": samples, "reference": reference_label, "rows": rows,
+    data = {"part": part, "split": split_label, "choice": choice, "cases": {t: counts[t] for t in tasks}, "samples": samples, "reference": reference_label, "rows": rows,
             "variants": {v.label: {"sampler": v.spec.to_dict(), "naive": v.naive, "composition": v.composition, "ranking": v.ranking} for v in chosen}}
     name = "sampler" if part == "test" else f"sampler-{part}"
     if categories:

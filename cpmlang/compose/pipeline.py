@@ -95,9 +95,10 @@ def run_skill(
     start = time.perf_counter()
     spec = get_sampler(sampler, steps)
     composed = ComposedSampler(build_terms(used, scene, primitives, seed), composition=composition)
-    poses = composed.sample(num_samples, seed=seed, sampler=spec, naive=naive)
-    if rank:
+    poses = composed.sample(num_samples * spec.oversample, seed=seed, sampler=spec, naive=naive)
+    if rank or spec.oversample > 1:  # an oversampling sampler keeps the best ranked
         order, scores = rank_samples(composed, poses, scene.function.points, scene.anchor.points, seed=seed, contact=ranking)
+        order = order[:num_samples]
     else:
         order, scores = np.arange(num_samples), np.zeros(num_samples)
     seconds = time.perf_counter() - start

@@ -58,6 +58,8 @@ class SamplerSpec:
         spacing: the timesteps are ``(T - 1) x^spacing`` for ``x`` evenly spaced in [0, 1]:
             1 is even, 2 (DDIM's "quadratic") spends more steps at low noise, below 1 more
             at high noise.
+        oversample: draw ``oversample`` times the samples asked for and keep the best ranked
+            (:func:`cpmlang.compose.pipeline.run_skill`); 1 draws exactly what is asked.
         description: one line for ``--help`` and the README.
     """
 
@@ -68,6 +70,7 @@ class SamplerSpec:
     corrector_steps: int = 0
     corrector_size: float = 0.0
     spacing: float = 1.0
+    oversample: int = 1
     description: str = ""
 
     def __post_init__(self) -> None:
@@ -77,6 +80,8 @@ class SamplerSpec:
             raise CpmError(f"sampler '{self.name}': steps must be at least 1, got {self.steps}")
         if self.eta < 0 or self.corrector_steps < 0 or self.corrector_size < 0:
             raise CpmError(f"sampler '{self.name}': eta, corrector_steps and corrector_size must be at least 0")
+        if self.oversample < 1:
+            raise CpmError(f"sampler '{self.name}': oversample must be at least 1, got {self.oversample}")
         if self.spacing <= 0:
             raise CpmError(f"sampler '{self.name}': spacing must be positive, got {self.spacing}")
         if self.eta and self.update != "ddim":
