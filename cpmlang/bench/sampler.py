@@ -154,6 +154,8 @@ def score_variant(
 def timing_key(variant: Variant) -> str:
     """What a variant's time depends on (not its label): the same sampler under two labels is timed once."""
     spec = {k: v for k, v in variant.spec.to_dict().items() if k != "name"}
+    if spec.get("oversample") == 1:  # a field added after the timing passes: absent means 1
+        del spec["oversample"]
     return json.dumps({**spec, "naive": variant.naive, "composition": variant.composition, "ranking": variant.ranking}, sort_keys=True)
 
 
@@ -364,10 +366,13 @@ def _markdown(data: dict, timing: dict) -> str:
         choice = data["choice"]
         ranked = ", ".join(f"{c['variant']} {c['mean_all']:.1f}" for c in choice["ranking"])
         lines += ["## Choice of the default", "",
-                  "Variants were run in three rounds on these validation cases (round 2 and 3 chosen after the rounds "
-                  "before; see `VARIANTS` in `cpmlang/bench/sampler.py`). Pour ran a subset: the DPM-Solver++ variants, "
+                  "Variants were run in rounds on these validation cases (each round chosen after the rounds before; "
+                  "see `VARIANTS` in `cpmlang/bench/sampler.py`). Pour ran a subset: the DPM-Solver++ variants, "
                   "quadratic spacing and the rounds' dominated settings were far behind on safe_place and were not run "
-                  "on pour. No test case was used.", "", f"Rule: {choice['rule']}", "",
+                  "on pour. Round 4 (`-x2`: twice the samples drawn, the best ranked half kept) ran on safe_place only, "
+                  "after the test report, and cannot change the default; its all-K score is raised by that selection "
+                  "and is not comparable with the others', its rank-0 score is. No test case was used for the choice.",
+                  "", f"Rule: {choice['rule']}", "",
                   f"Within the budget (mean all-K over the tasks): {ranked}.", "", f"Chosen: **{choice['chosen']}**.", ""]
     for task in data["rows"]:
         lines += [f"## {task}", "", "| variant | evals | s / run | time / ddpm-200 | all K [95% CI] | vs ddpm-200 | rank 0 [95% CI] | vs ddpm-200 |",
