@@ -22,8 +22,14 @@ Update rules (``x`` in a model's normalised coordinates, ``ab_t`` the cumulative
   (Du et al. 2023, "Reduce, Reuse, Recycle": summed noise predictions are only approximately
   the composed score, and MCMC at each level corrects the samples towards the product).
 
-Timesteps: ``steps`` evenly spaced over ``[0, T - 1]`` including both ends
-(:meth:`NoiseSchedule.ddim_timesteps`), the last one followed by the data (``t = -1``).
+Timesteps: ``steps`` spaced over ``[0, T - 1]`` including both ends, evenly by default
+(:func:`spaced_timesteps`, :meth:`NoiseSchedule.ddim_timesteps`), the last one followed by the
+data (``t = -1``).
+
+Which sampler to use when is measured in ``results/sampler.md`` and written in the README
+("Choosing a sampler"): on composed skills the DPM-Solver++ rules and deterministic DDIM with
+few steps lose much of the composition's quality; DDIM with ``eta > 0`` at 35-40 steps comes
+closest to the 200-step DDPM.
 """
 
 from __future__ import annotations
