@@ -59,6 +59,9 @@ def _hat(w: Tensor) -> Tensor:
 def _coefficients(theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with Taylor series at 0."""
     small = theta < _small(theta.dtype)
+    if not bool(small.any()):  # the common case: no series needed (the sampler calls this every step)
+        sin = torch.sin(theta)
+        return sin / theta, 2 * torch.sin(theta / 2) ** 2 / (theta * theta), (theta - sin) / (theta * theta * theta)
     t = torch.where(small, torch.ones_like(theta), theta)
     t2 = theta * theta
     a = torch.where(small, 1 - t2 / 6 + t2 * t2 / 120, torch.sin(t) / t)
@@ -70,11 +73,14 @@ def _coefficients(theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
 
 def _series(theta: Tensor, closed: Tensor, coefficients: tuple[float, ...], threshold: float) -> Tensor:
     """``closed`` where ``theta >= threshold``, else the even power series ``sum c_k theta^(2k)``."""
+    small = theta < threshold
+    if not bool(small.any()):
+        return closed
     t2 = theta * theta
     series = torch.zeros_like(theta)
     for c in reversed(coefficients):
         series = series * t2 + c
-    return torch.where(theta < threshold, series, closed)
+    return torch.where(small, series, closed)
 
 
 def _theta(w: Tensor) -> Tensor:
