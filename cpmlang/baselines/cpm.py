@@ -58,6 +58,7 @@ class CPM(PoseModel):
 
     name = "cpm"
     display_name = "CPM (ours)"
+    composition = "pullback"  # how the primitives' noise predictions are summed (ComposedSampler)
 
     def train(self, data_dir, split, task, config, run_dir, *, max_steps=None, max_time=None) -> Path:
         from cpmlang.models.train import train_primitive
@@ -103,7 +104,7 @@ class CPM(PoseModel):
         from cpmlang.compose.pipeline import run_skill
 
         # Every sample is scored, so the ranking (which only orders them) is skipped.
-        result = run_skill(self.graph, scene, num_samples, seed=seed, sampler=self.sampler, steps=self.sampler_steps, primitives=self.primitives, rank=False)
+        result = run_skill(self.graph, scene, num_samples, seed=seed, sampler=self.sampler, steps=self.sampler_steps, primitives=self.primitives, rank=False, composition=self.composition)
         return result.poses
 
 
@@ -114,15 +115,7 @@ class DirectSumCPM(CPM):
     name = "cpm_direct_sum"
     display_name = "CPM, direct sum of noise predictions (paper's update, no pull-back)"
     trains_as = "cpm"
-
-    def sample(self, scene, num_samples: int, seed: int) -> np.ndarray:
-        from cpmlang.compose.pipeline import run_skill
-
-        result = run_skill(
-            self.graph, scene, num_samples, seed=seed, sampler=self.sampler, steps=self.sampler_steps,
-            primitives=self.primitives, rank=False, composition="sum",
-        )
-        return result.poses
+    composition = "sum"
 
 
 class SinglePrimitive(CPM):

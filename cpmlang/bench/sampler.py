@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -103,8 +104,11 @@ def all_variants(default: str | None = None) -> dict[str, Variant]:
     return variants
 
 
+@lru_cache(maxsize=None)
 def cases(data_dir: str, task: str, part: str, count: int, split: str = "instance") -> list:
-    """The (demo, scene) cases of a split's ``part``, as the benchmark draws them (seed 0)."""
+    """The (demo, scene) cases of a split's ``part``, as the benchmark draws them (seed 0).
+
+    Cached: every variant of a run is scored on the same cases (read, not modified)."""
     from cpmlang.baselines.cpm import load_task_skill, skill_supported
     from cpmlang.baselines.data import split_demonstrations
     from cpmlang.bench.experiments import draw_cases

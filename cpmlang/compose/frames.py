@@ -27,7 +27,7 @@ While ``|w| < pi`` the log returns ``w' = w`` and ``J_l(xi')``, ``J_l(xi)`` shar
 rotation blocks, so the product is ``[[I, M], [0, I]]``: the rotation passes through, the
 translation shifts, and the one non-trivial block ``M = dv'/dw`` grows with the offsets. Its
 determinant is exactly 1, so the change of variables adds no log-determinant term. (Past
-``|w| = pi`` the principal log re-charts the rotation, ``w' = w (1 - 2 pi / |w|)``, and the same
+``|w| = pi`` the principal log re-charts the rotation, ``w'`` is no longer ``w``, and the same
 formula, still exact, includes that re-charting.)
 """
 
@@ -79,21 +79,16 @@ def frame_change_jacobian(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor)
     return se3_left_jacobian_inverse(xi_changed) @ adjoint @ se3_left_jacobian(xi)
 
 
-def pull_back_covector(
-    xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor, covector: Tensor, blocks: tuple[Tensor, Tensor] | None = None
-) -> Tensor:
+def pull_back_covector(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor, covector: Tensor) -> Tensor:
     """``J^T g`` (*B, 6) for the map's Jacobian ``J`` at ``xi`` and covectors ``g`` (*B, 6).
 
     A score (or a noise prediction, a scaled score) computed in a constraint's own part frames
     becomes a score in the reference frames this way (the chain rule for gradients). The
     product is taken block by block, ``J^T = J_l(xi)^T Ad^T J_l(xi')^-T``, without forming the
     6x6 matrices of :func:`frame_change_jacobian` (the same numbers; the tests compare them).
-
-    Args:
-        blocks: :func:`~cpmlang.geometry.se3_left_jacobian_blocks` of ``xi``, when the caller
-            shares them between constraints.
+    ``xi`` broadcasts against ``xi_changed``, so one call serves every constraint.
     """
-    j, q = blocks if blocks is not None else se3_left_jacobian_blocks(xi)
+    j, q = se3_left_jacobian_blocks(xi)
     j_inv, q_changed = se3_left_jacobian_blocks(xi_changed, inverse=True)
 
     def t_apply(matrix: Tensor, vector: Tensor) -> Tensor:  # matrix^T @ vector, batched

@@ -34,15 +34,17 @@ PATH_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 CONTACTS = ("start", "path")
 
 
+def _touching(tree: cKDTree, function_points: np.ndarray, pose: np.ndarray) -> float:
+    """Fraction of F's points that, moved by ``pose`` (4, 4), lie within CONTACT_DISTANCE of the tree's."""
+    moved = function_points @ pose[:3, :3].T + pose[:3, 3]
+    distance, _ = tree.query(moved, k=1, distance_upper_bound=CONTACT_DISTANCE)
+    return float(np.isfinite(distance).mean())
+
+
 def start_collision(world_poses: np.ndarray, function_points: np.ndarray, anchor_points: np.ndarray) -> np.ndarray:
     """Fraction (K,) of F's points within CONTACT_DISTANCE of A's points at each start pose."""
     tree = cKDTree(anchor_points)
-    fractions = []
-    for pose in world_poses:
-        moved = function_points @ pose[0, :3, :3].T + pose[0, :3, 3]
-        distance, _ = tree.query(moved, k=1, distance_upper_bound=CONTACT_DISTANCE)
-        fractions.append(float(np.isfinite(distance).mean()))
-    return np.asarray(fractions)
+    return np.asarray([_touching(tree, function_points, pose[0]) for pose in world_poses])
 
 
 def path_collision(world_poses: np.ndarray, function_points: np.ndarray, anchor_points: np.ndarray) -> np.ndarray:
@@ -53,12 +55,7 @@ def path_collision(world_poses: np.ndarray, function_points: np.ndarray, anchor_
     fractions = []
     for pose in world_poses:
         path = interpolate(pose[0], pose[1], np.asarray(PATH_FRACTIONS), center=centre)
-        touching = []
-        for waypoint in path:
-            moved = function_points @ waypoint[:3, :3].T + waypoint[:3, 3]
-            distance, _ = tree.query(moved, k=1, distance_upper_bound=CONTACT_DISTANCE)
-            touching.append(np.isfinite(distance).mean())
-        fractions.append(float(np.mean(touching)))
+        fractions.append(float(np.mean([_touching(tree, function_points, waypoint) for waypoint in path])))
     return np.asarray(fractions)
 
 

@@ -142,7 +142,7 @@ class ComposedSampler:
 
     def _constraint_inputs(self, u: Tensor) -> list[Tensor]:
         """Each constraint's normalised tangent vectors (K, 2, 6) as functions of ``u``."""
-        xi, others = self._constraint_tangents(u)
+        _, others = self._constraint_tangents(u)
         inputs = [u]
         for index, term in enumerate(self.terms[1:]):
             inputs.append(term.primitive.normalizer.normalize(others[index]))
