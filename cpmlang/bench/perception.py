@@ -2,20 +2,21 @@
 
 The same held-out scenes (each a demonstration's objects, poses and cameras, re-rendered from
 its seeds) are run through ``cpmlang run``'s pipeline under four conditions: the renderer's
-true part masks; masks predicted by the shipped segmenter; true masks on a cloud rendered with
-depth noise and point dropout; and predicted masks on that noisy cloud. Every sample is
-simulated and scored.
+true part masks; masks predicted by a segmenter; true masks on a cloud rendered with depth
+noise and point dropout; and predicted masks on that noisy cloud. Every sample is simulated and
+scored. The cases are the sampler benchmark's seed-0 draw (:func:`cpmlang.bench.sampler.cases`).
 
-Two settings:
+Which segmenter, so that no number leaks:
 
-* ``instance`` (default): the shipped primitives on the instance split's first test scenes;
-* ``category``: the benchmark's novel-category experiments (table 2): for each held-out
-  function category, the CPM that ``cpmlang bench tables --scale S`` trained without it (taken
-  from that run's cache, never retrained here) on the same test cases as the benchmark's seed 0.
-  Its "true masks" row therefore re-measures the benchmark's seed-0 cell on re-rendered scenes.
-  The shipped segmenter was trained with wine_glass and pen withheld, so only those two
-  categories are novel to the segmenter as well; for the others it has seen other instances of
-  the category (its training split), which the report marks.
+* ``instance`` (default): the shipped primitives and the shipped segmenter on the instance
+  split's test scenes; the segmenter's training clouds never contain a demonstration's
+  instance (:mod:`cpmlang.data.clouds`).
+* ``category``: for each novel function category, the segmenter of ``cpmlang bench segmenter``
+  that held that category out (:data:`cpmlang.perception.training.HOLDOUT_GROUPS`), on the
+  category split's test scenes. The primitives are the shipped ones (``--primitives shipped``,
+  default: trained on the instance split, so they saw other instances of the category; the
+  row measures what the *segmenter's* novelty costs) or the novel-category CPMs of a
+  ``cpmlang bench tables`` run (``--primitives tables``: novel to both).
 """
 
 from __future__ import annotations
@@ -34,8 +35,7 @@ CONDITIONS = [
     ("predicted masks, noise 3 mm + dropout 30%", 0.003, 0.3, True),
 ]
 
-# The held-out categories of the shipped segmenter (weights/segmenter/README.md).
-SEGMENTER_HELD_OUT = ("wine_glass", "pen")
+PRIMITIVE_SOURCES = ("shipped", "tables")
 
 
 def _conditions_rows(task: str, split: str, demos: list, sample: Callable, samples: int, segmenter) -> list[dict]:
@@ -46,7 +46,7 @@ def _conditions_rows(task: str, split: str, demos: list, sample: Callable, sampl
 
     rows = []
     for name, noise, dropout, predicted in CONDITIONS:
-        scores, successes, failed = [], [], 0
+        scores, successes, failed, case_scores = [], [], 0, []
         for index, demo in enumerate(demos):
             scene = make_scene(demo.function_category, demo.anchor_category, demo.scene_seed, noise=noise, dropout=dropout)
             if predicted:
@@ -57,19 +57,21 @@ def _conditions_rows(task: str, split: str, demos: list, sample: Callable, sampl
                 failed += 1
                 scores += [0.0] * samples
                 successes += [False] * samples
+                case_scores.append(0.0)
                 continue
-            for pose in poses:
-                trial = score_trajectory(scene, task, pose)
-                scores.append(trial.score)
-                successes.append(trial.success)
+            trials = [score_trajectory(scene, task, pose) for pose in poses]
+            scores += [trial.score for trial in trials]
+            successes += [trial.success for trial in trials]
+            case_scores.append(float(np.mean([trial.score for trial in trials])))
         rows.append({"task": task, "split": split, "condition": name, "cases": len(demos), "samples": samples,
+                     "case_scores": case_scores,
                      "score": float(np.mean(scores)) if scores else None,
                      "success_rate": float(np.mean(successes)) if successes else None, "runs_failed": failed})
     return rows
 
 
 def _instance_rows(data_dir: str, cases: dict, samples: int, split: str, segmenter) -> list[dict]:
-    from cpmlang.bench.sampler import test_scenes
+    from cpmlang.bench.sampler import cases as draw
     from cpmlang.compose.pipeline import load_primitives, run_skill
     from cpmlang.lang import load_skill
     from cpmlang.paths import skills_dir
@@ -78,16 +80,31 @@ def _instance_rows(data_dir: str, cases: dict, samples: int, split: str, segment
     for task, count in cases.items():
         graph = load_skill(skills_dir() / f"{task}.cpm")
         primitives = load_primitives([c.relation for c in graph.constraints])
-        demos = test_scenes(data_dir, task, count, split)
-        rows += _conditions_rows(task, split, demos, lambda scene, index: run_skill(graph, scene, samples, seed=0, primitives=primitives).poses, samples, segmenter)
+        demos = [demo for demo, _ in draw(data_dir, task, "test", count, split)]
+        rows += _conditions_rows(task, split, demos, lambda scene, index: run_skill(graph, scene, samples, seed=index, primitives=primitives).poses, samples, segmenter)
     return rows
 
 
-def _category_rows(data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter, log) -> list[dict]:
+def _shipped_category_rows(data_dir: str, cases: dict, samples: int, segmenter_cache, log) -> list[dict]:
+    from cpmlang.bench.experiments import get_scale
+    from cpmlang.bench.segmenter import load_group_segmenter
+
+    rows = []
+    for task, categories in get_scale("cpu").categories.items():
+        for category in categories:
+            segmenter = load_group_segmenter(category, segmenter_cache)
+            if log:
+                log(f"{task} category:{category}: {cases[task]} cases x {len(CONDITIONS)} conditions")
+            rows += _instance_rows(data_dir, {task: cases[task]}, samples, f"category:{category}", segmenter)
+    return rows
+
+
+def _tables_category_rows(data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log) -> list[dict]:
     from cpmlang.baselines import build_method
     from cpmlang.baselines.cpm import load_task_skill, skill_supported
     from cpmlang.baselines.data import split_demonstrations
     from cpmlang.bench.experiments import Cache, Experiment, draw_cases, get_scale
+    from cpmlang.bench.segmenter import load_group_segmenter
     from cpmlang.bench.tables import default_cache
     from cpmlang.errors import CpmError
 
@@ -111,6 +128,7 @@ def _category_rows(data_dir: str, scale_name: str, cache_dir, cases: dict | None
             demos = [demo for demo, _ in draw_cases(test, task, experiment.split, seed, count, lambda s: skill_supported(graph, s) and method.applicable(s))]
             if log:
                 log(f"{experiment.name}: {len(demos)} cases x {len(CONDITIONS)} conditions")
+            segmenter = load_group_segmenter(category, segmenter_cache)
             rows += _conditions_rows(task, experiment.split, demos, lambda scene, index: method.sample(scene, samples, seed=seed * 100_003 + index), samples, segmenter)
     return rows
 
@@ -124,38 +142,56 @@ def run_perception_benchmark(
     setting: str = "instance",
     scale: str = "cpu",
     cache_dir: str | Path | None = None,
+    primitives: str = "shipped",
+    segmenter_cache: str | Path | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict:
     """Measure CPM under the four perception conditions and write ``results/perception[-category]``.
 
     Args:
         data_dir: the dataset.
-        cases: test cases per task (default: instance 10 pour / 20 safe_place; category: the
-            scale's cases).
+        cases: test cases per task (default: 10 pour / 20 safe_place for ``instance``, 10 / 10
+            per category for ``category``).
         samples: K per case.
         split: the split of the ``instance`` setting.
-        setting: ``instance`` (shipped primitives) or ``category`` (the benchmark's models).
-        scale, cache_dir: the benchmark run whose novel-category CPMs are used (``category``).
+        setting: ``instance`` or ``category`` (module docstring).
+        primitives: with ``category``: ``shipped`` or ``tables`` (module docstring).
+        scale, cache_dir: the ``bench tables`` run whose novel-category CPMs ``tables`` uses.
+        segmenter_cache: the held-out-group segmenters (default ``weights/segmenter-held-out``).
     """
     from cpmlang.bench.report import write_result
+    from cpmlang.bench.sampler import bootstrap_interval
+    from cpmlang.bench.segmenter import DEFAULT_CACHE
     from cpmlang.errors import CpmError
     from cpmlang.perception.segmenter import load_segmenter
+    from cpmlang.perception.training import holdout_group
 
     torch.set_num_threads(1)
-    segmenter = load_segmenter()
+    segmenter_cache = segmenter_cache or DEFAULT_CACHE
     if setting == "instance":
-        rows = _instance_rows(data_dir, cases or {"pour": 10, "safe_place": 20}, samples, split, segmenter)
+        rows = _instance_rows(data_dir, cases or {"pour": 10, "safe_place": 20}, samples, split, load_segmenter())
         name, command = "perception", f"cpmlang bench perception --data {data_dir}"
-        intro = ("CPM (the shipped primitives) on held-out scenes (novel instances), K = 5 samples each, every sample simulated. "
-                 "A run fails (scores 0) when the segmenter misses a part that a required constraint needs.")
+        intro = ("CPM (the shipped primitives) on held-out scenes (novel instances: the sampler benchmark's seed-0 test cases), "
+                 f"K = {samples} samples each, every sample simulated, default sampler. Predicted masks come from the shipped "
+                 "segmenter, whose training clouds contain none of these instances. A run fails (scores 0) when the segmenter "
+                 "misses a part that a required constraint needs.")
     elif setting == "category":
-        rows = _category_rows(data_dir, scale, cache_dir, cases, samples, segmenter, log)
-        name, command = "perception-category", f"cpmlang bench perception --setting category --scale {scale} --data {data_dir}"
-        intro = (f"CPM on novel categories: for each held-out function category, the CPM that `cpmlang bench tables --scale {scale}` "
-                 "trained without that category, on the benchmark's seed-0 test cases (re-rendered from their seeds), "
-                 f"K = {samples} samples each, every sample simulated. A run fails (scores 0) when the segmenter misses a part "
-                 "that a required constraint needs. *Segmenter*: whether the shipped segmenter saw the category in training "
-                 f"(it was trained with {', '.join(SEGMENTER_HELD_OUT)} withheld).")
+        if primitives not in PRIMITIVE_SOURCES:
+            raise CpmError(f"unknown --primitives {primitives!r}; expected one of {', '.join(PRIMITIVE_SOURCES)}")
+        if primitives == "shipped":
+            rows = _shipped_category_rows(data_dir, cases or {"pour": 10, "safe_place": 10}, samples, segmenter_cache, log)
+            who = ("the shipped primitives (trained on the instance split: they saw other instances of the category, so the "
+                   "absolute scores are not novel-category scores; the gap between true and predicted masks is what this "
+                   "measures)")
+        else:
+            rows = _tables_category_rows(data_dir, scale, cache_dir, cases, samples, segmenter_cache, log)
+            who = f"the CPM that `cpmlang bench tables --scale {scale}` trained without the category"
+        name = "perception-category"
+        command = f"cpmlang bench perception --setting category --primitives {primitives} --data {data_dir}"
+        intro = (f"CPM on novel function categories: {who}, on the category split's test cases (re-rendered from their seeds), "
+                 f"K = {samples} samples each, every sample simulated, default sampler. Predicted masks come from the segmenter "
+                 "that held the category out (`cpmlang bench segmenter`, column *segmenter*), so the segmenter never saw the "
+                 "category. A run fails (scores 0) when the segmenter misses a part that a required constraint needs.")
     else:
         raise CpmError(f"unknown perception setting {setting!r}; expected 'instance' or 'category'")
     by_split = setting == "category"
@@ -167,16 +203,31 @@ def run_perception_benchmark(
         cells = [row["task"]]
         if by_split:
             category = row["split"].split(":", 1)[1]
-            cells += [category, "held out" if category in SEGMENTER_HELD_OUT else "seen"]
+            cells += [category, f"held out ({holdout_group(category)})"]
         cells += [row["condition"], str(row["cases"]), score, success, str(row["runs_failed"])]
         lines.append("| " + " | ".join(cells) + " |")
-    if by_split:
-        lines += ["", "Averages over the held-out categories:", "", "| task | condition | task score | success |", "|---|---|---:|---:|"]
-        for task in dict.fromkeys(r["task"] for r in rows):
-            for condition, *_ in CONDITIONS:
-                chosen = [r for r in rows if r["task"] == task and r["condition"] == condition and r["score"] is not None]
-                if chosen:
-                    lines.append(f"| {task} | {condition} | {np.mean([r['score'] for r in chosen]):.1f} | {np.mean([r['success_rate'] for r in chosen]):.0%} |")
-    data = {"setting": setting, "split": split if setting == "instance" else "category", "scale": scale if by_split else None, "rows": rows}
+    lines += ["", "Averages" + (" over the held-out categories" if by_split else "") + ", and predicted minus true masks "
+              "(paired over the same cases and samples, 95% bootstrap interval over cases):", "",
+              "| task | condition | task score | success | predicted - true |", "|---|---|---:|---:|---|"]
+    gaps = {}
+    for task in dict.fromkeys(r["task"] for r in rows):
+        for condition, *_ in CONDITIONS:
+            chosen = [r for r in rows if r["task"] == task and r["condition"] == condition and r["score"] is not None]
+            if not chosen:
+                continue
+            cell = f"| {task} | {condition} | {np.mean([r['score'] for r in chosen]):.1f} | {np.mean([r['success_rate'] for r in chosen]):.0%} |"
+            reference = condition.replace("predicted masks", "true masks")
+            if condition != reference:
+                pairs = [(r, next(t for t in rows if (t["task"], t["split"], t["condition"]) == (task, r["split"], reference))) for r in chosen]
+                difference = np.concatenate([np.subtract(r["case_scores"], t["case_scores"]) for r, t in pairs])
+                low, high = bootstrap_interval(difference)
+                gaps[f"{task}: {condition}"] = {"mean": float(difference.mean()), "interval": [low, high]}
+                cell += f" {difference.mean():+.1f} [{low:+.1f}, {high:+.1f}] |"
+            else:
+                cell += " |"
+            lines.append(cell)
+    data = {"setting": setting, "split": split if setting == "instance" else "category",
+            "primitives": primitives if by_split else "shipped", "scale": scale if by_split and primitives == "tables" else None,
+            "gaps": gaps, "rows": rows}
     write_result(name, data, "\n".join(lines), out_dir, command=command)
     return data

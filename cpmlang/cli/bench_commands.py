@@ -34,13 +34,26 @@ def register(subparsers) -> None:
     perception = verbs.add_parser("perception", help="CPM with true vs predicted part masks, with and without depth noise and dropout")
     perception.add_argument("--data", default="data")
     perception.add_argument("--setting", default="instance", choices=["instance", "category"],
-                            help="instance: the shipped primitives on novel instances (default); category: the novel-category CPMs of a `bench tables` run")
+                            help="instance: novel instances, shipped segmenter (default); category: novel categories, each with the segmenter that held it out")
+    perception.add_argument("--primitives", default="shipped", choices=["shipped", "tables"],
+                            help="with --setting category: the shipped primitives (default) or the novel-category CPMs of a `bench tables` run")
+    perception.add_argument("--segmenters", default=None, help="the held-out-group segmenters of `bench segmenter` (default weights/segmenter-held-out)")
     perception.add_argument("--scale", default="cpu", help="the `bench tables` scale whose cached models --setting category uses (default cpu)")
     perception.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
-    perception.add_argument("--pour-cases", type=int, default=None, help="default: 10 (instance) or the scale's cases (category)")
-    perception.add_argument("--place-cases", type=int, default=None, help="default: 20 (instance) or the scale's cases (category)")
+    perception.add_argument("--pour-cases", type=int, default=None, help="default: 10 (per category with --setting category)")
+    perception.add_argument("--place-cases", type=int, default=None, help="default: 20 (instance) or 10 per category")
     perception.add_argument("--out", default=None)
     perception.set_defaults(func=_perception)
+
+    segmenter = verbs.add_parser("segmenter", help="the part segmenter: IoU and part centroids on novel instances and on held-out categories")
+    segmenter.add_argument("--data", default="data", help="dataset folder with clouds/ (`cpmlang data clouds`)")
+    segmenter.add_argument("--cache", default=None, help="the held-out-group segmenters, trained when missing (default weights/segmenter-held-out)")
+    segmenter.add_argument("--max-steps", type=int, default=2000, help="their training budget in optimiser steps (default 2000, as shipped)")
+    segmenter.add_argument("--compare", nargs="+", default=None, metavar="DIR",
+                           help="instead: score these trained segmenters on --val clouds (results/segmenter-val.md)")
+    segmenter.add_argument("--val", default="data/val", help="with --compare: a validation render (default data/val)")
+    segmenter.add_argument("--out", default=None)
+    segmenter.set_defaults(func=_segmenter)
 
     data = verbs.add_parser("data", help="demonstrations simulated and kept per category, kept per minute")
     data.add_argument("--data", default="data")
@@ -192,6 +205,29 @@ def _primitives(args) -> int:
     return 0
 
 
+def _segmenter(args) -> int:
+    import sys
+
+    from cpmlang.bench.segmenter import run_segmenter_benchmark
+    from cpmlang.models.train import _quiet_lightning
+
+    _quiet_lightning()
+    if args.compare:
+        from cpmlang.bench.segmenter import compare_on_validation
+
+        compared = compare_on_validation(args.compare, args.val, args.out)
+        for name, row in compared["segmenters"].items():
+            print(f"{name}: mean IoU {row['mean_iou']:.3f}, tools {row['mean_iou_tools']:.3f}")
+        return 0
+    from cpmlang.bench.segmenter import DEFAULT_CACHE
+
+    data = run_segmenter_benchmark(args.data, args.cache or DEFAULT_CACHE, args.max_steps, out_dir=args.out,
+                                   log=lambda message: print(message, file=sys.stderr, flush=True))
+    for key, value in data["summary"].items():
+        print(f"{key}: {'n/a' if value is None else round(value, 3)}")
+    return 0
+
+
 def _data(args) -> int:
     from cpmlang.bench.report import write_result
     from cpmlang.data.generate import dataset_statistics
@@ -217,14 +253,14 @@ def _perception(args) -> int:
     from cpmlang.bench.experiments import get_scale
     from cpmlang.bench.perception import run_perception_benchmark
 
-    defaults = {"pour": 10, "safe_place": 20} if args.setting == "instance" else None
+    defaults = {"pour": 10, "safe_place": 20} if args.setting == "instance" else {"pour": 10, "safe_place": 10} if args.primitives == "shipped" else None
     cases = None
     if args.pour_cases is not None or args.place_cases is not None or defaults:
         base = defaults or get_scale(args.scale).cases
         cases = {"pour": args.pour_cases if args.pour_cases is not None else base["pour"],
                  "safe_place": args.place_cases if args.place_cases is not None else base["safe_place"]}
     data = run_perception_benchmark(args.data, cases, out_dir=args.out, setting=args.setting, scale=args.scale,
-                                    cache_dir=args.cache, log=lambda message: print(message, file=sys.stderr, flush=True))
+                                    cache_dir=args.cache, primitives=args.primitives, segmenter_cache=args.segmenters, log=lambda message: print(message, file=sys.stderr, flush=True))
     for row in data["rows"]:
         score = "n/a" if row["score"] is None else f"{row['score']:5.1f}"
         success = "n/a" if row["success_rate"] is None else f"{row['success_rate']:.0%}"

@@ -19,6 +19,13 @@ def register(subparsers) -> None:
     generate.add_argument("--no-examples", action="store_true", help="do not rebuild splits and training examples")
     generate.set_defaults(func=_generate)
 
+    clouds = verbs.add_parser("clouds", help="render part-labelled object clouds for the part segmenter (DIR/clouds)")
+    clouds.add_argument("--num", type=int, default=3000, help="scenes to render, two clouds each (default 3000)")
+    clouds.add_argument("--workers", type=int, default=None, help="worker processes (default: 2)")
+    clouds.add_argument("--out", default="data", help="dataset folder (default: data)")
+    clouds.add_argument("--seed", type=int, default=0, help="base seed of the scenes")
+    clouds.set_defaults(func=_clouds)
+
     stats = verbs.add_parser("stats", help="candidates simulated and kept per category")
     stats.add_argument("dir")
     stats.add_argument("--json", action="store_true")
@@ -50,6 +57,20 @@ def _rebuild_examples(data_dir, skills=None) -> None:
     write_splits(demos, data_dir)
     counts = build_examples(demos, skill_graphs(skills or skills_dir()), data_dir)
     print(f"{len(demos)} demonstrations; training examples per relation: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+
+
+def _clouds(args) -> int:
+    from collections import Counter
+
+    from cpmlang.data.clouds import generate_clouds, load_clouds
+    from cpmlang.data.generate import default_workers
+
+    summary = generate_clouds(args.num, args.out, workers=args.workers or default_workers(), base_seed=args.seed)
+    clouds = load_clouds(args.out)
+    per_category = Counter(clouds.categories.tolist())
+    print(f"{len(clouds)} clouds from {summary['scenes']} scenes ({summary['new_shards']} new shards) in {args.out}/clouds; "
+          + ", ".join(f"{k} {v}" for k, v in sorted(per_category.items())))
+    return 0
 
 
 def _generate(args) -> int:

@@ -31,7 +31,13 @@ def parse_point(text: str | None):
 
 
 def scene_from_input(scene_path=None, cloud_path=None, function_near=None, anchor_near=None, weights=None, force=False):
-    """A scene with part masks: as loaded, segmented when it lacks part keys (or ``force``), or from a raw cloud."""
+    """A scene with part masks: as loaded, segmented when it lacks part keys (or ``force``), or from a raw cloud.
+
+    Returns:
+        ``(scene, predictions)``: ``predictions`` (role -> the segmenter's
+        :class:`~cpmlang.perception.segmenter.PartPrediction`) when the masks are the
+        segmenter's, else None.
+    """
     from cpmlang.perception.raw_scene import label_scene, load_cloud, relabel_scene, split_scene_cloud
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY, load_segmenter
     from cpmlang.scene import load_scene
@@ -40,18 +46,39 @@ def scene_from_input(scene_path=None, cloud_path=None, function_near=None, ancho
         function, anchor = split_scene_cloud(load_cloud(cloud_path), function_near, anchor_near)
         return label_scene(function, anchor, load_segmenter(weights or DEFAULT_DIRECTORY))
     scene = load_scene(scene_path, require_parts=False)
-    if force or not (scene.anchor.part_names and scene.function.part_names):
-        relabel_scene(scene, load_segmenter(weights or DEFAULT_DIRECTORY))
-    return scene
+    if not force and scene.anchor.part_names and scene.function.part_names:
+        return scene, None
+    return scene, relabel_scene(scene, load_segmenter(weights or DEFAULT_DIRECTORY))
+
+
+def describe_parts(scene, predictions: dict | None = None) -> str:
+    """One line per object: its points, centroid and parts found (points, and the segmenter's
+    mean confidence on them when ``predictions`` are given)."""
+    from cpmlang.objects.catalog import PART_NAMES
+
+    lines = []
+    for role, label in (("function", "function object F"), ("anchor", "anchor A")):
+        observation = scene.role(role)
+        centre = ", ".join(f"{v:.3f}" for v in observation.centroid)
+        parts = []
+        for j, name in enumerate(observation.part_names):
+            mask = observation.part_masks[:, j]
+            text = f"{name} {int(mask.sum())}"
+            if predictions is not None:
+                text += f" ({predictions[role].probabilities[mask, PART_NAMES.index(name)].mean():.2f})"
+            parts.append(text)
+        heading = "parts (points, mean confidence)" if predictions is not None else "parts (points)"
+        lines.append(f"{label}: {len(observation.points)} points at ({centre}); {heading}: {', '.join(parts) or 'none'}")
+    return "\n".join(lines)
 
 
 def _segment(args) -> int:
     from cpmlang.scene import save_scene
 
-    scene = scene_from_input(
+    scene, predictions = scene_from_input(
         args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near), args.weights, force=True
     )
     save_scene(scene, args.out)
-    print(f"function object parts: {', '.join(scene.function.part_names) or 'none'}; anchor parts: {', '.join(scene.anchor.part_names) or 'none'}")
+    print(describe_parts(scene, predictions))
     print(f"wrote {args.out}")
     return 0

@@ -21,6 +21,9 @@ def register(subparsers) -> None:
                      help="; ".join(f"{name}: {spec.description}" for name, spec in SAMPLERS.items()))
     run.add_argument("--steps", type=int, default=None, help="denoising steps, replacing the sampler's own")
     run.add_argument("--out", default=None, help="trajectory file (default: <skill>-traj.json)")
+    run.add_argument("--save-scene", default=None, metavar="OUT.npz",
+                     help="write the scene the skill ran on (with the segmenter's part masks when it segmented) to inspect, show or score")
+    run.add_argument("--segmenter", default=None, metavar="DIR", help="segmenter weights folder (default weights/segmenter)")
     run.add_argument("--render", default=None, help="picture of the rank-0 trajectory (PNG)")
     run.add_argument("--explain", default=None, help="picture of each primitive's samples beside the composition (PNG)")
     run.add_argument("--threads", type=int, default=1, help="torch threads (default 1: measured fastest for the sampling loop)")
@@ -45,7 +48,9 @@ def _run(args) -> int:
 
     from cpmlang.compose.pipeline import default_output, run_skill, trajectory_document
     from cpmlang.lang import load_skill
-    from cpmlang.cli.perception_commands import parse_point, scene_from_input
+    from cpmlang.cli.perception_commands import describe_parts, parse_point, scene_from_input
+    from cpmlang.errors import CpmError
+    from cpmlang.lang.errors import MissingPartError, SkillErrors
     from cpmlang.trajectory import save_trajectory_document
 
     from cpmlang.models.sampling import get_sampler
@@ -53,11 +58,25 @@ def _run(args) -> int:
     torch.set_num_threads(args.threads)
     get_sampler(args.sampler, args.steps)  # an unknown name fails here, before any loading
     graph = load_skill(args.skill)
-    scene = scene_from_input(
-        args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near)
+    scene, predictions = scene_from_input(
+        args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near), args.segmenter
     )
     scene_file = args.scene or args.cloud
-    result = run_skill(graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
+    segmented = predictions is not None
+    if segmented:
+        print(f"segmented {scene_file}:\n" + describe_parts(scene, predictions))
+    if args.save_scene:
+        from cpmlang.scene import save_scene
+
+        save_scene(scene, args.save_scene)
+        print(f"wrote {args.save_scene}")
+    try:
+        result = run_skill(graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
+    except (MissingPartError, SkillErrors) as error:
+        if not segmented:
+            raise
+        raise CpmError(f"{error}\n(the part masks are the segmenter's: it found no points of that part on that object; "
+                               "see the parts listed above, or give the scene its part keys)") from None
     _report_dropped(result)
     out = args.out or str(default_output(args.skill))
     save_trajectory_document(trajectory_document(result, scene, args.skill, scene_file), out)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,16 +52,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     seg = train_sub.add_parser(
         "segmenter",
-        help="train the learned part segmenter g_phi on the rendered clouds",
-        description="Train the per-point part segmenter on DATA's demonstrations (instance split) and "
-        "export weights/segmenter/ (model.safetensors, config.json, model card with IoU).",
+        help="train the learned part segmenter g_phi on the rendered object clouds",
+        description="Train the per-point part segmenter on DATA/clouds (render them first with `cpmlang data clouds`) "
+        "and export weights/segmenter/ (model.safetensors, config.json, metrics.json and a model card with IoU and "
+        "part-centroid errors on novel instances and on the held-out categories).",
     )
     seg.add_argument("--data", default="data", metavar="DIR")
-    seg.add_argument("--holdout", default="wine_glass,pen", help="categories withheld from training (comma-separated; '' for none)")
-    seg.add_argument("--max-steps", type=int, default=1500)
-    seg.add_argument("--max-time", type=float, default=10.0, help="minutes")
+    seg.add_argument("--holdout", default="", help="categories withheld from training, comma-separated (default: none)")
+    seg.add_argument("--max-steps", type=int, default=1500, help="optimiser steps (the budget; default 1500)")
+    seg.add_argument("--max-time", type=float, default=30.0, help="minutes: a safety net, reported in the card when it binds")
+    seg.add_argument("--seed", type=int, default=0)
+    seg.add_argument("--no-balance", action="store_true", help="draw clouds uniformly instead of every category equally often")
     seg.add_argument("--threads", type=int, default=None)
     seg.add_argument("--out", default=None, metavar="DIR", help="export directory (default weights/segmenter)")
+    seg.add_argument("--force", action="store_true", help="allow replacing the shipped weights/segmenter")
     seg.add_argument("--no-progress", action="store_true")
     seg.set_defaults(func=run_train_segmenter)
 
@@ -69,18 +74,31 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
     """``cpmlang train segmenter``."""
     import torch
 
+    from cpmlang.errors import CpmError
     from cpmlang.models.train import _quiet_lightning
+    from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
     from cpmlang.perception.training import train_segmenter
 
+    if args.max_steps < 1:
+        raise CpmError(f"--max-steps must be at least 1, got {args.max_steps}")
+    out = Path(args.out) if args.out else DEFAULT_DIRECTORY
+    if out.resolve() == DEFAULT_DIRECTORY.resolve() and (out / "model.safetensors").exists() and not args.force:
+        raise CpmError(f"{out}: would replace the shipped segmenter; pass --out DIR, or --force to retrain it")
     if args.threads:
         torch.set_num_threads(args.threads)
     _quiet_lightning()
     holdout = tuple(c for c in args.holdout.split(",") if c)
-    result = train_segmenter(args.data, args.out, holdout, args.max_steps, args.max_time, progress=not args.no_progress)
+    result = train_segmenter(args.data, out, holdout, args.max_steps, args.max_time, seed=args.seed, progress=not args.no_progress,
+                             balance=not args.no_balance)
+
+    def fmt(value):
+        return f"{value:.3f}" if value is not None else "n/a"
+
     print(
-        f"segmenter: {result['steps']} steps in {result['seconds'] / 60:.1f} min; mean IoU seen {result['mean_iou_seen']:.3f}, "
-        f"held-out categories ({', '.join(holdout) or 'none'}) {result['mean_iou_holdout'] or float('nan'):.3f}"
+        f"segmenter: {result['steps']} steps in {result['seconds'] / 60:.1f} min; mean IoU on novel instances "
+        f"{fmt(result['mean_iou_seen'])}, on held-out categories ({', '.join(holdout) or 'none'}) {fmt(result['mean_iou_holdout'])}"
     )
+    print(f"exported {out}")
     return 0
 
 

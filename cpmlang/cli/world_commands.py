@@ -21,6 +21,9 @@ def register(subparsers) -> None:
     make.add_argument("--dropout", type=float, default=0.0, metavar="P", help="fraction of points removed at random")
     make.add_argument("--cameras", type=int, default=3, help="number of depth cameras (default 3)")
     make.add_argument("-o", "--out", required=True, help="scene file to write (.npz)")
+    make.add_argument("--raw", default=None, metavar="TABLE.ply",
+                      help="also write the raw cloud a depth camera would give: both objects on a sampled table plane, "
+                           "no part labels (.ply or .npz), for `cpmlang run --cloud`")
     make.set_defaults(func=_scene_make)
     show = verbs.add_parser("show", help="draw a scene's points coloured by part (PNG)")
     show.add_argument("scene", help="scene file (.npz)")
@@ -65,6 +68,12 @@ def _scene_make(args) -> int:
         counts = ", ".join(f"{name} {int(o.part_masks[:, j].sum())}" for j, name in enumerate(o.part_names))
         print(f"{role:<8} {o.category:<12} {len(o.points):5d} points ({counts})")
     print(f"wrote {args.out}")
+    if args.raw:
+        from cpmlang.perception.raw_scene import save_cloud, table_cloud
+
+        cloud = table_cloud(scene, seed=args.seed)
+        save_cloud(cloud, args.raw)
+        print(f"wrote {args.raw} ({len(cloud)} points: the table and both objects, unlabelled)")
     return 0
 
 

@@ -121,10 +121,19 @@ def generate_dataset(
     return {"task": task, "shards": num_shards, "new_shards": len(pending), "seconds": time.perf_counter() - start}
 
 
+def task_dirs(data_dir: str | Path) -> list[Path]:
+    """The demonstration folders of a dataset folder (``DIR/<task>`` with a task manifest; the
+    segmenter's ``DIR/clouds`` and other folders are not demonstrations)."""
+    data_dir = Path(data_dir)
+    if not data_dir.exists():
+        return []
+    return sorted(p for p in data_dir.iterdir() if (p / "manifest.json").exists() and "task" in json.loads((p / "manifest.json").read_text()))
+
+
 def load_demonstrations(data_dir: str | Path, task: str | None = None) -> list[Demonstration]:
     """All kept demonstrations of a dataset folder (one task or every task), in index order."""
     data_dir = Path(data_dir)
-    tasks = [task] if task else sorted(p.name for p in data_dir.iterdir() if (p / "manifest.json").exists()) if data_dir.exists() else []
+    tasks = [task] if task else [p.name for p in task_dirs(data_dir)]
     demos: list[Demonstration] = []
     for name in tasks:
         for path in sorted((data_dir / name).glob("shard-*.npz")):
@@ -140,7 +149,7 @@ def dataset_statistics(data_dir: str | Path) -> dict:
     if not data_dir.exists():
         raise CpmError(f"{data_dir}: no such dataset folder")
     stats: dict = {}
-    for task_dir in sorted(p for p in data_dir.iterdir() if (p / "manifest.json").exists()):
+    for task_dir in task_dirs(data_dir):
         per_category: dict[str, dict] = {}
         seconds = 0.0
         for path in sorted(task_dir.glob("shard-*.npz")):

@@ -28,6 +28,18 @@ def _unit(key: str) -> float:
     return int(hashlib.sha256(key.encode()).hexdigest()[:12], 16) / 16**12
 
 
+def instance_part(category: str, seed: int) -> str:
+    """``"train"``, ``"val"`` or ``"test"``: where the instance split puts an object instance.
+
+    Used for the demonstrations' function objects and for every object of the segmenter's
+    clouds (:mod:`cpmlang.data.clouds`), so "novel instance" means one thing project-wide.
+    """
+    instance = f"{category}:{seed}"
+    if _unit("test:" + instance) < TEST_FRACTION:
+        return "test"
+    return "val" if _unit("val:" + instance) < VAL_FRACTION else "train"
+
+
 def make_splits(demos) -> dict[str, dict]:
     """All splits of a list of demonstrations: {'instance': {...}, 'category-mug': {...}, ...}."""
     splits: dict[str, dict] = {}

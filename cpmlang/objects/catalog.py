@@ -51,6 +51,10 @@ PART_NAMES: tuple[str, ...] = ("rim", "body", "handle", "bottom", "head", "tip")
 
 TASKS: tuple[str, ...] = ("pour", "safe_place")
 
+# Parts that lie within another part on every object that has both: a tool's tip is the end of
+# its head, a container's rim and bottom are part of its body (the generators label them so).
+PART_WITHIN: dict[str, str] = {"tip": "head", "rim": "body", "bottom": "body"}
+
 
 def function_categories(task: str) -> list[str]:
     """Categories that act as the function object F in ``task``."""

@@ -3,17 +3,29 @@
 The paper's real-robot pipeline (section 5, Real-World Transfer): remove the support plane,
 cluster what is left into objects, segment each object's parts with g_phi. Steps and rules:
 
+0. **Sensor clean-up**: points are merged on a voxel grid of ``VOXEL`` (one point, the mean,
+   per occupied voxel; bounds the work on a VGA depth frame of ~300k points), then statistical
+   outliers are removed: a point whose mean distance to its ``OUTLIER_NEIGHBOURS`` nearest
+   neighbours exceeds the cloud's mean of that distance by ``OUTLIER_STD`` standard deviations.
 1. **Support plane**: RANSAC over planes through three points; the plane with most points within
    ``PLANE_TOLERANCE`` wins. It must hold at least ``MIN_PLANE_FRACTION`` of the cloud, else
-   "no support plane". Points more than ``PLANE_TOLERANCE`` above it (on the side where most
-   off-plane points lie) are kept.
+   "no support plane". Points higher above it (on the side where most off-plane points lie)
+   than three (robust: median absolute deviation) standard deviations of the inliers' heights (the sensor's noise on the table),
+   and at least ``MIN_OBJECT_HEIGHT``, are kept: tools lie flat, and a fork is ~3 mm thick.
 2. **Objects**: connected components of the kept points under ``CLUSTER_RADIUS``; components
-   smaller than ``MIN_CLUSTER_POINTS`` are noise. At least two objects are required.
+   smaller than ``MIN_CLUSTER_POINTS`` are noise. When only one object is left it may be two
+   objects touching (a mug against a bowl): it is split in two by 2-means on the table plane,
+   and the split is kept when both halves hold at least ``MIN_CLUSTER_POINTS`` points and the
+   contact between them is narrow (:func:`split_touching`). At least two objects are required.
 3. **F and A**: with hints, the object with the point nearest ``function_near`` is F and the one
    nearest ``anchor_near`` is A. Without hints, the two largest objects are taken and A is the
    one with the larger axis-aligned bounding-box volume (anchors are the bowls, pots and holders
    that receive; a pan poured into a small bowl needs a hint).
 4. **Parts**: the segmenter labels each object's points.
+
+:func:`table_cloud` goes the other way: a cpmlang scene's two clouds on a sampled table plane,
+the raw cloud ``cpmlang scene make --raw table.ply`` writes so ``--cloud`` can be tried and the
+result scored against the scene it came from.
 """
 
 from __future__ import annotations
@@ -26,11 +38,16 @@ from scipy.spatial import cKDTree
 
 from cpmlang.errors import CpmError
 
-PLANE_TOLERANCE = 0.006  # metres
+PLANE_TOLERANCE = 0.003  # metres: the RANSAC inlier band
+MIN_OBJECT_HEIGHT = 0.001  # metres above the plane: the lowest an object point may be
 MIN_PLANE_FRACTION = 0.15
 CLUSTER_RADIUS = 0.012
 MIN_CLUSTER_POINTS = 40
 RANSAC_ITERATIONS = 300
+VOXEL = 0.002  # metres; the renderer's points are ~1-2 mm apart on the objects
+OUTLIER_NEIGHBOURS = 8
+OUTLIER_STD = 3.0
+MAX_CONTACT_WIDTH = 0.6  # of the narrower half's width, across the cut (split_touching)
 
 
 def load_cloud(path: str | Path) -> np.ndarray:
@@ -63,6 +80,36 @@ def load_cloud(path: str | Path) -> np.ndarray:
     return points
 
 
+def voxel_downsample(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
+    """One point (the mean) per occupied voxel of side ``voxel``: (M, 3), M <= N."""
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inverse, points)
+    return sums / counts[:, None]
+
+
+def remove_outliers(points: np.ndarray, neighbours: int = OUTLIER_NEIGHBOURS, spread: float = OUTLIER_STD) -> np.ndarray:
+    """The points whose mean distance to their neighbours is within ``spread`` std of the mean."""
+    if len(points) <= neighbours:
+        return points
+    distances, _ = cKDTree(points).query(points, neighbours + 1)
+    mean = distances[:, 1:].mean(axis=1)
+    return points[mean <= mean.mean() + spread * mean.std()]
+
+
+def clean_cloud(points: np.ndarray) -> np.ndarray:
+    """Step 0: voxel merge, then statistical outlier removal."""
+    return remove_outliers(voxel_downsample(points))
+
+
+def robust_std(values: np.ndarray) -> float:
+    """1.4826 x the median absolute deviation: the standard deviation of the bulk, unmoved by a
+    flat tool's points among the table's."""
+    return float(1.4826 * np.median(np.abs(values - np.median(values))))
+
+
 def fit_support_plane(points: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float, np.ndarray]:
     """RANSAC plane: unit normal (pointing to the objects), offset d (n.x = d), inlier mask."""
     rng = np.random.default_rng(seed)
@@ -84,6 +131,16 @@ def fit_support_plane(points: np.ndarray, seed: int = 0) -> tuple[np.ndarray, fl
             f"(need {MIN_PLANE_FRACTION:.0%}); is the table in the cloud?"
         )
     normal, offset, inliers = best
+    # Refit by least squares on a band that shrinks to the table's own noise: a RANSAC plane
+    # through three points is tilted by the points of a tool lying flat within its band.
+    for _ in range(3):
+        height = points @ normal - offset
+        band = np.abs(height) < max(3 * robust_std(height[inliers]), MIN_OBJECT_HEIGHT)
+        centre = points[band].mean(axis=0)
+        refit = np.linalg.svd(points[band] - centre, full_matrices=False)[2][-1]
+        normal = refit if refit @ normal > 0 else -refit
+        offset = float(normal @ centre)
+        inliers = band
     above = points[~inliers] @ normal - offset
     if (above < 0).sum() > (above > 0).sum():  # orient the normal towards the objects
         normal, offset = -normal, -offset
@@ -103,11 +160,55 @@ def cluster_objects(points: np.ndarray) -> list[np.ndarray]:
     return sorted(clusters, key=len, reverse=True)
 
 
+def split_touching(points: np.ndarray, normal: np.ndarray) -> list[np.ndarray] | None:
+    """Two index arrays splitting one cluster into two touching objects, or None when it is one.
+
+    2-means on the coordinates in the table plane (Lloyd iterations from the two points
+    farthest apart along the main axis). Cutting one object in two leaves a contact as wide as
+    the object; two objects side by side touch over a narrow patch. So the split is accepted
+    when both halves hold at least ``MIN_CLUSTER_POINTS`` points and the points within
+    ``CLUSTER_RADIUS`` of the other half span, across the cut, at most ``MAX_CONTACT_WIDTH``
+    of the narrower half's width.
+    """
+    flat = points - np.outer(points @ normal, normal)
+    centred = flat - flat.mean(0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+    along = centred @ axis
+    centres = centred[[np.argmin(along), np.argmax(along)]]
+    for _ in range(20):
+        label = np.linalg.norm(centred[:, None] - centres[None], axis=2).argmin(1)
+        if label.min() == label.max():
+            return None
+        centres = np.stack([centred[label == k].mean(0) for k in (0, 1)])
+    halves = [np.flatnonzero(label == k) for k in (0, 1)]
+    if min(len(h) for h in halves) < MIN_CLUSTER_POINTS:
+        return None
+    across = np.cross(normal, centres[1] - centres[0])
+    across /= np.linalg.norm(across)
+    contact = []
+    for mine, other in ((halves[0], halves[1]), (halves[1], halves[0])):
+        distance, _ = cKDTree(flat[other]).query(flat[mine], distance_upper_bound=CLUSTER_RADIUS)
+        contact.append(mine[np.isfinite(distance)])
+    contact = np.concatenate(contact)
+    width = min(np.ptp(centred[h] @ across) for h in halves)
+    if len(contact) and np.ptp(centred[contact] @ across) > MAX_CONTACT_WIDTH * width:
+        return None
+    return sorted(halves, key=len, reverse=True)
+
+
 def split_scene_cloud(points: np.ndarray, function_near=None, anchor_near=None) -> tuple[np.ndarray, np.ndarray]:
     """(function_points, anchor_points) of a whole-scene cloud, by the rules of this module."""
-    normal, offset, _ = fit_support_plane(points)
-    objects = points[points @ normal - offset > PLANE_TOLERANCE]
+    points = clean_cloud(points)
+    normal, offset, inliers = fit_support_plane(points)
+    height = points @ normal - offset
+    # Objects start where the table's own noise ends: three standard deviations of the plane's
+    # inliers (1.5 mm for 0.5 mm of sensor noise), so a fork lying flat (~3 mm) is kept.
+    objects = points[height > max(3 * robust_std(height[inliers]), MIN_OBJECT_HEIGHT)]
     clusters = cluster_objects(objects) if len(objects) else []
+    if len(clusters) == 1:
+        halves = split_touching(objects[clusters[0]], normal)  # two objects touching?
+        if halves is not None:
+            clusters = [clusters[0][h] for h in halves]
     if len(clusters) < 2:
         raise CpmError(
             f"found {len(clusters)} object(s) above the support plane, need two (the function object and the anchor); "
@@ -134,22 +235,60 @@ def split_scene_cloud(points: np.ndarray, function_near=None, anchor_near=None) 
     return objects[clusters[f]].astype(np.float32), objects[clusters[a]].astype(np.float32)
 
 
-def label_scene(function_points: np.ndarray, anchor_points: np.ndarray, segmenter=None, extras: dict | None = None):
-    """A :class:`cpmlang.scene.Scene` with parts predicted by the segmenter."""
-    from cpmlang.perception.segmenter import load_segmenter, predict_masks
+def table_cloud(scene, seed: int = 0, spacing: float = 0.006, noise: float = 0.0005, margin: float = 0.1) -> np.ndarray:
+    """A raw table-scene cloud (N, 3) float32 from a cpmlang scene: both objects' points on a
+    table plane (z = 0) sampled every ``spacing`` over their footprint plus ``margin``, with
+    Gaussian height noise ``noise`` (m) on the table points."""
+    rng = np.random.default_rng(seed)
+    everything = np.concatenate([scene.function.points, scene.anchor.points]).astype(np.float64)
+    low, high = everything[:, :2].min(0) - margin, everything[:, :2].max(0) + margin
+    xs, ys = np.meshgrid(np.arange(low[0], high[0], spacing), np.arange(low[1], high[1], spacing))
+    table = np.stack([xs.ravel(), ys.ravel(), rng.normal(0, noise, xs.size)], axis=1)
+    return np.concatenate([table, everything]).astype(np.float32)
+
+
+def save_cloud(points: np.ndarray, path: str | Path) -> None:
+    """Write a raw cloud as ``.ply`` (binary, vertices only) or ``.npz`` (key ``points``), atomically."""
+    from cpmlang.files import atomic_save_npz, atomic_writer
+
+    path = Path(path)
+    if path.suffix == ".npz":
+        atomic_save_npz(path, points=np.asarray(points, np.float32))
+    elif path.suffix == ".ply":
+        import trimesh
+
+        data = trimesh.PointCloud(np.asarray(points, np.float64)).export(file_type="ply")
+        with atomic_writer(path) as handle:
+            handle.write(data if isinstance(data, bytes) else data.encode())
+    else:
+        raise CpmError(f"{path}: a raw cloud is written as .ply or .npz")
+
+
+def label_scene(function_points: np.ndarray, anchor_points: np.ndarray, segmenter=None):
+    """A :class:`cpmlang.scene.Scene` of two unlabelled clouds with parts predicted by the
+    segmenter, and the predictions (as :func:`relabel_scene`)."""
+    from cpmlang.perception.segmenter import load_segmenter
     from cpmlang.scene import ObjectObservation, Scene
 
-    segmenter = segmenter or load_segmenter()
-    observations = []
-    for points in (anchor_points, function_points):
-        names, masks = predict_masks(segmenter, points)
-        observations.append(ObjectObservation(points=points.astype(np.float32), part_names=names, part_masks=masks, category=None))
-    return Scene(anchor=observations[0], function=observations[1])
+    empty = np.zeros((0, 0), bool)
+    scene = Scene(
+        anchor=ObjectObservation(points=anchor_points.astype(np.float32), part_names=[], part_masks=empty),
+        function=ObjectObservation(points=function_points.astype(np.float32), part_names=[], part_masks=empty),
+    )
+    return scene, relabel_scene(scene, segmenter or load_segmenter())
 
 
-def relabel_scene(scene, segmenter) -> None:
-    """Replace both objects' part names and masks with the segmenter's, keeping everything else."""
-    from cpmlang.perception.segmenter import predict_masks
+def relabel_scene(scene, segmenter) -> dict:
+    """Replace both objects' part names and masks with the segmenter's, keeping everything else.
 
-    for observation in (scene.anchor, scene.function):
-        observation.part_names, observation.part_masks = predict_masks(segmenter, observation.points)
+    Returns:
+        role -> :class:`cpmlang.perception.segmenter.PartPrediction` (confidences, centroids).
+    """
+    from cpmlang.perception.segmenter import segment_object
+
+    predictions = {}
+    for role in ("anchor", "function"):
+        observation = scene.role(role)
+        predictions[role] = segment_object(segmenter, observation.points)
+        observation.part_names, observation.part_masks = predictions[role].part_names, predictions[role].masks
+    return predictions

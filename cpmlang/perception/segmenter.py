@@ -1,13 +1,31 @@
 """The learned part segmenter g_phi (paper section 3.1): per-point, multi-label part names.
 
-A PointNet-style segmentation network (Qi et al. 2017): a shared per-point MLP, a max-pooled
-global feature concatenated back onto every point, and a per-point head predicting one logit per
-part name of :data:`cpmlang.objects.catalog.PART_NAMES`. Multi-label (sigmoid, not softmax)
-because parts overlap: a knife's ``tip`` points are also ``head`` points, a container's ``rim``
-points are also ``body`` points.
+The paper segments with a point transformer (Zhao et al. 2021). This one is an EdgeConv network
+(DGCNN, Wang et al. 2019) sized for a CPU: three edge convolutions over each point's k nearest
+neighbours give every point a description of the surface around it (how wide, flat, curved or
+pointed the object is there), a max-pooled global feature says what the whole object looks like,
+and a per-point head predicts one logit per part name of :data:`cpmlang.objects.catalog.PART_NAMES`.
+The first shipped segmenter was a PointNet (one point at a time plus a global feature); it could
+not tell one end of a flat tool from the other, so it put a fork's ``head`` on its handle.
+
+Choices, and why:
+
+* **Static neighbourhoods**: the k-nearest-neighbour graph is built once, in 3D, not recomputed
+  in feature space per layer as in DGCNN; the layers after the first use a *dilated* graph (every
+  second of the 2k nearest) so three layers see about three times as far as one (~4 cm on a
+  512-point tool). Feature-space kNN costs O(N^2 C) per layer and did not pay on a CPU.
+* **Edge functions linear in the neighbour** (:class:`EdgeConv`): the max over neighbours then
+  commutes with the per-point layers, so only a gather and a max run per edge; a per-edge MLP
+  as in DGCNN made a training step ~10x slower on a CPU.
+* **Multi-label** (sigmoid, not softmax) because parts overlap: a knife's ``tip`` points are also
+  ``head`` points, a container's ``rim`` points are also ``body`` points.
+* **Fixed input size**: the network runs on ``num_points`` points of the object (a seeded
+  random subset, or repeated points when the cloud is smaller); every other point takes the
+  prediction of its nearest segmented point (:func:`segment_object`).
 
 Input frame: each object's cloud centred on its centroid, axes parallel to the world (the
-object frame of DESIGN section 1), so the network sees metric sizes and which way is up.
+object frame of the scene file's conventions), so the network sees metric sizes and which way
+is up.
 
 Weights are shared as ``weights/segmenter/`` (``model.safetensors``, ``config.json``,
 ``README.md``); loading uses no pickle.
@@ -16,7 +34,7 @@ Weights are shared as ``weights/segmenter/`` (``model.safetensors``, ``config.js
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,19 +42,22 @@ import torch
 from torch import Tensor, nn
 
 from cpmlang.errors import CpmError
-from cpmlang.objects.catalog import PART_NAMES
+from cpmlang.objects.catalog import PART_NAMES, PART_WITHIN
 from cpmlang.paths import REPO_ROOT
 
 DEFAULT_DIRECTORY = REPO_ROOT / "weights" / "segmenter"
 THRESHOLD = 0.5
+SINGLE_REGION_PARTS: tuple[str, ...] = ("tip",)  # parts that are one connected region on every object
+REGION_RADIUS = 0.015  # metres: points closer than this are one region
 
 
 @dataclass(frozen=True)
 class SegmenterConfig:
-    """Widths of the segmentation network and its input size."""
+    """Widths of the segmentation network, its neighbourhoods and its input size."""
 
-    num_points: int = 1024
-    point_widths: tuple[int, ...] = (64, 128)
+    num_points: int = 512
+    neighbours: int = 16
+    edge_widths: tuple[int, ...] = (64, 64, 64)
     global_width: int = 256
     head_widths: tuple[int, ...] = (128, 64)
     part_names: tuple[str, ...] = PART_NAMES
@@ -44,6 +65,8 @@ class SegmenterConfig:
     @classmethod
     def from_dict(cls, data: dict, source: str = "config") -> "SegmenterConfig":
         known = set(cls.__dataclass_fields__)
+        if "point_widths" in data:
+            raise CpmError(f"{source}: a PointNet segmenter of an older cpmlang; retrain it with `cpmlang train segmenter`")
         unknown = sorted(set(data) - known)
         if unknown:
             raise CpmError(f"{source}: unknown segmenter config key '{unknown[0]}'; known: {', '.join(sorted(known))}")
@@ -57,6 +80,42 @@ def _mlp(widths: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def neighbour_graph(points: Tensor, k: int, dilation: int = 1) -> Tensor:
+    """Indices (B, N, k) of every point's k nearest points (itself first), every ``dilation``-th."""
+    distances = torch.cdist(points, points)
+    return distances.topk(k * dilation, dim=-1, largest=False).indices[..., ::dilation]
+
+
+def gather_neighbours(features: Tensor, index: Tensor) -> Tensor:
+    """Features (B, N, C) of the neighbours ``index`` (B, N, k): (B, N, k, C)."""
+    batch, count, k = index.shape
+    flat = index.reshape(batch, count * k, 1).expand(-1, -1, features.shape[-1])
+    return torch.gather(features, 1, flat).reshape(batch, count, k, features.shape[-1])
+
+
+class EdgeConv(nn.Module):
+    """An edge convolution whose per-edge part is linear, so the max over edges is cheap.
+
+    out_i = MLP(GELU(LayerNorm(A x_i + max_j B (x_j - x_i)))) over the neighbours j of point i.
+    With a linear edge function the max over neighbours commutes with everything per point:
+    max_j B (x_j - x_i) = max_j B x_j - B x_i, so only a gather and a max run per edge. On the
+    first layer (x = xyz) max_j B x_j is the neighbourhood's extent along each of B's rows,
+    which is what tells a fork's flat, wide head from its narrow handle.
+    """
+
+    def __init__(self, in_width: int, out_width: int):
+        super().__init__()
+        self.centre = nn.Linear(in_width, out_width)
+        self.offset = nn.Linear(in_width, out_width, bias=False)
+        self.norm = nn.LayerNorm(out_width)
+        self.point = _mlp([out_width, out_width])
+
+    def forward(self, features: Tensor, index: Tensor) -> Tensor:
+        offset = self.offset(features)
+        extent = gather_neighbours(offset, index).max(dim=2).values - offset
+        return self.point(nn.functional.gelu(self.norm(self.centre(features) + extent)))
+
+
 class PartSegmenter(nn.Module):
     """Per-point part logits (B, N, P) from object-frame clouds (B, N, 3)."""
 
@@ -64,16 +123,30 @@ class PartSegmenter(nn.Module):
         super().__init__()
         self.config = config or SegmenterConfig()
         c = self.config
-        self.point_mlp = _mlp([3, *c.point_widths])
-        self.global_mlp = _mlp([c.point_widths[-1], c.global_width])
-        self.head = nn.Sequential(
-            _mlp([c.point_widths[-1] + c.global_width, *c.head_widths]), nn.Linear(c.head_widths[-1], len(c.part_names))
-        )
+        widths = [3, *c.edge_widths]
+        self.edges = nn.ModuleList(EdgeConv(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        local_width = sum(c.edge_widths)
+        self.global_mlp = _mlp([local_width, c.global_width])
+        self.head = nn.Sequential(_mlp([3 + local_width + c.global_width, *c.head_widths]),
+                                  nn.Linear(c.head_widths[-1], len(c.part_names)))
 
-    def forward(self, points: Tensor) -> Tensor:
-        local = self.point_mlp(points)
+    def forward(self, points: Tensor, graphs: tuple[Tensor, Tensor] | None = None) -> Tensor:
+        """Logits (B, N, P); ``graphs`` are the near and dilated neighbour indices (B, N, k) when
+        precomputed (training computes them once per cloud), else they are built here."""
+        if graphs is None:
+            with torch.no_grad():
+                k = min(self.config.neighbours, points.shape[1])
+                near = neighbour_graph(points, k)
+                wide = neighbour_graph(points, k, dilation=2) if 2 * k <= points.shape[1] else near
+        else:
+            near, wide = graphs
+        features, local = points, []
+        for depth, layer in enumerate(self.edges):
+            features = layer(features, near if depth == 0 else wide)
+            local.append(features)
+        local = torch.cat(local, dim=-1)
         global_feature = self.global_mlp(local).max(dim=1).values
-        joined = torch.cat([local, global_feature[:, None].expand(-1, points.shape[1], -1)], dim=-1)
+        joined = torch.cat([points, local, global_feature[:, None].expand(-1, points.shape[1], -1)], dim=-1)
         return self.head(joined)
 
 
@@ -82,19 +155,92 @@ def object_frame(points: np.ndarray) -> np.ndarray:
     return (points - points.mean(axis=0)).astype(np.float32)
 
 
-@torch.no_grad()
-def predict_masks(model: PartSegmenter, points: np.ndarray, threshold: float = THRESHOLD) -> tuple[list[str], np.ndarray]:
-    """Segment one object's cloud (N, 3) of any size.
+def fixed_size(count: int, size: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``size`` points out of ``count``: a random subset, or all of them and repeats."""
+    if count >= size:
+        return rng.choice(count, size, replace=False)
+    return np.concatenate([np.arange(count), rng.choice(count, size - count, replace=True)])
 
-    Returns:
-        The part names with at least one point and their masks (N, P') bool.
+
+@dataclass
+class PartPrediction:
+    """The segmenter's reading of one object's cloud.
+
+    Attributes:
+        part_names: the parts with at least one point.
+        masks: (N, P') bool, one column per name in ``part_names``.
+        probabilities: (N, len(PART_NAMES)) float32 per-point confidence of every part name.
+        centroids: part name -> (3,) mean of its points (what the primitives consume).
     """
+
+    part_names: list[str]
+    masks: np.ndarray
+    probabilities: np.ndarray
+    centroids: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def keep_strongest_region(mask: np.ndarray, points: np.ndarray, confidence: np.ndarray, radius: float = REGION_RADIUS) -> np.ndarray:
+    """The connected region (points closer than ``radius``) of ``mask`` (N,) with the largest
+    summed ``confidence`` (N,); the other regions are dropped."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    chosen = np.flatnonzero(mask)
+    if len(chosen) < 2:
+        return mask
+    pairs = cKDTree(points[chosen]).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(chosen), len(chosen)))
+    _, labels = connected_components(graph, directed=False)
+    best = np.argmax(np.bincount(labels, weights=confidence[chosen]))
+    kept = np.zeros_like(mask)
+    kept[chosen[labels == best]] = True
+    return kept
+
+
+@torch.no_grad()
+def segment_object(model: PartSegmenter, points: np.ndarray, threshold: float = THRESHOLD, seed: int = 0,
+                   nested: bool = True, single_region: tuple[str, ...] = SINGLE_REGION_PARTS) -> PartPrediction:
+    """Segment one object's cloud (N, 3) of any size (deterministic for a seed).
+
+    With ``nested`` a point keeps a part of :data:`~cpmlang.objects.catalog.PART_WITHIN` only
+    if it also has the enclosing part (a tip point must be a head point), which removes a
+    stray "tip" at a tool's handle end; each part of ``single_region`` keeps only its strongest
+    connected region (:func:`keep_strongest_region`): a tool has one tip. Both rules were chosen
+    on validation clouds (``results/segmenter-val.md``).
+    """
+    from scipy.spatial import cKDTree
+
     model.eval()
-    logits = model(torch.from_numpy(object_frame(points))[None])[0]
-    masks = (torch.sigmoid(logits) > threshold).numpy()
-    names = [name for j, name in enumerate(model.config.part_names) if masks[:, j].any()]
-    keep = [j for j, name in enumerate(model.config.part_names) if name in names]
-    return names, masks[:, keep]
+    points = np.asarray(points, np.float64)
+    chosen = fixed_size(len(points), model.config.num_points, np.random.default_rng(seed))
+    frame = object_frame(points)
+    logits = model(torch.from_numpy(frame[chosen])[None])[0]
+    sampled = torch.sigmoid(logits).numpy()
+    # Every point takes the prediction of its nearest segmented point.
+    _, nearest = cKDTree(frame[chosen]).query(frame)
+    probabilities = sampled[nearest].astype(np.float32)
+    above = probabilities > threshold
+    names_index = {name: j for j, name in enumerate(model.config.part_names)}
+    for part in single_region:
+        if part in names_index:
+            j = names_index[part]
+            above[:, j] = keep_strongest_region(above[:, j], points, probabilities[:, j])
+    if nested:
+        for part, within in PART_WITHIN.items():
+            if part in names_index and within in names_index:
+                above[:, names_index[part]] &= above[:, names_index[within]]
+    names = [name for j, name in enumerate(model.config.part_names) if above[:, j].any()]
+    keep = [model.config.part_names.index(name) for name in names]
+    masks = above[:, keep]
+    centroids = {name: points[masks[:, i]].mean(axis=0) for i, name in enumerate(names)}
+    return PartPrediction(part_names=names, masks=masks, probabilities=probabilities, centroids=centroids)
+
+
+def predict_masks(model: PartSegmenter, points: np.ndarray, threshold: float = THRESHOLD) -> tuple[list[str], np.ndarray]:
+    """Segment one object's cloud (N, 3): the part names with at least one point, masks (N, P') bool."""
+    prediction = segment_object(model, points, threshold)
+    return prediction.part_names, prediction.masks
 
 
 def save_segmenter(model: PartSegmenter, directory: str | Path, card: str) -> None:

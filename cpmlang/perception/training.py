@@ -1,13 +1,22 @@
-"""Training the part segmenter with Lightning on cpmlang's rendered partial clouds.
+"""Training and measuring the part segmenter, with Lightning, on the rendered object clouds.
 
-Every demonstration contributes two clouds (F and A) with their rendered part masks. The split
-is the dataset's ``instance`` split (novel instances are the "seen categories" test), and
-``holdout`` categories are withheld from training entirely: their IoU in the model card is the
-segmenter's generalisation to categories it never saw.
+The data is the segmenter's own cloud dataset (``cpmlang data clouds``, :mod:`cpmlang.data.clouds`):
+both objects of scenes of both tasks, rendered from 1-3 cameras with depth noise and dropout.
+Which clouds train and which measure:
+
+* **train**: clouds whose instance the instance split puts in ``train`` (and ``val``), of every
+  category not in ``holdout``;
+* **novel instances**: clouds of instances the split puts in ``test``, of the trained categories;
+* **held-out categories**: every cloud of a ``holdout`` category; the segmenter never saw one.
+
+So a novel-category number is free of leakage only when it comes from a segmenter that held
+that category out; :data:`HOLDOUT_GROUPS` are the groups the benchmark trains for that
+(``cpmlang bench segmenter``). The shipped segmenter holds out nothing and its card says so.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -16,81 +25,182 @@ import numpy as np
 import torch
 
 from cpmlang.objects.catalog import CATEGORIES, PART_NAMES
-from cpmlang.perception.segmenter import PartSegmenter, SegmenterConfig, object_frame, save_segmenter
+from cpmlang.perception.segmenter import (
+    PartSegmenter,
+    SegmenterConfig,
+    fixed_size,
+    neighbour_graph,
+    object_frame,
+    save_segmenter,
+    segment_object,
+)
 
-DEFAULT_HOLDOUT = ("wine_glass", "pen")
+# One segmenter per group, each group holding out one tool of safe placing and one or two
+# containers of pouring (the benchmark's novel function categories). Mug and pan are in different
+# groups so every segmenter still sees a handle.
+HOLDOUT_GROUPS: dict[str, tuple[str, ...]] = {
+    "fork-mug": ("fork", "mug"),
+    "pen-pan": ("pen", "pan"),
+    "scissors-wine_glass-bowl": ("scissors", "wine_glass", "bowl"),
+}
 
 
-def _clouds(demos, num_points: int, seed: int = 0):
-    """Stack each demo's F and A clouds, resampled to ``num_points``: (points, masks, categories)."""
+def holdout_group(category: str) -> str:
+    """The name of the :data:`HOLDOUT_GROUPS` group that holds ``category`` out."""
+    from cpmlang.errors import CpmError
+
+    for name, categories in HOLDOUT_GROUPS.items():
+        if category in categories:
+            return name
+    raise CpmError(f"no segmenter holds out '{category}'; held-out groups: {', '.join(HOLDOUT_GROUPS)}")
+
+
+def training_arrays(clouds, num_points: int, neighbours: int, seed: int = 0):
+    """Each cloud resampled to ``num_points`` in its object frame, with its neighbour graphs.
+
+    Returns:
+        points (C, N, 3) float32, masks (C, N, P) float32, near and wide neighbour indices
+        (C, N, k) int64. The graphs are computed once: the training augmentations (yaw, uniform
+        scale, millimetre jitter) leave nearest neighbours (almost) unchanged.
+    """
     rng = np.random.default_rng(seed)
-    points, masks, categories = [], [], []
-    for demo in demos:
-        for cloud, mask, category in (
-            (demo.function_points, demo.function_masks, demo.function_category),
-            (demo.anchor_points, demo.anchor_masks, demo.anchor_category),
-        ):
-            chosen = rng.choice(len(cloud), num_points, replace=len(cloud) < num_points)
-            points.append(object_frame(cloud[chosen]))
-            masks.append(mask[chosen])
-            categories.append(category)
-    return np.stack(points), np.stack(masks).astype(np.float32), np.array(categories)
-
-
-def intersection_over_union(model: PartSegmenter, points, masks, categories) -> dict[str, dict[str, float]]:
-    """IoU per category and part (parts the category defines), over a set of clouds."""
-    model.eval()
+    points, masks = [], []
+    for c in range(len(clouds)):
+        cloud, mask = clouds.cloud(c)
+        chosen = fixed_size(len(cloud), num_points, rng)
+        points.append(object_frame(cloud[chosen]))
+        masks.append(mask[chosen])
+    points = torch.from_numpy(np.stack(points))
+    near, wide = [], []
     with torch.no_grad():
-        predicted = torch.sigmoid(model(torch.from_numpy(points))).numpy() > 0.5
-    truth = masks > 0.5
-    table: dict[str, dict[str, float]] = defaultdict(dict)
-    for category in sorted(set(categories)):
-        rows = categories == category
+        for start in range(0, len(points), 64):
+            block = points[start:start + 64]
+            near.append(neighbour_graph(block, neighbours))
+            wide.append(neighbour_graph(block, neighbours, dilation=2))
+    return points, torch.from_numpy(np.stack(masks).astype(np.float32)), torch.cat(near), torch.cat(wide)
+
+
+def evaluate_segmenter(model: PartSegmenter, clouds, categories: tuple[str, ...] | None = None, **rules) -> dict:
+    """IoU, centroid error and misses per category and part, on full clouds, as ``run`` segments
+    (``rules``: :func:`~cpmlang.perception.segmenter.segment_object`'s post-processing options).
+
+    Returns:
+        ``{category: {part: {"iou", "centroid_error_cm" (median over clouds), "missed" (clouds
+        with the part whose prediction has no point of it), "clouds"}}}`` for the parts each
+        category defines.
+    """
+    inter: dict = defaultdict(float)
+    union: dict = defaultdict(float)
+    errors: dict = defaultdict(list)
+    missed: dict = defaultdict(int)
+    counted: dict = defaultdict(int)
+    for c in range(len(clouds)):
+        category = str(clouds.categories[c])
+        if categories is not None and category not in categories:
+            continue
+        points, truth = clouds.cloud(c)
+        prediction = segment_object(model, points, **rules)
         for j, part in enumerate(PART_NAMES):
-            if part not in CATEGORIES[category].parts:
+            if part not in CATEGORIES[category].parts or not truth[:, j].any():
                 continue
-            inter = np.logical_and(predicted[rows, :, j], truth[rows, :, j]).sum()
-            union = np.logical_or(predicted[rows, :, j], truth[rows, :, j]).sum()
-            if union:
-                table[category][part] = float(inter / union)
+            key = (category, part)
+            counted[key] += 1
+            predicted = prediction.masks[:, prediction.part_names.index(part)] if part in prediction.part_names else np.zeros(len(points), bool)
+            inter[key] += np.logical_and(predicted, truth[:, j]).sum()
+            union[key] += np.logical_or(predicted, truth[:, j]).sum()
+            if predicted.any():
+                errors[key].append(100 * np.linalg.norm(points[predicted].mean(0) - points[truth[:, j]].mean(0)))
+            else:
+                missed[key] += 1
+    table: dict = defaultdict(dict)
+    for (category, part), count in sorted(counted.items()):
+        key = (category, part)
+        table[category][part] = {
+            "iou": float(inter[key] / union[key]) if union[key] else None,
+            "centroid_error_cm": float(np.median(errors[key])) if errors[key] else None,
+            "missed": int(missed[key]),
+            "clouds": int(count),
+        }
     return dict(table)
+
+
+def mean_iou(table: dict) -> float | None:
+    """Mean over categories and parts of an :func:`evaluate_segmenter` table."""
+    values = [entry["iou"] for parts in table.values() for entry in parts.values() if entry["iou"] is not None]
+    return float(np.mean(values)) if values else None
+
+
+def segmentation_milliseconds(model: PartSegmenter, clouds, count: int = 20) -> float:
+    """Median ms to segment one object (the full ``segment_object`` path) on one thread."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        times = []
+        for c in range(min(count, len(clouds))):
+            points, _ = clouds.cloud(c)
+            start = time.perf_counter()
+            segment_object(model, points)
+            times.append(1000 * (time.perf_counter() - start))
+    finally:
+        torch.set_num_threads(threads)
+    return float(np.median(times))
 
 
 def train_segmenter(
     data_dir: str = "data",
     out_dir: str | Path | None = None,
-    holdout: tuple[str, ...] = DEFAULT_HOLDOUT,
+    holdout: tuple[str, ...] = (),
     max_steps: int = 1500,
-    max_time_minutes: float | None = 10.0,
+    max_time_minutes: float | None = 30.0,
     batch_size: int = 16,
     config: SegmenterConfig | None = None,
     seed: int = 0,
     progress: bool = True,
+    evaluate: bool = True,
+    balance: bool = True,
 ) -> dict:
-    """Train, evaluate and export the segmenter; returns the card's numbers."""
+    """Train, evaluate and export the segmenter; returns the card's numbers.
+
+    Args:
+        holdout: categories withheld from training entirely (their IoU is the card's
+            "held-out categories" figure).
+        max_steps: the budget, in optimiser steps; ``max_time_minutes`` is only a safety net
+            (the card reports when it stopped the run).
+        balance: draw every category equally often (chosen on validation clouds over uniform
+            drawing, ``results/segmenter-val.md``).
+    """
     import lightning as L
 
-    from cpmlang.data.generate import load_demonstrations
-    from cpmlang.data.splits import load_split
+    from cpmlang.data.clouds import load_clouds
+    from cpmlang.errors import CpmError
     from cpmlang.models.train import trainer_accelerator
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
 
+    unknown = [c for c in holdout if c not in CATEGORIES]
+    if unknown:
+        raise CpmError(f"--holdout: unknown category '{unknown[0]}'; known: {', '.join(CATEGORIES)}")
     config = config or SegmenterConfig()
     L.seed_everything(seed, verbose=False)
-    demos = load_demonstrations(data_dir)
-    split = load_split(data_dir, "instance")
-    test_ids = set(split["test"])
-
-    def is_holdout(demo):
-        return demo.function_category in holdout or demo.anchor_category in holdout
-
-    train = [d for d in demos if d.demo_id not in test_ids and not is_holdout(d)]
-    test_seen = [d for d in demos if d.demo_id in test_ids and not is_holdout(d)]
-    test_holdout = [d for d in demos if is_holdout(d)]
-    points, masks, _ = _clouds(train, config.num_points, seed)
-    dataset = torch.utils.data.TensorDataset(torch.from_numpy(points), torch.from_numpy(masks))
-    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=len(dataset) > batch_size)
-    model = SegmenterModule(config, part_pos_weight(masks))
+    clouds = load_clouds(data_dir)
+    held = np.isin(clouds.categories, list(holdout))
+    train = clouds.select((clouds.parts != "test") & ~held)
+    test_seen = clouds.select((clouds.parts == "test") & ~held)
+    test_held = clouds.select(held)
+    if not len(train):
+        raise CpmError(f"{data_dir}/clouds: no training clouds left after holding out {', '.join(holdout)}")
+    arrays = training_arrays(train, config.num_points, config.neighbours, seed)
+    dataset = torch.utils.data.TensorDataset(*arrays)
+    if balance:
+        # Every category equally often: tools are a quarter of the clouds, nine categories of
+        # them, and their head and tip are what the default sampling under-trains.
+        counts = {c: int((train.categories == c).sum()) for c in set(train.categories)}
+        weights = torch.tensor([1.0 / counts[c] for c in train.categories], dtype=torch.float64)
+        generator = torch.Generator().manual_seed(seed)
+        sampler = torch.utils.data.WeightedRandomSampler(weights, num_samples=len(dataset), replacement=True, generator=generator)
+        loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, sampler=sampler, drop_last=len(dataset) > batch_size)
+    else:
+        loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=len(dataset) > batch_size)
+    model = SegmenterModule(config, part_pos_weight(arrays[1].numpy()))
     trainer = L.Trainer(
         accelerator=trainer_accelerator(),
         max_steps=max_steps,
@@ -104,30 +214,34 @@ def train_segmenter(
     start = time.perf_counter()
     trainer.fit(model, loader)
     seconds = time.perf_counter() - start
-    model.cpu()  # evaluated and exported on the CPU whatever it was trained on
-
-    def mean_iou(table):
-        values = [v for parts in table.values() for v in parts.values()]
-        return float(np.mean(values)) if values else None
-
-    # Held-out clouds of the held-out categories only (their partner object may be seen).
-    seen_table = intersection_over_union(model.network, *_clouds(test_seen, config.num_points, seed + 1)) if test_seen else {}
-    held_points, held_masks, held_categories = _clouds(test_holdout, config.num_points, seed + 2) if test_holdout else (None, None, None)
-    holdout_table = {}
-    if held_points is not None:
-        rows = np.isin(held_categories, holdout)
-        holdout_table = intersection_over_union(model.network, held_points[rows], held_masks[rows], held_categories[rows])
+    network = model.network.cpu().eval()  # evaluated and exported on the CPU whatever it was trained on
     result = {
-        "train_clouds": len(dataset),
+        "train_clouds": len(train),
         "steps": int(trainer.global_step),
+        "max_steps": max_steps,
+        "clock_cap_bound": int(trainer.global_step) < max_steps,
         "seconds": seconds,
         "holdout": list(holdout),
-        "iou_seen": seen_table,
-        "iou_holdout": holdout_table,
-        "mean_iou_seen": mean_iou(seen_table),
-        "mean_iou_holdout": mean_iou(holdout_table),
+        "balance": balance,
+        "loss_curve": model.loss_curve,
+        "config": {k: list(v) if isinstance(v, tuple) else v for k, v in config.__dict__.items()},
     }
-    save_segmenter(model.network, out_dir or DEFAULT_DIRECTORY, _card(result, data_dir))
+    if evaluate:
+        seen = evaluate_segmenter(network, test_seen)
+        held_table = evaluate_segmenter(network, test_held, tuple(holdout)) if len(test_held) else {}
+        result.update(
+            novel_instances=seen,
+            held_out_categories=held_table,
+            mean_iou_seen=mean_iou(seen),
+            mean_iou_holdout=mean_iou(held_table),
+            ms_per_object=segmentation_milliseconds(network, test_seen if len(test_seen) else train),
+            test_clouds={"novel_instances": len(test_seen), "held_out_categories": len(test_held)},
+        )
+    out = Path(out_dir or DEFAULT_DIRECTORY)
+    save_segmenter(network, out, _card(result, data_dir))
+    from cpmlang.files import atomic_write_text
+
+    atomic_write_text(out / "metrics.json", json.dumps(result, indent=1))
     return result
 
 
@@ -135,24 +249,42 @@ def _card(result: dict, data_dir: str) -> str:
     from cpmlang.bench.report import provenance
 
     meta = provenance()
+    held = ", ".join(result["holdout"]) or "none"
+    cap = " (the clock cap stopped it)" if result["clock_cap_bound"] else ""
     lines = [
         "# Part segmenter (g_phi)",
         "",
-        "PointNet-style per-point multi-label part segmentation over "
-        f"{', '.join(PART_NAMES)}, trained on cpmlang's rendered partial clouds "
-        f"({result['train_clouds']} clouds from `{data_dir}`, instance split train, held-out categories "
-        f"{', '.join(result['holdout']) or 'none'} withheld), {result['steps']} steps in {result['seconds'] / 60:.1f} min.",
+        "EdgeConv per-point multi-label part segmentation over "
+        f"{', '.join(PART_NAMES)} (`cpmlang/perception/segmenter.py`), trained on cpmlang's rendered partial "
+        f"clouds ({result['train_clouds']} clouds of `{data_dir}/clouds`, instance split train and val; "
+        f"categories held out: {held}; {'every category drawn equally often' if result.get('balance') else 'clouds drawn uniformly'}), "
+        f"{result['steps']} of {result['max_steps']} steps in "
+        f"{result['seconds'] / 60:.1f} min{cap}.",
         "",
-        f"Mean IoU, novel instances of seen categories: {result['mean_iou_seen'] or float('nan'):.3f}; "
-        f"categories never seen in training: {result['mean_iou_holdout'] or float('nan'):.3f}.",
-        "",
-        "| setting | category | part | IoU |",
-        "|---|---|---|---:|",
     ]
-    for setting, table in (("seen", result["iou_seen"]), ("held out", result["iou_holdout"])):
-        for category, parts in sorted(table.items()):
-            for part, value in parts.items():
-                lines.append(f"| {setting} | {category} | {part} | {value:.3f} |")
+    if result.get("loss_curve"):
+        shown = [(step, loss) for step, loss in result["loss_curve"] if step % 500 == 0 or step == result["loss_curve"][-1][0]]
+        lines += ["Training loss (mean over 100 steps): " + ", ".join(f"{loss:.4f} at {step}" for step, loss in shown) + ".", ""]
+    if "mean_iou_seen" in result:
+
+        def fmt(value, pattern):
+            return pattern.format(value) if value is not None else "n/a"
+
+        lines += [
+            f"Mean IoU on novel instances of the trained categories: {fmt(result['mean_iou_seen'], '{:.3f}')}"
+            + (f"; on the held-out categories: {fmt(result['mean_iou_holdout'], '{:.3f}')}" if result["holdout"] else
+               " (no category held out: numbers on categories it never saw come from the benchmark's held-out "
+               "segmenters, `results/segmenter.md`)")
+            + f". Segmenting one object: {result['ms_per_object']:.0f} ms (median, one thread).",
+            "",
+            "| setting | category | part | IoU | centroid error (cm, median) | clouds | part not found |",
+            "|---|---|---|---:|---:|---:|---:|",
+        ]
+        for setting, table in (("novel instance", result["novel_instances"]), ("held-out category", result["held_out_categories"])):
+            for category, parts in sorted(table.items()):
+                for part, entry in parts.items():
+                    lines.append(f"| {setting} | {category} | {part} | {fmt(entry['iou'], '{:.3f}')} | "
+                                 f"{fmt(entry['centroid_error_cm'], '{:.2f}')} | {entry['clouds']} | {entry['missed']} |")
     lines += ["", f"Command: `{meta['command']}` at commit `{meta['commit']}`, {meta['date']}."]
     return "\n".join(lines) + "\n"
 
@@ -161,35 +293,45 @@ def _lightning_module():
     import lightning as L
 
     class _SegmenterModule(L.LightningModule):
-        """Binary cross-entropy per point and part, positives weighted per part; Adam.
-
-        Two things the first shipped segmenter lacked (it found most tools' tips on no point at
-        all, and a required ``touch(tip(F), ...)`` then cannot run):
+        """Binary cross-entropy per point and part, positives weighted per part; AdamW, cosine decay.
 
         * ``pos_weight``: a part's positive points weigh sqrt(negatives / positives) over the
           training masks (capped at 10), so a tip covering 3% of a tool's points is not learnt
           as "never";
-        * yaw augmentation: every training cloud is turned about the vertical by a random
-          angle (objects lie on the table at any yaw; up stays up, as in the input frame).
+        * augmentations on top of the rendered ones (partial views, depth noise, dropout): a
+          random yaw about the vertical (objects stand or lie at any yaw; up stays up, as in the
+          input frame), a uniform scale of 0.85-1.15 and 1 mm of jitter.
         """
 
         def __init__(self, config: SegmenterConfig, pos_weight: torch.Tensor | None = None):
             super().__init__()
             self.network = PartSegmenter(config)
+            self.loss_curve: list[tuple[int, float]] = []  # (step, mean loss of the last 100 steps)
+            self._recent: list[float] = []
             self.register_buffer("pos_weight", pos_weight if pos_weight is not None else torch.ones(len(config.part_names)))
 
         def training_step(self, batch, _):
-            points, masks = batch
+            points, masks, near, wide = batch
             angle = torch.rand(points.shape[0], device=points.device) * (2 * np.pi)
             cos, sin = torch.cos(angle)[:, None], torch.sin(angle)[:, None]
             x, y = points[..., 0], points[..., 1]
             points = torch.stack([cos * x - sin * y, sin * x + cos * y, points[..., 2]], dim=-1)
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(self.network(points), masks, pos_weight=self.pos_weight)
+            scale = 0.85 + 0.3 * torch.rand(points.shape[0], 1, 1, device=points.device)
+            points = points * scale + 0.001 * torch.randn_like(points)
+            logits = self.network(points, (near, wide))
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, masks, pos_weight=self.pos_weight)
             self.log("train_loss", loss, prog_bar=True)
+            self._recent.append(float(loss.detach()))
+            if len(self._recent) == 100:
+                self.loss_curve.append((int(self.global_step) + 1, float(np.mean(self._recent))))
+                self._recent = []
             return loss
 
         def configure_optimizers(self):
-            return torch.optim.Adam(self.parameters(), lr=1e-3)
+            optimizer = torch.optim.AdamW(self.parameters(), lr=2e-3, weight_decay=1e-4)
+            total = max(1, self.trainer.max_steps if self.trainer.max_steps > 0 else 1000)
+            schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=2e-3, total_steps=total, pct_start=0.05)
+            return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
 
     return _SegmenterModule
 

@@ -141,3 +141,66 @@ def test_scene_from_another_source_with_other_point_counts(capsys, monkeypatch, 
                            "--out", tmp_path / "t.json", "--sampler", "ddpm")
     assert status == 0, captured.err
     assert json.loads((tmp_path / "t.json").read_text())["sampler"]["steps"] == 200
+
+
+def _segmenter_without(tmp_path, part):
+    """A tiny segmenter folder that never predicts ``part`` (its logit bias is -1000)."""
+    from cpmlang.perception.segmenter import PartSegmenter, SegmenterConfig, save_segmenter
+
+    torch.manual_seed(0)
+    model = PartSegmenter(SegmenterConfig(num_points=128, neighbours=8, edge_widths=(16,), global_width=16, head_widths=(16,)))
+    with torch.no_grad():
+        final = model.head[-1]
+        final.weight.zero_()
+        final.bias.fill_(5.0)  # every other part on every point
+        final.bias[model.config.part_names.index(part)] = -1000.0
+    save_segmenter(model, tmp_path / f"no-{part}", "# test segmenter\n")
+    return tmp_path / f"no-{part}"
+
+
+def _unlabelled(scene_path, out):
+    scene = load_scene(scene_path)
+    np.savez(out, anchor_points=scene.anchor.points, function_points=scene.function.points)
+    return out
+
+
+def test_a_part_the_segmenter_did_not_find_names_the_part_and_the_object(capsys, monkeypatch, registry, scenes, tmp_path):
+    segmenter = _segmenter_without(tmp_path, "head")
+    unlabelled = _unlabelled(scenes / "knife.npz", tmp_path / "knife-unlabelled.npz")
+    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/safe_place.cpm", "--scene", unlabelled,
+                           "--segmenter", segmenter, "--out", tmp_path / "t.json")
+    assert status == 1
+    assert "function object has no part 'head'" in captured.err
+    assert "the part masks are the segmenter's" in captured.err
+    assert "function object F:" in captured.out and "parts (points, mean confidence):" in captured.out  # what it did find
+
+
+def test_save_scene_round_trips_the_segmented_scene(capsys, monkeypatch, registry, scenes, tmp_path):
+    segmenter = _segmenter_without(tmp_path, "tip")
+    unlabelled = _unlabelled(scenes / "bowl.npz", tmp_path / "bowl-unlabelled.npz")
+    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", unlabelled, "--segmenter", segmenter,
+                           "--samples", 2, "--save-scene", tmp_path / "seen.npz", "--out", tmp_path / "t.json")
+    assert status == 0, captured.err
+    seen = load_scene(tmp_path / "seen.npz")
+    original = load_scene(scenes / "bowl.npz")
+    np.testing.assert_array_equal(seen.function.points, original.function.points)
+    assert "tip" not in seen.function.part_names and "rim" in seen.function.part_names
+    assert seen.function.part_masks.shape == (len(seen.function.points), len(seen.function.part_names))
+
+
+def test_a_raw_table_cloud_made_from_a_scene_runs_and_scores(capsys, monkeypatch, registry, tmp_path):
+    """`scene make --raw` -> `run --cloud --save-scene` -> `eval` against the original scene."""
+    segmenter = _segmenter_without(tmp_path, "tip")
+    assert main(["scene", "make", "--function", "mug", "--anchor", "bowl", "--seed", "4", "-o", str(tmp_path / "s.npz"),
+                 "--raw", str(tmp_path / "table.ply")]) == 0
+    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--cloud", tmp_path / "table.ply",
+                           "--segmenter", segmenter, "--samples", 2, "--save-scene", tmp_path / "seen.npz", "--out", tmp_path / "t.json")
+    assert status == 0, captured.err
+    assert "segmented" in captured.out and "anchor A:" in captured.out
+    original, seen = load_scene(tmp_path / "s.npz"), load_scene(tmp_path / "seen.npz")
+    # the cloud's objects are the scene's objects (the table removed, voxels merged)
+    assert np.linalg.norm(seen.function.centroid - original.function.centroid) < 0.01
+    assert np.linalg.norm(seen.anchor.centroid - original.anchor.centroid) < 0.01
+    assert main(["eval", "--scene", str(tmp_path / "s.npz"), "--traj", str(tmp_path / "t.json"), "--json"]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    assert scores["task"] == "pour" and len(scores["samples"]) == 2

@@ -1,22 +1,30 @@
-"""The part segmenter: it overfits a tiny set of rendered clouds; weights round-trip; bad files fail clearly."""
+"""The part segmenter: it overfits a tiny set of rendered clouds; inference covers every point;
+weights round-trip; bad files fail clearly; the shipped weights find a tool's head and tip."""
+
+import json
 
 import numpy as np
 import pytest
 import torch
 
+from cpmlang.data.clouds import _full_masks
 from cpmlang.errors import CpmError
 from cpmlang.objects.catalog import PART_NAMES
-from cpmlang.perception.segmenter import PartSegmenter, SegmenterConfig, load_segmenter, object_frame, predict_masks, save_segmenter
+from cpmlang.perception.segmenter import (
+    DEFAULT_DIRECTORY,
+    PartSegmenter,
+    SegmenterConfig,
+    fixed_size,
+    load_segmenter,
+    neighbour_graph,
+    object_frame,
+    predict_masks,
+    save_segmenter,
+    segment_object,
+)
 from cpmlang.sim import make_scene
 
-TINY = SegmenterConfig(num_points=256, point_widths=(32, 64), global_width=64, head_widths=(64, 32))
-
-
-def _catalogue_masks(observation):
-    masks = np.zeros((len(observation.points), len(PART_NAMES)), dtype=np.float32)
-    for j, name in enumerate(observation.part_names):
-        masks[:, PART_NAMES.index(name)] = observation.part_masks[:, j]
-    return masks
+TINY = SegmenterConfig(num_points=256, neighbours=8, edge_widths=(32, 32), global_width=64, head_widths=(64, 32))
 
 
 @pytest.fixture(scope="module")
@@ -26,9 +34,9 @@ def clouds():
     for function, anchor, seed in (("mug", "bowl", 0), ("knife", "cup", 1)):
         scene = make_scene(function, anchor, seed)
         for observation in (scene.function, scene.anchor):
-            chosen = rng.choice(len(observation.points), TINY.num_points, replace=False)
+            chosen = fixed_size(len(observation.points), TINY.num_points, rng)
             points.append(object_frame(observation.points[chosen]))
-            masks.append(_catalogue_masks(observation)[chosen])
+            masks.append(_full_masks(observation)[chosen].astype(np.float32))
     return torch.from_numpy(np.stack(points)), torch.from_numpy(np.stack(masks))
 
 
@@ -37,7 +45,7 @@ def test_segmenter_overfits_a_tiny_set(clouds):
     points, masks = clouds
     model = PartSegmenter(TINY)
     optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
-    for _ in range(300):
+    for _ in range(200):
         loss = torch.nn.functional.binary_cross_entropy_with_logits(model(points), masks)
         optimiser.zero_grad()
         loss.backward()
@@ -49,26 +57,73 @@ def test_segmenter_overfits_a_tiny_set(clouds):
     assert inter / union > 0.85
 
 
-def test_save_load_round_trip_and_prediction(tmp_path, clouds):
+def test_neighbour_graphs_are_nearest_first_and_precomputed_graphs_match(clouds):
+    points = clouds[0][:2]
+    near = neighbour_graph(points, 8)
+    assert near.shape == (2, TINY.num_points, 8)
+    assert (near[..., 0] == torch.arange(TINY.num_points)).all()  # each point is its own nearest
+    distances = torch.cdist(points, points)
+    picked = torch.gather(distances, 2, near)
+    assert (picked[..., 1:] >= picked[..., :-1] - 1e-9).all()
+    wide = neighbour_graph(points, 8, dilation=2)
+    model = PartSegmenter(TINY).eval()
+    with torch.no_grad():
+        torch.testing.assert_close(model(points), model(points, (near, wide)))
+
+
+def test_segment_object_labels_every_point_deterministically():
+    model = PartSegmenter(TINY).eval()
+    scene = make_scene("fork", "cup", 3)
+    for points in (scene.function.points, scene.anchor.points, scene.function.points[:100]):
+        first, again = segment_object(model, points), segment_object(model, points)
+        assert first.probabilities.shape == (len(points), len(PART_NAMES))
+        assert first.masks.shape == (len(points), len(first.part_names))
+        np.testing.assert_array_equal(first.probabilities, again.probabilities)
+        for j, name in enumerate(first.part_names):
+            np.testing.assert_allclose(first.centroids[name], points[first.masks[:, j]].mean(0), atol=1e-6)
+    names, masks = predict_masks(model, scene.function.points)
+    assert masks.shape == (len(scene.function.points), len(names)) and set(names) <= set(PART_NAMES)
+
+
+def test_save_load_round_trip(tmp_path, clouds):
     model = PartSegmenter(TINY).eval()
     save_segmenter(model, tmp_path, "# card\n")
     loaded = load_segmenter(tmp_path)
     points = clouds[0][:1]
     torch.testing.assert_close(model(points), loaded(points), atol=0, rtol=0)
-    names, masks = predict_masks(loaded, clouds[0][0].numpy())
-    assert masks.shape == (TINY.num_points, len(names))
-    assert set(names) <= set(PART_NAMES)
 
 
-def test_missing_or_corrupt_weights_are_clear_errors(tmp_path):
+def test_missing_corrupt_mismatched_or_old_weights_are_clear_errors(tmp_path):
     with pytest.raises(CpmError, match="no trained part segmenter"):
         load_segmenter(tmp_path)
     save_segmenter(PartSegmenter(TINY), tmp_path, "# card\n")
     (tmp_path / "model.safetensors").write_bytes(b"not safetensors")
     with pytest.raises(CpmError, match="unreadable weights"):
         load_segmenter(tmp_path)
-    save_segmenter(PartSegmenter(SegmenterConfig(num_points=256, point_widths=(16, 32), global_width=32, head_widths=(32, 16))), tmp_path, "")
-    config = (tmp_path / "config.json").read_text().replace('"global_width": 32', '"global_width": 64')
+    save_segmenter(PartSegmenter(TINY), tmp_path, "")
+    config = (tmp_path / "config.json").read_text().replace('"global_width": 64', '"global_width": 32')
     (tmp_path / "config.json").write_text(config)
     with pytest.raises(CpmError, match="do not match"):
         load_segmenter(tmp_path)
+    (tmp_path / "config.json").write_text(json.dumps({"num_points": 1024, "point_widths": [64, 128]}))
+    with pytest.raises(CpmError, match="older cpmlang"):
+        load_segmenter(tmp_path)
+
+
+@pytest.mark.parametrize("category, seed", [("fork", 11), ("pen", 12), ("scissors", 13), ("knife", 14)])
+def test_shipped_segmenter_finds_a_tools_head_and_tip_at_the_right_end(category, seed):
+    """Novel instances (fresh seeds) of tools: head, tip and body found, each nearer its own true
+    centroid than the other end's, the tip within 3 cm."""
+    scene = make_scene(category, "cup", 10_000 + seed)
+    tool = scene.function
+    prediction = segment_object(load_segmenter(DEFAULT_DIRECTORY), tool.points)
+    assert {"head", "tip", "body"} <= set(prediction.part_names)
+
+    def truth(part):
+        return tool.points[tool.part_masks[:, tool.part_names.index(part)]].mean(0)
+
+    handle_end = tool.points[np.argmax(np.linalg.norm(tool.points - truth("tip"), axis=1))]
+    for part in ("head", "tip"):
+        found = prediction.centroids[part]
+        assert np.linalg.norm(found - truth(part)) < np.linalg.norm(found - handle_end), part
+    assert np.linalg.norm(prediction.centroids["tip"] - truth("tip")) < 0.03

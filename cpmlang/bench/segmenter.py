@@ -1,0 +1,205 @@
+"""``cpmlang bench segmenter``: the part segmenter on novel instances and on categories it never saw.
+
+Protocol (fixed before the run):
+
+* **data**: the segmenter clouds of ``DIR/clouds`` (``cpmlang data clouds``, 3000 scenes, both
+  tasks, 1-3 cameras, 0-4 mm depth noise, 0-30% dropout); their scene seeds never occur in the
+  demonstrations, so no benchmark test instance is a training instance;
+* **novel instances**: the shipped segmenter (``weights/segmenter``, trained on every category)
+  on the clouds whose instance the instance split puts in ``test``;
+* **held-out categories**: for each group of :data:`HOLDOUT_GROUPS`, a segmenter trained with
+  that group's categories withheld (shipped in ``weights/segmenter-held-out/<group>``, trained on demand
+  with the same budget, in optimiser steps, as the shipped one), measured on every cloud of the
+  group's categories;
+* **metrics**: point IoU per category and part (intersections and unions summed over clouds),
+  the median distance between a part's predicted and true centroid, the clouds on which a part
+  present in the truth got no predicted point, and ms per object on one thread.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from cpmlang.paths import REPO_ROOT
+from cpmlang.perception.training import HOLDOUT_GROUPS
+
+DEFAULT_CACHE = REPO_ROOT / "weights" / "segmenter-held-out"
+TOOL_PARTS = ("head", "tip")
+
+
+def group_segmenter_folder(group: str, cache: str | Path = DEFAULT_CACHE) -> Path:
+    return Path(cache) / group
+
+
+def ensure_group_segmenter(group: str, data_dir: str, cache: str | Path = DEFAULT_CACHE, max_steps: int = 2000, log=None, config=None) -> dict:
+    """The metrics of the segmenter that held ``group`` out, training it first if it is not cached."""
+    from cpmlang.perception.training import train_segmenter
+
+    folder = group_segmenter_folder(group, cache)
+    metrics = folder / "metrics.json"
+    if metrics.exists():
+        result = json.loads(metrics.read_text())
+        if result.get("max_steps") == max_steps:
+            return result
+    if log:
+        log(f"training the segmenter that holds out {', '.join(HOLDOUT_GROUPS[group])} ({max_steps} steps) -> {folder}")
+    return train_segmenter(data_dir, folder, HOLDOUT_GROUPS[group], max_steps=max_steps, config=config, progress=False)
+
+
+def load_group_segmenter(category: str, cache: str | Path = DEFAULT_CACHE):
+    """The cached segmenter that never saw ``category`` (a clear error when it is not trained)."""
+    from cpmlang.errors import CpmError
+    from cpmlang.perception.segmenter import load_segmenter
+    from cpmlang.perception.training import holdout_group
+
+    folder = group_segmenter_folder(holdout_group(category), cache)
+    if not (folder / "model.safetensors").exists():
+        raise CpmError(f"{folder}: no trained part segmenter that held out '{category}'; run `cpmlang bench segmenter` first")
+    return load_segmenter(folder)
+
+
+def _median_centroid_error(table: dict, parts=TOOL_PARTS) -> float | None:
+    values = [entry["centroid_error_cm"] for by_part in table.values() for part, entry in by_part.items()
+              if part in parts and entry["centroid_error_cm"] is not None]
+    return float(np.median(values)) if values else None
+
+
+def run_segmenter_benchmark(data_dir: str = "data", cache: str | Path = DEFAULT_CACHE, max_steps: int = 2000,
+                            shipped: str | Path | None = None, out_dir=None, log=None, config=None) -> dict:
+    """Train (or reuse) the held-out-group segmenters and write ``results/segmenter.{json,md}``."""
+    from cpmlang.bench.report import write_result
+    from cpmlang.data.clouds import load_clouds
+    from cpmlang.errors import CpmError
+    from cpmlang.objects.catalog import CATEGORIES
+    from cpmlang.perception.segmenter import DEFAULT_DIRECTORY, load_segmenter
+    from cpmlang.perception.training import evaluate_segmenter, mean_iou, segmentation_milliseconds
+
+    shipped_folder = Path(shipped or DEFAULT_DIRECTORY)
+    if not (shipped_folder / "metrics.json").exists():
+        raise CpmError(f"{shipped_folder}/metrics.json: no measured segmenter; train it with `cpmlang train segmenter`")
+    shipped_result = json.loads((shipped_folder / "metrics.json").read_text())
+    groups = {group: ensure_group_segmenter(group, data_dir, cache, max_steps, log, config) for group in HOLDOUT_GROUPS}
+    # Measured here, not read from the training runs' metrics, so the report follows the
+    # inference code of this commit.
+    clouds = load_clouds(data_dir)
+    shipped_model = load_segmenter(shipped_folder)
+    novel = evaluate_segmenter(shipped_model, clouds.select(clouds.parts == "test"))
+    held_tables: dict = {}
+    group_of: dict = {}
+    for group, categories in HOLDOUT_GROUPS.items():
+        model = load_segmenter(group_segmenter_folder(group, cache))
+        table = evaluate_segmenter(model, clouds.select(np.isin(clouds.categories, list(categories))), tuple(categories))
+        held_tables.update(table)
+        group_of.update({category: group for category in table})
+        groups[group]["mean_iou_holdout"] = mean_iou(table)
+    tools = {c: t for c, t in held_tables.items() if CATEGORIES[c].kind == "tool"}
+    ms = segmentation_milliseconds(shipped_model, clouds.select(clouds.parts == "test"))
+    data = {
+        "protocol": {"data": f"{data_dir}/clouds", "max_steps": max_steps, "groups": {g: list(c) for g, c in HOLDOUT_GROUPS.items()}},
+        "shipped": {k: shipped_result.get(k) for k in ("steps", "max_steps", "seconds", "train_clouds", "holdout", "ms_per_object", "mean_iou_seen")},
+        "novel_instances": novel,
+        "held_out_categories": held_tables,
+        "group_of": group_of,
+        "groups": {g: {k: r.get(k) for k in ("steps", "seconds", "clock_cap_bound", "train_clouds", "mean_iou_seen", "mean_iou_holdout", "ms_per_object")}
+                   for g, r in groups.items()},
+        "summary": {
+            "mean_iou_novel_instances": mean_iou(novel),
+            "mean_iou_held_out_categories": mean_iou(held_tables),
+            "tool_head_tip_centroid_error_cm_held_out": _median_centroid_error(tools),
+            "ms_per_object": ms,
+        },
+    }
+    write_result("segmenter", data, _markdown(data), out_dir,
+                 command=f"cpmlang bench segmenter --data {data_dir} --max-steps {max_steps}")
+    return data
+
+
+def _markdown(data: dict) -> str:
+    def fmt(value, pattern="{:.3f}"):
+        return pattern.format(value) if value is not None else "n/a"
+
+    s = data["summary"]
+    lines = [
+        "# Part segmenter: novel instances and held-out categories",
+        "",
+        "Protocol: " + __doc__.split("Protocol (fixed before the run):", 1)[1].strip().replace("\n", " "),
+        "",
+        "| measure | value | target |",
+        "|---|---:|---:|",
+        f"| mean IoU, novel instances (shipped segmenter) | {fmt(s['mean_iou_novel_instances'])} | >= 0.85 |",
+        f"| mean IoU, held-out categories (each by a segmenter that never saw it) | {fmt(s['mean_iou_held_out_categories'])} | >= 0.75 |",
+        f"| head and tip centroid error, held-out tool categories (median, cm) | {fmt(s['tool_head_tip_centroid_error_cm_held_out'], '{:.2f}')} | <= 1.5 |",
+        f"| segmentation, ms per object (one thread, median) | {fmt(s['ms_per_object'], '{:.0f}')} | <= 100 |",
+        "",
+        "Training runs (budget in optimiser steps; the clock cap is a safety net):",
+        "",
+        "| segmenter | held out | steps | minutes | clock cap bound | mean IoU novel instances | mean IoU held out |",
+        "|---|---|---:|---:|---|---:|---:|",
+    ]
+    shipped = data["shipped"]
+    lines.append(f"| shipped (weights/segmenter) | none | {shipped['steps']} | {shipped['seconds'] / 60:.1f} | "
+                 f"{'yes' if shipped['steps'] < shipped['max_steps'] else 'no'} | {fmt(s['mean_iou_novel_instances'])} | n/a |")
+    for group, r in data["groups"].items():
+        lines.append(f"| {group} | {', '.join(data['protocol']['groups'][group])} | {r['steps']} | {r['seconds'] / 60:.1f} | "
+                     f"{'yes' if r['clock_cap_bound'] else 'no'} | {fmt(r['mean_iou_seen'])} | {fmt(r['mean_iou_holdout'])} |")
+    lines += ["", "| setting | category | part | IoU | centroid error (cm, median) | clouds | part not found |", "|---|---|---|---:|---:|---:|---:|"]
+    for setting, table in (("novel instance", data["novel_instances"]), ("held-out category", data["held_out_categories"])):
+        for category, parts in sorted(table.items()):
+            for part, e in parts.items():
+                lines.append(f"| {setting} | {category} | {part} | {fmt(e['iou'])} | {fmt(e['centroid_error_cm'], '{:.2f}')} | {e['clouds']} | {e['missed']} |")
+    return "\n".join(lines)
+
+
+# The post-processing rules compared on validation (segment_object's options).
+POST_PROCESSING = {
+    "": {"nested": False, "single_region": ()},
+    " (nested parts)": {"nested": True, "single_region": ()},
+    " (nested parts, one tip region)": {"nested": True, "single_region": ("tip",)},
+    " (nested parts, one tip and one head region)": {"nested": True, "single_region": ("tip", "head")},
+}
+
+
+def compare_on_validation(folders: list[str | Path], val_dir: str, out_dir=None) -> dict:
+    """Score trained segmenters on a validation render (``cpmlang data clouds --seed 1 --out DIR``)
+    and write ``results/segmenter-val.{json,md}``: how a training recipe is chosen, never on
+    the test clouds."""
+    from cpmlang.bench.report import write_result
+    from cpmlang.data.clouds import load_clouds
+    from cpmlang.objects.catalog import CATEGORIES
+    from cpmlang.perception.segmenter import load_segmenter
+    from cpmlang.perception.training import evaluate_segmenter, mean_iou
+
+    clouds = load_clouds(val_dir)
+    rows = {}
+    for folder in folders:
+        folder = Path(folder)
+        model = load_segmenter(folder)
+        recipe = json.loads((folder / "metrics.json").read_text()) if (folder / "metrics.json").exists() else {}
+        for label, rules in POST_PROCESSING.items():
+            table = evaluate_segmenter(model, clouds, **rules)
+            tools = {c: t for c, t in table.items() if CATEGORIES[c].kind == "tool"}
+            rows[f"{folder}{label}"] = {
+                "mean_iou": mean_iou(table),
+                "mean_iou_tools": mean_iou(tools),
+                "tool_head_tip_centroid_error_cm": _median_centroid_error(tools),
+                "recipe": {k: recipe.get(k) for k in ("train_clouds", "steps", "balance")},
+                "rules": rules,
+                "table": table,
+            }
+    lines = ["# Part segmenter: choosing the training recipe on validation clouds", "",
+             f"Validation clouds: `{val_dir}/clouds` ({len(clouds)} clouds of fresh instances, a render with its own base "
+             "seed; no test cloud is used for the choice).", "",
+             "| segmenter | training clouds | steps | categories balanced | mean IoU | mean IoU, tools | tool head/tip centroid error (cm, median) |",
+             "|---|---:|---:|---|---:|---:|---:|"]
+    for name, row in rows.items():
+        r = row["recipe"]
+        err = row["tool_head_tip_centroid_error_cm"]
+        lines.append(f"| `{name}` | {r['train_clouds']} | {r['steps']} | {'yes' if r['balance'] else 'no'} | {row['mean_iou']:.3f} | "
+                     f"{row['mean_iou_tools']:.3f} | {'n/a' if err is None else f'{err:.2f}'} |")
+    data = {"validation": f"{val_dir}/clouds", "clouds": len(clouds), "segmenters": rows}
+    write_result("segmenter-val", data, "\n".join(lines), out_dir,
+                 command=f"cpmlang bench segmenter --compare {' '.join(map(str, folders))} --val {val_dir}")
+    return data
