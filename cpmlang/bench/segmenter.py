@@ -2,7 +2,7 @@
 
 Protocol (fixed before the run):
 
-* **data**: the segmenter clouds of ``DIR/clouds`` (``cpmlang data clouds``, 3000 scenes, both
+* **data**: the segmenter clouds of ``DIR/clouds`` (``cpmlang data clouds --num 6000``, both
   tasks, 1-3 cameras, 0-4 mm depth noise, 0-30% dropout); their scene seeds never occur in the
   demonstrations, so no benchmark test instance is a training instance;
 * **novel instances**: the shipped segmenter (``weights/segmenter``, trained on every category)
@@ -117,6 +117,12 @@ def run_segmenter_benchmark(data_dir: str = "data", cache: str | Path = DEFAULT_
     return data
 
 
+def _protocol_markdown() -> list[str]:
+    """The module docstring's protocol bullets as markdown lines."""
+    text = __doc__.split("Protocol (fixed before the run):", 1)[1].strip().replace("``", "`").replace(":data:", "")
+    return ["- " + " ".join(item.split()) for item in text.split("* ")[1:]]
+
+
 def _markdown(data: dict) -> str:
     def fmt(value, pattern="{:.3f}"):
         return pattern.format(value) if value is not None else "n/a"
@@ -125,7 +131,9 @@ def _markdown(data: dict) -> str:
     lines = [
         "# Part segmenter: novel instances and held-out categories",
         "",
-        "Protocol: " + __doc__.split("Protocol (fixed before the run):", 1)[1].strip().replace("\n", " "),
+        "Protocol (fixed before the run):",
+        "",
+        *_protocol_markdown(),
         "",
         "| measure | value | target |",
         "|---|---:|---:|",

@@ -20,7 +20,7 @@ def register(subparsers) -> None:
     generate.set_defaults(func=_generate)
 
     clouds = verbs.add_parser("clouds", help="render part-labelled object clouds for the part segmenter (DIR/clouds)")
-    clouds.add_argument("--num", type=int, default=3000, help="scenes to render, two clouds each (default 3000)")
+    clouds.add_argument("--num", type=int, default=6000, help="scenes to render, two clouds each (default 6000, as the shipped segmenter)")
     clouds.add_argument("--workers", type=int, default=None, help="worker processes (default: 2)")
     clouds.add_argument("--out", default="data", help="dataset folder (default: data)")
     clouds.add_argument("--seed", type=int, default=0, help="base seed of the scenes")

@@ -47,7 +47,7 @@ from cpmlang.paths import REPO_ROOT
 
 DEFAULT_DIRECTORY = REPO_ROOT / "weights" / "segmenter"
 THRESHOLD = 0.5
-SINGLE_REGION_PARTS: tuple[str, ...] = ("tip",)  # parts that are one connected region on every object
+SINGLE_REGION_PARTS: tuple[str, ...] = ("tip", "head")  # parts that are one connected region on every tool
 REGION_RADIUS = 0.015  # metres: points closer than this are one region
 
 
@@ -206,7 +206,7 @@ def segment_object(model: PartSegmenter, points: np.ndarray, threshold: float = 
     With ``nested`` a point keeps a part of :data:`~cpmlang.objects.catalog.PART_WITHIN` only
     if it also has the enclosing part (a tip point must be a head point), which removes a
     stray "tip" at a tool's handle end; each part of ``single_region`` keeps only its strongest
-    connected region (:func:`keep_strongest_region`): a tool has one tip. Both rules were chosen
+    connected region (:func:`keep_strongest_region`): a tool has one head and one tip. Both rules were chosen
     on validation clouds (``results/segmenter-val.md``).
     """
     from scipy.spatial import cKDTree

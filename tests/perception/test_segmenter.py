@@ -127,3 +127,17 @@ def test_shipped_segmenter_finds_a_tools_head_and_tip_at_the_right_end(category,
         found = prediction.centroids[part]
         assert np.linalg.norm(found - truth(part)) < np.linalg.norm(found - handle_end), part
     assert np.linalg.norm(prediction.centroids["tip"] - truth("tip")) < 0.03
+
+
+def test_a_part_keeps_its_strongest_connected_region():
+    from cpmlang.perception.segmenter import keep_strongest_region
+
+    rng = np.random.default_rng(0)
+    near_end = rng.normal(0, 0.003, (30, 3))
+    far_end = rng.normal(0, 0.003, (20, 3)) + [0.15, 0, 0]
+    points = np.concatenate([near_end, far_end, rng.uniform(-0.1, 0.1, (50, 3))])
+    mask = np.r_[np.ones(50, bool), np.zeros(50, bool)]
+    confidence = np.r_[np.full(30, 0.6), np.full(20, 0.99), np.zeros(50)]  # 18.0 vs 19.8 summed
+    kept = keep_strongest_region(mask, points, confidence)
+    np.testing.assert_array_equal(kept, np.r_[np.zeros(30, bool), np.ones(20, bool), np.zeros(50, bool)])
+    assert keep_strongest_region(np.zeros(100, bool), points, confidence).sum() == 0
