@@ -86,7 +86,8 @@ def run_segmenter_benchmark(data_dir: str = "data", cache: str | Path = DEFAULT_
     # inference code of this commit.
     clouds = load_clouds(data_dir)
     shipped_model = load_segmenter(shipped_folder)
-    novel = evaluate_segmenter(shipped_model, clouds.select(clouds.parts == "test"))
+    test_clouds = clouds.select(clouds.parts == "test")
+    novel = evaluate_segmenter(shipped_model, test_clouds)
     held_tables: dict = {}
     group_of: dict = {}
     for group, categories in HOLDOUT_GROUPS.items():
@@ -96,7 +97,7 @@ def run_segmenter_benchmark(data_dir: str = "data", cache: str | Path = DEFAULT_
         group_of.update({category: group for category in table})
         groups[group]["mean_iou_holdout"] = mean_iou(table)
     tools = {c: t for c, t in held_tables.items() if CATEGORIES[c].kind == "tool"}
-    ms = segmentation_milliseconds(shipped_model, clouds.select(clouds.parts == "test"))
+    ms = segmentation_milliseconds(shipped_model, test_clouds)
     data = {
         "protocol": {"data": f"{data_dir}/clouds", "max_steps": max_steps, "groups": {g: list(c) for g, c in HOLDOUT_GROUPS.items()}},
         "shipped": {k: shipped_result.get(k) for k in ("steps", "max_steps", "seconds", "train_clouds", "holdout", "ms_per_object", "mean_iou_seen")},

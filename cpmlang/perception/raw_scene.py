@@ -33,10 +33,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from cpmlang.errors import CpmError
+from cpmlang.perception.regions import radius_components
 
 PLANE_TOLERANCE = 0.003  # metres: the RANSAC inlier band
 MIN_OBJECT_HEIGHT = 0.001  # metres above the plane: the lowest an object point may be
@@ -149,12 +149,7 @@ def fit_support_plane(points: np.ndarray, seed: int = 0) -> tuple[np.ndarray, fl
 
 def cluster_objects(points: np.ndarray) -> list[np.ndarray]:
     """Index arrays of the objects (connected components), largest first."""
-    tree = cKDTree(points)
-    pairs = tree.query_pairs(CLUSTER_RADIUS, output_type="ndarray")
-    from scipy.sparse import coo_matrix
-
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
-    _, labels = connected_components(graph, directed=False)
+    labels = radius_components(points, CLUSTER_RADIUS)
     clusters = [np.flatnonzero(labels == k) for k in np.unique(labels)]
     clusters = [c for c in clusters if len(c) >= MIN_CLUSTER_POINTS]
     return sorted(clusters, key=len, reverse=True)

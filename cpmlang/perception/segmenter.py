@@ -182,16 +182,12 @@ class PartPrediction:
 def keep_strongest_region(mask: np.ndarray, points: np.ndarray, confidence: np.ndarray, radius: float = REGION_RADIUS) -> np.ndarray:
     """The connected region (points closer than ``radius``) of ``mask`` (N,) with the largest
     summed ``confidence`` (N,); the other regions are dropped."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    from cpmlang.perception.regions import radius_components
 
     chosen = np.flatnonzero(mask)
     if len(chosen) < 2:
         return mask
-    pairs = cKDTree(points[chosen]).query_pairs(radius, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(chosen), len(chosen)))
-    _, labels = connected_components(graph, directed=False)
+    labels = radius_components(points[chosen], radius)
     best = np.argmax(np.bincount(labels, weights=confidence[chosen]))
     kept = np.zeros_like(mask)
     kept[chosen[labels == best]] = True
