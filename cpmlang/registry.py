@@ -19,15 +19,24 @@ A ``spec.yaml``::
 The relation name in a ``.cpm`` file is the primitive's name. Checking a skill needs the specs
 only: nothing here reads weights or imports torch.
 
-Where primitives come from (:meth:`Registry.discover`): one root folder (the repository's
-``primitives/``, or ``$CPMLANG_PRIMITIVES``, or an explicit ``root``), plus any installed package
-that declares an entry point in the group ``cpmlang.primitives``. The entry point's object is
-either a path (``str`` or ``os.PathLike``) to a primitive folder or to a folder of primitive
-folders, or a callable taking no arguments that returns an iterable of such paths.
+Where primitives come from (:meth:`Registry.discover`), a search path where the first folder that
+has a name wins, so a user's retrained primitive shadows the shipped one:
+
+1. ``$CPMLANG_PRIMITIVES``: folders of primitive folders, separated by ``os.pathsep`` (``:``);
+2. the user's own folder, ``$CPMLANG_HOME/primitives`` (:func:`cpmlang.paths.user_primitives_dir`),
+   where ``cpmlang train primitive NAME`` writes by default;
+3. installed packages that declare an entry point in the group ``cpmlang.primitives``: the
+   entry point's object is a path (``str`` or ``os.PathLike``) to a primitive folder or to a
+   folder of primitive folders, or a callable taking no arguments that returns such paths;
+4. the shipped ``primitives/``, last.
+
+An explicit ``root`` replaces 1, 2 and 4. Each spec records where it came from
+(:attr:`PrimitiveSpec.origin`); :attr:`Registry.shadowed` keeps the ones an earlier folder hid.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import os
 import re
@@ -47,7 +56,13 @@ CONFIG_FILE = "config.json"
 CARD_FILE = "README.md"
 
 ENV_VAR = "CPMLANG_PRIMITIVES"
-"""Environment variable naming the folder of primitive folders to use instead of the default."""
+"""Environment variable: folders of primitive folders (``os.pathsep``-separated) searched first."""
+
+ORIGIN_ENV = f"${ENV_VAR}"
+ORIGIN_USER = "user"
+ORIGIN_ENTRY_POINT = "entry point"
+ORIGIN_SHIPPED = "shipped"
+ORIGIN_ROOT = "root"
 
 ENTRY_POINT_GROUP = "cpmlang.primitives"
 """Entry-point group through which installed packages add primitives."""
@@ -107,6 +122,8 @@ class PrimitiveSpec:
         model_config: the ``model`` mapping of ``spec.yaml``: ``{"config": "small"}`` names a
             configuration of the models layer; other keys override its fields.
         directory: the primitive's folder; weights, config and card are written here.
+        origin: where the registry found it: ``$CPMLANG_PRIMITIVES``, ``user``, ``entry point
+            <name>``, ``shipped`` or ``root`` (an explicit folder); empty when loaded directly.
     """
 
     name: str
@@ -114,6 +131,14 @@ class PrimitiveSpec:
     signature: tuple[str, ...]
     model_config: dict[str, Any] = field(hash=False)
     directory: Path
+    origin: str = field(default="", compare=False)
+
+    @property
+    def is_shipped(self) -> bool:
+        """Whether this is one of the primitives cpmlang ships (its folder lies in the shipped ``primitives/``)."""
+        from cpmlang.paths import is_within, shipped_primitives_dir
+
+        return is_within(self.directory, shipped_primitives_dir())
 
     @property
     def spec_path(self) -> Path:
@@ -158,6 +183,7 @@ class PrimitiveSpec:
             "signature": list(self.signature),
             "model": dict(self.model_config),
             "directory": _display(self.directory),
+            "origin": self.origin,
             "trained": self.is_trained,
         }
 
@@ -165,7 +191,9 @@ class PrimitiveSpec:
 class Registry:
     """The primitives by name. Build one with :meth:`discover`, or from specs for tests."""
 
-    def __init__(self, specs: Iterable[PrimitiveSpec] = ()) -> None:
+    def __init__(self, specs: Iterable[PrimitiveSpec] = (), shadowed: Iterable[PrimitiveSpec] = ()) -> None:
+        self.shadowed: list[PrimitiveSpec] = list(shadowed)
+        """Primitives found later on the search path under a name an earlier folder already had."""
         self._specs: dict[str, PrimitiveSpec] = {}
         for spec in specs:
             other = self._specs.get(spec.name)
@@ -179,31 +207,49 @@ class Registry:
 
     @classmethod
     def discover(cls, root: str | os.PathLike[str] | None = None, *, entry_points: bool = True) -> Registry:
-        """Find every primitive: the folders under ``root``, then installed entry points.
+        """Find every primitive on the search path (module docstring); the first of a name wins.
 
         Args:
-            root: a folder of primitive folders. Default: ``$CPMLANG_PRIMITIVES`` if set, else
-                the repository's ``primitives/`` (next to the ``cpmlang`` package).
+            root: one folder of primitive folders to use instead of ``$CPMLANG_PRIMITIVES``, the
+                user's folder and the shipped one.
             entry_points: also load primitives registered in the ``cpmlang.primitives`` group.
 
         Raises:
-            RegistryError: a root that does not exist, a malformed ``spec.yaml``, a name
-                defined twice, or an entry point that fails to load.
+            RegistryError: a root or ``$CPMLANG_PRIMITIVES`` folder that does not exist, a
+                malformed ``spec.yaml``, or an entry point that fails to load.
         """
+        from cpmlang.paths import shipped_primitives_dir, user_primitives_dir
+
+        groups: list[tuple[str, list[PrimitiveSpec]]] = []
         if root is not None:
             folder = Path(root)
             if not folder.is_dir():
                 raise RegistryError("no such folder of primitives", path=folder)
-        elif os.environ.get(ENV_VAR):
-            folder = Path(os.environ[ENV_VAR])
-            if not folder.is_dir():
-                raise RegistryError(f"no such folder of primitives (from ${ENV_VAR})", path=folder)
+            groups.append((ORIGIN_ROOT, _folder_specs(folder)))
         else:
-            folder = default_root()
-        specs = [load_spec(d) for d in _primitive_folders(folder)] if folder.is_dir() else []
+            for entry in filter(None, os.environ.get(ENV_VAR, "").split(os.pathsep)):
+                folder = Path(entry).expanduser()
+                if not folder.is_dir():
+                    raise RegistryError(f"no such folder of primitives (from ${ENV_VAR})", path=folder)
+                groups.append((ORIGIN_ENV, _folder_specs(folder)))
+            user = user_primitives_dir()
+            if user.is_dir():
+                groups.append((ORIGIN_USER, _folder_specs(user)))
         if entry_points:
-            specs.extend(_entry_point_specs())
-        return cls(specs)
+            groups.extend(_entry_point_specs())
+        if root is None:
+            groups.append((ORIGIN_SHIPPED, _folder_specs(shipped_primitives_dir())))
+        found: dict[str, PrimitiveSpec] = {}
+        shadowed: list[PrimitiveSpec] = []
+        for origin, specs in groups:
+            for spec in specs:
+                spec = dataclasses.replace(spec, origin=origin)
+                if spec.name in found:
+                    if found[spec.name].directory.resolve() != spec.directory.resolve():
+                        shadowed.append(spec)
+                    continue
+                found[spec.name] = spec
+        return cls(found.values(), shadowed)
 
     def get(self, name: str) -> PrimitiveSpec:
         """The primitive called ``name``.
@@ -234,8 +280,10 @@ class Registry:
 
 
 def default_root() -> Path:
-    """The repository's ``primitives/`` folder, found relative to the installed package."""
-    return Path(__file__).resolve().parent.parent / "primitives"
+    """The shipped ``primitives/`` folder (searched last)."""
+    from cpmlang.paths import shipped_primitives_dir
+
+    return shipped_primitives_dir()
 
 
 def load_spec(directory: str | os.PathLike[str]) -> PrimitiveSpec:
@@ -342,9 +390,16 @@ def _primitive_folders(root: Path) -> list[Path]:
     return folders
 
 
-def _entry_point_specs() -> list[PrimitiveSpec]:
-    specs = []
+def _folder_specs(folder: Path) -> list[PrimitiveSpec]:
+    """The specs of the primitive folders directly under ``folder`` (none if it does not exist)."""
+    return [load_spec(d) for d in _primitive_folders(folder)] if folder.is_dir() else []
+
+
+def _entry_point_specs() -> list[tuple[str, list[PrimitiveSpec]]]:
+    """(origin, specs) of each installed entry point of the ``cpmlang.primitives`` group."""
+    groups = []
     for entry in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        specs: list[PrimitiveSpec] = []
         label = f"entry point '{entry.name} = {entry.value}' (group {ENTRY_POINT_GROUP})"
         try:
             target = entry.load()
@@ -364,7 +419,8 @@ def _entry_point_specs() -> list[PrimitiveSpec]:
                 specs.extend(load_spec(d) for d in _primitive_folders(path))
             else:
                 raise RegistryError(f"{label} names a folder that does not exist", path=path)
-    return specs
+        groups.append((f"{ORIGIN_ENTRY_POINT} {entry.name}", specs))
+    return groups
 
 
 def _key_marks(node: Any) -> dict[str, tuple[int, int]]:

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cpmlang.paths import REPO_ROOT
+from cpmlang.paths import shipped_weights_dir
 from cpmlang.perception.training import HOLDOUT_GROUPS
 
-DEFAULT_CACHE = REPO_ROOT / "weights" / "segmenter-held-out"
+DEFAULT_CACHE = shipped_weights_dir() / "segmenter-held-out"
 TOOL_PARTS = ("head", "tip")
 
 

@@ -42,9 +42,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     primitives = subparsers.add_parser(
         "primitives",
         help="list the primitives (relations), trained or not",
-        description="List the registered primitives: name, trained or not, signature, description. "
-        "They come from the primitives/ folder (or $CPMLANG_PRIMITIVES) and from installed "
-        "packages' 'cpmlang.primitives' entry points.",
+        description="List the registered primitives: signature, trained or not, where it comes from, description. "
+        "The registry searches $CPMLANG_PRIMITIVES (folders separated by ':'), then your own folder "
+        "($CPMLANG_HOME/primitives, where `cpmlang train primitive` writes), then installed packages' "
+        "'cpmlang.primitives' entry points, then the shipped primitives; the first of a name wins, and "
+        "the ones it hides are listed at the end.",
     )
     primitives.add_argument("--root", metavar="DIR", help="a folder of primitive folders to use instead")
     primitives.add_argument("--json", action="store_true", help="print JSON")
@@ -124,12 +126,16 @@ def run_primitives(args: argparse.Namespace) -> int:
         print(json.dumps([spec.to_dict() for spec in specs], indent=2))
         return 0
     if not specs:
-        print("no primitives found")
-        return 0
+        print("no primitives found", file=sys.stderr)
+        return 1
     width = max(len(spec.describe_signature()) for spec in specs)
+    origin_width = max(len(spec.origin) for spec in specs)
     for spec in specs:
         state = "trained" if spec.is_trained else "not trained"
-        print(f"{spec.describe_signature():<{width}}  {state:<11}  {spec.description}")
+        print(f"{spec.describe_signature():<{width}}  {state:<11}  {spec.origin:<{origin_width}}  {spec.description}")
+    for spec in registry.shadowed:
+        winner = registry.get(spec.name)
+        print(f"hidden: {spec.name} ({spec.origin}, {spec.directory}) by {winner.origin} ({winner.directory})")
     return 0
 
 

@@ -16,10 +16,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = train_sub.add_parser(
         "primitive",
-        help="train one primitive with Lightning and export it to primitives/NAME/",
+        help="train one primitive with Lightning and register it in your own primitives folder",
         description="Train the primitive diffusion model of one relation on "
-        "DATA/examples/NAME.npz and export model.safetensors, config.json and README.md "
-        "where the registry finds it.",
+        "DATA/examples/NAME.npz and export spec.yaml, model.safetensors, config.json and README.md "
+        "where the registry finds it: by default $CPMLANG_HOME/primitives/NAME (~/.local/share/cpmlang/primitives/NAME), "
+        "which the registry searches before the shipped primitives, so the new model is used from then on. "
+        "The shipped primitives/NAME is never replaced without --force.",
     )
     p.add_argument("name", metavar="NAME", help="the primitive (relation), e.g. align")
     p.add_argument("--data", default="data", metavar="DIR", help="data directory (default: data)")
@@ -41,11 +43,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     stop.add_argument(
         "--max-time", default=None, metavar="T", help="DD:HH:MM:SS, or minutes (e.g. 10), or 90s/10m/2h"
     )
-    p.add_argument("--devices", type=int, default=1, metavar="N", help="CPU processes (default 1)")
+    p.add_argument("--devices", type=int, default=1, metavar="N", help="processes (CPU) or GPUs per node (default 1)")
     p.add_argument("--strategy", default="auto", help="Lightning strategy, e.g. ddp (default auto)")
+    p.add_argument("--accelerator", default=None, metavar="cpu|gpu|auto",
+                   help="Lightning accelerator (default: $CPMLANG_ACCELERATOR, else cpu)")
+    p.add_argument("--num-nodes", type=int, default=1, metavar="N", help="machines in a multi-node DDP run (default 1; see README)")
     p.add_argument("--threads", type=int, default=None, metavar="N", help="torch threads per process")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoints/last.ckpt")
-    p.add_argument("--out", default=None, metavar="DIR", help="export directory (default: primitives/NAME/)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="export folder, named NAME to be found by the registry (default: your own primitives folder, see above)")
+    p.add_argument("--force", action="store_true", help="allow replacing the shipped primitives/NAME")
     p.add_argument("--run-dir", default=None, metavar="DIR", help="logs and checkpoints (default: runs/NAME-SPLIT)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train_primitive)
@@ -117,12 +124,15 @@ def run_train_primitive(args: argparse.Namespace) -> int:
         max_time=max_time,
         devices=args.devices,
         strategy=args.strategy,
+        accelerator=args.accelerator,
+        num_nodes=args.num_nodes,
         resume=args.resume,
         out_dir=args.out,
         run_dir=args.run_dir,
         threads=args.threads,
         progress=not args.no_progress,
         command=command,
+        force=args.force,
     )
     if result.is_global_zero:
         val = f"{result.best_val_loss:.4f}" if result.best_val_loss is not None else "n/a"
@@ -132,4 +142,20 @@ def run_train_primitive(args: argparse.Namespace) -> int:
         )
         print(f"exported {result.weights_path}")
         print(f"logs and checkpoints in {result.run_dir}")
+        print(_where_the_registry_finds(result.out_dir, args.name))
     return 0
+
+
+def _where_the_registry_finds(out: Path, name: str) -> str:
+    """One line: whether `cpmlang run` now uses the new model, and how to use it if not."""
+    from cpmlang.registry import Registry
+
+    try:
+        found = Registry.discover().get(name)
+    except Exception:  # a broken registry elsewhere must not hide the export
+        found = None
+    if found is not None and found.directory.resolve() == Path(out).resolve():
+        return f"the registry now uses it for '{name}' ({found.origin}); `cpmlang primitives` lists where each primitive comes from"
+    if Path(out).name != name:
+        return f"note: the registry finds a primitive only in a folder named after it ({name}/); rename {out} to use it"
+    return f"to use it: CPMLANG_PRIMITIVES={Path(out).parent} cpmlang run ..."

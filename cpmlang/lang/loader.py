@@ -24,18 +24,15 @@ from cpmlang.lang.errors import (
 from cpmlang.lang.graph import CompositionGraph
 from cpmlang.lang.parser import parse
 from cpmlang.lang.syntax import Identifier, SkillFile
+from cpmlang.paths import skills_dir
 from cpmlang.registry import Registry
 
-SKILLS_ENV_VAR = "CPMLANG_SKILLS"
 SKILL_SUFFIX = ".cpm"
 
 
 def shipped_skills_dir() -> Path:
-    """The shipped skills: ``$CPMLANG_SKILLS`` if set, else the repository's ``skills/``."""
-    override = os.environ.get(SKILLS_ENV_VAR)
-    if override:
-        return Path(override)
-    return Path(__file__).resolve().parent.parent.parent / "skills"
+    """The shipped skills, where ``extends`` looks last (:func:`cpmlang.paths.skills_dir`)."""
+    return skills_dir()
 
 
 def read_source(path: str | os.PathLike[str]) -> str:

@@ -36,7 +36,7 @@ from lightning.pytorch.loggers import CSVLogger
 from cpmlang.errors import CpmError
 from cpmlang.models.config import ModelConfig, resolve_config
 from cpmlang.models.data import split_file_name
-from cpmlang.models.io import save_primitive
+from cpmlang.models.io import WEIGHTS_NAME, save_primitive
 from cpmlang.models.module import PrimitiveDataModule, PrimitiveModule
 
 __all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "git_commit", "trainer_accelerator"]
@@ -44,19 +44,22 @@ __all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir"
 LAST_CHECKPOINT = "last.ckpt"
 RUN_CONFIG = "model_config.json"
 ACCELERATOR_VARIABLE = "CPMLANG_ACCELERATOR"
+ACCELERATORS = ("cpu", "gpu", "cuda", "mps", "auto")
 
 
-def trainer_accelerator() -> str:
+def trainer_accelerator(requested: str | None = None) -> str:
     """Lightning's ``accelerator`` for every training of cpmlang (primitives, baselines, segmenter).
 
     ``cpu`` unless the environment variable ``CPMLANG_ACCELERATOR`` says otherwise (``gpu`` or
     ``auto`` on a GPU machine, for the ``paper`` scale). CPU is the default so that a machine
     with a GPU reproduces the committed CPU numbers unless asked. Exported weights are always
-    moved to the CPU, and sampling runs on the CPU.
+    moved to the CPU, and sampling runs on the CPU. ``requested`` (``--accelerator``) wins over
+    the variable.
     """
-    value = os.environ.get(ACCELERATOR_VARIABLE, "cpu").strip() or "cpu"
-    if value not in ("cpu", "gpu", "cuda", "mps", "auto"):
-        raise CpmError(f"{ACCELERATOR_VARIABLE}={value!r}: expected cpu, gpu, cuda, mps or auto")
+    value = (requested or os.environ.get(ACCELERATOR_VARIABLE, "cpu")).strip() or "cpu"
+    if value not in ACCELERATORS:
+        source = "--accelerator" if requested else ACCELERATOR_VARIABLE
+        raise CpmError(f"{source}={value!r}: expected one of {', '.join(ACCELERATORS)}")
     return value
 
 
@@ -263,34 +266,67 @@ class RunProgressBar(TQDMProgressBar):
         return {"epoch": trainer.current_epoch, **metrics}
 
 
-def _registry_entry(relation: str) -> tuple[Path | None, dict | None]:
-    """(directory, ``model:`` entry of ``spec.yaml``) of a primitive from the registry, or
-    (None, None) while the registry module does not exist."""
-    try:
-        from cpmlang.registry import Registry  # another layer's; imported only when training
-    except ImportError:
-        return None, None
-    spec = Registry.discover().get(relation)  # raises CpmError for an unknown primitive
-    model = getattr(spec, "model_config", None)
-    return Path(spec.directory), dict(model) if isinstance(model, dict) else None
+def _registry_spec(relation: str):
+    """The primitive's :class:`~cpmlang.registry.PrimitiveSpec` (raises CpmError if unknown)."""
+    from cpmlang.registry import Registry  # another layer's; imported only when training
+
+    return Registry.discover().get(relation)
 
 
-def resolve_output(relation: str, out_dir: str | Path | None) -> tuple[Path, Path | None, dict | None]:
-    """(export directory, the primitive's registry directory, its spec's model entry).
+def resolve_output(relation: str, out_dir: str | Path | None, force: bool = False) -> tuple[Path, object | None, dict | None]:
+    """(export directory, the primitive's registry spec or None, its spec's model entry or None).
 
-    The export goes to ``out_dir`` if given, else to the registry's ``primitives/<name>/``
-    (else that path relative to the working directory, without a registry). An explicit
-    ``out_dir`` may train a primitive the registry does not list.
+    The export goes to ``out_dir`` if given; else to the primitive's own folder when the
+    registry found it outside the shipped ``primitives/`` (``$CPMLANG_PRIMITIVES`` or the user's
+    folder), else to the user's folder ``$CPMLANG_HOME/primitives/<relation>``, which the
+    registry searches before the shipped primitives. Shipped weights are never replaced unless
+    ``force``. An explicit ``out_dir`` may train a primitive the registry does not list.
+
+    Raises:
+        CpmError: an unknown primitive without ``out_dir``, or an export that would replace
+            shipped weights without ``force``.
     """
+    from cpmlang.paths import is_within, shipped_primitives_dir, user_primitives_dir
+
     try:
-        directory, model_entry = _registry_entry(relation)
+        spec = _registry_spec(relation)
     except CpmError:
         if out_dir is None:
             raise
-        directory, model_entry = None, None
+        spec = None
+    model_entry = dict(spec.model_config) if spec is not None else None
     if out_dir is not None:
-        return Path(out_dir), directory, model_entry
-    return (directory or Path("primitives") / relation), directory, model_entry
+        out = Path(out_dir)
+    elif spec is not None and not spec.is_shipped:
+        out = Path(spec.directory)
+    else:
+        out = user_primitives_dir() / relation
+    if is_within(out, shipped_primitives_dir()) and (out / WEIGHTS_NAME).exists() and not force:
+        raise CpmError(
+            f"{out}: would replace the shipped primitive '{relation}'; train into your own folder "
+            f"(the default, {user_primitives_dir() / relation}) or pass --out DIR, or --force to replace it"
+        )
+    return out, spec, model_entry
+
+
+def write_registry_entry(out_dir: Path, relation: str, spec) -> Path:
+    """Give an exported primitive folder its ``spec.yaml`` (copied from ``spec``, the registry's
+    entry, or a minimal one), so the registry finds it; an existing ``spec.yaml`` is kept."""
+    from cpmlang.files import atomic_write_text
+
+    target = Path(out_dir) / "spec.yaml"
+    if target.exists():
+        return target
+    if spec is not None and spec.spec_path.is_file():
+        text = spec.spec_path.read_text(encoding="utf-8")
+    else:
+        text = (
+            f"name: {relation}\n"
+            f"description: A relation trained with cpmlang train primitive {relation} from examples/{relation}.npz.\n"
+            "signature: [function, anchor]\n"
+        )
+    atomic_write_text(target, text)
+    return target
 
 
 def _restores_torch_threads(function):
@@ -320,12 +356,15 @@ def train_primitive(
     max_time: str | dt.timedelta | None = None,
     devices: int = 1,
     strategy: str = "auto",
+    accelerator: str | None = None,
+    num_nodes: int = 1,
     resume: bool = False,
     out_dir: str | Path | None = None,
     run_dir: str | Path | None = None,
     threads: int | None = None,
     progress: bool = True,
     command: str | None = None,
+    force: bool = False,
 ) -> TrainResult:
     """Train the primitive ``relation`` and export it.
 
@@ -340,19 +379,29 @@ def train_primitive(
         max_epochs, max_steps, max_time: stopping rule; any of them given replaces the
             config's rule (the others then do not limit).
         devices, strategy: Lightning's (``devices=2, strategy="ddp"``: two CPU processes).
+        accelerator: Lightning's (``cpu``, ``gpu``, ``auto``...); default :func:`trainer_accelerator`.
+        num_nodes: machines in a multi-node DDP run (each runs the same command; Lightning reads
+            the cluster from SLURM or torchrun's environment variables).
         resume: continue from ``<run_dir>/checkpoints/last.ckpt``.
-        out_dir: export directory (default: the registry's ``primitives/<relation>/``).
+        out_dir: export directory (default: see :func:`resolve_output`; never the shipped
+            folder unless ``force``). It gets a ``spec.yaml``, so it is a registry entry.
         run_dir: logs and checkpoints (default ``runs/<relation>-<split>``).
         threads: torch threads per process (default: CPU cores / devices).
         progress: show the progress bar.
         command: the command line, for the model card.
+        force: allow replacing the shipped weights of ``primitives/<relation>/``.
 
     Raises:
-        CpmError: missing data or split, bad config, nothing to resume.
+        CpmError: missing data or split, bad config, nothing to resume, no steps, or shipped
+            weights in the way without ``force``.
     """
     _quiet_lightning()
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(relation, split)
-    out_dir, spec_dir, model_entry = resolve_output(relation, out_dir)
+    if max_steps is not None and max_steps < 1 or max_epochs is not None and max_epochs < 1:
+        raise CpmError(f"--max-steps and --max-epochs must be at least 1 (got {max_steps if max_steps is not None else max_epochs}): "
+                       "a model with no training would be exported as if trained")
+    out_dir, spec, model_entry = resolve_output(relation, out_dir, force)
+    spec_dir = Path(spec.directory) if spec is not None else None
     checkpoint_dir = run_dir / "checkpoints"
     last_ckpt = checkpoint_dir / LAST_CHECKPOINT
     if resume and not last_ckpt.is_file():
@@ -376,8 +425,9 @@ def train_primitive(
             max_time=_format_duration(limit) if limit is not None else None,
         )
     time_limit = parse_max_time(config.max_time)
-    if devices < 1:
-        raise CpmError(f"--devices must be at least 1, got {devices}")
+    if devices < 1 or num_nodes < 1:
+        raise CpmError(f"--devices and --num-nodes must be at least 1, got {devices} and {num_nodes}")
+    accelerator = trainer_accelerator(accelerator)
 
     torch.set_num_threads(threads or max(1, (os.cpu_count() or 1) // devices))
     pl.seed_everything(config.seed, workers=True, verbose=False)
@@ -413,8 +463,9 @@ def train_primitive(
     if progress:
         callbacks.append(RunProgressBar(refresh_rate=50))
     trainer = pl.Trainer(
-        accelerator=trainer_accelerator(),
+        accelerator=accelerator,
         devices=devices,
+        num_nodes=num_nodes,
         strategy=strategy,
         precision=config.precision,
         gradient_clip_val=config.grad_clip or None,
@@ -471,6 +522,7 @@ def train_primitive(
     result.weights_path = save_primitive(
         out_dir, denoiser.float().cpu(), data.normalizer, config, card, relation=relation
     )
+    write_registry_entry(out_dir, relation, spec)
     return result
 
 

@@ -43,9 +43,9 @@ from torch import Tensor, nn
 
 from cpmlang.errors import CpmError
 from cpmlang.objects.catalog import PART_NAMES, PART_WITHIN
-from cpmlang.paths import REPO_ROOT
+from cpmlang.paths import shipped_weights_dir
 
-DEFAULT_DIRECTORY = REPO_ROOT / "weights" / "segmenter"
+DEFAULT_DIRECTORY = shipped_weights_dir() / "segmenter"
 THRESHOLD = 0.5
 SINGLE_REGION_PARTS: tuple[str, ...] = ("tip", "head")  # parts that are one connected region on every tool
 REGION_RADIUS = 0.015  # metres: points closer than this are one region

@@ -131,6 +131,28 @@ def test_primitives(capsys):
     lines = out.splitlines()
     assert [line.split("(")[0] for line in lines] == ["align", "contain", "facing_up", "place", "tilt", "touch"]
     assert all(("not trained" in line) or ("  trained  " in line) for line in lines)
+    assert all("  shipped  " in line for line in lines)
+
+
+def test_primitives_show_where_each_comes_from(capsys, tmp_path, monkeypatch):
+    monkeypatch.delenv("CPMLANG_PRIMITIVES", raising=False)
+    monkeypatch.setenv("CPMLANG_HOME", str(tmp_path))
+    (tmp_path / "primitives" / "align").mkdir(parents=True)
+    (tmp_path / "primitives" / "align" / "spec.yaml").write_text(
+        "name: align\ndescription: My align.\nsignature: [function, anchor]\n"
+    )
+    status, out, _ = run(capsys, "primitives")
+    assert status == 0
+    [mine] = [line for line in out.splitlines() if line.startswith("align(")]
+    assert "not trained" in mine and "  user  " in mine and "My align." in mine
+    assert "hidden: align (shipped, " in out and "by user (" in out
+    status, out, _ = run(capsys, "primitives", "--json")
+    assert [e["origin"] for e in json.loads(out) if e["name"] == "align"] == ["user"]
+
+
+def test_no_primitives_is_an_error(capsys, tmp_path):
+    status, _, err = run(capsys, "primitives", "--root", str(tmp_path))
+    assert status == 1 and "no primitives found" in err
 
 
 def test_primitives_json_and_root(capsys, tmp_path):

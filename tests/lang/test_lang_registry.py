@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -47,13 +48,30 @@ def test_discover_default_root_is_the_repository(monkeypatch):
     assert Registry.discover(entry_points=False).names() == PAPER_RELATIONS
 
 
-def test_env_var_overrides_root(tmp_path, monkeypatch):
-    make(tmp_path, "stack")
-    monkeypatch.setenv("CPMLANG_PRIMITIVES", str(tmp_path))
-    assert Registry.discover(entry_points=False).names() == ["stack"]
+def test_env_var_folders_come_first_and_shipped_last(tmp_path, monkeypatch):
+    make(tmp_path / "one", "stack")
+    mine = make(tmp_path / "two", "align")
+    make(tmp_path / "two", "stack")
+    monkeypatch.setenv("CPMLANG_PRIMITIVES", f"{tmp_path / 'one'}{os.pathsep}{tmp_path / 'two'}")
+    reg = Registry.discover(entry_points=False)
+    assert reg.names() == sorted({*PAPER_RELATIONS, "stack"})
+    assert reg.get("stack").directory == tmp_path / "one" / "stack"  # first match wins
+    assert reg.get("align").directory == mine and reg.get("align").origin == "$CPMLANG_PRIMITIVES"
+    assert reg.get("tilt").origin == "shipped" and reg.get("tilt").is_shipped
+    assert {(s.name, s.origin) for s in reg.shadowed} == {("stack", "$CPMLANG_PRIMITIVES"), ("align", "shipped")}
     monkeypatch.setenv("CPMLANG_PRIMITIVES", str(tmp_path / "nope"))
     with pytest.raises(RegistryError, match="CPMLANG_PRIMITIVES"):
         Registry.discover(entry_points=False)
+
+
+def test_user_folder_shadows_the_shipped_primitive(tmp_path, monkeypatch):
+    monkeypatch.delenv("CPMLANG_PRIMITIVES", raising=False)
+    monkeypatch.setenv("CPMLANG_HOME", str(tmp_path))
+    mine = make(tmp_path / "primitives", "align")
+    reg = Registry.discover(entry_points=False)
+    assert reg.get("align").directory == mine and reg.get("align").origin == "user"
+    assert not reg.get("align").is_shipped
+    assert [s.origin for s in reg.shadowed] == ["shipped"]
 
 
 def test_get_suggests(registry):
@@ -176,10 +194,14 @@ def test_entry_point_failures_are_cpm_errors(tmp_path, monkeypatch):
         Registry.discover(PRIMITIVES)
 
 
-def test_entry_point_clash_with_a_shipped_primitive(tmp_path, monkeypatch):
-    _fake_entry_points(monkeypatch, make(tmp_path, "align"))
-    with pytest.raises(RegistryError, match="'align' is defined twice"):
-        Registry.discover(PRIMITIVES)
+def test_entry_point_shadows_a_shipped_primitive(tmp_path, monkeypatch):
+    monkeypatch.delenv("CPMLANG_PRIMITIVES", raising=False)
+    plugin = make(tmp_path, "align")
+    _fake_entry_points(monkeypatch, plugin)
+    reg = Registry.discover()
+    assert reg.get("align").directory == plugin and reg.get("align").origin == "entry point ep0"
+    assert [s.origin for s in reg.shadowed] == ["shipped"]
+    assert Registry.discover(PRIMITIVES).get("align").origin == "root"  # an explicit root comes first
 
 
 def test_describe_signature():

@@ -6,11 +6,16 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
 from cpmlang.cli import main
+from pathlib import Path
+
 from cpmlang.models.io import load_primitive
+
+REPO_PRIMITIVES = Path(__file__).resolve().parents[2] / "primitives"
 
 
 def test_help_lists_the_options(capsys):
@@ -96,3 +101,61 @@ def test_bad_override_in_spec_names_the_spec(synthetic_data, tmp_path, monkeypat
     assert main(["train", "primitive", "align", "--data", str(synthetic_data), "--run-dir", str(tmp_path / "run")]) == 1
     err = capsys.readouterr().err
     assert "align/spec.yaml: model:" in err and "unknown key 'hidden_dim'" in err
+
+
+def test_default_output_is_the_users_folder_and_the_registry_uses_it(synthetic_data, tmp_path, monkeypatch, capsys):
+    """The README's first training command must never touch the shipped primitives/align/."""
+    from cpmlang.paths import shipped_primitives_dir
+    from cpmlang.registry import Registry
+
+    monkeypatch.delenv("CPMLANG_PRIMITIVES", raising=False)
+    monkeypatch.setenv("CPMLANG_HOME", str(tmp_path / "home"))
+    shipped = shipped_primitives_dir() / "align" / "model.safetensors"
+    before = shipped.read_bytes()
+    status = main(["train", "primitive", "align", "--data", str(synthetic_data), "--config", "tiny", "--max-steps", "2",
+                   "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"])
+    assert status == 0
+    out = capsys.readouterr().out
+    mine = tmp_path / "home" / "primitives" / "align"
+    assert f"exported {mine / 'model.safetensors'}" in out and "the registry now uses it for 'align' (user)" in out
+    assert shipped.read_bytes() == before
+    found = Registry.discover().get("align")
+    assert found.directory == mine and found.origin == "user" and found.is_trained
+    assert load_primitive(mine).config.name == "tiny"
+
+
+def test_shipped_weights_are_replaced_only_with_force(synthetic_data, tmp_path, monkeypatch, capsys):
+    from cpmlang.paths import shipped_primitives_dir
+
+    monkeypatch.setattr("cpmlang.paths.REPO_ROOT", tmp_path)  # a stand-in checkout, so the real shipped files are safe
+    (tmp_path / "primitives").mkdir()
+    import shutil
+
+    shutil.copytree(REPO_PRIMITIVES / "align", tmp_path / "primitives" / "align")
+    assert shipped_primitives_dir() == tmp_path / "primitives"
+    target = tmp_path / "primitives" / "align"
+    args = ["train", "primitive", "align", "--data", str(synthetic_data), "--config", "tiny", "--max-steps", "2",
+            "--out", str(target), "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"]
+    before = (target / "model.safetensors").read_bytes()
+    assert main(args) == 1
+    assert "would replace the shipped primitive 'align'" in capsys.readouterr().err
+    assert (target / "model.safetensors").read_bytes() == before
+    assert main([*args, "--force"]) == 0
+    assert (target / "model.safetensors").read_bytes() != before
+
+
+def test_out_is_a_complete_registry_entry(synthetic_data, tmp_path, monkeypatch, capsys):
+    from cpmlang.registry import Registry
+
+    out = tmp_path / "mine" / "align"
+    assert main(["train", "primitive", "align", "--data", str(synthetic_data), "--config", "tiny", "--max-steps", "2",
+                 "--out", str(out), "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"]) == 0
+    assert f"CPMLANG_PRIMITIVES={out.parent}" in capsys.readouterr().out
+    assert (out / "spec.yaml").read_text() == (REPO_PRIMITIVES / "align" / "spec.yaml").read_text()
+    monkeypatch.setenv("CPMLANG_PRIMITIVES", str(out.parent))
+    assert Registry.discover().get("align").directory == out
+
+
+def test_zero_steps_are_refused(tmp_path, capsys):
+    assert main(["train", "primitive", "align", "--max-steps", "0", "--out", str(tmp_path / "out")]) == 1
+    assert "must be at least 1" in capsys.readouterr().err and not (tmp_path / "out").exists()
