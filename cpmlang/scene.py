@@ -1,4 +1,4 @@
-"""The scene file (DESIGN section 3): two observed objects, their part masks and meshes.
+"""The scene file (docs/formats.md, Scene file): two observed objects, their part masks and meshes.
 
 This module is the project's one implementation of scene I/O. :func:`load_scene` checks the
 whole contract and refuses a malformed file with a :class:`SceneError` that names the file, the
@@ -64,7 +64,7 @@ class ObjectObservation:
 
     @property
     def centroid(self) -> np.ndarray:
-        """Origin of the object frame (DESIGN section 1): the observed points' mean, float64 (3,)."""
+        """Origin of the object frame (docs/formats.md, Conventions): the observed points' mean, float64 (3,)."""
         return self.points.astype(np.float64).mean(axis=0)
 
     @property
@@ -176,7 +176,7 @@ def _check_observation(obs: ObjectObservation, role: str, check: _Checker, requi
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:
-    """Write ``scene`` as DESIGN section 3 (``format_version`` 1), atomically.
+    """Write ``scene`` as a scene file (docs/formats.md, Scene file; ``format_version`` 1), atomically.
 
     The scene is checked first (a :class:`SceneError` for a bad one); an observation without
     parts is written without its part keys.
@@ -219,7 +219,7 @@ def load_scene(path: str | Path, require_parts: bool = True) -> Scene:
     if not path.exists():
         raise SceneError(f"{where}: no such scene file")
     if not path.is_file() or not zipfile.is_zipfile(path):
-        raise SceneError(f"{where}: not a scene file (expected a NumPy .npz archive, DESIGN section 3)")
+        raise SceneError(f"{where}: not a scene file (expected a NumPy .npz archive; see docs/formats.md, Scene file)")
     try:
         with np.load(path, allow_pickle=False) as archive:
             data = {key: archive[key] for key in archive.files}
@@ -233,12 +233,12 @@ def load_scene(path: str | Path, require_parts: bool = True) -> Scene:
     observations = {}
     for role in ROLES:
         if f"{role}_points" not in data:
-            raise SceneError(f"{where}: missing key '{role}_points': expected float32 (N, 3) (DESIGN section 3)")
+            raise SceneError(f"{where}: missing key '{role}_points': expected float32 (N, 3) (see docs/formats.md, Scene file)")
         has_names, has_masks = f"{role}_part_names" in data, f"{role}_part_masks" in data
         if has_names != has_masks or (require_parts and not has_names):
             missing = f"{role}_part_masks" if has_names else f"{role}_part_names"
             expected = "str (P,)" if missing.endswith("names") else "bool (N, P)"
-            raise SceneError(f"{where}: missing key '{missing}': expected {expected} (DESIGN section 3)")
+            raise SceneError(f"{where}: missing key '{missing}': expected {expected} (see docs/formats.md, Scene file)")
         names: list[str] = []
         masks = None
         if has_names:

@@ -1,9 +1,13 @@
-"""The trajectory file (DESIGN section 4): the output of ``cpmlang run``, the input of ``cpmlang eval``.
+"""The trajectory file (docs/formats.md, Trajectory file): the output of ``cpmlang run``, the input of ``cpmlang eval``.
 
 One set of dataclasses mirrors the JSON document; :func:`load_trajectory` checks every key and
 refuses a malformed file with a :class:`TrajectoryError` naming the file and the key, and
 :func:`save_trajectory` checks before it writes (atomically), so a file cpmlang writes always
 loads back.
+
+Versions: cpmlang writes ``format_version`` 2, which adds provenance (``cpmlang_version`` and
+the ``primitives`` the run used, each with the sha256 of its weights) to version 1. Both read;
+a version-1 file reads with ``cpmlang_version`` None and ``primitives`` empty.
 """
 
 from __future__ import annotations
@@ -16,11 +20,13 @@ from typing import Any
 
 import numpy as np
 
+import cpmlang
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_writer
 
 __all__ = [
     "ConstraintRecord",
+    "PrimitiveRecord",
     "TrajectorySample",
     "TrajectoryFile",
     "TrajectoryError",
@@ -29,13 +35,16 @@ __all__ = [
     "load_trajectory",
 ]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+_DOC = "docs/formats.md, Trajectory file"
+_SHA256_DIGITS = frozenset("0123456789abcdef")
 _RIGID_TOLERANCE = 1e-4  # JSON round trips and float32 upstream leave ~1e-7; 1e-4 catches real errors
 _ENDPOINT_TOLERANCE = 1e-6
 
 
 class TrajectoryError(CpmError):
-    """A trajectory file (or document) breaks DESIGN section 4."""
+    """A trajectory file (or document) breaks the trajectory format (docs/formats.md, Trajectory file)."""
 
 
 @dataclass
@@ -51,6 +60,24 @@ class ConstraintRecord:
 
 
 @dataclass
+class PrimitiveRecord:
+    """One primitive a run used (provenance, format_version 2).
+
+    Attributes:
+        name: the primitive (relation) name.
+        sha256: hex sha256 of its ``model.safetensors``.
+        directory: the folder it was loaded from.
+    """
+
+    name: str
+    sha256: str
+    directory: str
+
+    def to_document(self) -> dict:
+        return {"name": self.name, "sha256": self.sha256, "directory": self.directory}
+
+
+@dataclass
 class TrajectorySample:
     """One sampled trajectory: key poses (2, 4, 4) and interpolated waypoints (K, 4, 4)."""
 
@@ -61,7 +88,11 @@ class TrajectorySample:
 
 @dataclass
 class TrajectoryFile:
-    """The whole document; ``samples`` best first."""
+    """The whole document; ``samples`` best first.
+
+    ``cpmlang_version`` and ``primitives`` are the provenance of format_version 2 (None and
+    empty when read from a version-1 file); a file is written in its ``format_version``.
+    """
 
     skill: str
     samples: list[TrajectorySample]
@@ -70,9 +101,11 @@ class TrajectoryFile:
     constraints: list[ConstraintRecord] = field(default_factory=list)
     sampler: dict[str, Any] = field(default_factory=dict)
     format_version: int = FORMAT_VERSION
+    cpmlang_version: str | None = cpmlang.__version__
+    primitives: list[PrimitiveRecord] = field(default_factory=list)
 
     def to_document(self) -> dict:
-        """The JSON-ready dict of DESIGN section 4."""
+        """The JSON-ready dict of the trajectory format (docs/formats.md, Trajectory file)."""
         constraints = []
         for c in self.constraints:
             entry = {"relation": c.relation, "function_part": c.function_part, "anchor_part": c.anchor_part,
@@ -80,18 +113,23 @@ class TrajectoryFile:
             if c.reason is not None:
                 entry["reason"] = c.reason
             constraints.append(entry)
-        return {
-            "format_version": self.format_version,
+        document = {"format_version": self.format_version}
+        if self.format_version >= 2:
+            document["cpmlang_version"] = self.cpmlang_version
+        document.update({
             "skill": self.skill,
             "skill_file": self.skill_file,
             "scene": self.scene,
             "constraints": constraints,
             "sampler": dict(self.sampler),
-            "samples": [
-                {"rank": s.rank, "poses": np.asarray(s.poses).tolist(), "waypoints": np.asarray(s.waypoints).tolist()}
-                for s in self.samples
-            ],
-        }
+        })
+        if self.format_version >= 2:
+            document["primitives"] = [p.to_document() for p in self.primitives]
+        document["samples"] = [
+            {"rank": s.rank, "poses": np.asarray(s.poses).tolist(), "waypoints": np.asarray(s.waypoints).tolist()}
+            for s in self.samples
+        ]
+        return document
 
     @classmethod
     def from_document(cls, document: Any, where: str = "trajectory") -> "TrajectoryFile":
@@ -107,7 +145,7 @@ def _field(where: str, obj: dict, key: str, path: str, types: tuple, expected: s
     if key not in obj:
         if default is not ...:
             return default
-        raise TrajectoryError(f"{where}: missing key '{path}': expected {expected} (DESIGN section 4)")
+        raise TrajectoryError(f"{where}: missing key '{path}': expected {expected} (see {_DOC})")
     value = obj[key]
     # bool is an int in Python; a weight or a rank given as true/false is a mistake.
     if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
@@ -134,12 +172,39 @@ def _poses(where: str, value: Any, path: str, count: int | None) -> np.ndarray:
     return array
 
 
+def _primitive_records(where: str, document: dict) -> list[PrimitiveRecord]:
+    """The ``primitives`` list of a version-2 document."""
+    records = []
+    for i, entry in enumerate(_field(where, document, "primitives", "primitives", (list,), "a list")):
+        path = f"primitives[{i}]"
+        if not isinstance(entry, dict):
+            raise _fail(where, path, "an object", type(entry).__name__)
+        sha256 = _field(where, entry, "sha256", f"{path}.sha256", (str,), "a string")
+        if len(sha256) != 64 or not set(sha256) <= _SHA256_DIGITS:
+            raise _fail(where, f"{path}.sha256", "64 lower-case hex digits", repr(sha256[:70]))
+        records.append(PrimitiveRecord(
+            name=_field(where, entry, "name", f"{path}.name", (str,), "a string"),
+            sha256=sha256,
+            directory=_field(where, entry, "directory", f"{path}.directory", (str,), "a string"),
+        ))
+    return records
+
+
 def _parse(document: Any, where: str) -> TrajectoryFile:
     if not isinstance(document, dict):
-        raise TrajectoryError(f"{where}: expected a JSON object (DESIGN section 4), got {type(document).__name__}")
-    version = _field(where, document, "format_version", "format_version", (int,), "the integer 1")
-    if version != FORMAT_VERSION:
-        raise _fail(where, "format_version", str(FORMAT_VERSION), version)
+        raise TrajectoryError(f"{where}: expected a JSON object (see {_DOC}), got {type(document).__name__}")
+    understood = " or ".join(map(str, READABLE_VERSIONS))
+    version = _field(where, document, "format_version", "format_version", (int,), f"the integer {understood}")
+    if version not in READABLE_VERSIONS:
+        newer = "; written by a newer cpmlang? upgrade cpmlang to read it" if version > FORMAT_VERSION else ""
+        raise TrajectoryError(
+            f"{where}: key 'format_version': expected {understood} (the trajectory format versions "
+            f"cpmlang {cpmlang.__version__} reads), got {version}{newer} (see {_DOC})"
+        )
+    cpmlang_version, primitives = None, []
+    if version >= 2:
+        cpmlang_version = _field(where, document, "cpmlang_version", "cpmlang_version", (str,), "a string")
+        primitives = _primitive_records(where, document)
     skill = _field(where, document, "skill", "skill", (str,), "a string")
     skill_file = _field(where, document, "skill_file", "skill_file", (str,), "a string", "")
     scene = _field(where, document, "scene", "scene", (str,), "a string", "")
@@ -179,7 +244,7 @@ def _parse(document: Any, where: str) -> TrajectoryFile:
             if np.abs(waypoints[index] - poses[index]).max() > _ENDPOINT_TOLERANCE:
                 raise _fail(where, f"{path}.waypoints", f"the {'first' if index == 0 else 'last'} waypoint equal to the {end} pose", "a different matrix")
         samples.append(TrajectorySample(rank, poses, waypoints))
-    return TrajectoryFile(skill, samples, skill_file, scene, constraints, dict(sampler), version)
+    return TrajectoryFile(skill, samples, skill_file, scene, constraints, dict(sampler), version, cpmlang_version, primitives)
 
 
 def save_trajectory(trajectory: TrajectoryFile, path: str | Path) -> None:

@@ -3,7 +3,7 @@
 CPM itself, its ablations, its single primitives and the paper's baselines are all
 :class:`PoseModel` subclasses, so the benchmark harness treats them alike: each trains from the
 same dataset folder and split file, saves its artifacts into a folder the harness chooses, and
-samples world-frame key poses (K, 2, 4, 4) (DESIGN section 1) that the same simulator scores.
+samples world-frame key poses (K, 2, 4, 4) (docs/formats.md, Conventions) that the same simulator scores.
 
 Usage::
 

@@ -89,7 +89,7 @@ def object_cloud(observation, count: int, rng: np.random.Generator) -> tuple[np.
 
     Returns:
         (count, 3 + len(PART_NAMES)) float32 ``[x - c; masks]`` and the (3,) float64 object
-        frame origin c (the centroid of *all* observed points, DESIGN section 1).
+        frame origin c (the centroid of *all* observed points, docs/formats.md, Conventions).
     """
     centroid = observation.centroid
     chosen = rng.choice(len(observation.points), count, replace=len(observation.points) < count)

@@ -1,6 +1,6 @@
 """Replay: a reference without learning, to show how much a task's scorer forgives.
 
-It "trains" by storing the object-frame key poses (F's object frame -> A's, DESIGN section 1)
+It "trains" by storing the object-frame key poses (F's object frame -> A's, docs/formats.md, Conventions)
 of the split's training demonstrations, and for a test scene replays K of them drawn at random,
 mapped into that scene's object frames. It never looks at the point clouds, so what it scores
 is what the task gives away to the data's average placement: wide anchors, a pose relative to

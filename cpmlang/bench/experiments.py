@@ -19,7 +19,7 @@ finished evaluation is ``<cache>/evaluations/<name>-seed<s>-<key>.json``. A cach
 recomputed, any changed input gives another key (the stale entry is simply not used), and a
 killed run resumes at the entries that are missing (CPM also keeps the primitives it finished).
 
-Protocol (paper, appendix "Evaluation Details"; DESIGN section 6): the test cases of a seed are
+Protocol (paper, appendix "Evaluation Details"; docs/formats.md, Task scores): the test cases of a seed are
 drawn from the split's held-out test demonstrations (so a solution exists) that have the
 parts the skill requires, in an order fixed by the seed, task and split alone (the same cases
 for every method; a single primitive skips the cases lacking its parts, as the paper did);
@@ -33,6 +33,7 @@ import json
 import sys
 import time
 import traceback
+from contextlib import closing
 from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -474,22 +475,26 @@ def _die_with_parent() -> None:
             pass
 
 
-def run_jobs(function, specs: list[dict], workers: int = 1, progress=None) -> list[dict]:
-    """Run jobs in this process (``workers <= 1``) or in a pool of fresh (spawned) processes."""
-    if workers <= 1 or len(specs) <= 1:
-        results = []
-        for spec in specs:
-            results.append(function(spec))
-            if progress:
-                progress(results[-1])
-        return results
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+def run_jobs(
+    function, specs: list[dict], workers: int | None = 1, progress=None, *, backend: str = "local",
+    ray_address: str | None = None, threads: int = 1,
+) -> list[dict]:
+    """Run jobs and return their results in the order they finish (see :mod:`cpmlang.parallel`).
 
+    ``local``: in this process (``workers <= 1`` or a single job) or in a pool of fresh (spawned)
+    processes that die with this one. ``ray``: as Ray tasks of ``threads`` CPUs each, ``workers``
+    of them at once (None: as many as the cluster runs). ``progress(result)`` is called as each
+    job finishes.
+    """
+    from cpmlang.parallel import make_executor
+
+    if backend == "local" and len(specs) <= 1:
+        workers = 1
+    executor = make_executor(backend, workers, ray_address=ray_address, initializer=_die_with_parent, cpus_per_job=threads)
     results = []
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_die_with_parent) as pool:
-        for future in as_completed([pool.submit(function, spec) for spec in specs]):
-            results.append(future.result())
+    with closing(executor.map_unordered(function, specs)) as finished:
+        for result in finished:
+            results.append(result)
             if progress:
-                progress(results[-1])
+                progress(result)
     return results

@@ -133,9 +133,9 @@ def default_out(scale: str) -> Path:
 
 
 def default_cache(scale: str) -> Path:
-    from cpmlang.paths import REPO_ROOT
+    from cpmlang.paths import runs_dir
 
-    return REPO_ROOT / "runs" / "bench" / scale
+    return runs_dir() / "bench" / scale
 
 
 def ensure_smoke_data(folder: Path, sizes: dict[str, int]) -> Path:
@@ -357,6 +357,8 @@ def run_tables(
     log: Callable[[str], None] | None = _log,
     sampler: str | None = None,
     sampler_steps: int | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> dict:
     """Compute (or take from the cache) the selected experiments and write the report.
 
@@ -366,18 +368,24 @@ def run_tables(
         out_dir: results folder (default :func:`default_out`).
         only: ``--only`` patterns (see :func:`select_experiments`).
         cache_dir: cache folder (default ``runs/bench/<scale>``).
-        workers: processes running jobs in parallel.
-        threads: torch threads per job.
+        workers: processes running jobs in parallel (``ray``: tasks at once, None for no cap).
+        threads: torch threads per job (``ray``: the CPUs each task reserves).
         dry_run: list what would run (and what is cached); compute nothing.
         sampler, sampler_steps: evaluate the diffusion methods with another sampler than the
             scale's (``ddpm``, ``ddim``). Only the evaluations change: the scale's cached
             trainings are reused, and the report goes to ``<default out>-<sampler><steps>``.
+        backend, ray_address: where the jobs run (``local`` or ``ray``; :mod:`cpmlang.parallel`).
+            The cache and its keys are the same with either.
 
     Returns:
         A summary: ``trained``, ``train_cached``, ``evaluated``, ``eval_cached``, ``skipped``
         (splits without data), ``failed`` (name -> message), ``report`` (path).
     """
+    from cpmlang.parallel import make_executor
+
     scale = get_scale(scale) if isinstance(scale, str) else scale
+    make_executor(backend, workers, ray_address=ray_address)  # a bad backend, or Ray missing, fails before any work
+    jobs = {"backend": backend, "ray_address": ray_address, "threads": threads}
     log = log or (lambda message: None)
     cache_root = Path(cache_dir) if cache_dir else default_cache(scale.name)
     out = Path(out_dir) if out_dir else default_out(scale.name)
@@ -436,7 +444,7 @@ def run_tables(
             summary["failed"][record["experiment"]] = record["error"]
             log(f"FAILED training {record['experiment']}: {record['error']}")
 
-    run_jobs(train_job, [cache.train_spec(e, threads) for e in to_train], workers, trained_one)
+    run_jobs(train_job, [cache.train_spec(e, threads) for e in to_train], workers, trained_one, **jobs)
 
     def evaluated_one(record: dict) -> None:
         name = f"{record['experiment']}@{record['seed']}"
@@ -452,7 +460,7 @@ def run_tables(
     for experiment, seed in to_evaluate:
         if (experiment, seed) not in ready and experiment.training.name not in summary["failed"]:
             summary["failed"][f"{experiment.name}@{seed}"] = "its training is not available"
-    run_jobs(eval_job, [cache.eval_spec(e, s, threads) for e, s in ready], workers, evaluated_one)
+    run_jobs(eval_job, [cache.eval_spec(e, s, threads) for e, s in ready], workers, evaluated_one, **jobs)
 
     # 3. Results: every experiment of every table whose seeds are all cached (selected or not).
     results = {}

@@ -7,10 +7,11 @@ inside the command functions, so ``cpmlang check`` never loads a simulator or a 
 
 from __future__ import annotations
 
-import argparse
 import importlib
+import os
 import sys
 
+from cpmlang.cli.arguments import CpmArgumentParser
 from cpmlang.errors import CpmError
 
 # Order is the order of `cpmlang --help`.
@@ -25,13 +26,16 @@ COMMAND_MODULES = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser() -> CpmArgumentParser:
     """Build the full argument parser from every command module that is present."""
-    parser = argparse.ArgumentParser(
+    from cpmlang import __version__
+
+    parser = CpmArgumentParser(
         prog="cpmlang",
         description="Composable part-based manipulation: write skills as part constraints, "
-        "run them by composing primitive diffusion models.",
+        "run them by composing primitive diffusion models. File formats: docs/formats.md.",
     )
+    parser.add_argument("--version", action="version", version=f"cpmlang {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -45,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 ok, 1 user error)."""
+    """Run the command line; return the exit status (0 ok, 1 user error, 2 usage error, 130 interrupted)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -53,12 +57,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         status = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler below
     except CpmError as error:
         print(error.render(), file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # `cpmlang check --json ... | head`: the reader left; stop quietly, as other tools do.
+        # Point stdout at /dev/null so the interpreter's final flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the closed pipe
     return int(status or 0)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from cpmlang.cli.arguments import non_negative_int, positive_int
 from cpmlang.models.sampling import SAMPLERS
 
 
@@ -16,11 +17,11 @@ def register(subparsers) -> None:
     sampler = verbs.add_parser("sampler", help="sampler variants (naive, DDPM-200, few-step, correctors, direct sum): score and time")
     sampler.add_argument("--data", default="data")
     sampler.add_argument("--part", choices=["val", "test"], default="test", help="val: choose the default; test: report it")
-    sampler.add_argument("--safe-place-cases", type=int, default=30)
-    sampler.add_argument("--pour-cases", type=int, default=20)
-    sampler.add_argument("--samples", type=int, default=5)
+    sampler.add_argument("--safe-place-cases", type=positive_int, default=30)
+    sampler.add_argument("--pour-cases", type=positive_int, default=20)
+    sampler.add_argument("--samples", type=positive_int, default=5)
     sampler.add_argument("--variants", nargs="*", default=None, help="labels of the variants to run (default: all)")
-    sampler.add_argument("--time-scenes", type=int, default=0, help="scenes per task for the timing pass (0: none)")
+    sampler.add_argument("--time-scenes", type=non_negative_int, default=0, help="scenes per task for the timing pass (0: none)")
     sampler.add_argument("--default", default=None, help="the sampler reported as the default (test part: the shipped default)")
     sampler.add_argument("--categories", nargs="*", default=[], help="held-out categories: their test cases, with primitives trained without them")
     sampler.add_argument("--category-primitives", default="runs/sampler-primitives", help="holds category-<name>/<relation>/ primitive folders")
@@ -40,15 +41,15 @@ def register(subparsers) -> None:
     perception.add_argument("--segmenters", default=None, help="the held-out-group segmenters of `bench segmenter` (default weights/segmenter-held-out)")
     perception.add_argument("--scale", default="cpu", help="the `bench tables` scale whose cached models --setting category uses (default cpu)")
     perception.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
-    perception.add_argument("--pour-cases", type=int, default=None, help="default: 10 (per category with --setting category)")
-    perception.add_argument("--place-cases", type=int, default=None, help="default: 20 (instance) or 10 per category")
+    perception.add_argument("--pour-cases", type=positive_int, default=None, help="default: 10 (per category with --setting category)")
+    perception.add_argument("--place-cases", type=positive_int, default=None, help="default: 20 (instance) or 10 per category")
     perception.add_argument("--out", default=None)
     perception.set_defaults(func=_perception)
 
     segmenter = verbs.add_parser("segmenter", help="the part segmenter: IoU and part centroids on novel instances and on held-out categories")
     segmenter.add_argument("--data", default="data", help="dataset folder with clouds/ (`cpmlang data clouds`)")
     segmenter.add_argument("--cache", default=None, help="the held-out-group segmenters, trained when missing (default weights/segmenter-held-out)")
-    segmenter.add_argument("--max-steps", type=int, default=2000, help="their training budget in optimiser steps (default 2000, as shipped)")
+    segmenter.add_argument("--max-steps", type=positive_int, default=2000, help="their training budget in optimiser steps (default 2000, as shipped)")
     segmenter.add_argument("--compare", nargs="+", default=None, metavar="DIR",
                            help="instead: score these trained segmenters on --val clouds (results/segmenter-val.md)")
     segmenter.add_argument("--val", default="data/val", help="with --compare: a validation render (default data/val)")
@@ -63,7 +64,7 @@ def register(subparsers) -> None:
     primitives = verbs.add_parser("primitives", help="sample each trained primitive alone on held-out examples; fill its card's quality")
     primitives.add_argument("names", nargs="*", help="primitives (default: every trained one)")
     primitives.add_argument("--data", default="data")
-    primitives.add_argument("--cases", type=int, default=40)
+    primitives.add_argument("--cases", type=positive_int, default=40)
     primitives.add_argument("--out", default=None)
     primitives.set_defaults(func=_primitives)
 
@@ -77,9 +78,9 @@ def register(subparsers) -> None:
     weights.add_argument("--data", default="data", help="that run's dataset (default data/)")
     weights.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
     weights.add_argument("--out", default=None, help="results folder (default the scale's, results/bench for cpu)")
-    weights.add_argument("--pour-cases", type=int, default=12, help="validation cases for pour (default 12)")
-    weights.add_argument("--place-cases", type=int, default=30, help="validation cases for safe_place (default 30)")
-    weights.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    weights.add_argument("--pour-cases", type=positive_int, default=12, help="validation cases for pour (default 12)")
+    weights.add_argument("--place-cases", type=positive_int, default=30, help="validation cases for safe_place (default 30)")
+    weights.add_argument("--workers", type=positive_int, default=1, help="parallel processes (default 1)")
     weights.set_defaults(func=_weights)
 
     tables = verbs.add_parser(
@@ -94,10 +95,15 @@ def register(subparsers) -> None:
     tables.add_argument("--out", default=None, help="results folder (default results/bench for cpu, results/bench-<scale> otherwise)")
     tables.add_argument("--only", nargs="+", default=None, metavar="EXPERIMENT", help="tables (table1 .. table4, table1_success, table2_success) or globs over experiment names such as 'pour/category:mug/*'")
     tables.add_argument("--cache", default=None, help="cache folder (default runs/bench/<scale>)")
-    tables.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
-    tables.add_argument("--threads", type=int, default=1, help="torch threads per process (default 1)")
+    tables.add_argument("--workers", type=positive_int, default=None, help="parallel processes (default 1); with --backend ray, jobs at once (default: as many as the cluster runs)")
+    tables.add_argument("--threads", type=positive_int, default=1, help="torch threads per process (default 1); with --backend ray, the CPUs each job reserves")
+    tables.add_argument("--backend", choices=["local", "ray"], default="local",
+                        help="local: run the trainings and evaluations here (default); ray: as Ray tasks on the cluster at --ray-address, "
+                        "$RAY_ADDRESS or a new local one (same cache; the data and cache folders must be on a file system every node "
+                        "shares; pip install 'cpmlang[ray]')")
+    tables.add_argument("--ray-address", default=None, metavar="ADDR", help="with --backend ray: the Ray cluster to join (default: $RAY_ADDRESS, else a new local instance)")
     tables.add_argument("--sampler", choices=list(SAMPLERS), default=None, help="evaluate the diffusion methods with this sampler instead of the scale's (the trainings are reused)")
-    tables.add_argument("--sampler-steps", type=int, default=None, help="denoising steps of --sampler (default: the sampler's own)")
+    tables.add_argument("--sampler-steps", type=positive_int, default=None, help="denoising steps of --sampler (default: the sampler's own)")
     tables.add_argument("--dry-run", action="store_true", help="list the experiments to train and evaluate, and what is cached")
     tables.add_argument("--scales", action="store_true", help="print the scales' sizes and costs and exit")
     tables.set_defaults(func=_tables)
@@ -153,7 +159,8 @@ def _tables(args) -> int:
         return 0
     summary = run_tables(
         args.scale, data_dir=args.data, out_dir=args.out, only=args.only, cache_dir=args.cache,
-        workers=args.workers, threads=args.threads, dry_run=args.dry_run, sampler=args.sampler, sampler_steps=args.sampler_steps,
+        workers=args.workers if args.workers is not None else (1 if args.backend == "local" else None), threads=args.threads,
+        dry_run=args.dry_run, sampler=args.sampler, sampler_steps=args.sampler_steps, backend=args.backend, ray_address=args.ray_address,
     )
     if args.dry_run:
         for key in ("to_train", "to_evaluate", "train_cached", "eval_cached"):

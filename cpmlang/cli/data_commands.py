@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from cpmlang.cli.arguments import non_negative_int, positive_int, seed_int
+
 
 def register(subparsers) -> None:
     data = subparsers.add_parser("data", help="demonstration datasets and per-primitive training examples")
@@ -11,19 +13,24 @@ def register(subparsers) -> None:
 
     generate = verbs.add_parser("generate", help="simulate expert candidates, keep the successes, write shards")
     generate.add_argument("--task", required=True, choices=["pour", "safe_place"])
-    generate.add_argument("--num", type=int, required=True, help="candidates to simulate (rounded up to whole shards)")
-    generate.add_argument("--workers", type=int, default=None, help="worker processes (default: 2)")
+    generate.add_argument("--num", type=positive_int, required=True, help="candidates to simulate (rounded up to whole shards)")
+    generate.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: 2); with --backend ray, shards in flight at once (default: as many as the cluster runs)")
     generate.add_argument("--out", default="data", help="dataset folder (default: data)")
-    generate.add_argument("--seed", type=int, default=0, help="base seed of the candidates")
-    generate.add_argument("--shard-size", type=int, default=None)
+    generate.add_argument("--seed", type=seed_int, default=0, help="base seed of the candidates")
+    generate.add_argument("--shard-size", type=positive_int, default=None)
+    generate.add_argument("--backend", choices=["local", "ray"], default="local",
+                          help="local: a process pool on this machine (default); ray: one Ray task per shard, on the cluster at "
+                          "--ray-address, $RAY_ADDRESS or a new local one (same shards; --out must be on a file system every node shares; "
+                          "pip install 'cpmlang[ray]')")
+    generate.add_argument("--ray-address", default=None, metavar="ADDR", help="with --backend ray: the Ray cluster to join (default: $RAY_ADDRESS, else a new local instance)")
     generate.add_argument("--no-examples", action="store_true", help="do not rebuild splits and training examples")
     generate.set_defaults(func=_generate)
 
     clouds = verbs.add_parser("clouds", help="render part-labelled object clouds for the part segmenter (DIR/clouds)")
-    clouds.add_argument("--num", type=int, default=6000, help="scenes to render, two clouds each (default 6000, as the shipped segmenter)")
-    clouds.add_argument("--workers", type=int, default=None, help="worker processes (default: 2)")
+    clouds.add_argument("--num", type=positive_int, default=6000, help="scenes to render, two clouds each (default 6000, as the shipped segmenter)")
+    clouds.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: 2)")
     clouds.add_argument("--out", default="data", help="dataset folder (default: data)")
-    clouds.add_argument("--seed", type=int, default=0, help="base seed of the scenes")
+    clouds.add_argument("--seed", type=seed_int, default=0, help="base seed of the scenes")
     clouds.set_defaults(func=_clouds)
 
     stats = verbs.add_parser("stats", help="candidates simulated and kept per category")
@@ -33,7 +40,7 @@ def register(subparsers) -> None:
 
     show = verbs.add_parser("show", help="picture a demonstration: point clouds at start and end")
     show.add_argument("dir")
-    show.add_argument("--index", type=int, default=0)
+    show.add_argument("--index", type=non_negative_int, default=0)
     show.add_argument("--task", default=None)
     show.add_argument("-o", "--out", required=True)
     show.set_defaults(func=_show)
@@ -42,7 +49,7 @@ def register(subparsers) -> None:
     examples.add_argument("dir", nargs="?", default="data")
     examples.add_argument("--skills", default=None, help="folder of .cpm skills (default: the shipped skills/)")
     examples.add_argument("--relation", default=None, help="list this relation's examples instead of building")
-    examples.add_argument("--index", type=int, default=None, help="with --relation: picture this example")
+    examples.add_argument("--index", type=non_negative_int, default=None, help="with --relation: picture this example")
     examples.add_argument("-o", "--out", default=None, help="picture file for --index")
     examples.set_defaults(func=_examples)
 
@@ -80,9 +87,11 @@ def _generate(args) -> int:
         args.task,
         args.num,
         args.out,
-        workers=args.workers or default_workers(),
+        workers=args.workers or (default_workers() if args.backend == "local" else None),
         shard_size=args.shard_size or DEFAULT_SHARD_SIZE,
         base_seed=args.seed,
+        backend=args.backend,
+        ray_address=args.ray_address,
     )
     stats = dataset_statistics(args.out)[args.task]
     print(f"{args.task}: {stats['kept']} kept of {stats['simulated']} simulated ({summary['new_shards']} new shards, {summary['seconds']:.0f} s)")

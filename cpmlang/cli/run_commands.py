@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from cpmlang.cli.arguments import MAX_SAMPLES, positive_int, samples_int, seed_int
 from cpmlang.models.sampling import DEFAULT_SAMPLER, SAMPLERS
 
 
@@ -11,28 +12,43 @@ def register(subparsers) -> None:
     run = subparsers.add_parser("run", help="sample trajectories of a skill by composing its primitives")
     run.add_argument("skill", help="a .cpm skill file")
     source = run.add_mutually_exclusive_group(required=True)
-    source.add_argument("--scene", help="scene.npz (DESIGN section 3); without part keys it is segmented first")
+    source.add_argument("--scene", help="scene.npz (docs/formats.md, Scene file); without part keys it is segmented first")
     source.add_argument("--cloud", help="one point cloud of a whole table scene (.npz key 'points', or .ply)")
     run.add_argument("--function-near", default=None, help="with --cloud: x,y,z near the function object")
     run.add_argument("--anchor-near", default=None, help="with --cloud: x,y,z near the anchor object")
-    run.add_argument("--samples", type=int, default=5, help="K, the number of trajectories (default 5)")
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--samples", type=samples_int, default=5, metavar="K", help=f"the number of trajectories, 1 to {MAX_SAMPLES} (default 5)")
+    run.add_argument("--seed", type=seed_int, default=0)
     run.add_argument("--sampler", default=DEFAULT_SAMPLER, metavar="NAME",
                      help="; ".join(f"{name}: {spec.description}" for name, spec in SAMPLERS.items()))
-    run.add_argument("--steps", type=int, default=None, help="denoising steps, replacing the sampler's own")
+    run.add_argument("--steps", type=positive_int, default=None, metavar="N", help="denoising steps, replacing the sampler's own (1 to the primitives' training steps, 200)")
     run.add_argument("--out", default=None, help="trajectory file (default: <skill>-traj.json)")
     run.add_argument("--save-scene", default=None, metavar="OUT.npz",
                      help="write the scene the skill ran on (with the segmenter's part masks when it segmented) to inspect, show or score")
     run.add_argument("--segmenter", default=None, metavar="DIR", help="segmenter weights folder (default weights/segmenter)")
     run.add_argument("--render", default=None, help="picture of the rank-0 trajectory (PNG)")
+    run.add_argument("--export", default=None, metavar="OUT.glb",
+                     help="3-D scene of A and every sample's trajectory (.glb or .gltf) to look at in any glTF viewer")
     run.add_argument("--explain", default=None, help="picture of each primitive's samples beside the composition (PNG)")
-    run.add_argument("--threads", type=int, default=1, help="torch threads (default 1: measured fastest for the sampling loop)")
+    run.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: measured fastest for the sampling loop)")
     run.set_defaults(func=_run)
 
     demo = subparsers.add_parser("demo", help="make a scene, pour from a mug into a bowl, simulate and score it")
     demo.add_argument("--out-dir", default="demo", help="where the scene, trajectory and picture go (default demo/)")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seed", type=seed_int, default=0)
     demo.set_defaults(func=_demo)
+
+
+def refuse_overwriting_inputs(option: str, output: str | None, inputs: list[str]) -> None:
+    """A usage error if the output file ``output`` of ``option`` is one of the command's inputs."""
+    from pathlib import Path
+
+    from cpmlang.errors import CpmError
+
+    if output is None:
+        return
+    for source in inputs:
+        if Path(output).resolve() == Path(source).resolve():
+            raise CpmError(f"{option} {output}: that is an input of this command; it would be overwritten. Choose another path")
 
 
 def _report_dropped(result) -> None:
@@ -57,6 +73,14 @@ def _run(args) -> int:
 
     torch.set_num_threads(args.threads)
     get_sampler(args.sampler, args.steps)  # an unknown name fails here, before any loading
+    inputs = [p for p in (args.skill, args.scene, args.cloud) if p]
+    for option, output in (("--out", args.out), ("--save-scene", args.save_scene), ("--render", args.render),
+                           ("--explain", args.explain), ("--export", args.export)):
+        refuse_overwriting_inputs(option, output, inputs)
+    if args.export:
+        from cpmlang.sim.export import check_export_path
+
+        check_export_path(args.export)  # a bad suffix fails before sampling
     graph = load_skill(args.skill)
     scene, predictions = scene_from_input(
         args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near), args.segmenter
@@ -84,14 +108,20 @@ def _run(args) -> int:
     if args.render:
         from cpmlang.sim.pictures import draw_trajectory
 
-        draw_trajectory(scene, result.waypoints(0, scene), args.render)
+        draw_trajectory(scene, result.waypoints(0, scene), args.render, rank=0, skill=graph.skill)
         print(f"wrote {args.render}")
+    if args.export:
+        from cpmlang.sim.export import export_trajectories
+
+        export_trajectories(scene, [result.waypoints(k, scene) for k in range(len(result.poses))], args.export)
+        print(f"wrote {args.export}")
     if args.explain:
         from cpmlang.compose.explain import explain
         from cpmlang.compose.pipeline import build_terms
 
         explain(build_terms(result.used, scene, {t.relation: t.primitive for t in result.sampler.terms}, args.seed),
-                scene, args.explain, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
+                scene, args.explain, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps,
+                constraints=result.used, skill=graph.skill)
         print(f"wrote {args.explain}")
     return 0
 
@@ -103,6 +133,7 @@ def _demo(args) -> int:
     import torch
 
     from cpmlang.compose.pipeline import run_skill, trajectory_document
+    from cpmlang.errors import CpmError
     from cpmlang.lang import load_skill
     from cpmlang.paths import skills_dir
     from cpmlang.scene import save_scene
@@ -113,6 +144,9 @@ def _demo(args) -> int:
     torch.set_num_threads(1)
     start = time.perf_counter()
     out = Path(args.out_dir)
+    if out.exists() and not out.is_dir():
+        raise CpmError(f"{out}: exists and is not a folder; the demo writes its scene, trajectory and picture "
+                       "into a folder: remove the file or pass --out-dir DIR")
     out.mkdir(parents=True, exist_ok=True)
     scene = make_scene("mug", "bowl", args.seed)
     save_scene(scene, out / "scene.npz")
@@ -124,7 +158,7 @@ def _demo(args) -> int:
     save_trajectory_document(trajectory_document(result, scene, str(skill), str(out / "scene.npz")), out / "traj.json")
     print(f"2. ran {skill.name}: 5 samples in {result.seconds:.1f} s -> {out / 'traj.json'}")
     trial = score_trajectory(scene, "pour", result.poses[0])
-    draw_trajectory(scene, result.waypoints(0, scene), out / "pour.png")
+    draw_trajectory(scene, result.waypoints(0, scene), out / "pour.png", rank=0, score=trial.score, skill=graph.skill)
     print(f"3. simulated the rank-0 pour in PyBullet: score {trial.score:.0f}/100, {'success' if trial.success else 'failure'}")
     print(f"4. picture -> {out / 'pour.png'}   (total {time.perf_counter() - start:.0f} s)")
     return 0

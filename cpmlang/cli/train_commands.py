@@ -7,6 +7,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from cpmlang.cli.arguments import positive_int, seed_int
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``train`` (with its ``primitive`` subcommand)."""
@@ -38,17 +40,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="demonstration split (default: instance)",
     )
     stop = p.add_mutually_exclusive_group()
-    stop.add_argument("--max-epochs", type=int, default=None, metavar="N")
-    stop.add_argument("--max-steps", type=int, default=None, metavar="N")
+    stop.add_argument("--max-epochs", type=positive_int, default=None, metavar="N")
+    stop.add_argument("--max-steps", type=positive_int, default=None, metavar="N")
     stop.add_argument(
         "--max-time", default=None, metavar="T", help="DD:HH:MM:SS, or minutes (e.g. 10), or 90s/10m/2h"
     )
-    p.add_argument("--devices", type=int, default=1, metavar="N", help="processes (CPU) or GPUs per node (default 1)")
+    p.add_argument("--devices", type=positive_int, default=1, metavar="N", help="processes (CPU) or GPUs per node (default 1)")
     p.add_argument("--strategy", default="auto", help="Lightning strategy, e.g. ddp (default auto)")
     p.add_argument("--accelerator", default=None, metavar="cpu|gpu|auto",
                    help="Lightning accelerator (default: $CPMLANG_ACCELERATOR, else cpu)")
-    p.add_argument("--num-nodes", type=int, default=1, metavar="N", help="machines in a multi-node DDP run (default 1; see README)")
-    p.add_argument("--threads", type=int, default=None, metavar="N", help="torch threads per process")
+    p.add_argument("--num-nodes", type=positive_int, default=1, metavar="N", help="machines in a multi-node DDP run (default 1; see README)")
+    p.add_argument("--threads", type=positive_int, default=None, metavar="N", help="torch threads per process")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoints/last.ckpt")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="export folder, named NAME to be found by the registry (default: your own primitives folder, see above)")
@@ -66,11 +68,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     seg.add_argument("--data", default="data", metavar="DIR")
     seg.add_argument("--holdout", default="", help="categories withheld from training, comma-separated (default: none)")
-    seg.add_argument("--max-steps", type=int, default=1500, help="optimiser steps (the budget; default 1500)")
+    seg.add_argument("--max-steps", type=positive_int, default=1500, help="optimiser steps (the budget; default 1500)")
     seg.add_argument("--max-time", type=float, default=30.0, help="minutes: a safety net, reported in the card when it binds")
-    seg.add_argument("--seed", type=int, default=0)
+    seg.add_argument("--seed", type=seed_int, default=0)
     seg.add_argument("--no-balance", action="store_true", help="draw clouds uniformly instead of every category equally often")
-    seg.add_argument("--threads", type=int, default=None)
+    seg.add_argument("--threads", type=positive_int, default=None)
     seg.add_argument("--out", default=None, metavar="DIR", help="export directory (default weights/segmenter)")
     seg.add_argument("--force", action="store_true", help="allow replacing the shipped weights/segmenter")
     seg.add_argument("--no-progress", action="store_true")

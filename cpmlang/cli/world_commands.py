@@ -5,21 +5,23 @@ from __future__ import annotations
 import json
 import sys
 
+from cpmlang.cli.arguments import positive_int, seed_int
+
 
 def register(subparsers) -> None:
     objects = subparsers.add_parser("objects", help="object categories: kind, parts, and the tasks that use them")
     objects.add_argument("--json", action="store_true", help="print JSON instead of a table")
     objects.set_defaults(func=_objects)
 
-    scene = subparsers.add_parser("scene", help="make or show a scene file (DESIGN section 3)")
+    scene = subparsers.add_parser("scene", help="make or show a scene file (docs/formats.md, Scene file)")
     verbs = scene.add_subparsers(dest="scene_command", metavar="VERB", required=True)
     make = verbs.add_parser("make", help="render a procedural scene: partial point clouds with part masks, and meshes")
     make.add_argument("--function", required=True, metavar="CATEGORY", help="the moved object F, e.g. mug")
     make.add_argument("--anchor", required=True, metavar="CATEGORY", help="the static object A, e.g. bowl")
-    make.add_argument("--seed", type=int, default=0)
+    make.add_argument("--seed", type=seed_int, default=0)
     make.add_argument("--noise", type=float, default=0.0, metavar="S", help="depth noise standard deviation (m)")
     make.add_argument("--dropout", type=float, default=0.0, metavar="P", help="fraction of points removed at random")
-    make.add_argument("--cameras", type=int, default=3, help="number of depth cameras (default 3)")
+    make.add_argument("--cameras", type=positive_int, default=3, help="number of depth cameras (default 3)")
     make.add_argument("-o", "--out", required=True, help="scene file to write (.npz)")
     make.add_argument("--raw", default=None, metavar="TABLE.ply",
                       help="also write the raw cloud a depth camera would give: both objects on a sampled table plane, "
@@ -32,7 +34,7 @@ def register(subparsers) -> None:
 
     evaluate = subparsers.add_parser("eval", help="simulate a trajectory file's samples in PyBullet and print their task scores")
     evaluate.add_argument("--scene", required=True, help="scene file (.npz)")
-    evaluate.add_argument("--traj", required=True, help="trajectory file (.json, DESIGN section 4)")
+    evaluate.add_argument("--traj", required=True, help="trajectory file (.json, docs/formats.md, Trajectory file)")
     evaluate.add_argument("--task", choices=["pour", "safe_place"], default=None,
                           help="default: the trajectory's skill if it is a task, else the one the scene's categories take part in")
     evaluate.add_argument("--json", action="store_true", help="print JSON")
@@ -86,31 +88,15 @@ def _scene_show(args) -> int:
     return 0
 
 
-def _task_for(trajectory, scene) -> str:
-    """The task to score: the trajectory's skill if it names one, else the scene's categories'."""
-    from cpmlang.errors import CpmError
-    from cpmlang.objects.catalog import CATEGORIES, TASKS
-
-    if trajectory.skill in TASKS:
-        return trajectory.skill
-    f, a = CATEGORIES.get(scene.function.category or ""), CATEGORIES.get(scene.anchor.category or "")
-    candidates = [t for t in TASKS if f and a and t in f.function_in and t in a.anchor_in]
-    if len(candidates) == 1:
-        return candidates[0]
-    raise CpmError(
-        f"cannot tell the task of skill '{trajectory.skill}' in a scene of F={scene.function.category} and "
-        f"A={scene.anchor.category}: pass --task pour or --task safe_place"
-    )
-
-
 def _eval(args) -> int:
+    from cpmlang.sim.scores import task_of
     from cpmlang.scene import load_scene
     from cpmlang.sim import TaskSimulator
     from cpmlang.trajectory import load_trajectory
 
     scene = load_scene(args.scene, require_parts=False)
     trajectory = load_trajectory(args.traj)
-    task = args.task or _task_for(trajectory, scene)
+    task = args.task or task_of(trajectory.skill, scene)
     simulator = TaskSimulator(scene)
     rows = []
     for sample in trajectory.samples:

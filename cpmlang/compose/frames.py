@@ -2,7 +2,7 @@
 
 Every frame here has the world's orientation (paper, section 3.2) and is fixed by a centroid:
 the object frame of X at the centroid of X's observed points, the part frame of P at the
-centroid of P's points. A world-frame pose ``T_W`` (DESIGN section 1: it moves F's observed
+centroid of P's points. A world-frame pose ``T_W`` (docs/formats.md, Conventions: it moves F's observed
 points, ``x_target = T_W x_scene``) and the pose between the part frames of a constraint
 ``(P_A, P_F)`` are related by
 

@@ -1,4 +1,4 @@
-"""``cpmlang run``: from a skill file and a scene to ranked trajectories (DESIGN section 4)."""
+"""``cpmlang run``: from a skill file and a scene to ranked trajectories (docs/formats.md, Trajectory file)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import cpmlang
 from cpmlang.compose.ranking import rank_samples
 from cpmlang.compose.sampler import ComposedSampler, ConstraintTerm, centred_part_points
 from cpmlang.errors import CpmError
@@ -108,22 +109,45 @@ def run_skill(
     )
 
 
+def primitive_provenance(primitive) -> dict:
+    """``{"name", "sha256", "directory"}`` of a loaded primitive, for the trajectory file.
+
+    The sha256 is the one its ``config.json`` records for its weights (``weights.sha256``,
+    checked when it was loaded); without one, the weights file's own.
+    """
+    from cpmlang.files import file_sha256
+    from cpmlang.models.io import WEIGHTS_NAME
+
+    directory = Path(primitive.directory).resolve()
+    weights = (primitive.info or {}).get("weights")
+    sha256 = weights.get("sha256") if isinstance(weights, dict) else None
+    if not isinstance(sha256, str) or not sha256:
+        sha256 = file_sha256(directory / WEIGHTS_NAME)
+    return {"name": str(primitive.relation), "sha256": sha256, "directory": str(directory)}
+
+
 def trajectory_document(result: RunResult, scene, skill_file: str, scene_file: str) -> dict:
-    """The trajectory file's content, exactly DESIGN section 4."""
+    """The trajectory file's content (docs/formats.md, Trajectory file; format_version 2)."""
     from cpmlang.lang.graph import selection_records
+    from cpmlang.trajectory import FORMAT_VERSION
 
     constraints = selection_records(result.graph, result.used, result.dropped)
     samples = [
         {"rank": k, "poses": result.poses[k].tolist(), "waypoints": result.waypoints(k, scene).tolist()}
         for k in range(len(result.poses))
     ]
+    used = {}
+    for term in result.sampler.terms:  # one entry per primitive, however many constraints use it
+        used.setdefault(term.relation, term.primitive)
     return {
-        "format_version": 1,
+        "format_version": FORMAT_VERSION,
+        "cpmlang_version": cpmlang.__version__,
         "skill": result.graph.skill,
         "skill_file": str(skill_file),
         "scene": str(scene_file),
         "constraints": constraints,
         "sampler": result.settings,
+        "primitives": [primitive_provenance(used[name]) for name in sorted(used)],
         "samples": samples,
     }
 

@@ -251,7 +251,7 @@ class ComposedSampler:
                 pull-back (for benchmarks).
 
         Returns:
-            World-frame key poses (K, 2, 4, 4) float64 (DESIGN section 1).
+            World-frame key poses (K, 2, 4, 4) float64 (docs/formats.md, Conventions).
         """
         spec = get_sampler(sampler, steps)
         if not naive:

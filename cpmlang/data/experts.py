@@ -2,7 +2,7 @@
 
 As in the paper (section 4, appendix "Dataset Details") the experts are procedural: they read
 the objects' aligned part geometry (the generators' ``info``) and draw the action's parameters
-from the task's natural spread. Every candidate is then simulated and scored (DESIGN section 6)
+from the task's natural spread. Every candidate is then simulated and scored (docs/formats.md, Task scores)
 and only successes are kept (:mod:`cpmlang.data.generate`).
 
 * pour: from any side of A (azimuth uniform in [0, 2 pi)), tilt in [95, 135] degrees, F's rim

@@ -16,7 +16,6 @@ the shard in progress is lost.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import time
 from pathlib import Path
@@ -78,12 +77,22 @@ def generate_dataset(
     shard_size: int = DEFAULT_SHARD_SIZE,
     base_seed: int = 0,
     progress: bool = True,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> dict:
-    """Generate (or resume) the demonstrations of ``task``; returns a summary dict."""
+    """Generate (or resume) the demonstrations of ``task``; returns a summary dict.
+
+    ``backend`` runs the shards here (``local``: ``workers`` forked processes) or as Ray tasks
+    (``ray``: ``workers`` caps the tasks in flight, None for no cap; ``ray_address`` as in
+    :mod:`cpmlang.parallel`). Either writes the same shards.
+    """
     from tqdm import tqdm
+
+    from cpmlang.parallel import make_executor
 
     if task not in ("pour", "safe_place"):
         raise CpmError(f"unknown task '{task}': expected pour or safe_place")
+    executor = make_executor(backend, workers, ray_address=ray_address, start_method="fork", max_tasks_per_child=20)
     task_dir = Path(out_dir) / task
     task_dir.mkdir(parents=True, exist_ok=True)
     manifest_file = task_dir / "manifest.json"
@@ -100,14 +109,10 @@ def generate_dataset(
         manifest_file.write_text(json.dumps(manifest, indent=2))
     num_shards = -(-num // shard_size)
     pending = [s for s in range(num_shards) if not shard_path(task_dir, s).exists()]
-    jobs = [(task, s, shard_size, base_seed, str(task_dir)) for s in pending]
+    jobs = [(task, s, shard_size, base_seed, str(task_dir.resolve())) for s in pending]
     start = time.perf_counter()
     bar = tqdm(total=len(pending) * shard_size, desc=f"{task} candidates", unit="sim", disable=not progress, mininterval=5)
-    if workers <= 1:
-        results = map(_simulate_shard_args, jobs)
-    else:
-        pool = multiprocessing.get_context("fork").Pool(workers, maxtasksperchild=20)
-        results = pool.imap_unordered(_simulate_shard_args, jobs)
+    results = executor.map_unordered(_simulate_shard_args, jobs)
     kept_now = 0
     try:
         for _, simulated, kept in results:
@@ -116,8 +121,7 @@ def generate_dataset(
             bar.set_postfix(kept=kept_now)
     finally:
         bar.close()
-        if workers > 1:
-            pool.terminate()
+        results.close()  # ends the pool (or cancels the Ray tasks) at once, also on an error
     return {"task": task, "shards": num_shards, "new_shards": len(pending), "seconds": time.perf_counter() - start}
 
 

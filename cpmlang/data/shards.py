@@ -35,7 +35,7 @@ class Demonstration:
     anchor_masks: np.ndarray  # (N_A, len(PART_NAMES)) bool
     function_pose: np.ndarray  # (4, 4) canonical-to-world pose of F as observed
     anchor_pose: np.ndarray  # (4, 4)
-    poses: np.ndarray  # (2, 4, 4) expert key poses (DESIGN section 1)
+    poses: np.ndarray  # (2, 4, 4) expert key poses (docs/formats.md, Conventions)
     score: float
 
     def part_points(self, role: str, part: str) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Train / validation / test splits shared by every model and baseline (DESIGN section 6).
+"""Train / validation / test splits shared by every model and baseline (docs/formats.md, Task scores).
 
 * ``instance``: novel instances of seen categories. Function-object *instances* (category and
   seed) go 80% to train+val and 20% to test, so no test object was seen in training; 10% of the

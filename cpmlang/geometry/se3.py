@@ -1,6 +1,6 @@
 """Batched SE(3) and so(3) maps in torch, accurate near the identity and near a rotation of pi.
 
-Conventions (DESIGN section 1): a pose is a 4x4 homogeneous matrix ``T`` acting on column
+Conventions (docs/formats.md, Conventions): a pose is a 4x4 homogeneous matrix ``T`` acting on column
 vectors, ``x' = R x + t``. The tangent 6-vector is ``xi = (v, omega)``: ``omega`` the rotation
 vector (radians), ``v`` the translational part of the se(3) element, so that
 ``T = exp([omega]x, v)`` and ``t = V(omega) v``.
@@ -291,7 +291,7 @@ def invert(T: Tensor) -> Tensor:
 
 
 def interpolate(start, end, fractions, center=None):
-    """Geodesic waypoints between two poses (DESIGN section 1).
+    """Geodesic waypoints between two poses (docs/formats.md, Conventions).
 
     Rotation is slerped and the moved object's reference point (``center``, its observed
     centroid in the scene, default the origin) travels on a straight line, so the object turns

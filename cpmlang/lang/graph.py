@@ -56,7 +56,7 @@ class Constraint:
         return f"{self.relation}({', '.join(parts[role] for role in self.signature)})"
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form, with the field names of the trajectory file (DESIGN section 4)."""
+        """The JSON form, with the field names of the trajectory file (docs/formats.md, Trajectory file)."""
         return {
             "relation": self.relation,
             "function_part": self.function_part,
@@ -206,7 +206,7 @@ def select_constraints(
 def selection_records(
     graph: CompositionGraph, used: Iterable[Constraint], dropped: Iterable[tuple[Constraint, str]]
 ) -> list[dict[str, Any]]:
-    """The ``constraints`` list of a trajectory file (DESIGN section 4), in the graph's order.
+    """The ``constraints`` list of a trajectory file (docs/formats.md, Trajectory file), in the graph's order.
 
     Each entry: ``relation``, ``function_part``, ``anchor_part``, ``weight``, ``used`` and, for a
     dropped constraint, the ``reason``.

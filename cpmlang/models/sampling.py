@@ -94,7 +94,13 @@ class SamplerSpec:
             raise CpmError(f"sampler '{self.name}': eta applies to the ddim update only")
 
     def with_steps(self, steps: int | None) -> SamplerSpec:
-        """The same sampler with another step count (``None`` keeps this one's)."""
+        """The same sampler with another step count (``None`` keeps this one's).
+
+        Raises:
+            CpmError: ``steps`` below 1.
+        """
+        if steps is not None and steps < 1:
+            raise CpmError(f"sampler '{self.name}': steps must be at least 1, got {steps}")
         return self if steps is None else replace(self, steps=steps)
 
     def evaluations(self, num_steps: int) -> int:
@@ -189,7 +195,8 @@ def reverse_diffusion(
     spec = get_sampler(sampler, steps)
     count = spec.steps or schedule.num_steps
     if count > schedule.num_steps:
-        raise CpmError(f"sampler '{spec.name}': {count} steps asked, the schedule has {schedule.num_steps}")
+        raise CpmError(f"sampler '{spec.name}': {count} steps asked, but the primitives were trained with "
+                       f"{schedule.num_steps}; ask for 1 to {schedule.num_steps} (--steps)")
     timesteps = spaced_timesteps(schedule.num_steps, count, spec.spacing)
     generator = torch.Generator().manual_seed(seed)
 

@@ -1,6 +1,6 @@
 """The catalogue of object categories: their parts and the tasks that use them.
 
-This table is the one source of truth for part names (DESIGN section 2): the language checks a
+This table is the one source of truth for part names (docs/formats.md, Part names): the language checks a
 skill's part names against :data:`PART_NAMES`, ``cpmlang objects`` prints it, and the
 generators in :mod:`cpmlang.objects` must produce exactly the parts listed here.
 """

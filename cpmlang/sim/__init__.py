@@ -1,4 +1,4 @@
-"""Simulation: procedural scenes, task physics and scores, pictures (DESIGN sections 3 and 6).
+"""Simulation: procedural scenes, task physics and scores, pictures (docs/formats.md, Scene file and Task scores).
 
 * :func:`make_scene` renders two generated objects on a table into a :class:`~cpmlang.scene.Scene`.
 * :func:`score_trajectory` simulates a trajectory of F in PyBullet and scores it

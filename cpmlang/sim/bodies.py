@@ -93,7 +93,7 @@ class ObjectModel:
         return bool(self.info)
 
     def moved(self, transform: np.ndarray) -> "ObjectModel":
-        """The same object after ``x -> transform @ x`` (DESIGN section 1 poses)."""
+        """The same object after ``x -> transform @ x`` (poses as in docs/formats.md, Conventions)."""
         cavity = None if self.cavity is None else self.cavity.moved(transform)
         return ObjectModel(
             [transform_points(transform, p) for p in self.pieces],
@@ -135,7 +135,7 @@ def object_model(observation: ObjectObservation, role: str = "object") -> Object
     if not observation.has_mesh:
         raise CpmError(
             f"the scene's {role} object has no mesh and is not a cpmlang-made object (category, seed, pose): "
-            f"simulation needs {role}_mesh_vertices and {role}_mesh_faces (DESIGN section 3)"
+            f"simulation needs {role}_mesh_vertices and {role}_mesh_faces (see docs/formats.md, Scene file)"
         )
     from cpmlang.sim.convex import decompose
 

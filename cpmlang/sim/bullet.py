@@ -28,7 +28,7 @@ import numpy as np
 
 __all__ = ["quiet", "pybullet", "session", "Session", "Compound", "PENETRATION_TOLERANCE"]
 
-# Penetration deeper than this is interpenetration (DESIGN section 6): surfaces that merely touch
+# Penetration deeper than this is interpenetration (docs/formats.md, Task scores): surfaces that merely touch
 # (a tip resting on a floor) do not count. Margin-0 EPA can under-read a flat face-on-face
 # overlap (by up to 1/sqrt(3) for boxes), so this is 1 to 1.7 mm of true overlap.
 PENETRATION_TOLERANCE = 1e-3

@@ -2,7 +2,7 @@
 
 Both constructors read the objects' geometry (the regenerated instances, or for foreign
 objects their measured cavity and observed parts) and return world-frame key poses (2, 4, 4)
-in the DESIGN section 1 convention, parametrised by the task's natural spread:
+as in docs/formats.md, Conventions, parametrised by the task's natural spread:
 
 * :func:`good_pour_poses`: pour from any side of A at any tilt. F starts upright beside and
   above A, and ends tilted by ``tilt`` about the horizontal axis

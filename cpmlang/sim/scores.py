@@ -1,7 +1,7 @@
-"""Task scores (DESIGN section 6, paper appendix "Evaluation Details"), simulated in PyBullet.
+"""Task scores (docs/formats.md, Task scores; paper appendix "Evaluation Details"), simulated in PyBullet.
 
-Both tasks move F along the trajectory given by the two key poses ``(start, end)`` (DESIGN
-section 1: ``x_target = T @ x_scene``), interpolated by :func:`cpmlang.geometry.interpolate`
+Both tasks move F along the trajectory given by the two key poses ``(start, end)`` (docs/formats.md,
+Conventions: ``x_target = T @ x_scene``), interpolated by :func:`cpmlang.geometry.interpolate`
 about F's observed centroid. Collision geometry is exact (the generator's convex pieces or a
 cached V-HACD decomposition) with margin 0; interpenetration is a penetration deeper than
 :data:`~cpmlang.sim.bullet.PENETRATION_TOLERANCE`.
@@ -36,7 +36,7 @@ from cpmlang.scene import Scene
 from cpmlang.sim.bodies import ObjectModel, object_model, transform_points
 from cpmlang.sim.bullet import Compound, session
 
-__all__ = ["TrialResult", "TaskSimulator", "score_trajectory", "score_trajectories", "TASKS", "SUCCESS_SCORE"]
+__all__ = ["TrialResult", "TaskSimulator", "score_trajectory", "score_trajectories", "task_of", "TASKS", "SUCCESS_SCORE"]
 
 TASKS = ("pour", "safe_place")
 SUCCESS_SCORE = 70.0
@@ -304,3 +304,24 @@ def score_trajectories(scene: Scene, task: str, poses) -> list[TrialResult]:
     """Score K trajectories (K, 2, 4, 4) in one scene, building the object models once."""
     simulator = TaskSimulator(scene)
     return [simulator.score(task, p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
+
+
+def task_of(skill: str | None, scene: Scene) -> str:
+    """The task whose score judges a skill's trajectories: the skill's name if it is a task, else
+    the one task the scene's categories take part in (F as function object, A as anchor).
+
+    Raises:
+        CpmError: neither tells, naming the skill and categories; pass the task explicitly.
+    """
+    from cpmlang.objects.catalog import CATEGORIES
+
+    if skill in TASKS:
+        return skill
+    f, a = CATEGORIES.get(scene.function.category or ""), CATEGORIES.get(scene.anchor.category or "")
+    candidates = [t for t in TASKS if f and a and t in f.function_in and t in a.anchor_in]
+    if len(candidates) == 1:
+        return candidates[0]
+    raise CpmError(
+        f"cannot tell the task of skill '{skill}' in a scene of F={scene.function.category} and "
+        f"A={scene.anchor.category}: pass the task (--task pour or --task safe_place)"
+    )

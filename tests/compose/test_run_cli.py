@@ -4,6 +4,7 @@ The primitives here are tiny untrained models written into a temporary registry,
 checks the pipeline and the file contract, not the shipped weights' quality.
 """
 
+import hashlib
 import json
 import shutil
 
@@ -11,11 +12,13 @@ import numpy as np
 import pytest
 import torch
 
+import cpmlang
 from cpmlang.cli import main
+from cpmlang.compose.pipeline import primitive_provenance
 from cpmlang.geometry import se3_exp
 from cpmlang.models.config import preset
 from cpmlang.models.denoiser import PrimitiveDenoiser
-from cpmlang.models.io import save_primitive
+from cpmlang.models.io import load_primitive, save_primitive
 from cpmlang.models.sampling import DEFAULT_SAMPLER, SAMPLERS
 from cpmlang.models.normalization import TangentNormalizer
 from cpmlang.paths import REPO_ROOT
@@ -62,7 +65,15 @@ def test_run_writes_the_trajectory_contract(capsys, monkeypatch, registry, scene
     assert status == 0, captured.err
     assert "dropped optional constraint facing_up" in captured.err  # a bowl has no handle
     document = json.loads(out.read_text())
-    assert document["format_version"] == 1 and document["skill"] == "pour"
+    assert document["format_version"] == 2 and document["skill"] == "pour"
+    assert document["cpmlang_version"] == cpmlang.__version__
+    # provenance: the primitives the run used (facing_up was dropped), their weights' sha256
+    assert [p["name"] for p in document["primitives"]] == ["align", "tilt"]
+    for entry in document["primitives"]:
+        folder = registry / entry["name"]
+        assert entry["directory"] == str(folder.resolve())
+        assert entry["sha256"] == json.loads((folder / "config.json").read_text())["weights"]["sha256"]
+        assert entry["sha256"] == hashlib.sha256((folder / "model.safetensors").read_bytes()).hexdigest()
     assert [c["used"] for c in document["constraints"]] == [True, True, False]
     assert document["constraints"][2]["reason"] == "function object has no part 'handle'"
     default = SAMPLERS[DEFAULT_SAMPLER]
@@ -76,6 +87,14 @@ def test_run_writes_the_trajectory_contract(capsys, monkeypatch, registry, scene
         np.testing.assert_allclose(waypoints[-1], poses[1], atol=1e-12)
         rotation = poses[:, :3, :3]
         np.testing.assert_allclose(rotation @ rotation.transpose(0, 2, 1), np.broadcast_to(np.eye(3), rotation.shape), atol=1e-9)
+
+
+def test_provenance_without_a_recorded_hash_hashes_the_weights_file(registry):
+    primitive = load_primitive(registry / "align")
+    expected = hashlib.sha256((registry / "align" / "model.safetensors").read_bytes()).hexdigest()
+    assert primitive_provenance(primitive)["sha256"] == expected
+    primitive.info = {k: v for k, v in primitive.info.items() if k != "weights"}  # a config without it
+    assert primitive_provenance(primitive) == {"name": "align", "sha256": expected, "directory": str((registry / "align").resolve())}
 
 
 def test_same_seed_same_file(capsys, monkeypatch, registry, scenes, tmp_path):

@@ -93,3 +93,13 @@ def test_splits_hold_out_instances_and_categories(tiny_dataset):
         held = {d.demo_id for d in demos if d.function_category == category}
         assert set(split["test"]) == held
         assert not held & set(split["train"] + split["val"])
+
+
+def test_a_process_pool_writes_the_same_shards(tiny_dataset, tmp_path):
+    """The local backend's forked pool (``--workers 2``) writes what the in-process run wrote."""
+    pooled = tmp_path / "pooled"
+    summary = generate_dataset("safe_place", 2 * SHARD, pooled, workers=2, shard_size=SHARD, progress=False, backend="local")
+    assert summary["new_shards"] == 2
+    full = tmp_path / "full"
+    shutil.copytree(tiny_dataset / "safe_place", full / "safe_place")
+    _same_shards(full, pooled)

@@ -157,5 +157,12 @@ def test_out_is_a_complete_registry_entry(synthetic_data, tmp_path, monkeypatch,
 
 
 def test_zero_steps_are_refused(tmp_path, capsys):
-    assert main(["train", "primitive", "align", "--max-steps", "0", "--out", str(tmp_path / "out")]) == 1
-    assert "must be at least 1" in capsys.readouterr().err and not (tmp_path / "out").exists()
+    with pytest.raises(SystemExit) as exit_:  # a usage error at the command line
+        main(["train", "primitive", "align", "--max-steps", "0", "--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2 and "argument --max-steps: must be at least 1, got 0" in capsys.readouterr().err
+    from cpmlang.errors import CpmError
+    from cpmlang.models.train import train_primitive
+
+    with pytest.raises(CpmError, match="must be at least 1"):  # and from Python
+        train_primitive("align", max_steps=0, out_dir=tmp_path / "out")
+    assert not (tmp_path / "out").exists()

@@ -10,6 +10,7 @@ from cpmlang.cli import main
 from cpmlang.geometry.se3 import interpolate
 from cpmlang.objects.catalog import CATEGORIES
 from cpmlang.sim import draw_scene, draw_trajectory
+from cpmlang.sim.pictures import trajectory_title
 from cpmlang.sim.reference_poses import good_place_poses
 from cpmlang.trajectory import TrajectoryFile, TrajectorySample, save_trajectory
 
@@ -62,3 +63,15 @@ def test_pictures(tmp_path, pour_scene):
     poses[1, :3, 3] = [0.0, 0.0, 0.1]
     draw_trajectory(pour_scene, poses, tmp_path / "traj.png")
     assert (tmp_path / "scene.png").stat().st_size > 10_000 and (tmp_path / "traj.png").stat().st_size > 10_000
+
+
+def test_trajectory_picture_with_rank_and_score(tmp_path, pour_scene):
+    end = np.eye(4)
+    end[:3, 3] = [0.05, 0.0, 0.1]
+    waypoints = interpolate(np.eye(4), end, np.linspace(0, 1, 20), center=pour_scene.function.centroid)
+    draw_trajectory(pour_scene, waypoints, tmp_path / "ranked.png", rank=0, score=97.2, skill="pour")
+    draw_trajectory(pour_scene, waypoints, tmp_path / "rank-only.png", num_shown=3, rank=2)
+    assert (tmp_path / "ranked.png").stat().st_size > 10_000 and (tmp_path / "rank-only.png").stat().st_size > 10_000
+    assert trajectory_title(pour_scene, "pour", 0, 97.2).splitlines() == [
+        "pour, sample rank 0, score 97/100", "F (mug) moving relative to A (bowl)"]
+    assert trajectory_title(pour_scene) == "F (mug) moving relative to A (bowl)"

@@ -1,4 +1,4 @@
-"""The scene file (DESIGN section 3): round trip, and a clear refusal of every malformed file."""
+"""The scene file (docs/formats.md, Scene file): round trip, and a clear refusal of every malformed file."""
 
 from __future__ import annotations
 

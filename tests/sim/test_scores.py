@@ -1,4 +1,4 @@
-"""Task physics and scores (DESIGN section 6) on real generated objects, with hand-computed
+"""Task physics and scores (docs/formats.md, Task scores) on real generated objects, with hand-computed
 trajectories: good ones score high, and each failure mode the paper names scores 0."""
 
 from __future__ import annotations

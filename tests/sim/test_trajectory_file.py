@@ -1,4 +1,4 @@
-"""The trajectory file (DESIGN section 4): round trip and validation."""
+"""The trajectory file (docs/formats.md, Trajectory file): round trip, older versions and validation."""
 
 from __future__ import annotations
 
@@ -7,9 +7,11 @@ import json
 import numpy as np
 import pytest
 
+import cpmlang
 from cpmlang.geometry.se3 import interpolate
 from cpmlang.trajectory import (
     ConstraintRecord,
+    PrimitiveRecord,
     TrajectoryError,
     TrajectoryFile,
     TrajectorySample,
@@ -36,7 +38,10 @@ def _trajectory(samples: int = 2) -> TrajectoryFile:
         ConstraintRecord("align", "rim", "rim"),
         ConstraintRecord("facing_up", "handle", "body", 0.5, False, "function object has no part 'handle'"),
     ]
-    return TrajectoryFile("pour", out, "skills/pour.cpm", "scene.npz", constraints, {"name": "ddpm", "steps": 200, "seed": 0})
+    primitives = [PrimitiveRecord("align", "ab" * 32, "/somewhere/primitives/align"),
+                  PrimitiveRecord("tilt", "0123456789abcdef" * 4, "/somewhere/primitives/tilt")]
+    return TrajectoryFile("pour", out, "skills/pour.cpm", "scene.npz", constraints, {"name": "ddpm", "steps": 200, "seed": 0},
+                          primitives=primitives)
 
 
 def test_round_trip(tmp_path):
@@ -48,9 +53,44 @@ def test_round_trip(tmp_path):
     for a, b in zip(trajectory.samples, loaded.samples):
         np.testing.assert_array_equal(a.poses, b.poses)
         np.testing.assert_array_equal(a.waypoints, b.waypoints)
+    assert loaded.format_version == 2 and loaded.cpmlang_version == cpmlang.__version__
+    assert loaded.primitives == trajectory.primitives
     document = json.loads((tmp_path / "t.json").read_text())
-    assert document["format_version"] == 1 and "reason" not in document["constraints"][0]
+    assert document["format_version"] == 2 and "reason" not in document["constraints"][0]
+    assert document["cpmlang_version"] == cpmlang.__version__
+    assert document["primitives"][1] == {"name": "tilt", "sha256": "0123456789abcdef" * 4, "directory": "/somewhere/primitives/tilt"}
     assert [p.name for p in tmp_path.iterdir()] == ["t.json"]
+
+
+def _version_1(document: dict) -> dict:
+    """A document as cpmlang wrote it before provenance: format_version 1, no new keys."""
+    document = {k: v for k, v in document.items() if k not in ("cpmlang_version", "primitives")}
+    document["format_version"] = 1
+    return document
+
+
+def test_a_version_1_file_still_loads(tmp_path):
+    trajectory = _trajectory()
+    path = tmp_path / "v1.json"
+    path.write_text(json.dumps(_version_1(trajectory.to_document())))
+    loaded = load_trajectory(path)
+    assert loaded.format_version == 1 and loaded.cpmlang_version is None and loaded.primitives == []
+    assert loaded.skill == "pour" and loaded.constraints == trajectory.constraints
+    np.testing.assert_array_equal(loaded.samples[1].waypoints, trajectory.samples[1].waypoints)
+    save_trajectory(loaded, tmp_path / "again.json")  # written back in its own version
+    assert json.loads((tmp_path / "again.json").read_text()) == json.loads(path.read_text())
+
+
+def test_a_future_version_is_refused_naming_the_file_and_the_versions_read(tmp_path):
+    document = _trajectory().to_document()
+    document["format_version"] = 3
+    path = tmp_path / "future.json"
+    path.write_text(json.dumps(document))
+    with pytest.raises(TrajectoryError) as error:
+        load_trajectory(path)
+    message = str(error.value)
+    assert str(path) in message and "'format_version'" in message
+    assert "expected 1 or 2" in message and "got 3" in message and "newer cpmlang" in message
 
 
 def test_document_writer_checks_first(tmp_path):
@@ -68,7 +108,13 @@ def test_document_writer_checks_first(tmp_path):
 BAD = {
     "no samples key": (lambda d: d.pop("samples"), "samples"),
     "empty samples": (lambda d: d.update(samples=[]), "samples"),
-    "version": (lambda d: d.update(format_version=2), "format_version"),
+    "version": (lambda d: d.update(format_version=3), "format_version"),
+    "version 0": (lambda d: d.update(format_version=0), "format_version"),
+    "v2 without cpmlang_version": (lambda d: d.pop("cpmlang_version"), "cpmlang_version"),
+    "v2 without primitives": (lambda d: d.pop("primitives"), "primitives"),
+    "primitive not an object": (lambda d: d["primitives"].__setitem__(0, "align"), "primitives[0]"),
+    "primitive sha256 not hex": (lambda d: d["primitives"][0].update(sha256="not a hash"), "primitives[0].sha256"),
+    "primitive without directory": (lambda d: d["primitives"][1].pop("directory"), "primitives[1].directory"),
     "skill not str": (lambda d: d.update(skill=3), "skill"),
     "three poses": (lambda d: d["samples"][0]["poses"].append(d["samples"][0]["poses"][0]), "samples[0].poses"),
     "nan pose": (lambda d: d["samples"][1]["poses"][1][0].__setitem__(3, float("nan")), "samples[1].poses"),

@@ -1,0 +1,114 @@
+"""The command line's edge, as a user meets it: bad values are usage errors, never tracebacks.
+
+Each case runs ``python -m cpmlang`` in a subprocess and asserts the exit code and the message.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cpmlang import __version__
+from cpmlang.files import atomic_write_text
+
+REPO = Path(__file__).resolve().parents[2]
+POUR = str(REPO / "skills" / "pour.cpm")
+
+
+def cpmlang(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    done = subprocess.run([sys.executable, "-m", "cpmlang", *args], capture_output=True, text=True, cwd=cwd, timeout=120)
+    assert "Traceback" not in done.stdout + done.stderr, done.stderr
+    return done
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory) -> Path:
+    from cpmlang.scene import save_scene
+    from cpmlang.sim import make_scene
+
+    path = tmp_path_factory.mktemp("scene") / "scene.npz"
+    save_scene(make_scene("mug", "bowl", 0), path)
+    return path
+
+
+def test_version():
+    done = cpmlang("--version")
+    assert done.returncode == 0 and done.stdout.strip() == f"cpmlang {__version__}"
+
+
+def test_a_mistyped_command_gets_a_suggestion():
+    done = cpmlang("rn")
+    assert done.returncode == 2 and "invalid choice: 'rn'" in done.stderr and "did you mean 'run'?" in done.stderr
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--samples", "0"], "argument --samples: must be between 1 and 1000, got 0"),
+        (["--samples", "-1"], "argument --samples: must be between 1 and 1000, got -1"),
+        (["--samples", "1000000"], "argument --samples: must be between 1 and 1000, got 1000000"),
+        (["--samples", "five"], "argument --samples: expected an integer, got 'five'"),
+        (["--steps", "0"], "argument --steps: must be at least 1, got 0"),
+        (["--seed", "-1"], "argument --seed: must be between 0 and 4294967295, got -1"),
+        (["--threads", "0"], "argument --threads: must be at least 1, got 0"),
+        (["--sampl", "3"], "unrecognized arguments: --sampl"),  # no prefix matching of options
+    ],
+)
+def test_bad_run_arguments_are_usage_errors(scene, args, message):
+    done = cpmlang("run", POUR, "--scene", str(scene), *args)
+    assert done.returncode == 2 and message in done.stderr
+
+
+def test_an_abbreviated_option_is_not_taken_for_the_full_one(scene):
+    done = cpmlang("run", POUR, "--scen", str(scene))
+    assert done.returncode == 2 and "--scene" in done.stderr
+
+
+def test_too_many_steps_name_the_limit(scene, tmp_path):
+    done = cpmlang("run", POUR, "--scene", str(scene), "--steps", "500", "--out", str(tmp_path / "t.json"))
+    assert done.returncode == 1 and "500 steps asked" in done.stderr and "ask for 1 to 200 (--steps)" in done.stderr
+
+
+def test_outputs_never_overwrite_inputs(scene):
+    before = scene.read_bytes()
+    for option in ("--out", "--save-scene", "--render"):
+        done = cpmlang("run", POUR, "--scene", str(scene), option, str(scene))
+        assert done.returncode == 1 and f"{option} {scene}: that is an input of this command" in done.stderr
+    assert scene.read_bytes() == before
+
+
+def test_a_bad_export_suffix_fails_before_sampling(scene, tmp_path):
+    done = cpmlang("run", POUR, "--scene", str(scene), "--export", str(tmp_path / "x.obj"))
+    assert done.returncode == 1 and "expected a file ending in .glb or .gltf" in done.stderr
+    assert "samples in" not in done.stdout
+
+
+def test_demo_reports_a_file_in_the_way(tmp_path):
+    (tmp_path / "demo").write_text("mine")
+    done = cpmlang("demo", cwd=tmp_path)
+    assert done.returncode == 1 and "demo: exists and is not a folder" in done.stderr
+    assert (tmp_path / "demo").read_text() == "mine"
+
+
+def test_a_closed_pipe_ends_quietly():
+    """``cpmlang check --json skills | head``: the reader leaves before the output is written."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cpmlang", "check", "--json", str(REPO / "skills")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    process.stdout.close()  # before the command has written anything
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 141 and err == b""
+
+
+def test_written_files_respect_the_umask(tmp_path):
+    previous = os.umask(0o027)
+    try:
+        atomic_write_text(tmp_path / "a.txt", "x")
+    finally:
+        os.umask(previous)
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o640

@@ -1,0 +1,143 @@
+"""cpmlang.parallel: the local and Ray backends of ``data generate`` and ``bench tables``.
+
+The Ray tests start one local Ray instance for the module (2 CPUs, no dashboard) and are
+skipped when Ray is not installed (``pip install 'cpmlang[ray]'``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cpmlang.bench.experiments import get_scale, run_jobs
+from cpmlang.errors import CpmError
+from cpmlang.parallel import RAY_MISSING, LocalExecutor, make_executor
+
+SHARD = 2
+
+
+def _error(executor, function, jobs) -> BaseException:
+    with pytest.raises(Exception) as caught:
+        list(executor.map_unordered(function, jobs))
+    return caught.value
+
+
+def _same_shard_bytes(a, b):
+    """``a`` and ``b`` hold the same shard files, byte for byte."""
+    files_a = sorted(p.relative_to(a) for p in a.rglob("shard-*.npz"))
+    assert files_a and files_a == sorted(p.relative_to(b) for p in b.rglob("shard-*.npz"))
+    for name in files_a:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+# -- local -------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("options", [{"workers": 1}, {"workers": 2, "start_method": "fork", "max_tasks_per_child": 1}, {"workers": 2}])
+def test_local_backend_runs_every_job_and_reraises_errors(options):
+    executor = LocalExecutor(**options)
+    assert sorted(executor.map_unordered(math.sqrt, [16.0, 1.0, 9.0, 4.0])) == [1.0, 2.0, 3.0, 4.0]
+    error = _error(executor, get_scale, ["cpu", "no-such-scale"])
+    assert type(error) is CpmError and "unknown scale 'no-such-scale'" in str(error)
+
+
+def test_run_jobs_reports_each_result():
+    seen = []
+    assert sorted(run_jobs(math.sqrt, [4.0, 9.0], workers=2, progress=seen.append)) == [2.0, 3.0]
+    assert sorted(seen) == [2.0, 3.0]
+
+
+def test_bad_backend_options_are_user_errors():
+    with pytest.raises(CpmError, match="unknown backend 'slurm'"):
+        make_executor("slurm")
+    with pytest.raises(CpmError, match="--ray-address needs --backend ray"):
+        make_executor("local", ray_address="10.0.0.1:6379")
+
+
+def test_missing_ray_is_a_one_line_error(monkeypatch, tmp_path, capsys):
+    from cpmlang.cli import main
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    with pytest.raises(CpmError) as caught:
+        make_executor("ray")
+    assert str(caught.value) == RAY_MISSING and "pip install 'cpmlang[ray]'" in RAY_MISSING
+    assert main(["data", "generate", "--task", "pour", "--num", "2", "--out", str(tmp_path / "data"), "--backend", "ray"]) == 1
+    assert main(["bench", "tables", "--backend", "ray", "--dry-run", "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert err.splitlines() == [RAY_MISSING, RAY_MISSING]
+    assert not list(tmp_path.rglob("shard-*.npz"))
+
+
+def test_nothing_imports_ray_with_the_local_backend(tmp_path):
+    code = (
+        "import math, sys\n"
+        "from cpmlang.cli import build_parser\n"
+        "import cpmlang.bench.tables, cpmlang.data.generate\n"
+        "from cpmlang.parallel import make_executor\n"
+        "build_parser()\n"
+        "assert sorted(make_executor('local', 2, start_method='fork').map_unordered(math.sqrt, [1.0, 4.0])) == [1.0, 2.0]\n"
+        "assert 'ray' not in sys.modules, 'ray was imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path, timeout=120)
+
+
+# -- ray ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ray_instance():
+    """A local Ray instance for this module; the executors join it (ray.is_initialized())."""
+    ray = pytest.importorskip("ray")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_backend_runs_every_job_and_reraises_errors_as_local(ray_instance):
+    for workers in (None, 1):
+        executor = make_executor("ray", workers)
+        assert sorted(executor.map_unordered(math.sqrt, [16.0, 1.0, 9.0, 4.0])) == [1.0, 2.0, 3.0, 4.0]
+    local = _error(make_executor("local", 1), get_scale, ["no-such-scale"])
+    remote = _error(make_executor("ray"), get_scale, ["cpu", "no-such-scale"])
+    assert type(remote) is CpmError and str(remote) == str(local)
+    remote = _error(make_executor("ray"), math.sqrt, [-1.0])
+    assert type(remote) is ValueError and str(remote) == "math domain error"
+    seen = []
+    assert sorted(run_jobs(math.sqrt, [4.0, 9.0], workers=2, progress=seen.append, backend="ray")) == [2.0, 3.0]
+    assert sorted(seen) == [2.0, 3.0]
+
+
+def test_ray_tasks_run_in_the_drivers_folder_and_environment(ray_instance, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("CPMLANG_PARALLEL_TEST", "from-the-driver")
+    executor = make_executor("ray")
+    assert list(executor.map_unordered(os.path.abspath, ["."])) == [str(tmp_path)]
+    assert list(executor.map_unordered(os.getenv, ["CPMLANG_PARALLEL_TEST"])) == ["from-the-driver"]
+
+
+def test_ray_and_local_generate_the_same_shards_and_resume_alike(ray_instance, tmp_path):
+    from cpmlang.data.generate import dataset_statistics, generate_dataset
+
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    generate_dataset("safe_place", 2 * SHARD, local, workers=1, shard_size=SHARD, base_seed=3, progress=False)
+    summary = generate_dataset("safe_place", 2 * SHARD, remote, shard_size=SHARD, base_seed=3, progress=False, backend="ray", workers=None)
+    assert summary["new_shards"] == 2
+    _same_shard_bytes(local, remote)
+    assert (local / "safe_place" / "manifest.json").read_bytes() == (remote / "safe_place" / "manifest.json").read_bytes()
+    assert dataset_statistics(remote)["safe_place"]["simulated"] == 2 * SHARD
+    # A run killed after its first shard, resumed with Ray, ends with the same dataset.
+    resumed = tmp_path / "resumed"
+    shutil.copytree(local / "safe_place", resumed / "safe_place")
+    (resumed / "safe_place" / "shard-00001.npz").unlink()
+    summary = generate_dataset("safe_place", 2 * SHARD, resumed, shard_size=SHARD, base_seed=3, progress=False, backend="ray")
+    assert summary["new_shards"] == 1
+    _same_shard_bytes(local, resumed)
+    for name in ("shard-00000.npz", "shard-00001.npz"):
+        with np.load(local / "safe_place" / name) as x, np.load(resumed / "safe_place" / name) as y:
+            assert all(np.array_equal(x[k], y[k]) for k in x.files)
