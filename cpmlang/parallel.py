@@ -74,7 +74,8 @@ class LocalExecutor(Executor):
         elif self.start_method == "fork":
             import multiprocessing
 
-            pool = multiprocessing.get_context("fork").Pool(self.workers, self.initializer, maxtasksperchild=self.max_tasks_per_child)
+            pool = multiprocessing.get_context("fork").Pool(self.workers, _worker_start, (self.initializer,),
+                                                            maxtasksperchild=self.max_tasks_per_child)
             try:
                 yield from pool.imap_unordered(function, jobs)
             finally:
@@ -84,8 +85,8 @@ class LocalExecutor(Executor):
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             with ProcessPoolExecutor(
-                self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=self.initializer,
-                max_tasks_per_child=self.max_tasks_per_child,
+                self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_start,
+                initargs=(self.initializer,), max_tasks_per_child=self.max_tasks_per_child,
             ) as pool:
                 futures = [pool.submit(function, job) for job in jobs]
                 try:
@@ -94,6 +95,16 @@ class LocalExecutor(Executor):
                 finally:
                     for future in futures:
                         future.cancel()
+
+
+def _worker_start(initializer: Callable[[], None] | None) -> None:
+    """Every local worker ignores SIGINT: Ctrl-C reaches the whole process group, and the parent
+    alone answers it (it ends the pool) so the user sees one "interrupted", not a traceback per worker."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer()
 
 
 def import_ray():

@@ -8,10 +8,23 @@ Beyond the contract's keys, scenes made by cpmlang carry ``anchor_seed``, ``anch
 ``function_seed`` and ``function_pose`` (extra keys are allowed): with the category they
 identify the generated instance and its canonical-to-world pose, so the simulator can rebuild
 the exact collision geometry instead of decomposing the mesh.
+
+Limits (docs/formats.md, Scene file, "What is refused" and "Warnings"): the archive's arrays may
+declare at most :data:`MAX_SCENE_BYTES` (1 GiB) in all, checked from each member's ``.npy``
+header before any array is decompressed (a zip bomb is refused unread); ``load_scene(path,
+max_bytes=N)`` or the environment variable ``CPMLANG_MAX_SCENE_BYTES`` sets another limit. Keys
+the format defines must not hold pickled (object-dtype) arrays; other keys are skipped unread.
+Coordinates beyond :data:`MAX_COORDINATE` (1 km) and an object whose points all coincide are
+errors; an object of fewer than :data:`FEW_POINTS` points, and F's points lying on A's, are
+warnings, logged once each (logger ``cpmlang.scene``; without logging configured, a line on
+stderr).
 """
 
 from __future__ import annotations
 
+import logging
+import math
+import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +38,25 @@ __all__ = ["ObjectObservation", "Scene", "SceneError", "load_scene", "save_scene
 
 FORMAT_VERSION = 1
 ROLES = ("anchor", "function")
+
+MAX_SCENE_BYTES = 1 << 30  # bytes of all arrays a scene file may declare (1 GiB)
+MAX_BYTES_VARIABLE = "CPMLANG_MAX_SCENE_BYTES"  # overrides MAX_SCENE_BYTES
+MAX_COORDINATE = 1e3  # metres: points, mesh vertices and pose translations lie within +-1 km
+FEW_POINTS = 10  # an object with fewer observed points is warned about
+OVERLAP_DISTANCE = 0.002  # metres: an F point this close to an A point lies on A ...
+OVERLAP_FRACTION = 0.5  # ... and a warning when this fraction of F's points do
+_ROLE_KEYS = ("points", "part_names", "part_masks", "category", "mesh_vertices", "mesh_faces", "seed", "pose")
+DEFINED_KEYS = frozenset({"format_version"} | {f"{role}_{key}" for role in ROLES for key in _ROLE_KEYS})
+
+_log = logging.getLogger("cpmlang.scene")
+_warned: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    """Log ``warning: message`` the first time it is seen in this process."""
+    if message not in _warned:
+        _warned.add(message)
+        _log.warning("warning: %s", message)
 
 
 class SceneError(CpmError):
@@ -104,16 +136,28 @@ class _Checker:
         return SceneError(f"{self.where}: key '{key}': expected {expected}, got {got}")
 
     def array(self, key: str, value, kind: str, columns: int | None, dtype, expected: str) -> np.ndarray:
-        """A 2-D array (or 1-D when ``columns`` is None) of the dtype kind(s) ``kind``."""
+        """A 2-D array (or 1-D when ``columns`` is None) of the dtype kind(s) ``kind``; float
+        values finite and within :data:`MAX_COORDINATE` (checked before any cast to float32)."""
         value = np.asarray(value)
         ndim = 1 if columns is None else 2
         if value.dtype.kind not in kind:
             raise self.fail(key, expected, f"dtype {value.dtype}")
         if value.ndim != ndim or (columns is not None and value.shape[1] != columns):
             raise self.fail(key, expected, f"shape {value.shape}")
-        if value.dtype.kind == "f" and not np.isfinite(value).all():
-            raise self.fail(key, expected + " with finite values", "NaN or inf")
+        if value.dtype.kind == "f":
+            if not np.isfinite(value).all():
+                raise self.fail(key, expected + " with finite values", "NaN or inf")
+            self.bounded(key, value, expected)
         return value.astype(dtype, copy=False) if dtype is not None else value
+
+    def bounded(self, key: str, value: np.ndarray, expected: str) -> None:
+        """Coordinates within :data:`MAX_COORDINATE` metres of the world origin."""
+        largest = float(np.abs(value).max()) if value.size else 0.0
+        if largest > MAX_COORDINATE:
+            raise self.fail(
+                key, f"{expected} with coordinates within +-{MAX_COORDINATE:g} m of the world origin "
+                "(metres; docs/formats.md, Conventions)", f"a coordinate of magnitude {largest:.3g}"
+            )
 
     def scalar(self, key: str, value, kind: str, expected: str):
         value = np.asarray(value)
@@ -131,6 +175,7 @@ class _Checker:
         rot = value[:3, :3]
         if not (np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) and np.linalg.det(rot) > 0 and np.allclose(value[3], [0, 0, 0, 1])):
             raise self.fail(key, expected, "a matrix that is not a rotation and translation")
+        self.bounded(key, value[:3, 3], expected)
         return value.astype(np.float64)
 
 
@@ -139,6 +184,10 @@ def _check_observation(obs: ObjectObservation, role: str, check: _Checker, requi
     points = check.array(f"{role}_points", obs.points, "f", 3, np.float32, "float32 (N, 3)")
     if len(points) == 0:
         raise check.fail(f"{role}_points", "float32 (N, 3) with N >= 1", "no points")
+    if len(points) > 1 and (points == points[0]).all():
+        x, y, z = points[0].tolist()
+        raise check.fail(f"{role}_points", "points of an object with an extent",
+                         f"{len(points)} copies of one point ({x:.4g}, {y:.4g}, {z:.4g})")
     names = list(obs.part_names)
     masks = obs.part_masks
     if names or require_parts:
@@ -202,36 +251,114 @@ def save_scene(scene: Scene, path: str | Path) -> None:
         np.savez(file, **arrays)
 
 
-def load_scene(path: str | Path, require_parts: bool = True) -> Scene:
+def byte_limit(max_bytes: int | None = None, variable: str = MAX_BYTES_VARIABLE, default: int = MAX_SCENE_BYTES) -> int:
+    """The size limit in bytes: ``max_bytes`` if given, else ``$variable`` if set, else ``default``.
+
+    Raises:
+        CpmError: ``max_bytes`` or the variable is not a positive whole number of bytes.
+    """
+    if max_bytes is not None:
+        if isinstance(max_bytes, bool) or not isinstance(max_bytes, (int, np.integer)) or max_bytes <= 0:
+            raise CpmError(f"max_bytes: expected a positive number of bytes, got {max_bytes!r}")
+        return int(max_bytes)
+    text = os.environ.get(variable, "").strip()
+    if not text:
+        return default
+    try:
+        value = int(text.replace("_", ""))
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise CpmError(f"${variable}: expected a positive number of bytes, got {text!r}")
+    return value
+
+
+def read_npz(path: Path, where: str, defined, max_bytes: int, variable: str = MAX_BYTES_VARIABLE,
+             error=SceneError, doc: str = "docs/formats.md, Scene file") -> dict[str, np.ndarray]:
+    """The arrays of the keys in ``defined`` that an ``.npz`` archive holds, read within a limit.
+
+    Every member's ``.npy`` header (shape and dtype) is read first, and the arrays are read
+    only if their declared sizes add up to at most ``max_bytes``; members of other keys are
+    skipped unread (neither counted nor decompressed). A defined key that is not a ``.npy``
+    array or holds pickled (object-dtype) data is refused.
+
+    Raises:
+        ``error``: the archive is unreadable, a defined key is refused, or the limit is exceeded.
+    """
+    fmt = np.lib.format
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = {}
+            for info in archive.infolist():
+                key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+                if key not in defined or info.is_dir():
+                    continue  # an extra key: ignored, never decompressed
+                with archive.open(info) as member:
+                    try:
+                        version = fmt.read_magic(member)
+                        if version == (1, 0):
+                            shape, _, dtype = fmt.read_array_header_1_0(member)
+                        elif version in ((2, 0), (3, 0)):  # 3.0 differs only in utf-8 field names
+                            shape, _, dtype = fmt.read_array_header_2_0(member)
+                        else:
+                            raise ValueError(f"an unknown .npy format version {version}")
+                    except (ValueError, TypeError, SyntaxError) as bad:
+                        raise error(f"{where}: key '{key}': expected a NumPy array (.npy member), got {bad}") from None
+                if dtype.hasobject:
+                    raise error(f"{where}: key '{key}': expected an array of numbers, bools or strings, got "
+                                f"dtype {dtype} (pickled Python objects are never read; see {doc})")
+                members[key] = (info, math.prod(shape) * dtype.itemsize)
+            total = sum(size for _, size in members.values())
+            if total > max_bytes:
+                largest = max(members, key=lambda k: members[k][1])
+                raise error(
+                    f"{where}: the arrays declare {total} bytes in all ('{largest}' {members[largest][1]}), more than "
+                    f"the limit of {max_bytes} bytes; set ${variable} (bytes) to allow more (see {doc})"
+                )
+            data = {}
+            for key, (info, _) in members.items():
+                with archive.open(info) as member:
+                    data[key] = fmt.read_array(member, allow_pickle=False)
+            return data
+    except error:
+        raise
+    except Exception as bad:  # noqa: BLE001 - a corrupt archive is one user-facing problem
+        raise error(f"{where}: not a readable .npz archive ({bad})") from None
+
+
+def load_scene(path: str | Path, require_parts: bool = True, max_bytes: int | None = None) -> Scene:
     """Read and check a scene file.
 
     Args:
         path: the ``.npz`` file.
         require_parts: when False, an object without part keys comes back with
             ``part_names == []`` (for a segmenter to fill in); when True that is an error.
+        max_bytes: the most bytes the archive's arrays may declare in all; default
+            ``$CPMLANG_MAX_SCENE_BYTES``, else :data:`MAX_SCENE_BYTES` (1 GiB). Checked from the
+            arrays' headers before any is decompressed.
 
     Raises:
-        SceneError: for a missing file, a file that is not an npz archive, or any key that
-            breaks the contract (the message names the key and what was expected).
+        SceneError: for a missing file, a file that is not an npz archive, arrays larger than
+            the limit, or any key that breaks the contract (the message names the key and what
+            was expected).
+
+    Objects of fewer than :data:`FEW_POINTS` points and F's points lying on A's are logged as
+    warnings (module docstring).
     """
     path = Path(path)
     where = str(path)
+    limit = byte_limit(max_bytes)
     if not path.exists():
         raise SceneError(f"{where}: no such scene file")
     if not path.is_file() or not zipfile.is_zipfile(path):
         raise SceneError(f"{where}: not a scene file (expected a NumPy .npz archive; see docs/formats.md, Scene file)")
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            data = {key: archive[key] for key in archive.files}
-    except Exception as error:  # noqa: BLE001 - a corrupt archive is one user-facing problem
-        raise SceneError(f"{where}: not a readable .npz archive ({error})") from None
+    data = read_npz(path, where, DEFINED_KEYS, limit)
     check = _Checker(where)
     if "format_version" in data:
         version = check.scalar("format_version", data["format_version"], "iu", "an integer")
         if version != FORMAT_VERSION:
             raise check.fail("format_version", str(FORMAT_VERSION), str(version))
-    observations = {}
-    for role in ROLES:
+    for role in ROLES:  # every missing key before any value is looked at
         if f"{role}_points" not in data:
             raise SceneError(f"{where}: missing key '{role}_points': expected float32 (N, 3) (see docs/formats.md, Scene file)")
         has_names, has_masks = f"{role}_part_names" in data, f"{role}_part_masks" in data
@@ -239,6 +366,9 @@ def load_scene(path: str | Path, require_parts: bool = True) -> Scene:
             missing = f"{role}_part_masks" if has_names else f"{role}_part_names"
             expected = "str (P,)" if missing.endswith("names") else "bool (N, P)"
             raise SceneError(f"{where}: missing key '{missing}': expected {expected} (see docs/formats.md, Scene file)")
+    observations = {}
+    for role in ROLES:
+        has_names = f"{role}_part_names" in data
         names: list[str] = []
         masks = None
         if has_names:
@@ -262,4 +392,23 @@ def load_scene(path: str | Path, require_parts: bool = True) -> Scene:
             pose=data.get(f"{role}_pose"),
         )
         observations[role] = _check_observation(obs, role, check, require_parts=has_names or require_parts)
-    return Scene(observations["anchor"], observations["function"], source_path=path)
+    scene = Scene(observations["anchor"], observations["function"], source_path=path)
+    _warn_about(scene, where)
+    return scene
+
+
+def _warn_about(scene: Scene, where: str) -> None:
+    """Warnings for a scene that is well-formed but probably not what was meant."""
+    for role in ROLES:
+        count = len(scene.role(role).points)
+        if count < FEW_POINTS:
+            _warn_once(f"{where}: key '{role}_points': only {count} point{'s' if count != 1 else ''} "
+                       f"(fewer than {FEW_POINTS}); part frames and the primitives' inputs are built from them")
+    from scipy.spatial import cKDTree
+
+    f, a = scene.function.points, scene.anchor.points
+    distance, _ = cKDTree(a).query(f, distance_upper_bound=OVERLAP_DISTANCE)
+    on_a = float(np.isfinite(distance).mean())
+    if on_a >= OVERLAP_FRACTION:
+        _warn_once(f"{where}: {100 * on_a:.0f}% of function_points lie within {OVERLAP_DISTANCE * 1000:g} mm of "
+                   "anchor_points: F and A overlap (the same cloud twice, or F inside A?)")

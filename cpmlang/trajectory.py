@@ -8,12 +8,19 @@ loads back.
 Versions: cpmlang writes ``format_version`` 2, which adds provenance (``cpmlang_version`` and
 the ``primitives`` the run used, each with the sha256 of its weights) to version 1. Both read;
 a version-1 file reads with ``cpmlang_version`` None and ``primitives`` empty.
+
+Limits (docs/formats.md, Trajectory file): :func:`load_trajectory` reads only regular files of
+at most :data:`MAX_TRAJECTORY_BYTES` (64 MiB; ``max_bytes=N`` or ``$CPMLANG_MAX_TRAJECTORY_BYTES``
+sets another limit), checked before the JSON is parsed, and refuses JSON nested deeper than
+:data:`MAX_JSON_DEPTH` levels (the format needs 5).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +48,9 @@ _DOC = "docs/formats.md, Trajectory file"
 _SHA256_DIGITS = frozenset("0123456789abcdef")
 _RIGID_TOLERANCE = 1e-4  # JSON round trips and float32 upstream leave ~1e-7; 1e-4 catches real errors
 _ENDPOINT_TOLERANCE = 1e-6
+MAX_TRAJECTORY_BYTES = 64 << 20  # 1000 samples of 20 waypoints, as `cpmlang run` writes them, are ~10 MB
+MAX_BYTES_VARIABLE = "CPMLANG_MAX_TRAJECTORY_BYTES"
+MAX_JSON_DEPTH = 64  # nested lists and objects; a sample's poses are 4 levels below the document
 
 
 class TrajectoryError(CpmError):
@@ -261,13 +271,58 @@ def save_trajectory_document(document: dict, path: str | Path) -> None:
     save_trajectory(_parse(document, str(path)), path)
 
 
-def load_trajectory(path: str | Path) -> TrajectoryFile:
-    """Read and check a trajectory file; :class:`TrajectoryError` for anything malformed."""
+def _too_deep(document: Any, limit: int) -> bool:
+    """Whether lists and objects nest deeper than ``limit`` (iterative: no recursion limit)."""
+    stack = [(document, 1)]
+    while stack:
+        value, depth = stack.pop()
+        children = value.values() if isinstance(value, dict) else value if isinstance(value, list) else None
+        if children is None:
+            continue
+        if depth > limit:
+            return True
+        stack.extend((child, depth + 1) for child in children if isinstance(child, (dict, list)))
+    return False
+
+
+def load_trajectory(path: str | Path, max_bytes: int | None = None) -> TrajectoryFile:
+    """Read and check a trajectory file; :class:`TrajectoryError` for anything malformed.
+
+    Args:
+        path: the ``.json`` file; a regular file (not a FIFO or a device).
+        max_bytes: the largest file read; default ``$CPMLANG_MAX_TRAJECTORY_BYTES``, else
+            :data:`MAX_TRAJECTORY_BYTES` (64 MiB). Checked before the JSON is parsed.
+    """
+    from cpmlang.scene import byte_limit
+
     path = Path(path)
-    if not path.is_file():
-        raise TrajectoryError(f"{path}: no such trajectory file")
+    limit = byte_limit(max_bytes, MAX_BYTES_VARIABLE, MAX_TRAJECTORY_BYTES)
     try:
-        document = json.loads(path.read_text())
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise TrajectoryError(f"{path}: no such trajectory file") from None
+    except OSError as error:
+        raise TrajectoryError(f"{path}: cannot read the trajectory file ({error.strerror or error})") from None
+    if not stat.S_ISREG(mode):
+        kind = "a directory" if stat.S_ISDIR(mode) else "not a regular file (a FIFO, socket or device?)"
+        raise TrajectoryError(f"{path}: {kind}, not a trajectory file")
+    try:
+        with open(path, "rb") as file:
+            data = file.read(limit + 1)
+    except OSError as error:
+        raise TrajectoryError(f"{path}: cannot read the trajectory file ({error.strerror or error})") from None
+    if len(data) > limit:
+        raise TrajectoryError(
+            f"{path}: larger than the limit of {limit} bytes for a trajectory file; set ${MAX_BYTES_VARIABLE} "
+            f"(bytes) to allow more (see {_DOC})"
+        )
+    deep = False
+    try:
+        document = json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise TrajectoryError(f"{path}: not a JSON trajectory file ({error})") from None
+    except RecursionError:
+        deep = True
+    if deep or _too_deep(document, MAX_JSON_DEPTH):
+        raise TrajectoryError(f"{path}: JSON nested more than {MAX_JSON_DEPTH} levels deep, not a trajectory file (see {_DOC})")
     return _parse(document, str(path))

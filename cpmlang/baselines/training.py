@@ -9,12 +9,16 @@ a model killed while training is retrained from scratch.
 
 :func:`save_network` / :func:`load_network` store a network that is not a
 :class:`~cpmlang.models.denoiser.PrimitiveDenoiser` as ``model.safetensors`` + ``config.json``
-(no pickle), the layout of ``cpmlang.models.io``.
+(no pickle), the layout of ``cpmlang.models.io``: ``config.json`` records the weights' sha256
+(``weights.sha256``), which loading requires and checks; the network's shapes are compared with
+the safetensors header before it is built; both files are written in full before either is
+renamed into place, ``config.json`` last.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -24,7 +28,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
 from cpmlang.errors import CpmError
-from cpmlang.files import atomic_write_bytes, atomic_write_text
+from cpmlang.files import atomic_write_files, read_json_object, safetensors_shapes
 
 __all__ = ["fit", "load_network", "save_network"]
 
@@ -132,15 +136,17 @@ def fit(
 
 
 def save_network(directory: str | Path, network: nn.Module, info: dict[str, Any]) -> Path:
-    """Write ``model.safetensors`` (the state dict) and ``config.json`` (``info``) into ``directory``."""
+    """Write ``model.safetensors`` (the state dict) and ``config.json`` (``info`` and the
+    weights' sha256) into ``directory``: both written in full, then renamed, ``config.json`` last."""
     from safetensors.torch import save as safetensors_save
 
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous().clone() for k, v in network.state_dict().items()}
     path = directory / "model.safetensors"
-    atomic_write_bytes(path, safetensors_save(tensors))
-    atomic_write_text(directory / "config.json", json.dumps({"_class_name": type(network).__name__, **info}, indent=2) + "\n")
+    blob = safetensors_save(tensors)
+    record = {"_class_name": type(network).__name__, **info,
+              "weights": {"file": path.name, "sha256": hashlib.sha256(blob).hexdigest()}}
+    atomic_write_files([(path, blob), (directory / "config.json", (json.dumps(record, indent=2) + "\n").encode())])
     return path
 
 
@@ -149,22 +155,55 @@ def load_network(directory: str | Path, build) -> tuple[nn.Module, dict[str, Any
 
     Args:
         directory: the folder.
-        build: ``build(info) -> nn.Module``, constructing the empty network from ``config.json``.
+        build: ``build(info) -> nn.Module``, constructing the empty network from ``config.json``
+            (it is first called under ``torch.device("meta")``, to check shapes without memory).
 
     Returns:
         The network in eval mode and its ``config.json``.
+
+    Raises:
+        CpmError: naming the file: missing, not JSON, no or another sha256, not safetensors, or
+            tensors that do not fit the network the config describes.
     """
-    from safetensors.torch import load_file
+    import torch
+    from safetensors.torch import load as load_bytes
 
     directory = Path(directory)
     config_path, weights_path = directory / "config.json", directory / "model.safetensors"
     for path in (config_path, weights_path):
         if not path.is_file():
             raise CpmError(f"{path}: missing; train the method again")
-    info = json.loads(config_path.read_text())
+    info = read_json_object(config_path, advice="; train the method again")
+    weights = info.get("weights")
+    recorded = weights.get("sha256") if isinstance(weights, dict) else None
+    if not isinstance(recorded, str) or len(recorded) != 64:
+        raise CpmError(f"{config_path}: records no valid sha256 of {weights_path.name} (weights.sha256): it comes "
+                       "from an older cpmlang or was edited; train the method again (in a benchmark cache: delete "
+                       "the model folder holding its done.json, and rerun)")
+    try:
+        blob = weights_path.read_bytes()
+    except OSError as error:
+        raise CpmError(f"{weights_path}: cannot be read ({error.strerror or error})") from None
+    if hashlib.sha256(blob).hexdigest() != recorded:
+        raise CpmError(f"{weights_path}: its sha256 does not match the one recorded in {config_path} (corrupted, or "
+                       "from another training); train the method again")
+    try:
+        shapes = safetensors_shapes(blob)
+    except ValueError as error:
+        raise CpmError(f"{weights_path}: not a readable safetensors file ({error}); train the method again") from None
+    try:
+        with torch.device("meta"):
+            expected = {k: tuple(v.shape) for k, v in build(info).state_dict().items()}
+    except CpmError as error:
+        raise CpmError(str(error) if str(config_path) in str(error) else f"{config_path}: {error}") from None
+    except (KeyError, TypeError, ValueError) as error:
+        raise CpmError(f"{config_path}: the network cannot be built from it ({type(error).__name__}: {error})") from None
+    if expected != shapes:
+        different = sorted(set(expected) ^ set(shapes)) or sorted(k for k in expected if expected[k] != shapes[k])
+        raise CpmError(f"{weights_path}: does not match {config_path} (tensors {', '.join(different[:3])})")
     network = build(info)
     try:
-        network.load_state_dict(load_file(str(weights_path)), strict=True)
-    except (RuntimeError, OSError) as error:
+        network.load_state_dict(load_bytes(blob), strict=True)
+    except Exception as error:  # noqa: BLE001 - SafetensorError, RuntimeError: the same problem
         raise CpmError(f"{weights_path}: does not match {config_path} ({error})") from None
     return network.eval(), info

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from cpmlang.errors import CpmError
-from cpmlang.files import atomic_write_text
+from cpmlang.files import atomic_write_text, read_json_object
 
 __all__ = ["EVALUATION_VERSION", "HARNESS_VERSION", "SCALES", "Cache", "Experiment", "Scale", "get_scale"]
 
@@ -292,7 +292,7 @@ class Cache:
     def trained(self, experiment: Experiment) -> dict | None:
         """The finished training's record, or None."""
         path = self.model_folder(experiment) / "done.json"
-        return json.loads(path.read_text()) if path.is_file() else None
+        return _read_entry(path) if path.is_file() else None
 
     def evaluation_inputs(self, experiment: Experiment, seed: int) -> dict:
         s = self.scale
@@ -319,7 +319,7 @@ class Cache:
 
     def evaluated(self, experiment: Experiment, seed: int) -> dict | None:
         path = self.evaluation_path(experiment, seed)
-        return json.loads(path.read_text()) if path.is_file() else None
+        return _read_entry(path) if path.is_file() else None
 
     # -- job descriptions (plain dicts: they cross process boundaries) --------------------------
 
@@ -340,6 +340,11 @@ class Cache:
             "path": str(self.evaluation_path(experiment, seed)), "inputs": self.evaluation_inputs(experiment, seed), "threads": threads,
             "weights": self.weights, "part": self.part,
         }
+
+
+def _read_entry(path: Path) -> dict:
+    """A cache entry (``done.json`` or an evaluation); a corrupt one is a clear error naming it."""
+    return read_json_object(path, advice="; a corrupt benchmark cache entry: delete it and rerun (it is computed again)")
 
 
 # -- jobs (top-level functions so a process pool can run them) --------------------------------------

@@ -78,6 +78,11 @@ VARIANTS = [
     # round): draw twice the samples with fewer steps and keep the best ranked half.
     Variant("ddim-30-eta0.5-x2", SamplerSpec("ddim-30-eta0.5-x2", "ddim", 30, eta=0.5, oversample=2)),
     Variant("ddim-25-eta0.5-x2", SamplerSpec("ddim-25-eta0.5-x2", "ddim", 25, eta=0.5, oversample=2)),
+    # Round 5 (session 6, validation): the step budget spent more at high noise (spacing below
+    # 1), where the composition picks the mode; quadratic spacing (more at low noise) was worse.
+    Variant("ddim-35-eta0.5-s0.5", SamplerSpec("ddim-35-eta0.5-s0.5", "ddim", 35, eta=0.5, spacing=0.5)),
+    Variant("ddim-35-eta0.5-s0.7", SamplerSpec("ddim-35-eta0.5-s0.7", "ddim", 35, eta=0.5, spacing=0.7)),
+    Variant("ddim-35-eta0.5-s0.85", SamplerSpec("ddim-35-eta0.5-s0.85", "ddim", 35, eta=0.5, spacing=0.85)),
 ]
 # Reported beside them on the test cases: the naive loop (speed), the paper's direct sum
 # (ablation), the default with the path-contact ranking.

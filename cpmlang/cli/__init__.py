@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 
 from cpmlang.cli.arguments import CpmArgumentParser
@@ -48,13 +49,35 @@ def build_parser() -> CpmArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like Ctrl-C, so files being written are left whole (or not at all)."""
+
+
+def _install_sigterm_handler() -> None:
+    """SIGTERM raises :class:`Terminated` in this process; a worker forked from it (which inherits
+    the handler) dies of the signal as it would have without it, quietly."""
+    main_pid = os.getpid()
+
+    def on_sigterm(signum, frame):
+        if os.getpid() != main_pid:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGTERM)
+            return
+        raise Terminated
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 ok, 1 user error, 2 usage error, 130 interrupted)."""
+    """Run the command line; return the exit status (0 ok, 1 user error, 2 usage error, 130 interrupted,
+    143 terminated, 141 closed pipe)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    previous_handler = signal.getsignal(signal.SIGTERM)
+    _install_sigterm_handler()
     try:
         status = args.func(args)
         sys.stdout.flush()  # a closed pipe shows here, inside the handler below
@@ -62,14 +85,30 @@ def main(argv: list[str] | None = None) -> int:
         print(error.render(), file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while exiting must not kill the process mid-cleanup
         print("interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return 143
     except BrokenPipeError:
-        # `cpmlang check --json ... | head`: the reader left; stop quietly, as other tools do.
-        # Point stdout at /dev/null so the interpreter's final flush does not fail again.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the closed pipe
+        return _quiet_broken_pipe()
+    except OSError as error:
+        if error.filename is None:  # not about a path the user gave: a real fault, keep its traceback
+            raise
+        where = error.filename if error.filename2 is None else f"{error.filename} -> {error.filename2}"
+        print(f"{where}: {error.strerror or error}", file=sys.stderr)
+        return 1
+    finally:
+        signal.signal(signal.SIGTERM, previous_handler)  # main() called from Python leaves it as it was
     return int(status or 0)
+
+
+def _quiet_broken_pipe() -> int:
+    """``cpmlang check --json ... | head``: the reader left; stop quietly, as other tools do.
+    stdout points at /dev/null afterwards so the interpreter's final flush does not fail again."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the closed pipe
 
 
 if __name__ == "__main__":  # pragma: no cover

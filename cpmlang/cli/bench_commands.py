@@ -61,6 +61,15 @@ def register(subparsers) -> None:
     data.add_argument("--out", default=None)
     data.set_defaults(func=_data)
 
+    robustness = verbs.add_parser("robustness", help="the probe suite: generated bad inputs, faults and kills, each run as a user would",
+                                  description="Run every probe (bad skill, scene, trajectory, weights and cloud files, bad arguments, "
+                                  "signals, concurrent writers) as its own cpmlang process under a 4 GiB memory cap and a time limit, "
+                                  "and write results/robustness.json and .md: clear errors, tracebacks, hangs, crashes, data lost.")
+    robustness.add_argument("--only", default=None, metavar="REGEX", help="only the probes whose name matches, e.g. '^scene/'")
+    robustness.add_argument("--workers", type=positive_int, default=2, help="probes at once (default 2)")
+    robustness.add_argument("--out", default=None, help="results folder (default results/)")
+    robustness.set_defaults(func=_robustness)
+
     primitives = verbs.add_parser("primitives", help="sample each trained primitive alone on held-out examples; fill its card's quality")
     primitives.add_argument("names", nargs="*", help="primitives (default: every trained one)")
     primitives.add_argument("--data", default="data")
@@ -107,6 +116,14 @@ def register(subparsers) -> None:
     tables.add_argument("--dry-run", action="store_true", help="list the experiments to train and evaluate, and what is cached")
     tables.add_argument("--scales", action="store_true", help="print the scales' sizes and costs and exit")
     tables.set_defaults(func=_tables)
+
+
+def _robustness(args) -> int:
+    from cpmlang.bench.robustness import run_benchmark
+
+    json_path, md_path = run_benchmark(args.out, args.workers, args.only)
+    print(f"wrote {json_path} and {md_path}")
+    return 0
 
 
 def _world(args) -> int:

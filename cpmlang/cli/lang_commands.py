@@ -98,7 +98,7 @@ def run_fmt(args: argparse.Namespace) -> int:
             continue
         changed.append(path)
         if args.write:
-            Path(path).write_text(formatted, encoding="utf-8")
+            _rewrite(Path(path), formatted)
             print(f"reformatted {path}", file=sys.stderr)
         elif args.check:
             print(f"would reformat {path}", file=sys.stderr)
@@ -114,6 +114,24 @@ def run_fmt(args: argparse.Namespace) -> int:
         _print_errors(errors)
         return 1
     return 1 if args.check and changed else 0
+
+
+def _rewrite(path: Path, text: str) -> None:
+    """Replace a skill file's text atomically (a killed run leaves the old file whole), keeping
+    its permissions; a symbolic link stays a link and its target is rewritten."""
+    import os
+    import stat
+
+    from cpmlang.errors import CpmError
+    from cpmlang.files import atomic_write_text
+
+    target = path.resolve()
+    if not os.access(target, os.W_OK):  # a read-only file stays read-only, as with a plain write
+        raise CpmError(f"{path}: cannot be rewritten (Permission denied)")
+    try:
+        atomic_write_text(target, text, permissions=stat.S_IMODE(os.stat(target).st_mode))
+    except OSError as error:
+        raise CpmError(f"{path}: cannot be rewritten ({error.strerror or error})") from None
 
 
 def run_primitives(args: argparse.Namespace) -> int:

@@ -15,8 +15,11 @@ def register(subparsers) -> None:
     segment.set_defaults(func=_segment)
 
 
-def parse_point(text: str | None):
-    """``"x,y,z"`` in metres as a list of three floats (None stays None)."""
+def parse_point(text: str | None, option: str | None = None):
+    """``"x,y,z"`` in metres as a list of three finite floats (None stays None); ``option``
+    (``"--function-near"``) names the option in the error."""
+    import math
+
     from cpmlang.errors import CpmError
 
     if text is None:
@@ -25,8 +28,9 @@ def parse_point(text: str | None):
         values = [float(v) for v in text.split(",")]
     except ValueError:
         values = []
-    if len(values) != 3:
-        raise CpmError(f"expected a point as x,y,z in metres, got {text!r}")
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        where = f"{option}: " if option else ""
+        raise CpmError(f"{where}expected a point as x,y,z in metres (three finite numbers), got {text!r}")
     return values
 
 
@@ -38,16 +42,23 @@ def scene_from_input(scene_path=None, cloud_path=None, function_near=None, ancho
         :class:`~cpmlang.perception.segmenter.PartPrediction`) when the masks are the
         segmenter's, else None.
     """
-    from cpmlang.perception.raw_scene import label_scene, load_cloud, relabel_scene, split_scene_cloud
-    from cpmlang.perception.segmenter import DEFAULT_DIRECTORY, load_segmenter
+    from cpmlang.errors import CpmError
     from cpmlang.scene import load_scene
 
+    if cloud_path is None:
+        scene = load_scene(scene_path, require_parts=False)
+        if not force and scene.anchor.part_names and scene.function.part_names:
+            return scene, None  # nothing to segment: neither torch nor the segmenter is loaded
+    from cpmlang.perception.raw_scene import label_scene, load_cloud, relabel_scene, split_scene_cloud
+    from cpmlang.perception.segmenter import DEFAULT_DIRECTORY, load_segmenter
+
     if cloud_path is not None:
-        function, anchor = split_scene_cloud(load_cloud(cloud_path), function_near, anchor_near)
+        points = load_cloud(cloud_path)
+        try:
+            function, anchor = split_scene_cloud(points, function_near, anchor_near)
+        except CpmError as error:  # the objects could not be found: say in which cloud
+            raise CpmError(f"{cloud_path}: {error}") from None
         return label_scene(function, anchor, load_segmenter(weights or DEFAULT_DIRECTORY))
-    scene = load_scene(scene_path, require_parts=False)
-    if not force and scene.anchor.part_names and scene.function.part_names:
-        return scene, None
     return scene, relabel_scene(scene, load_segmenter(weights or DEFAULT_DIRECTORY))
 
 
@@ -76,7 +87,8 @@ def _segment(args) -> int:
     from cpmlang.scene import save_scene
 
     scene, predictions = scene_from_input(
-        args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near), args.weights, force=True
+        args.scene, args.cloud, parse_point(args.function_near, "--function-near"),
+        parse_point(args.anchor_near, "--anchor-near"), args.weights, force=True
     )
     save_scene(scene, args.out)
     print(describe_parts(scene, predictions))

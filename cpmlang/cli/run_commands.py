@@ -60,18 +60,13 @@ def _report_dropped(result) -> None:
 
 
 def _run(args) -> int:
-    import torch
-
-    from cpmlang.compose.pipeline import default_output, run_skill, trajectory_document
-    from cpmlang.lang import load_skill
+    # Every input is checked before torch and the models load, so a bad one fails at once.
     from cpmlang.cli.perception_commands import describe_parts, parse_point, scene_from_input
     from cpmlang.errors import CpmError
+    from cpmlang.lang import load_skill
     from cpmlang.lang.errors import MissingPartError, SkillErrors
-    from cpmlang.trajectory import save_trajectory_document
-
     from cpmlang.models.sampling import get_sampler
 
-    torch.set_num_threads(args.threads)
     get_sampler(args.sampler, args.steps)  # an unknown name fails here, before any loading
     inputs = [p for p in (args.skill, args.scene, args.cloud) if p]
     for option, output in (("--out", args.out), ("--save-scene", args.save_scene), ("--render", args.render),
@@ -83,7 +78,8 @@ def _run(args) -> int:
         check_export_path(args.export)  # a bad suffix fails before sampling
     graph = load_skill(args.skill)
     scene, predictions = scene_from_input(
-        args.scene, args.cloud, parse_point(args.function_near), parse_point(args.anchor_near), args.segmenter
+        args.scene, args.cloud, parse_point(args.function_near, "--function-near"), parse_point(args.anchor_near, "--anchor-near"),
+        args.segmenter
     )
     scene_file = args.scene or args.cloud
     segmented = predictions is not None
@@ -94,6 +90,12 @@ def _run(args) -> int:
 
         save_scene(scene, args.save_scene)
         print(f"wrote {args.save_scene}")
+    import torch
+
+    from cpmlang.compose.pipeline import default_output, run_skill, trajectory_document
+    from cpmlang.trajectory import save_trajectory_document
+
+    torch.set_num_threads(args.threads)
     try:
         result = run_skill(graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
     except (MissingPartError, SkillErrors) as error:

@@ -37,8 +37,25 @@ def register(subparsers) -> None:
     evaluate.add_argument("--traj", required=True, help="trajectory file (.json, docs/formats.md, Trajectory file)")
     evaluate.add_argument("--task", choices=["pour", "safe_place"], default=None,
                           help="default: the trajectory's skill if it is a task, else the one the scene's categories take part in")
+    evaluate.add_argument("--max-travel", type=_metres, default=None, metavar="METRES",
+                          help="the farthest a key pose may move F's centroid (default: max(2 m, 5 x the scene's extent); "
+                               "docs/formats.md, Task scores)")
     evaluate.add_argument("--json", action="store_true", help="print JSON")
     evaluate.set_defaults(func=_eval)
+
+
+def _metres(text: str) -> float:
+    """A positive, finite distance in metres (argparse type)."""
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of metres, got {text!r}")
+    return value
 
 
 def _objects(args) -> int:
@@ -89,15 +106,22 @@ def _scene_show(args) -> int:
 
 
 def _eval(args) -> int:
-    from cpmlang.sim.scores import task_of
+    from cpmlang.errors import CpmError
     from cpmlang.scene import load_scene
-    from cpmlang.sim import TaskSimulator
     from cpmlang.trajectory import load_trajectory
 
-    scene = load_scene(args.scene, require_parts=False)
+    scene = load_scene(args.scene, require_parts=False)  # both files checked before the simulator loads
     trajectory = load_trajectory(args.traj)
+    from cpmlang.sim import TaskSimulator
+    from cpmlang.sim.scores import task_of
+
     task = args.task or task_of(trajectory.skill, scene)
-    simulator = TaskSimulator(scene)
+    simulator = TaskSimulator(scene, max_travel=args.max_travel)
+    for sample in trajectory.samples:  # every sample's poses before the first simulation
+        try:
+            simulator.check_poses(sample.poses)
+        except CpmError as error:
+            raise CpmError(f"{args.traj}: samples[{sample.rank}]: {error.render()}") from None
     rows = []
     for sample in trajectory.samples:
         result = simulator.score(task, sample.poses)

@@ -21,13 +21,13 @@ the segmenter as for the primitives.
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from cpmlang.data.shards import read_manifest, write_manifest
 from cpmlang.data.splits import instance_part
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_save_npz
@@ -176,13 +176,13 @@ def generate_clouds(num: int, out_dir: str | Path, workers: int = 1, shard_size:
     manifest_file = cloud_dir / "manifest.json"
     manifest = {"kind": "segmenter clouds", "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}
     if manifest_file.exists():
-        existing = json.loads(manifest_file.read_text())
+        existing = read_manifest(manifest_file)
         for key in ("shard_size", "base_seed"):
             if existing.get(key) != manifest[key]:
                 raise CpmError(f"{manifest_file}: existing clouds have {key}={existing.get(key)}, this run asks for "
                                f"{manifest[key]}; use another --out or the same settings")
     else:
-        manifest_file.write_text(json.dumps(manifest, indent=2))
+        write_manifest(manifest_file, manifest)
     num_shards = -(-num // shard_size)
     pending = [s for s in range(num_shards) if not (cloud_dir / f"shard-{s:05d}.npz").exists()]
     jobs = [(s, shard_size, base_seed, str(cloud_dir)) for s in pending]

@@ -15,7 +15,6 @@ the shard in progress is lost.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from cpmlang.data.experts import expert_poses, plan_case
-from cpmlang.data.shards import Demonstration, read_shard, write_shard
+from cpmlang.data.shards import Demonstration, read_manifest, read_shard, write_manifest, write_shard
 from cpmlang.files import atomic_save_npz
 from cpmlang.errors import CpmError
 
@@ -98,7 +97,7 @@ def generate_dataset(
     manifest_file = task_dir / "manifest.json"
     manifest = {"task": task, "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}
     if manifest_file.exists():
-        existing = json.loads(manifest_file.read_text())
+        existing = read_manifest(manifest_file)
         for key in ("shard_size", "base_seed"):
             if existing.get(key) != manifest[key]:
                 raise CpmError(
@@ -106,7 +105,7 @@ def generate_dataset(
                     f"{manifest[key]}; use another --out or the same settings"
                 )
     else:
-        manifest_file.write_text(json.dumps(manifest, indent=2))
+        write_manifest(manifest_file, manifest)
     num_shards = -(-num // shard_size)
     pending = [s for s in range(num_shards) if not shard_path(task_dir, s).exists()]
     jobs = [(task, s, shard_size, base_seed, str(task_dir.resolve())) for s in pending]
@@ -131,7 +130,7 @@ def task_dirs(data_dir: str | Path) -> list[Path]:
     data_dir = Path(data_dir)
     if not data_dir.exists():
         return []
-    return sorted(p for p in data_dir.iterdir() if (p / "manifest.json").exists() and "task" in json.loads((p / "manifest.json").read_text()))
+    return sorted(p for p in data_dir.iterdir() if (p / "manifest.json").exists() and "task" in read_manifest(p / "manifest.json", required=()))
 
 
 def load_demonstrations(data_dir: str | Path, task: str | None = None) -> list[Demonstration]:

@@ -8,13 +8,14 @@ concatenated with offsets, and part masks use the fixed column order of
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from cpmlang.errors import CpmError
-from cpmlang.files import atomic_save_npz
+from cpmlang.files import atomic_save_npz, atomic_write_text
 from cpmlang.objects.catalog import PART_NAMES
 
 
@@ -146,3 +147,39 @@ def read_shard(path: Path) -> tuple[list[Demonstration], dict[str, np.ndarray]]:
         )
     attempts = {k[len("attempt_") :]: v for k, v in data.items() if k.startswith("attempt_")}
     return demos, attempts
+
+
+# -- manifests -----------------------------------------------------------------------------------
+
+MANIFEST_NAME = "manifest.json"
+
+
+def write_manifest(path: str | Path, manifest: dict) -> None:
+    """Write a dataset folder's ``manifest.json`` atomically (a killed run leaves none, or a whole one)."""
+    atomic_write_text(path, json.dumps(manifest, indent=2))
+
+
+def read_manifest(path: str | Path, required: tuple[str, ...] = ("shard_size", "base_seed")) -> dict:
+    """A dataset folder's ``manifest.json`` (demonstrations or segmenter clouds).
+
+    Raises:
+        CpmError: naming the file, when it cannot be read, is not a JSON object, or lacks one of
+            ``required`` as an integer. The message says how to recover: the manifest only
+            records the shard size and base seed of the shards beside it.
+    """
+    path = Path(path)
+    fix = ("it records the shard size and base seed the shards beside it were made with: delete it and rerun "
+           "with those settings (it is written again), or use another --out")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise CpmError(f"{path}: cannot be read ({error.strerror or error})") from None
+    except ValueError as error:  # JSONDecodeError, UnicodeDecodeError
+        raise CpmError(f"{path}: corrupt dataset manifest, not valid JSON ({error}); {fix}") from None
+    if not isinstance(data, dict):
+        raise CpmError(f"{path}: corrupt dataset manifest, expected a JSON object; {fix}")
+    for key in required:
+        value = data.get(key)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise CpmError(f"{path}: corrupt dataset manifest, {key} is {value!r}, expected an integer; {fix}")
+    return data

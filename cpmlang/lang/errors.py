@@ -8,6 +8,9 @@ so the command line prints it without a traceback. A file with several problems 
 from __future__ import annotations
 
 import difflib
+import functools
+import os
+import stat
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -175,23 +178,59 @@ def did_you_mean(word: str, known: Iterable[str], *, what: str) -> str:
 
 def close_matches(word: str, known: Iterable[str]) -> list[str]:
     """Up to three known names close to ``word`` (difflib), case slips included."""
-    names = sorted(set(known))
+    return list(_close_matches(word, tuple(sorted(set(known)))))
+
+
+@functools.lru_cache(maxsize=1024)
+def _close_matches(word: str, names: tuple[str, ...]) -> tuple[str, ...]:
+    """:func:`close_matches`, cached: a file repeating one unknown name 20 000 times asks once."""
     close = difflib.get_close_matches(word, names, n=3, cutoff=0.6)
     if not close:
         # Case slips ("Rim", "a" for "A") are not close by difflib's ratio; catch them here.
         close = [name for name in names if name.lower() == word.lower()]
-    return close
+    return tuple(close)
 
 
 def _source_line(source: str | None, file: str, line: int) -> str | None:
-    """Line ``line`` (1-based) of ``source``, or of the file at ``file`` if it can be read."""
+    """Line ``line`` (1-based) of ``source``, or of the file at ``file`` if it can be read.
+
+    The text is split into lines once and the lines are cached (:func:`_lines`), so rendering
+    many errors of one file takes time linear in their number, not in errors x file size.
+    """
     if source is None:
-        try:
-            source = Path(file).read_text(encoding="utf-8-sig")
-        except (OSError, UnicodeDecodeError, ValueError):
+        source = _file_text(file)
+        if source is None:
             return None
-    # Split on "\n" only, as the lexer counts lines; splitlines() also splits on \f, \x1c, ...
-    lines = source.split("\n")
+    lines = _lines(source)
     if not 1 <= line <= len(lines):
         return None
     return lines[line - 1].rstrip("\r\n")
+
+
+@functools.lru_cache(maxsize=8)
+def _lines(source: str) -> tuple[str, ...]:
+    """``source`` split into lines, cached (a str caches its hash: a repeated look-up is O(1))."""
+    # Split on "\n" only, as the lexer counts lines; splitlines() also splits on \f, \x1c, ...
+    return tuple(source.split("\n"))
+
+
+def _file_text(file: str) -> str | None:
+    """The text of the skill file ``file``, cached while its size and mtime stay the same; None
+    when it is not a readable regular file of at most the loader's size limit."""
+    from cpmlang.lang.loader import MAX_SKILL_BYTES
+
+    try:
+        status = os.stat(file)
+    except (OSError, ValueError):
+        return None
+    if not stat.S_ISREG(status.st_mode) or status.st_size > MAX_SKILL_BYTES:
+        return None
+    return _read_text(file, status.st_mtime_ns, status.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _read_text(file: str, mtime_ns: int, size: int) -> str | None:
+    try:
+        return Path(file).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None

@@ -8,6 +8,7 @@ named by ``$CPMLANG_SKILLS``). The first file found must declare skill ``NAME``.
 from __future__ import annotations
 
 import os
+import stat
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from cpmlang.paths import skills_dir
 from cpmlang.registry import Registry
 
 SKILL_SUFFIX = ".cpm"
+MAX_SKILL_BYTES = 1 << 20  # 1 MiB: 40 000 constraints of 25 characters; the shipped skills are < 1 KiB
 
 
 def shipped_skills_dir() -> Path:
@@ -36,15 +38,19 @@ def shipped_skills_dir() -> Path:
 
 
 def read_source(path: str | os.PathLike[str]) -> str:
-    """The text of a skill file.
+    """The text of a skill file: a regular file of at most :data:`MAX_SKILL_BYTES` (1 MiB).
+
+    The file is opened without blocking and checked to be a regular file before anything is
+    read, so a FIFO, ``/dev/zero`` or a terminal is refused instead of hanging or filling memory.
 
     Raises:
-        SkillFileError: no such file, a directory, unreadable, or not UTF-8.
+        SkillFileError: no such file, a directory or other non-regular file, larger than the
+            limit, unreadable, or not UTF-8.
     """
     shown = os.fspath(path)
     file = Path(path)
     try:
-        data = file.read_bytes()
+        descriptor = os.open(file, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
     except FileNotFoundError:
         raise SkillFileError(shown, "no such file", hint=_nearby_files(file)) from None
     except IsADirectoryError:
@@ -53,6 +59,20 @@ def read_source(path: str | os.PathLike[str]) -> str:
         raise SkillFileError(shown, "cannot read the file: permission denied") from None
     except OSError as error:
         raise SkillFileError(shown, f"cannot read the file: {error.strerror or error}") from None
+    try:
+        mode = os.fstat(descriptor).st_mode
+        if stat.S_ISDIR(mode):
+            raise SkillFileError(shown, "is a directory, not a skill file")
+        if not stat.S_ISREG(mode):
+            raise SkillFileError(shown, "not a regular file (a FIFO, socket or device?), not a skill file")
+        with os.fdopen(descriptor, "rb", closefd=False) as handle:
+            data = handle.read(MAX_SKILL_BYTES + 1)
+    except OSError as error:
+        raise SkillFileError(shown, f"cannot read the file: {error.strerror or error}") from None
+    finally:
+        os.close(descriptor)
+    if len(data) > MAX_SKILL_BYTES:
+        raise SkillFileError(shown, f"larger than {MAX_SKILL_BYTES} bytes (1 MiB), the limit for a skill file")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as error:

@@ -19,7 +19,8 @@ built (``TransformerEncoderLayer(d_model=encoder_input_dim, dim_feedforward=enco
 the tokens to that width.
 
 Configs load from presets, YAML or JSON files, or dicts; unknown keys and wrongly typed values
-are errors naming the key.
+are errors naming the key, and so are sizes beyond :data:`LIMITS` (a ``config.json`` saying
+``ff_dim: 1000000000`` must fail with a message, not allocate gigabytes).
 """
 
 from __future__ import annotations
@@ -34,7 +35,25 @@ from typing import Any, get_type_hints
 from cpmlang.errors import CpmError
 from cpmlang.models.schedule import NoiseSchedule, ScheduleConfig
 
-__all__ = ["ModelConfig", "PRESETS", "resolve_config"]
+__all__ = ["ModelConfig", "PRESETS", "LIMITS", "resolve_config"]
+
+# Upper bounds of the sizes, far above any useful model (the paper's is 512 points, widths of at
+# most 256, 4 layers, 200 steps) and low enough that building or running one fits in memory.
+MAX_WIDTH = 65536
+LIMITS: dict[str, int] = {
+    "num_points": 8192,
+    "num_poses": 64,
+    "feature_dim": MAX_WIDTH,
+    "pose_hidden_dim": MAX_WIDTH,
+    "pos_dim": MAX_WIDTH,
+    "time_dim": MAX_WIDTH,
+    "model_dim": MAX_WIDTH,
+    "num_layers": 256,
+    "num_heads": 1024,
+    "ff_dim": MAX_WIDTH,
+    "diffusion_steps": 100_000,
+    "batch_size": 1 << 20,
+}
 
 _LOSSES = ("huber", "mse")
 _PRECISIONS = ("32-true", "32", "bf16-mixed", "bf16-true", "64-true", "16-mixed")
@@ -166,6 +185,13 @@ class ModelConfig:
         for key in positive:
             if getattr(self, key) < 1:
                 raise CpmError(f"model config: {key} must be at least 1, got {getattr(self, key)}")
+        if self.model_dim is not None and self.model_dim < 1:
+            raise CpmError(f"model config: model_dim must be at least 1 or null, got {self.model_dim}")
+        for key, limit in LIMITS.items():
+            value = getattr(self, key)
+            if value is not None and value > limit:
+                raise CpmError(f"model config: {key} = {value} is too large (at most {limit})")
+        _check_options(self.encoder_options, "encoder_options")
         if self.time_dim % 2:
             raise CpmError(f"model config: time_dim must be even (sin and cos halves), got {self.time_dim}")
         if self.width % self.num_heads:
@@ -253,6 +279,29 @@ class ModelConfig:
     def replace(self, **changes: Any) -> "ModelConfig":
         """A copy with some fields changed (validated)."""
         return ModelConfig.from_dict(changes, base=self)
+
+
+def _check_options(value: Any, where: str) -> None:
+    """Encoder options are JSON scalars or lists of them, integers at most ``MAX_WIDTH``."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise CpmError(f"model config: {where}: keys must be strings, got {key!r}")
+            _check_options(item, f"{where}.{key}")
+    elif isinstance(value, (list, tuple)):
+        if len(value) > 256:
+            raise CpmError(f"model config: {where} has {len(value)} entries (at most 256)")
+        for index, item in enumerate(value):
+            if isinstance(item, (dict, list, tuple)):
+                raise CpmError(f"model config: {where}[{index}] must be a number or a string, got {type(item).__name__}")
+            _check_options(item, f"{where}[{index}]")
+    elif isinstance(value, bool) or value is None or isinstance(value, (float, str)):
+        return
+    elif isinstance(value, int):
+        if value > MAX_WIDTH:
+            raise CpmError(f"model config: {where} = {value} is too large (at most {MAX_WIDTH})")
+    else:
+        raise CpmError(f"model config: {where} has the wrong type ({type(value).__name__})")
 
 
 def _coerce(key: str, value: Any, hint: Any, source: str) -> Any:

@@ -14,16 +14,28 @@ normaliser's statistics as float64 tensors ``normalizer.mean`` and ``normalizer.
      "normalizer": {"kind": "tangent_zscore", ...},
      "weights": {"file": "model.safetensors", "sha256": "...", "num_parameters": ...}}
 
-Each file is written to a temporary file in the same directory and renamed over the old one,
-so a reader never sees a half-written file; the weights' sha256 in ``config.json`` ties the two
-files together, so a pair from different runs (or an export interrupted between the renames) is
-reported instead of silently loaded. The directory's other files (``spec.yaml``) are untouched.
+How an export replaces the previous one (:func:`save_primitive`): all three files are first
+written in full to temporary files beside their targets and flushed to disk, and only then
+renamed onto the targets, ``model.safetensors`` and ``README.md`` first and ``config.json`` last
+(:func:`cpmlang.files.atomic_write_files`). A run killed while writing (serialising, hashing,
+flushing: all the slow part) leaves the previous primitive whole and loadable. A kill in the
+microseconds between two renames leaves new weights beside the old ``config.json``; that pair is
+never loaded silently, because ``config.json`` must record the sha256 of ``model.safetensors``
+and :func:`load_primitive` checks it. (A swap of whole folders was not chosen: the folder also
+holds the user's ``spec.yaml``, and Linux has no portable atomic exchange of two folders.) The
+directory's other files (``spec.yaml``) are untouched.
+
+Loading trusts nothing in ``config.json``: every value's type is checked (an error names the file
+and the key), the sha256 is required, sizes are bounded (:data:`~cpmlang.models.config.LIMITS`)
+and the network's tensor shapes are compared with those the safetensors header declares before
+the network is built, so a config claiming ``ff_dim: 1000000000`` fails without allocating.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +45,7 @@ from torch import nn
 
 import cpmlang
 from cpmlang.errors import CpmError
-from cpmlang.files import atomic_write_bytes
+from cpmlang.files import atomic_write_files, read_json_object, safetensors_shapes
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.normalization import TangentNormalizer
@@ -80,10 +92,6 @@ class LoadedPrimitive:
 
 
 # -- saving ------------------------------------------------------------------------------------
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    atomic_write_bytes(path, data)
 
 
 def save_primitive(
@@ -150,11 +158,13 @@ def save_primitive(
         "its pose errors and task scores here.",
     )
     weights_path = directory / WEIGHTS_NAME
-    # Weights first, then the config naming their hash: a reader between the two renames gets
-    # a clear mismatch error, never a silently wrong model.
-    _atomic_write(weights_path, blob)
-    _atomic_write(directory / CONFIG_NAME, (json.dumps(info, indent=2) + "\n").encode())
-    _atomic_write(directory / CARD_NAME, render_card(card, info).encode())
+    # All written and flushed first, then renamed with the config naming the weights' hash last:
+    # see the module's docstring.
+    atomic_write_files([
+        (weights_path, blob),
+        (directory / CARD_NAME, render_card(card, info).encode()),
+        (directory / CONFIG_NAME, (json.dumps(info, indent=2) + "\n").encode()),
+    ])
     return weights_path
 
 
@@ -241,12 +251,15 @@ def load_primitive(
     Args:
         directory: the primitive's directory.
         device: where to put the denoiser.
-        verify_hash: check the weights' sha256 against ``config.json``.
+        verify_hash: check the weights' sha256 against ``config.json`` (which must record it);
+            ``False`` skips that check (for tests of the other checks).
 
     Raises:
         WeightsError: naming the file, when a file is missing, unreadable, truncated or
-            corrupted, or when the weights do not match the config (missing or unexpected
-            tensors, wrong shapes, another hash).
+            corrupted; when ``config.json`` lacks the weights' sha256, has a value of the wrong
+            type or an implausible size (naming the key); or when the weights do not match the
+            config (missing or unexpected tensors, wrong shapes, another hash). Every check of
+            sizes happens before the network is built.
     """
     from safetensors.torch import load as safetensors_load
 
@@ -258,84 +271,82 @@ def load_primitive(
         )
     if not config_path.is_file():
         raise WeightsError(f"{config_path}: missing (it must accompany {WEIGHTS_NAME}); re-export the primitive")
-    try:
-        info = json.loads(config_path.read_text())
-    except (OSError, ValueError) as error:
-        raise WeightsError(f"{config_path}: cannot be read as JSON ({error})") from None
-    if not isinstance(info, dict):
-        raise WeightsError(f"{config_path}: expected a JSON object")
-    if info.get("_class_name") != CLASS_NAME:
-        raise WeightsError(f"{config_path}: _class_name is {info.get('_class_name')!r}, expected {CLASS_NAME!r}")
-    if info.get("format_version", FORMAT_VERSION) > FORMAT_VERSION:
-        raise WeightsError(
-            f"{config_path}: format_version {info['format_version']} is newer than this cpmlang "
-            f"({cpmlang.__version__}) reads ({FORMAT_VERSION})"
-        )
-    for key in ("model", "schedule"):
-        if not isinstance(info.get(key), dict):
-            raise WeightsError(f"{config_path}: missing or invalid {key!r} section")
-    try:
-        config = ModelConfig.from_dict(info["model"], source=f"{config_path}: model")
-        schedule = NoiseSchedule.from_config(info["schedule"])
-    except CpmError as error:
-        raise WeightsError(str(error) if str(config_path) in str(error) else f"{config_path}: {error}") from None
-    if schedule.num_steps != config.diffusion_steps:
-        raise WeightsError(
-            f"{config_path}: schedule has {schedule.num_steps} steps but the model config says {config.diffusion_steps}"
-        )
+    info = _read_config(config_path)
+    config, schedule_section = _parse_config(info, config_path)
+    expected_hash = _recorded_hash(info, config_path, weights_path, directory.name) if verify_hash else None
 
     try:
         blob = weights_path.read_bytes()
     except OSError as error:
         raise WeightsError(f"{weights_path}: cannot be read ({error.strerror or error})") from None
-    expected_hash = info.get("weights", {}).get("sha256") if isinstance(info.get("weights"), dict) else None
-    if verify_hash and expected_hash and hashlib.sha256(blob).hexdigest() != expected_hash:
+    if expected_hash is not None and hashlib.sha256(blob).hexdigest() != expected_hash:
         raise WeightsError(
             f"{weights_path}: its sha256 does not match the one recorded in {CONFIG_NAME}: the file is "
-            "corrupted, or the two files come from different exports; re-export the primitive"
+            "corrupted, or the two files come from different exports (an export interrupted between "
+            "its renames); re-export the primitive"
         )
+    try:
+        shapes = safetensors_shapes(blob)
+    except ValueError as error:
+        raise WeightsError(
+            f"{weights_path}: not a readable safetensors file (truncated or corrupted): {error}"
+        ) from None
+
+    # Shapes first, from the header and a network on the meta device (no memory): a config whose
+    # sizes the weights do not have fails here, before anything of its size is allocated.
+    try:
+        with torch.device("meta"):
+            expected = {f"denoiser.{k}": tuple(v.shape) for k, v in PrimitiveDenoiser(config).state_dict().items()}
+    except CpmError as error:
+        raise WeightsError(f"{config_path}: model: {error}") from None
+    except (TypeError, ValueError, RuntimeError) as error:
+        raise WeightsError(f"{config_path}: model: the network cannot be built from it ({error})") from None
+    problems = []
+    missing = sorted(set(expected) - set(shapes))
+    if missing:
+        problems.append(f"missing tensors {_few(missing)}")
+    extra = sorted(k for k in set(shapes) - set(expected) if not k.startswith("normalizer."))
+    if extra:
+        problems.append(f"unexpected tensors {_few(extra)}")
+    wrong = [
+        f"{k} {shapes[k]} (config implies {v})"
+        for k, v in expected.items()
+        if k in shapes and shapes[k] != v
+    ]
+    if wrong:
+        problems.append(f"wrong shapes: {_few(wrong)}")
+    for key in ("normalizer.mean", "normalizer.std"):
+        if key not in shapes:
+            problems.append(f"missing tensor {key}")
+        elif shapes[key] != (config.num_poses, 6):
+            problems.append(f"{key} has shape {shapes[key]}, expected ({config.num_poses}, 6)")
+    if problems:
+        raise WeightsError(f"{weights_path}: does not match {CONFIG_NAME}: " + "; ".join(problems))
+
     try:
         tensors = safetensors_load(blob)
     except Exception as error:  # safetensors raises SafetensorError (and others) on bad bytes
         raise WeightsError(
             f"{weights_path}: not a readable safetensors file (truncated or corrupted): {error}"
         ) from None
-
-    denoiser = PrimitiveDenoiser(config)
-    expected = {f"denoiser.{k}": v for k, v in denoiser.state_dict().items()}
-    problems = []
-    missing = sorted(set(expected) - set(tensors))
-    if missing:
-        problems.append(f"missing tensors {_few(missing)}")
-    extra = sorted(k for k in set(tensors) - set(expected) if not k.startswith("normalizer."))
-    if extra:
-        problems.append(f"unexpected tensors {_few(extra)}")
-    wrong = [
-        f"{k} {tuple(tensors[k].shape)} (config implies {tuple(v.shape)})"
-        for k, v in expected.items()
-        if k in tensors and tensors[k].shape != v.shape
-    ]
-    if wrong:
-        problems.append(f"wrong shapes: {_few(wrong)}")
-    for key in ("normalizer.mean", "normalizer.std"):
-        if key not in tensors:
-            problems.append(f"missing tensor {key}")
-        elif tuple(tensors[key].shape) != (config.num_poses, 6):
-            problems.append(f"{key} has shape {tuple(tensors[key].shape)}, expected ({config.num_poses}, 6)")
     nonfinite = [k for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if nonfinite:
-        problems.append(f"non-finite values in {_few(nonfinite)}")
-    if problems:
-        raise WeightsError(f"{weights_path}: does not match {CONFIG_NAME}: " + "; ".join(problems))
+        raise WeightsError(f"{weights_path}: does not match {CONFIG_NAME}: non-finite values in {_few(nonfinite)}")
+    try:
+        schedule = NoiseSchedule.from_config(schedule_section)
+    except CpmError as error:
+        raise WeightsError(f"{config_path}: {error}") from None
     try:
         normalizer = TangentNormalizer(
             tensors["normalizer.mean"],
             tensors["normalizer.std"],
-            min_std=tuple(info.get("normalizer", {}).get("min_std", config.min_std)),
+            min_std=_min_std(info, config, config_path),
         )
     except CpmError as error:
         raise WeightsError(f"{weights_path}: {error}") from None
-    state = {k[len("denoiser."):]: v.to(expected[k].dtype) for k, v in tensors.items() if k in expected}
+    denoiser = PrimitiveDenoiser(config)
+    dtypes = {k: v.dtype for k, v in denoiser.state_dict().items()}
+    state = {k[len("denoiser."):]: v.to(dtypes[k[len("denoiser."):]]) for k, v in tensors.items() if k in expected}
     denoiser.load_state_dict(state, strict=True)
     denoiser.eval().to(device)
     return LoadedPrimitive(
@@ -343,10 +354,92 @@ def load_primitive(
         normalizer=normalizer,
         schedule=schedule,
         config=config,
-        relation=str(info.get("relation", directory.name)),
+        relation=info.get("relation", directory.name),
         directory=directory,
         info=info,
     )
+
+
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+# The schedule section's keys and the types their values must have (besides "class_name").
+_SCHEDULE_TYPES = {"num_steps": int, "beta_start": float, "beta_end": float, "beta_schedule": str, "variance": str}
+
+
+def _read_config(config_path: Path) -> dict:
+    return read_json_object(config_path, WeightsError)
+
+
+def _type_name(value: Any) -> str:
+    return "null" if value is None else type(value).__name__
+
+
+def _parse_config(info: dict, config_path: Path) -> tuple[ModelConfig, dict]:
+    """The ModelConfig and the (type-checked) schedule section of a ``config.json``."""
+    if info.get("_class_name") != CLASS_NAME:
+        raise WeightsError(f"{config_path}: _class_name is {info.get('_class_name')!r}, expected {CLASS_NAME!r}")
+    version = info.get("format_version", FORMAT_VERSION)
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise WeightsError(f"{config_path}: format_version must be an integer, got {_type_name(version)} {version!r}")
+    if version > FORMAT_VERSION:
+        raise WeightsError(
+            f"{config_path}: format_version {version} is newer than this cpmlang "
+            f"({cpmlang.__version__}) reads ({FORMAT_VERSION})"
+        )
+    if "relation" in info and not isinstance(info["relation"], str):
+        raise WeightsError(f"{config_path}: relation must be a string, got {_type_name(info['relation'])}")
+    for key in ("model", "schedule"):
+        if not isinstance(info.get(key), dict):
+            raise WeightsError(f"{config_path}: missing or invalid {key!r} section")
+    try:
+        config = ModelConfig.from_dict(info["model"], source=f"{config_path}: model")
+    except CpmError as error:
+        raise WeightsError(str(error) if str(config_path) in str(error) else f"{config_path}: {error}") from None
+    schedule = info["schedule"]
+    for key, value in schedule.items():
+        if key == "class_name":
+            continue
+        wanted = _SCHEDULE_TYPES.get(key)
+        if wanted is None:
+            raise WeightsError(f"{config_path}: schedule: unknown key {key!r}; known keys: {', '.join(_SCHEDULE_TYPES)}")
+        ok = (isinstance(value, (int, float)) if wanted is float else isinstance(value, wanted)) and not isinstance(value, bool)
+        if not ok:
+            raise WeightsError(
+                f"{config_path}: schedule: {key} has the wrong type ({_type_name(value)}: {value!r}); expected {wanted.__name__}"
+            )
+    if schedule.get("num_steps", config.diffusion_steps) != config.diffusion_steps:
+        raise WeightsError(
+            f"{config_path}: schedule has {schedule['num_steps']} steps but the model config says {config.diffusion_steps}"
+        )
+    return config, schedule
+
+
+def _recorded_hash(info: dict, config_path: Path, weights_path: Path, name: str) -> str:
+    """The weights' sha256 that ``config.json`` records (required)."""
+    weights = info.get("weights")
+    if weights is not None and not isinstance(weights, dict):
+        raise WeightsError(f"{config_path}: weights must be an object, got {_type_name(weights)}")
+    recorded = (weights or {}).get("sha256")
+    if recorded is None:
+        raise WeightsError(
+            f"{config_path}: records no sha256 of {WEIGHTS_NAME} (weights.sha256), so the weights cannot be "
+            f"checked; it comes from an older cpmlang. Re-export the primitive: `cpmlang train primitive {name} "
+            f"--resume` from its run, or train it again; or, if you trust the file, record its hash yourself "
+            f"(`sha256sum {weights_path}`) as \"weights\": {{\"sha256\": \"...\"}} in {config_path}"
+        )
+    if not isinstance(recorded, str) or not _SHA256.match(recorded):
+        raise WeightsError(f"{config_path}: weights.sha256 must be 64 lower-case hex digits, got {recorded!r}")
+    return recorded
+
+
+def _min_std(info: dict, config: ModelConfig, config_path: Path) -> tuple[float, ...]:
+    section = info.get("normalizer", {})
+    if not isinstance(section, dict):
+        raise WeightsError(f"{config_path}: normalizer must be an object, got {_type_name(section)}")
+    value = section.get("min_std", list(config.min_std))
+    if (not isinstance(value, list) or len(value) != 6
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+        raise WeightsError(f"{config_path}: normalizer.min_std must be a list of 6 numbers, got {value!r}")
+    return tuple(float(x) for x in value)
 
 
 def _few(items: list[str], n: int = 4) -> str:

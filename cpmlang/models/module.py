@@ -141,7 +141,7 @@ class PrimitiveDataModule(pl.LightningDataModule):
         min_std: tuple[float, ...] = DEFAULT_MIN_STD,
     ) -> None:
         super().__init__()
-        data_dir = str(data_dir)  # plain types only: checkpoints are loaded with weights_only=True
+        data_dir = str(data_dir)  # plain types only: --resume loads checkpoints with weights_only=True (train.load_checkpoint_safely)
         min_std = [float(x) for x in min_std]
         self.save_hyperparameters()
         self.data_dir = Path(data_dir)

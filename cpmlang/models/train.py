@@ -5,6 +5,13 @@
 bar fit for non-interactive logs), fits, and on rank 0 exports the weights with the best
 validation loss through :func:`~cpmlang.models.io.save_primitive`.
 
+Resuming never unpickles arbitrary objects: ``last.ckpt`` is read by
+:func:`load_checkpoint_safely` with ``torch.load(..., weights_only=True)`` passed explicitly
+(torch's ``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD`` only overrides an *unset* ``weights_only``), and the
+Trainer's own checkpoint loader is :class:`SafeCheckpointIO`, which does the same whatever
+Lightning asks for. A checkpoint holding anything but tensors and plain values is refused with a
+:class:`~cpmlang.errors.CpmError` naming it, before the Trainer exists (so nothing overwrites it).
+
 Distributed training: ``devices=2, strategy="ddp"`` runs two processes (gloo on CPU). Lightning's
 ``ddp`` re-launches the current command (``sys.argv``) for the other ranks, so this function must
 be reached the same way in every process: call it from a script or the ``cpmlang`` command, not
@@ -16,9 +23,11 @@ from __future__ import annotations
 import copy
 import datetime as dt
 import functools
+import inspect
 import json
 import logging
 import os
+import pickle
 import platform
 import re
 import time
@@ -32,6 +41,7 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.callbacks.progress.tqdm_progress import Tqdm
 from lightning.pytorch.loggers import CSVLogger
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from cpmlang.errors import CpmError
 from cpmlang.models.config import ModelConfig, resolve_config
@@ -39,7 +49,8 @@ from cpmlang.models.data import split_file_name
 from cpmlang.models.io import WEIGHTS_NAME, save_primitive
 from cpmlang.models.module import PrimitiveDataModule, PrimitiveModule
 
-__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "git_commit", "trainer_accelerator"]
+__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "git_commit", "trainer_accelerator",
+           "load_checkpoint_safely", "SafeCheckpointIO"]
 
 LAST_CHECKPOINT = "last.ckpt"
 RUN_CONFIG = "model_config.json"
@@ -161,12 +172,95 @@ def _quiet_lightning() -> None:
         r".*does not have many workers.*",
         r".*The number of training batches .* is smaller than the logging interval.*",
         r".*Checkpoint directory .* exists and is not empty.*",
-        r".*You are using `torch.load` with `weights_only=False`.*",
         r".*is supported for historical reasons but its usage is discouraged.*",
         r".*that has `shuffle=True`, it is strongly recommended.*",
         r".*isinstance\(treespec, LeafSpec\)` is deprecated.*",
     ):
         warnings.filterwarnings("ignore", message=pattern)
+
+
+def load_checkpoint_safely(path: str | Path) -> dict[str, Any]:
+    """A Lightning checkpoint, read with ``torch.load(path, weights_only=True)`` onto the CPU.
+
+    ``weights_only=True`` is passed explicitly, so torch's environment variable
+    ``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD`` (which only overrides an unset ``weights_only``) cannot
+    turn it off, and ``TORCH_FORCE_WEIGHTS_ONLY_LOAD`` only forces what is already asked. The
+    unpickler then builds tensors, containers and plain values only: what ``cpmlang train``
+    writes. Lightning's own classes that some of its versions store (``AttributeDict``) are
+    allowed for this one load, not process-wide.
+
+    Raises:
+        CpmError: naming the checkpoint, when it holds any other object (a pickle that would run
+            code), or is not a readable checkpoint.
+    """
+    path = Path(path)
+    try:
+        with torch.serialization.safe_globals(_checkpoint_safe_globals()):
+            checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        detail = next((line.strip() for line in str(error).splitlines() if "Unsupported" in line or "global" in line.lower()), "")
+        raise CpmError(
+            f"{path}: refused to load this checkpoint: it holds Python objects other than tensors and plain "
+            "values, which could run code when unpickled (a checkpoint written by `cpmlang train` never does"
+            + (f"; {detail}" if detail else "")
+            + "). Delete it, or start a new run without --resume"
+        ) from None
+    except Exception as error:  # noqa: BLE001 - zip, EOF, storage errors: all one user-facing problem
+        raise CpmError(
+            f"{path}: not a readable checkpoint ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}); "
+            "delete it, or start a new run without --resume"
+        ) from None
+    if not isinstance(checkpoint, dict) or not isinstance(checkpoint.get("state_dict"), dict):
+        raise CpmError(f"{path}: not a Lightning checkpoint (no state_dict); delete it, or start a new run without --resume")
+    return checkpoint
+
+
+def _checkpoint_safe_globals() -> list:
+    """Classes Lightning may store in a checkpoint that are safe to rebuild (plain dict subclasses)."""
+    classes = []
+    try:
+        from lightning.fabric.utilities.data import AttributeDict
+
+        classes.append(AttributeDict)
+    except ImportError:  # pragma: no cover - other Lightning layouts
+        pass
+    return classes
+
+
+class SafeCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint IO whose loading is always :func:`load_checkpoint_safely`,
+    whatever ``weights_only`` Lightning passes (it defaults to unpickling everything in some
+    versions). ``preloaded`` maps a checkpoint path to the dict already read from it, so the
+    file is read (and checked) once, before the Trainer starts."""
+
+    def __init__(self, preloaded: dict[str, dict] | None = None) -> None:
+        super().__init__()
+        self._preloaded = {os.path.abspath(k): v for k, v in (preloaded or {}).items()}
+
+    def load_checkpoint(self, path, map_location=None, weights_only=None, **kwargs) -> dict[str, Any]:  # noqa: ARG002
+        preloaded = self._preloaded.pop(os.path.abspath(os.fspath(path)), None)
+        return preloaded if preloaded is not None else load_checkpoint_safely(path)
+
+
+def _check_checkpoint_fits(path: Path, checkpoint: dict, model: pl.LightningModule) -> None:
+    """Refuse a checkpoint whose tensors do not fit ``model``, before the Trainer starts (a
+    failure inside ``fit`` can make ``ModelCheckpoint(save_on_exception=True)`` write a fresh
+    ``last.ckpt`` over the run's own on the way out)."""
+    expected = model.state_dict()
+    saved = checkpoint["state_dict"]
+    missing = sorted(set(expected) - set(saved))
+    unexpected = sorted(set(saved) - set(expected))
+    wrong = sorted(k for k in set(expected) & set(saved)
+                   if not isinstance(saved[k], torch.Tensor) or tuple(saved[k].shape) != tuple(expected[k].shape))
+    if missing or unexpected or wrong:
+        raise CpmError(
+            f"{path}: the checkpoint was trained with a different model config; "
+            "resume with the run's own config (omit --config) or start a new run"
+        )
+
+
+def _fit_accepts_weights_only() -> bool:
+    return "weights_only" in inspect.signature(pl.Trainer.fit).parameters
 
 
 class BestWeights(pl.Callback):
@@ -436,12 +530,18 @@ def train_primitive(
     data = PrimitiveDataModule.from_config(data_dir, relation, split, config)
     data.setup("fit")
     model = PrimitiveModule.from_parts(config, data.normalizer, relation)
+    checkpoint = None
+    if resume:  # read and checked here, before the Trainer exists: see load_checkpoint_safely
+        checkpoint = load_checkpoint_safely(last_ckpt)
+        _check_checkpoint_fits(last_ckpt, checkpoint, model)
 
     # 3. The Trainer.
     run_dir.mkdir(parents=True, exist_ok=True)
     rank = int(os.environ.get("LOCAL_RANK", "0")) + int(os.environ.get("NODE_RANK", "0"))
     if rank == 0:
-        (run_dir / RUN_CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+        from cpmlang.files import atomic_write_text
+
+        atomic_write_text(run_dir / RUN_CONFIG, json.dumps(config.to_dict(), indent=2) + "\n")
     has_val = data.val_set is not None
     batches_per_epoch = max(1, len(data.train_dataloader()) // devices)
     best = BestWeights()
@@ -481,11 +581,13 @@ def train_primitive(
         enable_progress_bar=progress,
         enable_model_summary=False,
         default_root_dir=run_dir,
+        plugins=[SafeCheckpointIO({str(last_ckpt): checkpoint} if checkpoint is not None else None)],
     )
 
     # 4. Fit.
+    fit_options = {"weights_only": True} if _fit_accepts_weights_only() else {}
     try:
-        trainer.fit(model, datamodule=data, ckpt_path=str(last_ckpt) if resume else None)
+        trainer.fit(model, datamodule=data, ckpt_path=str(last_ckpt) if resume else None, **fit_options)
     except RuntimeError as error:
         if resume and ("size mismatch" in str(error) or "Missing key" in str(error) or "Unexpected key" in str(error)):
             raise CpmError(

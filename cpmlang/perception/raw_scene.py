@@ -4,7 +4,8 @@ The paper's real-robot pipeline (section 5, Real-World Transfer): remove the sup
 cluster what is left into objects, segment each object's parts with g_phi. Steps and rules:
 
 0. **Sensor clean-up**: points are merged on a voxel grid of ``VOXEL`` (one point, the mean,
-   per occupied voxel; bounds the work on a VGA depth frame of ~300k points), then statistical
+   per occupied voxel; before any neighbour search, so the work and memory of every later step
+   depend on the space the points occupy, not on the sensor's resolution), then statistical
    outliers are removed: a point whose mean distance to its ``OUTLIER_NEIGHBOURS`` nearest
    neighbours exceeds the cloud's mean of that distance by ``OUTLIER_STD`` standard deviations.
 1. **Support plane**: RANSAC over planes through three points; the plane with most points within
@@ -26,10 +27,18 @@ cluster what is left into objects, segment each object's parts with g_phi. Steps
 :func:`table_cloud` goes the other way: a cpmlang scene's two clouds on a sampled table plane,
 the raw cloud ``cpmlang scene make --raw table.ply`` writes so ``--cloud`` can be tried and the
 result scored against the scene it came from.
+
+:func:`load_cloud` refuses what cannot be a cloud (docs/formats.md, Raw table-scene cloud): not
+a regular file, a file over :data:`MAX_CLOUD_BYTES` (1 GiB; ``$CPMLANG_MAX_CLOUD_BYTES``
+overrides), points that are not numbers, fewer than 10, NaN or inf, or beyond
+:data:`~cpmlang.scene.MAX_COORDINATE` metres. Memory stays bounded for large clouds: a
+1-megapixel cloud of a table scene needs well under 2 GB.
 """
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -48,45 +57,104 @@ VOXEL = 0.002  # metres; the renderer's points are ~1-2 mm apart on the objects
 OUTLIER_NEIGHBOURS = 8
 OUTLIER_STD = 3.0
 MAX_CONTACT_WIDTH = 0.6  # of the narrower half's width, across the cut (split_touching)
+MAX_CLOUD_BYTES = 1 << 30  # the largest .ply, or .npz 'points' array, read (1 GiB)
+MAX_BYTES_VARIABLE = "CPMLANG_MAX_CLOUD_BYTES"
+MIN_CLOUD_POINTS = 10
+_DOC = "docs/formats.md, Raw table-scene cloud"
 
 
-def load_cloud(path: str | Path) -> np.ndarray:
-    """Read a scene cloud: ``.npz`` with key ``points`` (N, 3), or a ``.ply`` point cloud."""
+def load_cloud(path: str | Path, max_bytes: int | None = None) -> np.ndarray:
+    """Read a scene cloud: ``.npz`` with key ``points`` (N, 3), or a ``.ply`` point cloud.
+
+    Args:
+        path: the file.
+        max_bytes: the largest ``.ply`` file, or ``.npz`` ``points`` array (from its header,
+            before it is decompressed), read; default ``$CPMLANG_MAX_CLOUD_BYTES``, else
+            :data:`MAX_CLOUD_BYTES`.
+
+    Returns:
+        The points (N, 3) float64, N >= 10, finite, within ``MAX_COORDINATE`` metres.
+
+    Raises:
+        CpmError: naming the file and what was expected.
+    """
+    from cpmlang.scene import MAX_COORDINATE, byte_limit, read_npz
+
     path = Path(path)
-    if not path.exists():
-        raise CpmError(f"{path}: no such file")
+    limit = byte_limit(max_bytes, MAX_BYTES_VARIABLE, MAX_CLOUD_BYTES)
+    try:
+        status = os.stat(path)
+    except FileNotFoundError:
+        raise CpmError(f"{path}: no such file") from None
+    except OSError as error:
+        raise CpmError(f"{path}: cannot read the file ({error.strerror or error})") from None
+    if not stat.S_ISREG(status.st_mode):
+        raise CpmError(f"{path}: not a regular file, not a scene cloud")
     if path.suffix == ".npz":
-        try:
-            data = np.load(path, allow_pickle=False)
-        except Exception as error:  # noqa: BLE001 - any unreadable file gets the same message
-            raise CpmError(f"{path}: not a readable .npz file ({error})") from None
+        data = read_npz(path, str(path), {"points"}, limit, MAX_BYTES_VARIABLE, error=CpmError, doc=_DOC)
         if "points" not in data:
             raise CpmError(f"{path}: missing key 'points' (float (N, 3) scene points, world frame)")
-        points = np.asarray(data["points"], dtype=np.float64)
+        points = data["points"]
     elif path.suffix == ".ply":
-        import trimesh
-
-        try:
-            loaded = trimesh.load(path, process=False)
-        except Exception as error:  # noqa: BLE001
-            raise CpmError(f"{path}: not a readable .ply file ({error})") from None
-        points = np.asarray(loaded.vertices, dtype=np.float64)
+        if status.st_size > limit:
+            raise CpmError(f"{path}: {status.st_size} bytes, more than the limit of {limit} bytes for a cloud; "
+                           f"set ${MAX_BYTES_VARIABLE} (bytes) to allow more (see {_DOC})")
+        points = _ply_vertices(path)
     else:
         raise CpmError(f"{path}: expected a .npz (key 'points') or .ply scene cloud")
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 10:
-        raise CpmError(f"{path}: expected points of shape (N, 3) with N >= 10, got {points.shape}")
+    points = np.asarray(points)
+    if points.dtype.kind not in "fiu":
+        raise CpmError(f"{path}: expected points as numbers (float (N, 3), world frame, metres), got dtype {points.dtype}")
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < MIN_CLOUD_POINTS:
+        raise CpmError(f"{path}: expected points of shape (N, 3) with N >= {MIN_CLOUD_POINTS}, got {points.shape}")
+    points = points.astype(np.float64)
     if not np.isfinite(points).all():
-        raise CpmError(f"{path}: points contain NaN or inf")
+        bad = int((~np.isfinite(points).all(axis=1)).sum())
+        raise CpmError(f"{path}: points contain NaN or inf ({bad} of {len(points)} points); expected finite coordinates")
+    largest = float(np.abs(points).max())
+    if largest > MAX_COORDINATE:
+        raise CpmError(f"{path}: expected coordinates within +-{MAX_COORDINATE:g} m of the world origin (metres), "
+                       f"got a coordinate of magnitude {largest:.3g}")
     return points
 
 
+def _ply_vertices(path: Path) -> np.ndarray:
+    """The vertices of a ``.ply`` file (any faces, colours and normals ignored)."""
+    import trimesh
+
+    try:
+        loaded = trimesh.load(path, process=False)
+    except Exception as error:  # noqa: BLE001
+        raise CpmError(f"{path}: not a readable .ply file ({error})") from None
+    if isinstance(loaded, trimesh.Scene):  # what trimesh makes of a file without vertex data
+        parts = [np.asarray(g.vertices) for g in loaded.geometry.values() if hasattr(g, "vertices")]
+        if not parts:
+            raise CpmError(f"{path}: a .ply file without vertices (only a header?); expected (N, 3) points with N >= {MIN_CLOUD_POINTS}")
+        return np.concatenate(parts)
+    vertices = getattr(loaded, "vertices", None)
+    if vertices is None:
+        raise CpmError(f"{path}: a .ply file without vertices; expected (N, 3) points with N >= {MIN_CLOUD_POINTS}")
+    return np.asarray(vertices)
+
+
 def voxel_downsample(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
-    """One point (the mean) per occupied voxel of side ``voxel``: (M, 3), M <= N."""
+    """One point (the mean) per occupied voxel of side ``voxel``: (M, 3), M <= N, in the
+    lexicographic order of the voxels' (x, y, z) indices."""
+    points = np.asarray(points, np.float64)
+    if len(points) == 0:
+        return np.zeros((0, 3))
     keys = np.floor(points / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys -= keys.min(axis=0)
+    sizes = keys.max(axis=0) + 1
+    if float(np.prod(sizes.astype(np.float64))) < 2.0**62:
+        # One int64 per voxel (row-major), in the same order as the rows' lexicographic order,
+        # and sorted far faster than rows.
+        flat = (keys[:, 0] * sizes[1] + keys[:, 1]) * sizes[2] + keys[:, 2]
+        _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    else:
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
+    sums = np.stack([np.bincount(inverse, weights=points[:, k], minlength=len(counts)) for k in range(3)], axis=1)
     return sums / counts[:, None]
 
 
@@ -193,6 +261,8 @@ def split_touching(points: np.ndarray, normal: np.ndarray) -> list[np.ndarray] |
 
 def split_scene_cloud(points: np.ndarray, function_near=None, anchor_near=None) -> tuple[np.ndarray, np.ndarray]:
     """(function_points, anchor_points) of a whole-scene cloud, by the rules of this module."""
+    function_near = None if function_near is None else _hint(function_near)  # checked before any work
+    anchor_near = None if anchor_near is None else _hint(anchor_near)
     points = clean_cloud(points)
     normal, offset, inliers = fit_support_plane(points)
     height = points @ normal - offset
@@ -211,7 +281,6 @@ def split_scene_cloud(points: np.ndarray, function_near=None, anchor_near=None) 
         )
 
     def nearest(hint):
-        hint = np.asarray(hint, dtype=np.float64)
         return int(np.argmin([np.linalg.norm(objects[c] - hint, axis=1).min() for c in clusters]))
 
     if function_near is not None or anchor_near is not None:
@@ -228,6 +297,17 @@ def split_scene_cloud(points: np.ndarray, function_near=None, anchor_near=None) 
         a = int(np.argmax(volumes))
         f = 1 - a
     return objects[clusters[f]].astype(np.float32), objects[clusters[a]].astype(np.float32)
+
+
+def _hint(value) -> np.ndarray:
+    """A hint point (3,) float64: three finite coordinates, or a CpmError."""
+    try:
+        point = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        point = np.zeros(0)
+    if point.shape != (3,) or not np.isfinite(point).all():
+        raise CpmError(f"expected a hint point as three finite coordinates x, y, z in metres, got {value!r}")
+    return point
 
 
 def table_cloud(scene, seed: int = 0, spacing: float = 0.006, noise: float = 0.0005, margin: float = 0.1) -> np.ndarray:

@@ -28,12 +28,20 @@ object frame of the scene file's conventions), so the network sees metric sizes 
 is up.
 
 Weights are shared as ``weights/segmenter/`` (``model.safetensors``, ``config.json``,
-``README.md``); loading uses no pickle.
+``README.md``); loading uses no pickle. ``config.json`` records the sha256 of
+``model.safetensors`` and loading requires and checks it; every value of ``config.json`` is
+type-checked and bounded, and the network's tensor shapes are compared with the safetensors
+header before the network is built. An export replaces the previous one as a primitive's does
+(:mod:`cpmlang.models.io`): every file is written and flushed first, then all are renamed with
+``config.json`` last, so a killed export leaves the old segmenter whole, and a kill between two
+renames leaves a pair whose sha256 check fails instead of a silently mixed one.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -49,6 +57,11 @@ DEFAULT_DIRECTORY = shipped_weights_dir() / "segmenter"
 THRESHOLD = 0.5
 SINGLE_REGION_PARTS: tuple[str, ...] = ("tip", "head")  # parts that are one connected region on every tool
 REGION_RADIUS = 0.015  # metres: points closer than this are one region
+CONFIG_KEYS = ("class_name", "library", "sha256")  # config.json's keys besides the network's sizes
+# Bounds of the sizes a config may ask for: far above any useful segmenter, low enough that
+# building and running one fits in memory (segmenting computes num_points^2 distances).
+LIMITS = {"num_points": 8192, "neighbours": 256, "width": 65536, "layers": 64, "parts": 64}
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
 @dataclass(frozen=True)
@@ -64,13 +77,52 @@ class SegmenterConfig:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "config") -> "SegmenterConfig":
+        """Build from ``config.json``'s sizes; every error names ``source`` and the key.
+
+        Raises:
+            CpmError: an unknown key, a value of the wrong type (a string, list or null where a
+                number is expected), or a size out of bounds (:data:`LIMITS`).
+        """
+        if not isinstance(data, dict):
+            raise CpmError(f"{source}: expected a JSON object")
         known = set(cls.__dataclass_fields__)
         if "point_widths" in data:
             raise CpmError(f"{source}: a PointNet segmenter of an older cpmlang; retrain it with `cpmlang train segmenter`")
         unknown = sorted(set(data) - known)
         if unknown:
             raise CpmError(f"{source}: unknown segmenter config key '{unknown[0]}'; known: {', '.join(sorted(known))}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+        values = {}
+        for key, value in data.items():
+            if key == "num_points":
+                values[key] = _size(value, source, key, LIMITS["num_points"])
+            elif key == "neighbours":
+                values[key] = _size(value, source, key, LIMITS["neighbours"])
+            elif key == "global_width":
+                values[key] = _size(value, source, key, LIMITS["width"])
+            elif key in ("edge_widths", "head_widths"):
+                if not isinstance(value, list) or not 1 <= len(value) <= LIMITS["layers"]:
+                    raise CpmError(f"{source}: {key} must be a list of 1 to {LIMITS['layers']} widths, got {_shown(value)}")
+                values[key] = tuple(_size(v, source, f"{key}[{i}]", LIMITS["width"]) for i, v in enumerate(value))
+            elif key == "part_names":
+                if (not isinstance(value, list) or not 1 <= len(value) <= LIMITS["parts"]
+                        or not all(isinstance(v, str) and v for v in value) or len(set(value)) != len(value)):
+                    raise CpmError(f"{source}: part_names must be a list of 1 to {LIMITS['parts']} distinct names, got {_shown(value)}")
+                values[key] = tuple(value)
+        return cls(**values)
+
+
+def _shown(value) -> str:
+    text = "null" if value is None else f"{type(value).__name__} {value!r}"
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _size(value, source: str, key: str, limit: int) -> int:
+    """An integer in [1, limit], or a CpmError naming ``source`` and ``key``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise CpmError(f"{source}: {key} must be an integer, got {_shown(value)}")
+    if not 1 <= value <= limit:
+        raise CpmError(f"{source}: {key} = {value} is out of range (1 to {limit})")
+    return value
 
 
 def _mlp(widths: list[int]) -> nn.Sequential:
@@ -240,38 +292,85 @@ def predict_masks(model: PartSegmenter, points: np.ndarray, threshold: float = T
 
 
 def save_segmenter(model: PartSegmenter, directory: str | Path, card: str) -> None:
-    """Write ``model.safetensors``, ``config.json`` and the model card ``README.md`` atomically."""
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    """Write ``model.safetensors``, ``config.json`` (recording the weights' sha256) and the model
+    card ``README.md``: all written in full first, then renamed, ``config.json`` last (see the
+    module's docstring)."""
     from safetensors.torch import save
 
-    from cpmlang.files import atomic_write_bytes, atomic_write_text
+    from cpmlang.files import atomic_write_files
 
-    atomic_write_bytes(directory / "model.safetensors", save({k: v.contiguous() for k, v in model.state_dict().items()}))
-    config = {"class_name": "PartSegmenter", "library": "cpmlang", **asdict(model.config)}
-    atomic_write_text(directory / "config.json", json.dumps(config, indent=2))
-    atomic_write_text(directory / "README.md", card)
+    directory = Path(directory)
+    blob = save({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()})
+    config = {"class_name": "PartSegmenter", "library": "cpmlang", "sha256": hashlib.sha256(blob).hexdigest(),
+              **asdict(model.config)}
+    atomic_write_files([
+        (directory / "model.safetensors", blob),
+        (directory / "README.md", card.encode("utf-8")),
+        (directory / "config.json", json.dumps(config, indent=2).encode("utf-8")),
+    ])
 
 
 def load_segmenter(directory: str | Path = DEFAULT_DIRECTORY) -> PartSegmenter:
-    """Load shared segmenter weights; clear errors for a missing, corrupted or mismatched file."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
+    """Load shared segmenter weights; clear errors for a missing, corrupted or mismatched file.
+
+    Raises:
+        CpmError: naming the file: a missing file; a ``config.json`` that is not JSON, has an
+            unknown key, a value of the wrong type or size (naming the key), or no sha256 of the
+            weights; weights whose sha256 differs, that are not safetensors, or whose tensors do
+            not fit the config (checked on the header, before the network is built).
+    """
+    from safetensors.torch import load as load_bytes
+
+    from cpmlang.files import read_json_object, safetensors_shapes
 
     directory = Path(directory)
     config_path, weights_path = directory / "config.json", directory / "model.safetensors"
     if not weights_path.exists() or not config_path.exists():
         raise CpmError(f"{directory}: no trained part segmenter here; train one with `cpmlang train segmenter`")
+    data = read_json_object(config_path)
+    for key, wanted in (("class_name", "PartSegmenter"), ("library", "cpmlang")):
+        if key in data and data[key] != wanted:
+            raise CpmError(f"{config_path}: {key} is {data[key]!r}, expected {wanted!r}")
+    config = SegmenterConfig.from_dict({k: v for k, v in data.items() if k not in CONFIG_KEYS}, str(config_path))
+    recorded = data.get("sha256")
+    if recorded is None:
+        raise CpmError(
+            f"{config_path}: records no sha256 of model.safetensors, so the weights cannot be checked; it comes "
+            f"from an older cpmlang. Train it again (`cpmlang train segmenter --out {directory}`), or, if you trust "
+            f"the file, record its hash yourself (`sha256sum {weights_path}`) as \"sha256\": \"...\" in {config_path}"
+        )
+    if not isinstance(recorded, str) or not _SHA256.match(recorded):
+        raise CpmError(f"{config_path}: sha256 must be 64 lower-case hex digits, got {_shown(recorded)}")
     try:
-        data = json.loads(config_path.read_text())
-    except json.JSONDecodeError as error:
-        raise CpmError(f"{config_path}: not valid JSON ({error})") from None
-    data = {k: v for k, v in data.items() if k not in ("class_name", "library")}
-    model = PartSegmenter(SegmenterConfig.from_dict(data, str(config_path)))
+        blob = weights_path.read_bytes()
+    except OSError as error:
+        raise CpmError(f"{weights_path}: unreadable weights ({error.strerror or error})") from None
+    if hashlib.sha256(blob).hexdigest() != recorded:
+        raise CpmError(
+            f"{weights_path}: unreadable weights: their sha256 does not match the one recorded in {config_path} "
+            "(the file is corrupted, or the two files come from different exports); train the segmenter again"
+        )
     try:
-        state = load_file(str(weights_path))
-    except (SafetensorError, OSError) as error:
+        shapes = safetensors_shapes(blob)
+    except ValueError as error:
+        raise CpmError(f"{weights_path}: unreadable weights (not safetensors: {error})") from None
+    with torch.device("meta"):  # shapes only: nothing of the config's sizes is allocated
+        expected = {k: tuple(v.shape) for k, v in PartSegmenter(config).state_dict().items()}
+    missing = sorted(set(expected) - set(shapes))
+    unexpected = sorted(set(shapes) - set(expected))
+    wrong = sorted(k for k in set(expected) & set(shapes) if expected[k] != shapes[k])
+    if missing or unexpected or wrong:
+        detail = "; ".join(part for part in (
+            f"missing tensors {', '.join(missing[:3])}" if missing else "",
+            f"unexpected tensors {', '.join(unexpected[:3])}" if unexpected else "",
+            ", ".join(f"{k} {shapes[k]} (config implies {expected[k]})" for k in wrong[:3]),
+        ) if part)
+        raise CpmError(f"{weights_path}: weights do not match {config_path} ({detail})")
+    try:
+        state = load_bytes(blob)
+    except Exception as error:  # noqa: BLE001 - SafetensorError and others on bad bytes
         raise CpmError(f"{weights_path}: unreadable weights ({error})") from None
+    model = PartSegmenter(config)
     try:
         model.load_state_dict(state)
     except RuntimeError as error:

@@ -141,10 +141,28 @@ def object_model(observation: ObjectObservation, role: str = "object") -> Object
 
     vertices = observation.mesh_vertices.astype(np.float64)
     faces = observation.mesh_faces.astype(np.int64)
+    _check_mesh(vertices, faces, role)
     cavity = Cavity.from_mesh(vertices, faces)
     parts = {name: observation.part_points(name).astype(np.float64) for name in observation.part_names}
     frame = cavity.pose if cavity is not None else np.eye(4)
     return ObjectModel(decompose(vertices, faces), vertices, faces, frame, cavity, parts, {}, observation.category)
+
+
+def _check_mesh(vertices: np.ndarray, faces: np.ndarray, role: str) -> None:
+    """A mesh the simulator can use: at least one triangle of non-zero area."""
+    keys = f"{role}_mesh_vertices and {role}_mesh_faces"
+    if len(vertices) == 0 or len(faces) == 0:
+        raise CpmError(
+            f"the scene's {role} object has an empty mesh ({len(vertices)} vertices, {len(faces)} faces): "
+            f"simulation needs a triangle mesh in {keys} (see docs/formats.md, Scene file)"
+        )
+    triangles = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1).sum()
+    if not area > 0:
+        raise CpmError(
+            f"the scene's {role} object's mesh has no area ({len(faces)} degenerate faces): "
+            f"simulation needs a triangle mesh in {keys} (see docs/formats.md, Scene file)"
+        )
 
 
 def _same_mesh(vertices: np.ndarray, faces: np.ndarray, observation: ObjectObservation) -> bool:

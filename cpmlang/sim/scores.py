@@ -21,6 +21,18 @@ cached V-HACD decomposition) with margin 0; interpenetration is a penetration de
   otherwise score = percentage of the path executed.
 
 Success: score >= 70 and no interpenetration (and, for safe_place, the head inside).
+
+Bounded work (docs/formats.md, Task scores, "Limits"). The work of a trial grows with F's
+travel, so before any simulation each key pose is checked: the distance it moves F's observed
+centroid must be at most the scene's travel limit, ``max(MAX_TRAVEL_FLOOR,
+MAX_TRAVEL_PER_EXTENT x extent)`` where ``extent`` is the diagonal of the axis-aligned box around
+both objects' observed points (:func:`max_travel_of`); a pose beyond it (a typo'd 1e6 m) is a
+:class:`~cpmlang.errors.CpmError`. ``TaskSimulator(scene, max_travel=METRES)`` (``cpmlang eval
+--max-travel METRES``) sets another limit. Whatever the limit, a path gets at most
+:data:`MAX_COLLISION_CHECKS` collision checks (beyond that the checks are spread evenly, farther
+apart than the steps above) and a pour's motion lasts at most :data:`MAX_MOTION_S` simulated
+seconds (F then moves faster than :data:`TRANSLATION_SPEED`); within the default limit of a
+table-top scene neither cap is reached, so such scores are unchanged.
 """
 
 from __future__ import annotations
@@ -36,7 +48,8 @@ from cpmlang.scene import Scene
 from cpmlang.sim.bodies import ObjectModel, object_model, transform_points
 from cpmlang.sim.bullet import Compound, session
 
-__all__ = ["TrialResult", "TaskSimulator", "score_trajectory", "score_trajectories", "task_of", "TASKS", "SUCCESS_SCORE"]
+__all__ = ["TrialResult", "TaskSimulator", "score_trajectory", "score_trajectories", "task_of", "max_travel_of",
+           "TASKS", "SUCCESS_SCORE", "MAX_TRAVEL_FLOOR", "MAX_TRAVEL_PER_EXTENT", "MAX_COLLISION_CHECKS"]
 
 TASKS = ("pour", "safe_place")
 SUCCESS_SCORE = 70.0
@@ -68,6 +81,15 @@ SWEEP_ANGLE = np.radians(1.0)
 POUR_CHECK_STEP = 0.005  # m per collision check along a pour (its path is mostly rotation)
 POUR_CHECK_ANGLE = np.radians(2.0)
 
+# Limits on a trial's work (module docstring, "Bounded work").
+MAX_TRAVEL_FLOOR = 2.0  # m: the default travel limit is never below this ...
+MAX_TRAVEL_PER_EXTENT = 5.0  # ... nor below this multiple of the scene's extent
+# Collision checks per path. The default limit of a table-top scene (extent < 0.4 m) is 2 m, so
+# a path between two key poses is at most 4 m: 2000 checks of 2 mm; rotation needs at most 180.
+MAX_COLLISION_CHECKS = 4096
+MAX_MOTION_S = 40.0  # simulated seconds of a pour's motion: 10 m at TRANSLATION_SPEED
+_WAYPOINT_CHUNK = 1024  # a pour's servo targets are made this many at a time
+
 
 @dataclass
 class TrialResult:
@@ -89,12 +111,25 @@ def _check_poses(poses) -> np.ndarray:
     return poses
 
 
+def max_travel_of(scene: Scene) -> float:
+    """The default travel limit (m) of ``scene``: ``max(MAX_TRAVEL_FLOOR, MAX_TRAVEL_PER_EXTENT x
+    extent)``, ``extent`` the diagonal of the axis-aligned box around both objects' observed points."""
+    return max(MAX_TRAVEL_FLOOR, MAX_TRAVEL_PER_EXTENT * _extent(scene))
+
+
+def _extent(scene: Scene) -> float:
+    """Diagonal (m) of the axis-aligned box around both objects' observed points."""
+    points = np.concatenate([scene.anchor.points, scene.function.points]).astype(np.float64)
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
 def _path_fractions(start: np.ndarray, end: np.ndarray, centre: np.ndarray, step: float, angle_step: float) -> np.ndarray:
     """Fractions in [0, 1] so that no step moves the centre more than ``step`` or turns more
-    than ``angle_step``."""
+    than ``angle_step``, with at most :data:`MAX_COLLISION_CHECKS` steps."""
     travel = np.linalg.norm(transform_points(end, centre[None])[0] - transform_points(start, centre[None])[0])
     angle = Rotation.from_matrix(end[:3, :3] @ start[:3, :3].T).magnitude()
-    count = int(np.ceil(max(travel / step, angle / angle_step, 1)))
+    steps = max(travel / step, angle / angle_step, 1)
+    count = int(np.ceil(steps)) if steps <= MAX_COLLISION_CHECKS else MAX_COLLISION_CHECKS
     return np.linspace(0.0, 1.0, count + 1)
 
 
@@ -116,16 +151,49 @@ class TaskSimulator:
 
     Each trial runs in a fresh PyBullet connection, so a score depends only on the scene and
     the poses, never on earlier trials.
+
+    Args:
+        scene: the scene.
+        max_travel: the farthest (m) a key pose may move F's observed centroid; default
+            :func:`max_travel_of` the scene (``max(2 m, 5 x its extent)``). Poses beyond it are
+            refused before any simulation (module docstring, "Bounded work").
     """
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, max_travel: float | None = None):
+        if max_travel is not None:
+            try:
+                limit = float(max_travel)
+            except (TypeError, ValueError):
+                limit = float("nan")
+            if not (np.isfinite(limit) and limit > 0):
+                raise CpmError(f"max_travel: expected a positive number of metres, got {max_travel!r}")
         self.scene = scene
+        self.max_travel = limit if max_travel is not None else max_travel_of(scene)
+        self._default_travel = max_travel is None
         self.anchor: ObjectModel = object_model(scene.anchor, "anchor")
         self.function: ObjectModel = object_model(scene.function, "function")
         # F's body frame sits at its observed centroid, the point the trajectory turns about.
         self.centre = scene.function.centroid
         self._anchor_shape = Compound(self.anchor.pieces)
         self._function_shape = Compound([p - self.centre for p in self.function.pieces])
+
+    def check_poses(self, poses) -> np.ndarray:
+        """Key poses (2, 4, 4) float64, checked: finite, and neither moves F's observed centroid
+        farther than :attr:`max_travel`; a :class:`CpmError` saying which and by how much."""
+        poses = _check_poses(poses)
+        centre = self.centre[None]
+        with np.errstate(over="ignore", invalid="ignore"):
+            for name, pose in zip(("start", "end"), poses):
+                moved = float(np.linalg.norm(transform_points(pose, centre)[0] - self.centre))
+                if not moved <= self.max_travel:
+                    rule = (f"max({MAX_TRAVEL_FLOOR:g} m, {MAX_TRAVEL_PER_EXTENT:g} x the scene's extent "
+                            f"{_extent(self.scene):.3g} m)" if self._default_travel else "as set")
+                    raise CpmError(
+                        f"the {name} key pose moves F's centroid {moved:.4g} m; the limit is {self.max_travel:.4g} m "
+                        f"({rule}; docs/formats.md, Task scores): check the trajectory's units, or allow more "
+                        f"with max_travel=METRES (cpmlang eval --max-travel METRES)"
+                    )
+        return poses
 
     def score(self, task: str, poses) -> TrialResult:
         if task == "pour":
@@ -191,7 +259,7 @@ class TaskSimulator:
         return transform_points(start, cavity.world(local))
 
     def pour(self, poses) -> TrialResult:
-        poses = _check_poses(poses)
+        poses = self.check_poses(poses)
         if self.anchor.cavity is None:
             raise CpmError("pour needs an anchor object with a cavity (a container)")
         particles_at = self._particle_starts(poses[0])
@@ -234,12 +302,16 @@ class TaskSimulator:
         sim.set_pose(function, start_pose)
         travel = np.linalg.norm(end_pose[:3, 3] - start_pose[:3, 3])
         angle = Rotation.from_matrix(end_pose[:3, :3] @ start_pose[:3, :3].T).magnitude()
-        motion_steps = int(np.ceil(max(travel / TRANSLATION_SPEED, angle / ROTATION_SPEED, MIN_MOTION_S) / TIMESTEP))
-        path = self._waypoints(poses, np.linspace(0, 1, motion_steps + 1)[1:])
-        targets = [start_pose] * int(SETTLE_S / TIMESTEP) + [self._body_pose(w) for w in path]
-        for target in targets:
-            self._servo(sim, function, target)
+        duration = min(max(travel / TRANSLATION_SPEED, angle / ROTATION_SPEED, MIN_MOTION_S), MAX_MOTION_S)
+        motion_steps = int(np.ceil(duration / TIMESTEP))
+        for _ in range(int(SETTLE_S / TIMESTEP)):
+            self._servo(sim, function, start_pose)
             sim.stepSimulation()
+        fractions = np.linspace(0, 1, motion_steps + 1)[1:]
+        for first in range(0, len(fractions), _WAYPOINT_CHUNK):  # a bounded number of targets in memory
+            for waypoint in self._waypoints(poses, fractions[first:first + _WAYPOINT_CHUNK]):
+                self._servo(sim, function, self._body_pose(waypoint))
+                sim.stepSimulation()
         held = 0
         min_hold, max_hold = (int(s / TIMESTEP) for s in HOLD_S)
         while held < max_hold:
@@ -264,7 +336,7 @@ class TaskSimulator:
     # -- safe_place -----------------------------------------------------------------------------
 
     def safe_place(self, poses) -> TrialResult:
-        poses = _check_poses(poses)
+        poses = self.check_poses(poses)
         cavity = self.anchor.cavity
         if cavity is None:
             raise CpmError("safe_place needs an anchor object with a cavity (a container)")
@@ -295,15 +367,18 @@ class TaskSimulator:
         return TrialResult(score, head_inside and score >= SUCCESS_SCORE, details)
 
 
-def score_trajectory(scene: Scene, task: str, poses) -> TrialResult:
-    """Simulate one trajectory (key poses (2, 4, 4), world frame) of ``task`` and score it."""
-    return TaskSimulator(scene).score(task, poses)
+def score_trajectory(scene: Scene, task: str, poses, max_travel: float | None = None) -> TrialResult:
+    """Simulate one trajectory (key poses (2, 4, 4), world frame) of ``task`` and score it
+    (``max_travel`` as in :class:`TaskSimulator`)."""
+    return TaskSimulator(scene, max_travel=max_travel).score(task, poses)
 
 
-def score_trajectories(scene: Scene, task: str, poses) -> list[TrialResult]:
-    """Score K trajectories (K, 2, 4, 4) in one scene, building the object models once."""
-    simulator = TaskSimulator(scene)
-    return [simulator.score(task, p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
+def score_trajectories(scene: Scene, task: str, poses, max_travel: float | None = None) -> list[TrialResult]:
+    """Score K trajectories (K, 2, 4, 4) in one scene, building the object models once; every
+    trajectory's poses are checked before the first is simulated."""
+    simulator = TaskSimulator(scene, max_travel=max_travel)
+    checked = [simulator.check_poses(p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
+    return [simulator.score(task, p) for p in checked]
 
 
 def task_of(skill: str | None, scene: Scene) -> str:

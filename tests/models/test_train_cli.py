@@ -11,8 +11,6 @@ from pathlib import Path
 import pytest
 
 from cpmlang.cli import main
-from pathlib import Path
-
 from cpmlang.models.io import load_primitive
 
 REPO_PRIMITIVES = Path(__file__).resolve().parents[2] / "primitives"

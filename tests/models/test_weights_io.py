@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 
@@ -117,12 +118,13 @@ def test_corrupted_weights(saved):
 
 
 def _rewrite_weights(directory, change):
-    """Apply ``change`` to the tensors and drop the recorded hash (as a hand edit would)."""
+    """Apply ``change`` to the tensors and record the new file's hash (as a careful hand edit
+    would), so that the checks behind the hash are reached."""
     tensors = load_file(directory / "model.safetensors")
     change(tensors)
     save_file(tensors, directory / "model.safetensors")
     info = json.loads((directory / "config.json").read_text())
-    info["weights"].pop("sha256", None)
+    info["weights"]["sha256"] = hashlib.sha256((directory / "model.safetensors").read_bytes()).hexdigest()
     (directory / "config.json").write_text(json.dumps(info))
 
 
