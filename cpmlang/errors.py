@@ -18,3 +18,18 @@ class CpmError(Exception):
     def render(self) -> str:
         """Return the full human-readable message."""
         return str(self)
+
+
+def did_you_mean(word: object, known, *, what: str = "known", count: int = 1, cutoff: float = 0.6) -> str:
+    """The hint after an unknown name: ``did you mean 'ddpm'?`` for the closest known names (up
+    to ``count``), else ``<what>: a, b, c`` listing them all (sorted as given).
+
+    The one did-you-mean of the project (the language adds case slips on top, ``lang.errors``).
+    """
+    import difflib
+
+    known = list(known)
+    close = difflib.get_close_matches(str(word), known, n=count, cutoff=cutoff)
+    if close:
+        return "did you mean " + " or ".join(f"'{name}'" for name in close) + "?"
+    return f"{what}: {', '.join(known)}" if known else f"there are no {what} names"

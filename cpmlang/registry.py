@@ -37,7 +37,6 @@ An explicit ``root`` replaces 1, 2 and 4. Each spec records where it came from
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import os
 import re
 from collections.abc import Iterable, Iterator
@@ -48,7 +47,7 @@ from typing import Any
 
 import yaml
 
-from cpmlang.errors import CpmError
+from cpmlang.errors import CpmError, did_you_mean
 
 SPEC_FILE = "spec.yaml"
 WEIGHTS_FILE = "model.safetensors"
@@ -435,10 +434,7 @@ def _key_marks(node: Any) -> dict[str, tuple[int, int]]:
 
 def _suggest(word: str, known: Iterable[str], *, what: str = "primitives") -> str:
     names = sorted(known)
-    close = difflib.get_close_matches(word, names, n=3, cutoff=0.6)
-    if close:
-        return "; did you mean " + " or ".join(f"'{n}'" for n in close) + "?"
-    return f"; known {what}: " + ", ".join(names) if names else f"; there are no {what}"
+    return "; " + did_you_mean(word, names, what=f"known {what}", count=3) if names else f"; there are no {what}"
 
 
 def _reason(error: BaseException) -> str:

@@ -20,7 +20,6 @@ listing names never imports torch; third-party methods register with :func:`regi
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import json
 from abc import ABC, abstractmethod
@@ -30,7 +29,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from cpmlang.errors import CpmError
+from cpmlang.errors import CpmError, did_you_mean
 from cpmlang.files import atomic_write_text
 
 __all__ = ["METHOD_INFO", "PoseModel", "build_method", "method_class", "method_names", "register_method"]
@@ -200,10 +199,7 @@ def method_class(name: str) -> type[PoseModel]:
     if base in _REGISTERED:
         return _REGISTERED[base]
     if base not in _BUILTIN:
-        known = method_names()
-        close = difflib.get_close_matches(base, known, n=1)
-        hint = f"did you mean {close[0]!r}?" if close else f"known methods: {', '.join(known)}"
-        raise CpmError(f"unknown method {name!r}; {hint}")
+        raise CpmError(f"unknown method {name!r}; {did_you_mean(base, method_names(), what='known methods')}")
     module_name, class_name = _BUILTIN[base].split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
     assert cls.name == base, f"{_BUILTIN[base]} must declare name = {base!r}"

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from cpmlang.errors import CpmError
+from cpmlang.errors import CpmError, did_you_mean
 from cpmlang.files import atomic_write_text, read_json_object
 
 __all__ = ["EVALUATION_VERSION", "HARNESS_VERSION", "SCALES", "Cache", "Experiment", "Scale", "get_scale"]
@@ -137,11 +137,8 @@ SCALES["cpu-2x"] = SCALES["cpu"].with_changes(
 
 
 def get_scale(name: str) -> Scale:
-    import difflib
-
     if name not in SCALES:
-        close = difflib.get_close_matches(name, SCALES, n=1)
-        raise CpmError(f"unknown scale {name!r}; " + (f"did you mean {close[0]!r}?" if close else f"known: {', '.join(SCALES)}"))
+        raise CpmError(f"unknown scale {name!r}; {did_you_mean(name, SCALES)}")
     return SCALES[name]
 
 

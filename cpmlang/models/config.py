@@ -26,13 +26,12 @@ are errors naming the key, and so are sizes beyond :data:`LIMITS` (a ``config.js
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from cpmlang.errors import CpmError
+from cpmlang.errors import CpmError, did_you_mean
 from cpmlang.models.schedule import NoiseSchedule, ScheduleConfig
 
 __all__ = ["ModelConfig", "PRESETS", "LIMITS", "resolve_config"]
@@ -217,9 +216,7 @@ class ModelConfig:
         from cpmlang.models.encoders import ENCODERS
 
         if self.encoder not in ENCODERS:
-            close = difflib.get_close_matches(self.encoder, ENCODERS, n=1)
-            hint = f"did you mean {close[0]!r}?" if close else f"known: {', '.join(sorted(ENCODERS))}"
-            raise CpmError(f"model config: unknown encoder {self.encoder!r}; {hint}")
+            raise CpmError(f"model config: unknown encoder {self.encoder!r}; {did_you_mean(self.encoder, sorted(ENCODERS))}")
         self.schedule_config  # noqa: B018  (raises on a bad schedule)
 
     # -- (de)serialisation ---------------------------------------------------------------------
@@ -245,9 +242,7 @@ class ModelConfig:
         values = dataclasses.asdict(base) if base is not None else {}
         for key, value in data.items():
             if key not in fields:
-                close = difflib.get_close_matches(str(key), fields, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise CpmError(f"{source}: unknown key {key!r}{hint}")
+                raise CpmError(f"{source}: unknown key {key!r}; {did_you_mean(key, fields, what='known keys')}")
             values[key] = _coerce(key, value, hints[key], source)
         return cls(**values)
 
@@ -413,9 +408,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 def preset(name: str) -> ModelConfig:
     """The named preset (``paper``, ``small``, ``tiny``)."""
     if name not in PRESETS:
-        close = difflib.get_close_matches(str(name), PRESETS, n=1)
-        hint = f"did you mean {close[0]!r}?" if close else f"known: {', '.join(PRESETS)}"
-        raise CpmError(f"unknown model config preset {name!r}; {hint}")
+        raise CpmError(f"unknown model config preset {name!r}; {did_you_mean(name, PRESETS)}")
     return ModelConfig(**PRESETS[name])
 
 
@@ -436,9 +429,8 @@ def resolve_config(spec: str | Path | dict | ModelConfig | None, overrides: dict
     elif Path(spec).suffix in (".yaml", ".yml", ".json") or Path(spec).exists():
         config = ModelConfig.from_file(spec)
     else:
-        close = difflib.get_close_matches(str(spec), PRESETS, n=1)
-        hint = f"did you mean {close[0]!r}?" if close else f"presets: {', '.join(PRESETS)}, or a .yaml/.json file"
-        raise CpmError(f"unknown model config {str(spec)!r}; {hint}")
+        hint = did_you_mean(spec, PRESETS, what="presets")
+        raise CpmError(f"unknown model config {str(spec)!r}; {hint}" + ("" if hint.startswith("did") else ", or a .yaml/.json file"))
     if overrides:
         config = ModelConfig.from_dict(overrides, base=config)
     return config

@@ -19,14 +19,13 @@ same code serves (B, P, C) clouds and (B, S, K, C) neighbourhoods.
 
 from __future__ import annotations
 
-import difflib
 import inspect
 from typing import Callable
 
 import torch
 from torch import Tensor, nn
 
-from cpmlang.errors import CpmError
+from cpmlang.errors import CpmError, did_you_mean
 
 __all__ = ["ENCODERS", "register_encoder", "build_encoder", "PointNetEncoder", "PCTEncoder"]
 
@@ -54,9 +53,7 @@ def build_encoder(name: str, out_dim: int, **options) -> nn.Module:
             the encoder does not take (naming it).
     """
     if name not in ENCODERS:
-        close = difflib.get_close_matches(name, ENCODERS, n=1)
-        hint = f"did you mean {close[0]!r}?" if close else f"known: {', '.join(sorted(ENCODERS))}"
-        raise CpmError(f"unknown point-cloud encoder {name!r}; {hint}")
+        raise CpmError(f"unknown point-cloud encoder {name!r}; {did_you_mean(name, sorted(ENCODERS))}")
     cls = ENCODERS[name]
     params = inspect.signature(cls.__init__).parameters
     allowed = [p for p in params if p not in ("self", "out_dim")]

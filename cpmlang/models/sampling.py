@@ -34,13 +34,12 @@ closest to the 200-step DDPM.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
 
-from cpmlang.errors import CpmError
+from cpmlang.errors import CpmError, did_you_mean
 
 if TYPE_CHECKING:  # the CLI lists the samplers without importing torch
     from torch import Tensor
@@ -140,9 +139,9 @@ def get_sampler(sampler: str | SamplerSpec, steps: int | None = None) -> Sampler
     if isinstance(sampler, SamplerSpec):
         return sampler.with_steps(steps)
     if sampler not in SAMPLERS:
-        close = difflib.get_close_matches(str(sampler), list(SAMPLERS), n=1)
-        hint = f"; did you mean '{close[0]}'?" if close else ""
-        raise CpmError(f"unknown sampler '{sampler}'{hint} expected one of {', '.join(SAMPLERS)}")
+        hint = did_you_mean(sampler, SAMPLERS)
+        close = f"{hint} " if hint.startswith("did you mean") else ""
+        raise CpmError(f"unknown sampler '{sampler}'; {close}expected one of {', '.join(SAMPLERS)}")
     return SAMPLERS[sampler].with_steps(steps)
 
 

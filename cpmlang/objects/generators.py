@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import difflib
 import zlib
 from collections.abc import Callable
 
 import numpy as np
 
-from cpmlang.errors import CpmError
+from cpmlang.errors import CpmError, did_you_mean
 from cpmlang.objects.base import PartLabelledObject
 from cpmlang.objects.catalog import CATEGORIES
 
@@ -38,12 +37,7 @@ def check_registry() -> None:
 
 def unknown_category(category: str) -> CpmError:
     """The error for a category name that is not in the catalogue, with a did-you-mean."""
-    close = difflib.get_close_matches(category, list(CATEGORIES), n=3)
-    if close:
-        hint = f"did you mean {' or '.join(repr(c) for c in close)}?"
-    else:
-        hint = f"known: {', '.join(CATEGORIES)}"
-    return CpmError(f"unknown object category {category!r}; {hint}")
+    return CpmError(f"unknown object category {category!r}; {did_you_mean(category, CATEGORIES, count=3)}")
 
 
 def generate(category: str, seed: int) -> PartLabelledObject:

@@ -47,7 +47,7 @@ def test_json_file(tmp_path):
 def test_unknown_key_names_it(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("base: tiny\nnum_layer: 2\n")
-    with pytest.raises(CpmError, match=r"bad.yaml: unknown key 'num_layer' \(did you mean 'num_layers'\?\)"):
+    with pytest.raises(CpmError, match=r"bad.yaml: unknown key 'num_layer'; did you mean 'num_layers'\?"):
         resolve_config(path)
 
 
