@@ -24,9 +24,9 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from cpmlang.compose.frames import part_to_world, world_to_part
-from cpmlang.data.examples import resample_centred
 from cpmlang.errors import CpmError
+from cpmlang.geometry.frames import frame_poses, frame_poses_to_world
+from cpmlang.geometry.points import centred, resample_centred, resample_indices
 from cpmlang.objects.catalog import PART_NAMES
 
 __all__ = [
@@ -92,8 +92,8 @@ def object_cloud(observation, count: int, rng: np.random.Generator) -> tuple[np.
         frame origin c (the centroid of *all* observed points, docs/formats.md, Conventions).
     """
     centroid = observation.centroid
-    chosen = rng.choice(len(observation.points), count, replace=len(observation.points) < count)
-    xyz = (observation.points[chosen].astype(np.float64) - centroid).astype(np.float32)
+    chosen = resample_indices(len(observation.points), count, rng)
+    xyz = centred(observation.points[chosen], centroid)
     return np.concatenate([xyz, catalogue_masks(observation)[chosen]], axis=1), centroid
 
 
@@ -110,15 +110,8 @@ def part_cloud(observation, part: str, count: int, rng: np.random.Generator) -> 
     return resample_centred(observation.part_points(part), count, rng)
 
 
-def object_frame_poses(world_poses: np.ndarray, anchor_centroid: np.ndarray, function_centroid: np.ndarray) -> np.ndarray:
-    """World-frame key poses (..., 4, 4) expressed between the two object frames."""
-    return world_to_part(torch.from_numpy(np.asarray(world_poses, dtype=np.float64)), torch.as_tensor(anchor_centroid), torch.as_tensor(function_centroid)).numpy()
-
-
-def object_frame_to_world(poses: Tensor | np.ndarray, anchor_centroid: np.ndarray, function_centroid: np.ndarray) -> np.ndarray:
-    """Object-frame key poses (..., 4, 4) back to world-frame poses, float64 numpy."""
-    poses = torch.as_tensor(np.asarray(poses) if isinstance(poses, np.ndarray) else poses.detach()).double()
-    return part_to_world(poses, torch.as_tensor(anchor_centroid).double(), torch.as_tensor(function_centroid).double()).numpy()
+object_frame_poses = frame_poses  # world-frame key poses (..., 4, 4) between the two object frames
+object_frame_to_world = frame_poses_to_world  # and back to world-frame poses, float64 numpy
 
 
 def object_tables(demos: list, count: int = STORED_POINTS) -> dict[str, np.ndarray]:

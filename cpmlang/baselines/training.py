@@ -9,7 +9,8 @@ a model killed while training is retrained from scratch.
 
 :func:`save_network` / :func:`load_network` store a network that is not a
 :class:`~cpmlang.models.denoiser.PrimitiveDenoiser` as ``model.safetensors`` + ``config.json``
-(no pickle), the layout of ``cpmlang.models.io``: ``config.json`` records the weights' sha256
+(no pickle), the format of every trained network (:mod:`cpmlang.artifacts`): ``config.json``
+records the network's class and the weights' sha256
 (``weights.sha256``), which loading requires and checks; the network's shapes are compared with
 the safetensors header before it is built; both files are written in full before either is
 renamed into place, ``config.json`` last.
@@ -17,45 +18,36 @@ renamed into place, ``config.json`` last.
 
 from __future__ import annotations
 
-import copy
-import hashlib
-import json
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
+from cpmlang.artifacts import ArtifactKind, read_artifact, write_artifact
 from cpmlang.errors import CpmError
-from cpmlang.files import atomic_write_files, read_json_object, safetensors_shapes
 
 __all__ = ["fit", "load_network", "save_network"]
 
 VALIDATIONS_PER_RUN = 10
-
-
-def _best_state_callback():
-    import lightning.pytorch as pl
-
-    class BestState(pl.Callback):
-        """A copy of the module's weights at the lowest ``val_loss`` seen."""
-
-        def __init__(self) -> None:
-            self.best: float | None = None
-            self.best_step: int | None = None
-            self.last: float | None = None
-            self.state: dict | None = None
-
-        def on_validation_end(self, trainer, pl_module) -> None:
-            if trainer.sanity_checking or "val_loss" not in trainer.callback_metrics:
-                return
-            self.last = float(trainer.callback_metrics["val_loss"])
-            if self.best is None or self.last < self.best:
-                self.best, self.best_step = self.last, int(trainer.global_step)
-                self.state = copy.deepcopy(pl_module.state_dict())
-
-    return BestState()
+# How config.json records a baseline's network: as a primitive's ("_class_name", "weights.sha256").
+# The class is the network's own (written, not checked: ``build`` decides what is built).
+KIND = ArtifactKind(
+    None,
+    advice="train the method again",
+    json_advice="; train the method again",
+    messages={
+        "missing_weights": "{weights}: missing; train the method again",
+        "missing_config": "{config}: missing; train the method again",
+        "no_hash": ("{config}: records no valid sha256 of {weights.name} ({key}): it comes from an older cpmlang or "
+                    "was edited; train the method again (in a benchmark cache: delete the model folder holding its "
+                    "done.json, and rerun)"),
+        "hash_differs": ("{weights}: its sha256 does not match the one recorded in {config} (corrupted, or from "
+                         "another training); train the method again"),
+    },
+)
 
 
 def fit(
@@ -76,11 +68,11 @@ def fit(
         run_dir: where the CSV logs go.
         max_steps, max_time: the budget; either replaces the config's rule.
     """
-    from cpmlang.models.train import _quiet_lightning, parse_max_time, trainer_accelerator
-
-    _quiet_lightning()
     import lightning.pytorch as pl
-    from lightning.pytorch.loggers import CSVLogger
+
+    from cpmlang.training import BestWeights, build_trainer, parse_max_time, quiet_lightning
+
+    quiet_lightning()
 
     if len(train_set) == 0:
         raise CpmError("nothing to train on: the split's training part has no usable demonstration")
@@ -96,33 +88,28 @@ def fit(
     # Validate about VALIDATIONS_PER_RUN times per run, whatever the epoch length.
     total = max_steps if max_steps and max_steps > 0 else batches * max(1, max_epochs or 1)
     every = max(1, total // VALIDATIONS_PER_RUN // batches)
-    best = _best_state_callback()
-    trainer = pl.Trainer(
-        accelerator=trainer_accelerator(),
-        devices=1,
-        precision=config.precision,
-        gradient_clip_val=config.grad_clip or None,
+    best = BestWeights()
+    trainer = build_trainer(
+        run_dir,
         max_steps=max_steps,
         max_epochs=max_epochs if max_epochs is not None else -1,
         max_time=limit,
-        check_val_every_n_epoch=every,
-        limit_val_batches=1.0 if has_val else 0,
-        num_sanity_val_steps=0,
-        log_every_n_steps=max(1, min(50, batches)),
-        logger=CSVLogger(save_dir=str(run_dir), name="logs"),
         callbacks=[best],
+        validation=has_val,
+        batches_per_epoch=batches,
+        devices=1,
+        precision=config.precision,
+        gradient_clip_val=config.grad_clip or None,
+        check_val_every_n_epoch=every,
         enable_checkpointing=False,
         inference_mode=False,  # validation of the training-time composition needs autograd
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        default_root_dir=str(run_dir),
     )
     val_loader = DataLoader(val_set, batch_size=config.batch_size) if has_val else None
     start = time.perf_counter()
     trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader)
     seconds = time.perf_counter() - start
-    if best.state is not None:
-        module.load_state_dict(best.state)
+    if best.weights is not None:
+        module.load_state_dict(best.weights)
     return {
         "steps": int(trainer.global_step),
         "seconds": round(seconds, 2),
@@ -130,24 +117,17 @@ def fit(
         "val_examples": len(val_set) if has_val else 0,
         "best_val_loss": best.best,
         "best_step": best.best_step,
-        "final_val_loss": best.last,
-        "exported": f"lowest validation loss (step {best.best_step})" if best.state is not None else "final weights",
+        "final_val_loss": best.last_val,
+        "exported": f"lowest validation loss (step {best.best_step})" if best.weights is not None else "final weights",
     }
 
 
 def save_network(directory: str | Path, network: nn.Module, info: dict[str, Any]) -> Path:
-    """Write ``model.safetensors`` (the state dict) and ``config.json`` (``info`` and the
-    weights' sha256) into ``directory``: both written in full, then renamed, ``config.json`` last."""
-    from safetensors.torch import save as safetensors_save
-
-    directory = Path(directory)
-    tensors = {k: v.detach().cpu().contiguous().clone() for k, v in network.state_dict().items()}
-    path = directory / "model.safetensors"
-    blob = safetensors_save(tensors)
-    record = {"_class_name": type(network).__name__, **info,
-              "weights": {"file": path.name, "sha256": hashlib.sha256(blob).hexdigest()}}
-    atomic_write_files([(path, blob), (directory / "config.json", (json.dumps(record, indent=2) + "\n").encode())])
-    return path
+    """Write ``model.safetensors`` (the state dict) and ``config.json`` (``info``, the network's
+    class and the weights' sha256) into ``directory``: both written in full, then renamed,
+    ``config.json`` last."""
+    kind = replace(KIND, class_name=type(network).__name__)
+    return write_artifact(directory, network.state_dict(), {**info, "weights": {"file": "model.safetensors"}}, None, kind)
 
 
 def load_network(directory: str | Path, build) -> tuple[nn.Module, dict[str, Any]]:
@@ -166,44 +146,16 @@ def load_network(directory: str | Path, build) -> tuple[nn.Module, dict[str, Any
             tensors that do not fit the network the config describes.
     """
     import torch
-    from safetensors.torch import load as load_bytes
 
-    directory = Path(directory)
-    config_path, weights_path = directory / "config.json", directory / "model.safetensors"
-    for path in (config_path, weights_path):
-        if not path.is_file():
-            raise CpmError(f"{path}: missing; train the method again")
-    info = read_json_object(config_path, advice="; train the method again")
-    weights = info.get("weights")
-    recorded = weights.get("sha256") if isinstance(weights, dict) else None
-    if not isinstance(recorded, str) or len(recorded) != 64:
-        raise CpmError(f"{config_path}: records no valid sha256 of {weights_path.name} (weights.sha256): it comes "
-                       "from an older cpmlang or was edited; train the method again (in a benchmark cache: delete "
-                       "the model folder holding its done.json, and rerun)")
-    try:
-        blob = weights_path.read_bytes()
-    except OSError as error:
-        raise CpmError(f"{weights_path}: cannot be read ({error.strerror or error})") from None
-    if hashlib.sha256(blob).hexdigest() != recorded:
-        raise CpmError(f"{weights_path}: its sha256 does not match the one recorded in {config_path} (corrupted, or "
-                       "from another training); train the method again")
-    try:
-        shapes = safetensors_shapes(blob)
-    except ValueError as error:
-        raise CpmError(f"{weights_path}: not a readable safetensors file ({error}); train the method again") from None
-    try:
+    def expected(info: dict) -> dict:
         with torch.device("meta"):
-            expected = {k: tuple(v.shape) for k, v in build(info).state_dict().items()}
-    except CpmError as error:
-        raise CpmError(str(error) if str(config_path) in str(error) else f"{config_path}: {error}") from None
-    except (KeyError, TypeError, ValueError) as error:
-        raise CpmError(f"{config_path}: the network cannot be built from it ({type(error).__name__}: {error})") from None
-    if expected != shapes:
-        different = sorted(set(expected) ^ set(shapes)) or sorted(k for k in expected if expected[k] != shapes[k])
-        raise CpmError(f"{weights_path}: does not match {config_path} (tensors {', '.join(different[:3])})")
+            return {k: tuple(v.shape) for k, v in build(info).state_dict().items()}
+
+    artifact = read_artifact(directory, KIND, parse=lambda info, _: info, expected=expected)
+    info = artifact.info
     network = build(info)
     try:
-        network.load_state_dict(load_bytes(blob), strict=True)
+        network.load_state_dict(artifact.tensors, strict=True)
     except Exception as error:  # noqa: BLE001 - SafetensorError, RuntimeError: the same problem
-        raise CpmError(f"{weights_path}: does not match {config_path} ({error})") from None
+        raise CpmError(f"{artifact.directory / 'model.safetensors'}: does not match {artifact.directory / 'config.json'} ({error})") from None
     return network.eval(), info

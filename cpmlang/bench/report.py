@@ -3,35 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import platform
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 from cpmlang.files import atomic_write_text
-from cpmlang.paths import REPO_ROOT, results_dir
+from cpmlang.paths import results_dir
+from cpmlang.provenance import provenance
 
-
-def git_commit() -> str:
-    """The checkout's commit (with ``-dirty`` when it has uncommitted changes)."""
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT, capture_output=True, text=True).stdout.strip()
-        return commit + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def provenance(command: str | None = None) -> dict:
-    """Command, commit, machine and date of a benchmark run."""
-    return {
-        "command": command or "cpmlang " + " ".join(sys.argv[1:]),
-        "commit": git_commit(),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-    }
+__all__ = ["provenance", "write_result"]  # provenance: re-exported for the benchmark modules
 
 
 def write_result(name: str, data: dict, markdown: str, out_dir: str | Path | None = None, command: str | None = None) -> tuple[Path, Path]:

@@ -13,8 +13,9 @@ is a question to answer without looking at the test split, so this study:
    seeds as the tables, so its number is directly comparable with the tables' CPM cell (and,
    when the skill's own weights win, it *is* that cell, taken from the cache).
 
-Everything runs through the harness's cache and :func:`~cpmlang.bench.experiments.eval_job`,
-so it is resumable and nothing is recomputed.
+Everything runs through the harness's cache (:class:`WeightedCache`: the plain cache's keys
+plus the study's own inputs) and :func:`~cpmlang.bench.jobs.eval_job`, so it is resumable and
+nothing is recomputed.
 """
 
 from __future__ import annotations
@@ -23,16 +24,46 @@ from pathlib import Path
 
 import numpy as np
 
-from cpmlang.bench.experiments import Cache, Experiment, eval_job, get_scale, run_jobs
-from cpmlang.bench.tables import default_cache, default_out
+from cpmlang.bench.cache import Cache
+from cpmlang.bench.experiments import Experiment
+from cpmlang.bench.jobs import eval_job
+from cpmlang.bench.pool import run_jobs
+from cpmlang.bench.scales import Scale, default_cache, default_out, get_scale
+from cpmlang.errors import CpmError
 
-__all__ = ["CANDIDATES", "run_weight_study"]
+__all__ = ["CANDIDATES", "WeightedCache", "run_weight_study"]
 
 # {} is the skill file's own weighting. One relation changed at a time, by a factor of 2.
 CANDIDATES: dict[str, list[dict[str, float]]] = {
     "pour": [{}, {"facing_up": 0.5}, {"facing_up": 0.0}, {"tilt": 2.0}, {"align": 2.0}],
     "safe_place": [{}, {"contain": 2.0}, {"touch": 2.0}, {"place": 2.0}, {"place": 0.5}],
 }
+
+
+class WeightedCache(Cache):
+    """The cache of evaluations with other composition weights, or on the split's validation
+    demonstrations instead of its test ones. The trainings are the plain cache's; an evaluation's
+    key gains ``weights`` and ``part`` only when they are set, so that the plain evaluations keep
+    their keys (this cache with neither *is* the plain one)."""
+
+    def __init__(
+        self, root: str | Path, scale: Scale, data_dir: str | Path, *, weights: dict[str, float] | None = None, part: str = "test"
+    ) -> None:
+        if part not in ("test", "val"):
+            raise CpmError(f"evaluation part must be 'test' or 'val', got {part!r}")
+        super().__init__(root, scale, data_dir)
+        self.weights = dict(weights or {})
+        self.part = part
+
+    def evaluation_inputs(self, experiment: Experiment, seed: int) -> dict:
+        return {
+            **super().evaluation_inputs(experiment, seed),
+            **({"weights": self.weights} if self.weights else {}),
+            **({"part": self.part} if self.part != "test" else {}),
+        }
+
+    def eval_spec(self, experiment: Experiment, seed: int, threads: int = 1) -> dict:
+        return {**super().eval_spec(experiment, seed, threads), "weights": self.weights, "part": self.part}
 
 
 def _label(weights: dict[str, float]) -> str:
@@ -66,7 +97,6 @@ def run_weight_study(
         The result document (also written to ``<out>/weights.json``).
     """
     from cpmlang.bench.report import write_result
-    from cpmlang.errors import CpmError
 
     scale_obj = get_scale(scale)
     cache_root = Path(cache_dir) if cache_dir else default_cache(scale_obj.name)
@@ -87,7 +117,7 @@ def run_weight_study(
     specs, where = [], {}
     for experiment in experiments:
         for index, weights in enumerate(CANDIDATES[experiment.task]):
-            cache = Cache(cache_root, validation_scale, data_dir, weights=weights, part="val")
+            cache = WeightedCache(cache_root, validation_scale, data_dir, weights=weights, part="val")
             where[(experiment, index)] = cache
             if cache.evaluated(experiment, validation_seed) is None:
                 specs.append(cache.eval_spec(experiment, validation_seed))
@@ -103,7 +133,7 @@ def run_weight_study(
             scores.append(record["score"] if record and record.get("ok") and record["score"] is not None else -np.inf)
         best = int(np.argmax(scores))  # argmax takes the first maximum: the skill's weights win ties
         chosen[experiment] = (best, scores)
-        test_cache = Cache(cache_root, scale_obj, data_dir, weights=CANDIDATES[experiment.task][best])
+        test_cache = WeightedCache(cache_root, scale_obj, data_dir, weights=CANDIDATES[experiment.task][best])
         specs += [test_cache.eval_spec(experiment, s) for s in scale_obj.seeds if test_cache.evaluated(experiment, s) is None]
     log(f"weights: {len(specs)} test evaluations to run")
     run_jobs(eval_job, specs, workers, lambda r: log(f"test {r['experiment']}@{r['seed']}: {r.get('score')}"))
@@ -112,7 +142,7 @@ def run_weight_study(
     for experiment in experiments:
         best, scores = chosen[experiment]
         candidates = CANDIDATES[experiment.task]
-        test = [Cache(cache_root, scale_obj, data_dir, weights=candidates[best]).evaluated(experiment, s) for s in scale_obj.seeds]
+        test = [WeightedCache(cache_root, scale_obj, data_dir, weights=candidates[best]).evaluated(experiment, s) for s in scale_obj.seeds]
         skill = [plain.evaluated(experiment, s) for s in scale_obj.seeds]
         mean = lambda records: float(np.mean([r["score"] for r in records])) if all(r and r.get("score") is not None for r in records) else None  # noqa: E731
         rows.append({

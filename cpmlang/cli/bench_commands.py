@@ -134,159 +134,56 @@ def _world(args) -> int:
 
 
 def _sampler(args) -> int:
-    from cpmlang.bench.sampler import run_sampler_benchmark
+    from cpmlang.bench.commands import sampler_command
 
-    data = run_sampler_benchmark(
+    return sampler_command(
         args.data, args.part, {"safe_place": args.safe_place_cases, "pour": args.pour_cases}, args.samples,
         args.variants, args.time_scenes, args.cache, args.out, args.default, tuple(args.tasks),
-        tuple(args.categories), args.category_primitives, args.time_only, args.cached_only,
+        tuple(args.categories), args.category_primitives, time_only=args.time_only, cached_only=args.cached_only,
     )
-    if args.time_only:
-        for task, rows in data["timing"].items():
-            for row in rows.values():
-                print(f"{task:<10} {row['label']:<40} {row['median']:6.2f} s")
-        return 0
-    for task, rows in data["rows"].items():
-        for label, row in rows.items():
-            seconds = f"{row['seconds_per_run']:6.2f} s" if "seconds_per_run" in row else "      -"
-            print(f"{task:<10} {label:<40} {seconds}  all K {row['all']:5.1f}  rank 0 {row['rank0']:5.1f}")
-    return 0
 
 
 def _weights(args) -> int:
-    import sys
+    from cpmlang.bench.commands import weights_command
 
-    from cpmlang.bench.weights import run_weight_study
-
-    data = run_weight_study(
+    return weights_command(
         args.scale, args.data, cache_dir=args.cache, out_dir=args.out,
         validation_cases={"pour": args.pour_cases, "safe_place": args.place_cases}, workers=args.workers,
-        log=lambda message: print(message, file=sys.stderr, flush=True),
     )
-    for row in data["rows"]:
-        print(f"{row['task']:<11} {row['split']:<20} chosen {row['chosen'] or 'skill weights'}: test {row['test_score_chosen']} (skill weights {row['test_score_skill_weights']})")
-    return 0
 
 
 def _tables(args) -> int:
-    from cpmlang.bench.tables import run_tables, scales_markdown
+    from cpmlang.bench.commands import tables_command
 
-    if args.scales:
-        print(scales_markdown())
-        return 0
-    summary = run_tables(
-        args.scale, data_dir=args.data, out_dir=args.out, only=args.only, cache_dir=args.cache,
-        workers=args.workers if args.workers is not None else (1 if args.backend == "local" else None), threads=args.threads,
-        dry_run=args.dry_run, sampler=args.sampler, sampler_steps=args.sampler_steps, backend=args.backend, ray_address=args.ray_address,
+    return tables_command(
+        args.scale, scales=args.scales, data_dir=args.data, out_dir=args.out, only=args.only, cache_dir=args.cache,
+        workers=args.workers, threads=args.threads, dry_run=args.dry_run, sampler=args.sampler, sampler_steps=args.sampler_steps,
+        backend=args.backend, ray_address=args.ray_address,
     )
-    if args.dry_run:
-        for key in ("to_train", "to_evaluate", "train_cached", "eval_cached"):
-            print(f"{key} ({len(summary[key])}):")
-            for name in summary[key]:
-                print(f"  {name}")
-        for name, reason in summary["skipped"].items():
-            print(f"skipped {name}: {reason}")
-        return 0
-    print(
-        f"trained {len(summary['trained'])} (cached {len(summary['train_cached'])}), evaluated {len(summary['evaluated'])} "
-        f"(cached {len(summary['eval_cached'])}), skipped {len(summary['skipped'])}, failed {len(summary['failed'])}; report {summary['report']}"
-    )
-    return 1 if summary["failed"] else 0
 
 
 def _primitives(args) -> int:
-    import json
+    from cpmlang.bench.commands import primitives_command
 
-    import numpy as np
-
-    from cpmlang.bench.report import write_result
-    from cpmlang.compose.pipeline import load_primitives
-    from cpmlang.compose.quality import primitive_quality, write_quality_into_card
-    from cpmlang.models.data import load_examples, load_split
-    from cpmlang.registry import Registry
-
-    registry = Registry.discover()
-    names = args.names or [n for n in registry.names() if registry.get(n).is_trained]
-    split = load_split(args.data, "instance")
-    test_ids = set(split.test)
-    results = {}
-    for name in names:
-        primitive = load_primitives([name], registry)[name]
-        examples = load_examples(args.data, name)
-        held_out = examples.subset(np.isin(examples.demo_ids, list(test_ids)))
-        quality = primitive_quality(primitive, held_out, num_cases=args.cases)
-        write_quality_into_card(registry.get(name).directory, quality)
-        results[name] = quality
-        print(name, json.dumps({k: v for k, v in quality.items() if isinstance(v, dict)}))
-    lines = ["# Primitives sampled alone", "", "Median best-of-5 error against the demonstrated pose on held-out examples (novel instances), and the samples' spread.", "",
-             "| primitive | start: best t (cm) | start: best R (deg) | end: best t (cm) | end: best R (deg) | end: spread t (cm) | end: spread R (deg) |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
-    for name, q in results.items():
-        lines.append(f"| {name} | {q['best_translation_cm']['start']:.2f} | {q['best_rotation_deg']['start']:.1f} | "
-                     f"{q['best_translation_cm']['end']:.2f} | {q['best_rotation_deg']['end']:.1f} | "
-                     f"{q['spread_translation_cm']['end']:.2f} | {q['spread_rotation_deg']['end']:.1f} |")
-    write_result("primitives", {"primitives": results}, "\n".join(lines), args.out, command=f"cpmlang bench primitives --data {args.data}")
-    return 0
+    return primitives_command(args.data, args.names, args.cases, args.out)
 
 
 def _segmenter(args) -> int:
-    import sys
+    from cpmlang.bench.commands import segmenter_command
 
-    from cpmlang.bench.segmenter import run_segmenter_benchmark
-    from cpmlang.models.train import _quiet_lightning
-
-    _quiet_lightning()
-    if args.compare:
-        from cpmlang.bench.segmenter import compare_on_validation
-
-        compared = compare_on_validation(args.compare, args.val, args.out)
-        for name, row in compared["segmenters"].items():
-            print(f"{name}: mean IoU {row['mean_iou']:.3f}, tools {row['mean_iou_tools']:.3f}")
-        return 0
-    from cpmlang.bench.segmenter import DEFAULT_CACHE
-
-    data = run_segmenter_benchmark(args.data, args.cache or DEFAULT_CACHE, args.max_steps, out_dir=args.out,
-                                   log=lambda message: print(message, file=sys.stderr, flush=True))
-    for key, value in data["summary"].items():
-        print(f"{key}: {'n/a' if value is None else round(value, 3)}")
-    return 0
+    return segmenter_command(args.data, args.cache, args.max_steps, args.out, args.compare, args.val)
 
 
 def _data(args) -> int:
-    from cpmlang.bench.report import write_result
-    from cpmlang.data.generate import dataset_statistics
+    from cpmlang.bench.commands import data_command
 
-    stats = dataset_statistics(args.data)
-    lines = ["# Demonstrations", "", "Candidates simulated by the experts and successful demonstrations kept (the paper's table of simulations and successful demonstrations).", "",
-             "| task | function category | simulated | kept | success rate |", "|---|---|---:|---:|---:|"]
-    for task, entry in stats.items():
-        for category, row in sorted(entry["categories"].items()):
-            lines.append(f"| {task} | {category} | {row['simulated']} | {row['kept']} | {row['success_rate']:.0%} |")
-        rate = entry["kept_per_worker_minute"]
-        lines.append(f"| **{task}** | all | **{entry['simulated']}** | **{entry['kept']}** | {entry['kept'] / max(entry['simulated'], 1):.0%} |")
-        if rate:
-            lines.append(f"| | kept per worker-minute | | {rate:.1f} | |")
-    write_result("data", {"tasks": stats}, "\n".join(lines), args.out, command=f"cpmlang bench data --data {args.data}")
-    print("\n".join(lines))
-    return 0
+    return data_command(args.data, args.out)
 
 
 def _perception(args) -> int:
-    import sys
+    from cpmlang.bench.commands import perception_command
 
-    from cpmlang.bench.experiments import get_scale
-    from cpmlang.bench.perception import run_perception_benchmark
-
-    defaults = {"pour": 10, "safe_place": 20} if args.setting == "instance" else {"pour": 10, "safe_place": 10} if args.primitives == "shipped" else None
-    cases = None
-    if args.pour_cases is not None or args.place_cases is not None or defaults:
-        base = defaults or get_scale(args.scale).cases
-        cases = {"pour": args.pour_cases if args.pour_cases is not None else base["pour"],
-                 "safe_place": args.place_cases if args.place_cases is not None else base["safe_place"]}
-    data = run_perception_benchmark(args.data, cases, out_dir=args.out, setting=args.setting, scale=args.scale,
-                                    cache_dir=args.cache, primitives=args.primitives, segmenter_cache=args.segmenters, log=lambda message: print(message, file=sys.stderr, flush=True))
-    for row in data["rows"]:
-        score = "n/a" if row["score"] is None else f"{row['score']:5.1f}"
-        success = "n/a" if row["success_rate"] is None else f"{row['success_rate']:.0%}"
-        print(f"{row['task']:<11} {row['split']:<20} {row['condition']:<44} score {score}  success {success}  failed {row['runs_failed']}")
-    return 0
+    return perception_command(
+        args.data, setting=args.setting, primitives=args.primitives, scale=args.scale, pour_cases=args.pour_cases,
+        place_cases=args.place_cases, out_dir=args.out, cache_dir=args.cache, segmenter_cache=args.segmenters,
+    )

@@ -84,7 +84,7 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
     import torch
 
     from cpmlang.errors import CpmError
-    from cpmlang.models.train import _quiet_lightning
+    from cpmlang.training import quiet_lightning
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
     from cpmlang.perception.training import train_segmenter
 
@@ -95,7 +95,7 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
         raise CpmError(f"{out}: would replace the shipped segmenter; pass --out DIR, or --force to retrain it")
     if args.threads:
         torch.set_num_threads(args.threads)
-    _quiet_lightning()
+    quiet_lightning()
     holdout = tuple(c for c in args.holdout.split(",") if c)
     result = train_segmenter(args.data, out, holdout, args.max_steps, args.max_time, seed=args.seed, progress=not args.no_progress,
                              balance=not args.no_balance)

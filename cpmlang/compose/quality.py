@@ -21,12 +21,13 @@ import numpy as np
 import torch
 
 from cpmlang.compose.sampler import ComposedSampler, ConstraintTerm
+from cpmlang.geometry.points import resample_indices
+from cpmlang.geometry.poses import rotation_angle
 
 
 def _rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    relative = np.einsum("...ji,...jk->...ik", a, b)
-    cosine = np.clip((np.trace(relative, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
-    return np.degrees(np.arccos(cosine))
+    """The angle (degrees) of ``a^T b`` for rotations (*B, 3, 3)."""
+    return np.degrees(rotation_angle(a, b))
 
 
 def primitive_quality(primitive, examples, num_cases: int = 40, samples: int = 5, steps: int = 20, seed: int = 0) -> dict:
@@ -37,7 +38,7 @@ def primitive_quality(primitive, examples, num_cases: int = 40, samples: int = 5
     rows = {key: [] for key in ("best_t", "best_r", "mean_t", "mean_r", "spread_t", "spread_r")}
     zero = torch.zeros(3, dtype=torch.float64)
     for index in chosen:
-        pick = lambda cloud: torch.from_numpy(cloud[rng.choice(len(cloud), count, replace=len(cloud) < count)])  # noqa: E731
+        pick = lambda cloud: torch.from_numpy(cloud[resample_indices(len(cloud), count, rng)])  # noqa: E731
         term = ConstraintTerm(
             primitive.relation, 1.0, primitive, pick(examples.anchor_points[index]), pick(examples.function_points[index]), zero, zero
         )

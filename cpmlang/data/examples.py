@@ -21,25 +21,15 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from cpmlang.compose.frames import world_to_part
 from cpmlang.files import atomic_save_npz
+from cpmlang.geometry.frames import frame_poses
+from cpmlang.geometry.points import resample_centred
 
 EXAMPLE_POINTS = 512
 
 
-def resample_centred(points: np.ndarray, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` points of a part, centred on the centroid of all its points; and the centroid."""
-    centroid = points.astype(np.float64).mean(axis=0)
-    chosen = points[rng.choice(len(points), count, replace=len(points) < count)]
-    return (chosen - centroid).astype(np.float32), centroid
-
-
-def part_frame_poses(world_poses: np.ndarray, anchor_centroid: np.ndarray, function_centroid: np.ndarray) -> np.ndarray:
-    """Key poses (2, 4, 4) between part frames from world-frame key poses (2, 4, 4)."""
-    pose = world_to_part(torch.from_numpy(world_poses), torch.from_numpy(anchor_centroid), torch.from_numpy(function_centroid))
-    return pose.numpy()
+part_frame_poses = frame_poses  # key poses (2, 4, 4) between part frames from world-frame ones
 
 
 def skill_graphs(skills_dir: str | Path) -> dict[str, object]:

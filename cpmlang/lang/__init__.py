@@ -9,8 +9,10 @@ A skill is a short file of part-to-part constraints (paper, section 3.1)::
         optional facing_up(handle(F), body(A))   # bowls, pans and wine glasses have no handle
     }
 
-The pipeline, one module per stage: :mod:`~cpmlang.lang.parser` (Lark grammar ``cpm.lark`` to
-the frozen syntax tree of :mod:`~cpmlang.lang.syntax`), :mod:`~cpmlang.lang.check` (names against
+The pipeline, one module per stage: :mod:`~cpmlang.lang.parser` (Lark grammar ``cpm.lark``, built
+in :mod:`~cpmlang.lang.grammar`, to the frozen syntax tree of :mod:`~cpmlang.lang.syntax`; comments
+attached by :mod:`~cpmlang.lang.trivia`; syntax errors named by :mod:`~cpmlang.lang.syntax_errors`
+from the example mistakes of :mod:`~cpmlang.lang.mistakes`), :mod:`~cpmlang.lang.check` (names against
 the primitive registry and the part catalogue), :mod:`~cpmlang.lang.compiler` (``extends``,
 ``drop``, ``override``; the :class:`CompositionGraph` of :mod:`~cpmlang.lang.graph`),
 :mod:`~cpmlang.lang.formatter` (tree back to canonical text). Files and ``extends`` lookup live in

@@ -15,6 +15,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from cpmlang.errors import CpmError
+from cpmlang.errors import did_you_mean as _project_did_you_mean
 from cpmlang.lang.syntax import Span
 
 
@@ -161,19 +162,27 @@ def _flatten(errors: Iterable[SkillError]) -> list[SkillError]:
 def did_you_mean(word: str, known: Iterable[str], *, what: str) -> str:
     """A suffix for an unknown name: ``"; did you mean 'align'?"`` or the list of known names.
 
+    :func:`cpmlang.errors.did_you_mean` (up to three close names), with case slips added.
+
     Args:
         word: the unknown name.
         known: the names that would have been accepted.
         what: the plural noun for the list, e.g. ``"relations"``.
     """
-    names = sorted(set(known))
-    close = close_matches(word, names)
-    if close:
-        quoted = " or ".join(f"'{name}'" for name in close)
-        return f"; did you mean {quoted}?"
+    return _did_you_mean(word, tuple(sorted(set(known))), what)
+
+
+@functools.lru_cache(maxsize=1024)
+def _did_you_mean(word: str, names: tuple[str, ...], what: str) -> str:
+    """:func:`did_you_mean`, cached: a file repeating one unknown name 20 000 times asks once."""
     if not names:
         return f"; there are no {what}"
-    return f"; known {what}: " + ", ".join(names)
+    hint = _project_did_you_mean(word, names, what=f"known {what}", count=3)
+    if not hint.startswith("did you mean "):
+        slips = _case_slips(word, names)
+        if slips:
+            hint = "did you mean " + " or ".join(f"'{name}'" for name in slips) + "?"
+    return "; " + hint
 
 
 def close_matches(word: str, known: Iterable[str]) -> list[str]:
@@ -185,10 +194,12 @@ def close_matches(word: str, known: Iterable[str]) -> list[str]:
 def _close_matches(word: str, names: tuple[str, ...]) -> tuple[str, ...]:
     """:func:`close_matches`, cached: a file repeating one unknown name 20 000 times asks once."""
     close = difflib.get_close_matches(word, names, n=3, cutoff=0.6)
-    if not close:
-        # Case slips ("Rim", "a" for "A") are not close by difflib's ratio; catch them here.
-        close = [name for name in names if name.lower() == word.lower()]
-    return tuple(close)
+    return tuple(close) if close else _case_slips(word, names)
+
+
+def _case_slips(word: str, names: tuple[str, ...]) -> tuple[str, ...]:
+    """Names equal to ``word`` but for case ("Rim", "a" for "A"): not close by difflib's ratio."""
+    return tuple(name for name in names if name.lower() == word.lower())
 
 
 def _source_line(source: str | None, file: str, line: int) -> str | None:

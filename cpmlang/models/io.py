@@ -14,7 +14,8 @@ normaliser's statistics as float64 tensors ``normalizer.mean`` and ``normalizer.
      "normalizer": {"kind": "tangent_zscore", ...},
      "weights": {"file": "model.safetensors", "sha256": "...", "num_parameters": ...}}
 
-How an export replaces the previous one (:func:`save_primitive`): all three files are first
+The files are written and read by :mod:`cpmlang.artifacts`, as every trained network of
+cpmlang is. How an export replaces the previous one (:func:`save_primitive`): all three files are first
 written in full to temporary files beside their targets and flushed to disk, and only then
 renamed onto the targets, ``model.safetensors`` and ``README.md`` first and ``config.json`` last
 (:func:`cpmlang.files.atomic_write_files`). A run killed while writing (serialising, hashing,
@@ -33,9 +34,6 @@ the network is built, so a config claiming ``ff_dim: 1000000000`` fails without 
 
 from __future__ import annotations
 
-import hashlib
-import json
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,8 +42,8 @@ import torch
 from torch import nn
 
 import cpmlang
+from cpmlang.artifacts import CARD_NAME, CONFIG_NAME, WEIGHTS_NAME, ArtifactKind, few, read_artifact, type_name, write_artifact
 from cpmlang.errors import CpmError
-from cpmlang.files import atomic_write_files, read_json_object, safetensors_shapes
 from cpmlang.models.config import ModelConfig
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.normalization import TangentNormalizer
@@ -54,9 +52,6 @@ from cpmlang.models.schedule import NoiseSchedule
 __all__ = ["WeightsError", "LoadedPrimitive", "save_primitive", "load_primitive", "render_card",
            "WEIGHTS_NAME", "CONFIG_NAME", "CARD_NAME"]
 
-WEIGHTS_NAME = "model.safetensors"
-CONFIG_NAME = "config.json"
-CARD_NAME = "README.md"
 FORMAT_VERSION = 1
 CLASS_NAME = "PrimitiveDenoiser"
 
@@ -66,6 +61,25 @@ class WeightsError(CpmError):
 
     The message always names the offending file.
     """
+
+
+KIND = ArtifactKind(
+    CLASS_NAME,
+    FORMAT_VERSION,
+    error=WeightsError,
+    advice="re-export the primitive",
+    optional_prefix="normalizer.",
+    messages={
+        "missing_weights": "{weights}: no trained weights; train them with `cpmlang train primitive {name}`",
+        "no_hash": ("{config}: records no sha256 of " + WEIGHTS_NAME + " ({key}), so the weights cannot be checked; "
+                    "it comes from an older cpmlang. Re-export the primitive: `cpmlang train primitive {name} --resume` "
+                    "from its run, or train it again; or, if you trust the file, record its hash yourself "
+                    "(`sha256sum {weights}`) as \"weights\": {{\"sha256\": \"...\"}} in {config}"),
+        "hash_differs": ("{weights}: its sha256 does not match the one recorded in " + CONFIG_NAME + ": the file is "
+                         "corrupted, or the two files come from different exports (an export interrupted between "
+                         "its renames); re-export the primitive"),
+    },
+)
 
 
 @dataclass
@@ -120,8 +134,6 @@ def save_primitive(
     Returns:
         The path of the weights file.
     """
-    from safetensors.torch import save as safetensors_save
-
     denoiser = getattr(model, "denoiser", model)
     if not isinstance(denoiser, PrimitiveDenoiser):
         raise TypeError(f"expected a PrimitiveDenoiser, got {type(denoiser).__name__}")
@@ -131,22 +143,19 @@ def save_primitive(
     relation = relation or card.get("relation") or directory.name
     schedule = schedule or config.make_schedule()
 
-    tensors = {f"denoiser.{k}": v.detach().to("cpu").contiguous().clone() for k, v in denoiser.state_dict().items()}
+    tensors = {f"denoiser.{k}": v for k, v in denoiser.state_dict().items()}
     tensors.update({f"normalizer.{k}": v for k, v in normalizer.state_dict().items()})
-    metadata = {"format": "pt", "cpmlang_version": cpmlang.__version__, "relation": str(relation)}
-    blob = safetensors_save(tensors, metadata=metadata)
-    info = {
-        "_class_name": CLASS_NAME,
+    info = {  # "_class_name" first, "format_version" and "weights.sha256" are written by write_artifact
         "_cpmlang_version": cpmlang.__version__,
         "_torch_version": torch.__version__.split("+")[0],
-        "format_version": FORMAT_VERSION,
+        "format_version": None,
         "relation": relation,
         "model": config.to_dict(),
         "schedule": schedule.to_config(),
         "normalizer": normalizer.info(),
         "weights": {
             "file": WEIGHTS_NAME,
-            "sha256": hashlib.sha256(blob).hexdigest(),
+            "sha256": None,  # set by write_artifact
             "num_parameters": denoiser.num_parameters(),
             "num_tensors": len(tensors),
         },
@@ -157,15 +166,10 @@ def save_primitive(
         "Not measured yet: sample this primitive alone with the composed sampler and record "
         "its pose errors and task scores here.",
     )
-    weights_path = directory / WEIGHTS_NAME
     # All written and flushed first, then renamed with the config naming the weights' hash last:
     # see the module's docstring.
-    atomic_write_files([
-        (weights_path, blob),
-        (directory / CARD_NAME, render_card(card, info).encode()),
-        (directory / CONFIG_NAME, (json.dumps(info, indent=2) + "\n").encode()),
-    ])
-    return weights_path
+    metadata = {"format": "pt", "cpmlang_version": cpmlang.__version__, "relation": str(relation)}
+    return write_artifact(directory, tensors, info, render_card(card, info), KIND, metadata=metadata)
 
 
 def _title(key: str) -> str:
@@ -261,77 +265,36 @@ def load_primitive(
             config (missing or unexpected tensors, wrong shapes, another hash). Every check of
             sizes happens before the network is built.
     """
-    from safetensors.torch import load as safetensors_load
-
     directory = Path(directory)
     config_path, weights_path = directory / CONFIG_NAME, directory / WEIGHTS_NAME
-    if not weights_path.is_file():
-        raise WeightsError(
-            f"{weights_path}: no trained weights; train them with `cpmlang train primitive {directory.name}`"
-        )
-    if not config_path.is_file():
-        raise WeightsError(f"{config_path}: missing (it must accompany {WEIGHTS_NAME}); re-export the primitive")
-    info = _read_config(config_path)
-    config, schedule_section = _parse_config(info, config_path)
-    expected_hash = _recorded_hash(info, config_path, weights_path, directory.name) if verify_hash else None
 
-    try:
-        blob = weights_path.read_bytes()
-    except OSError as error:
-        raise WeightsError(f"{weights_path}: cannot be read ({error.strerror or error})") from None
-    if expected_hash is not None and hashlib.sha256(blob).hexdigest() != expected_hash:
-        raise WeightsError(
-            f"{weights_path}: its sha256 does not match the one recorded in {CONFIG_NAME}: the file is "
-            "corrupted, or the two files come from different exports (an export interrupted between "
-            "its renames); re-export the primitive"
-        )
-    try:
-        shapes = safetensors_shapes(blob)
-    except ValueError as error:
-        raise WeightsError(
-            f"{weights_path}: not a readable safetensors file (truncated or corrupted): {error}"
-        ) from None
+    def expected(parsed) -> dict:
+        # From a network on the meta device (no memory): a config whose sizes the weights do not
+        # have fails here, before anything of its size is allocated.
+        try:
+            with torch.device("meta"):
+                return {f"denoiser.{k}": tuple(v.shape) for k, v in PrimitiveDenoiser(parsed[0]).state_dict().items()}
+        except CpmError as error:
+            raise WeightsError(f"{config_path}: model: {error}") from None
+        except (TypeError, ValueError, RuntimeError) as error:
+            raise WeightsError(f"{config_path}: model: the network cannot be built from it ({error})") from None
 
-    # Shapes first, from the header and a network on the meta device (no memory): a config whose
-    # sizes the weights do not have fails here, before anything of its size is allocated.
-    try:
-        with torch.device("meta"):
-            expected = {f"denoiser.{k}": tuple(v.shape) for k, v in PrimitiveDenoiser(config).state_dict().items()}
-    except CpmError as error:
-        raise WeightsError(f"{config_path}: model: {error}") from None
-    except (TypeError, ValueError, RuntimeError) as error:
-        raise WeightsError(f"{config_path}: model: the network cannot be built from it ({error})") from None
-    problems = []
-    missing = sorted(set(expected) - set(shapes))
-    if missing:
-        problems.append(f"missing tensors {_few(missing)}")
-    extra = sorted(k for k in set(shapes) - set(expected) if not k.startswith("normalizer."))
-    if extra:
-        problems.append(f"unexpected tensors {_few(extra)}")
-    wrong = [
-        f"{k} {shapes[k]} (config implies {v})"
-        for k, v in expected.items()
-        if k in shapes and shapes[k] != v
-    ]
-    if wrong:
-        problems.append(f"wrong shapes: {_few(wrong)}")
-    for key in ("normalizer.mean", "normalizer.std"):
-        if key not in shapes:
-            problems.append(f"missing tensor {key}")
-        elif shapes[key] != (config.num_poses, 6):
-            problems.append(f"{key} has shape {shapes[key]}, expected ({config.num_poses}, 6)")
-    if problems:
-        raise WeightsError(f"{weights_path}: does not match {CONFIG_NAME}: " + "; ".join(problems))
+    def normalizer_problems(parsed, shapes: dict) -> list[str]:
+        problems = []
+        for key in ("normalizer.mean", "normalizer.std"):
+            if key not in shapes:
+                problems.append(f"missing tensor {key}")
+            elif shapes[key] != (parsed[0].num_poses, 6):
+                problems.append(f"{key} has shape {shapes[key]}, expected ({parsed[0].num_poses}, 6)")
+        return problems
 
-    try:
-        tensors = safetensors_load(blob)
-    except Exception as error:  # safetensors raises SafetensorError (and others) on bad bytes
-        raise WeightsError(
-            f"{weights_path}: not a readable safetensors file (truncated or corrupted): {error}"
-        ) from None
+    artifact = read_artifact(directory, KIND, parse=_parse_config, expected=expected,
+                             more_problems=normalizer_problems, verify=verify_hash)
+    info, tensors = artifact.info, artifact.tensors
+    config, schedule_section = artifact.parsed
     nonfinite = [k for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if nonfinite:
-        raise WeightsError(f"{weights_path}: does not match {CONFIG_NAME}: non-finite values in {_few(nonfinite)}")
+        raise WeightsError(f"{weights_path}: does not match {CONFIG_NAME}: non-finite values in {few(nonfinite)}")
     try:
         schedule = NoiseSchedule.from_config(schedule_section)
     except CpmError as error:
@@ -346,7 +309,7 @@ def load_primitive(
         raise WeightsError(f"{weights_path}: {error}") from None
     denoiser = PrimitiveDenoiser(config)
     dtypes = {k: v.dtype for k, v in denoiser.state_dict().items()}
-    state = {k[len("denoiser."):]: v.to(dtypes[k[len("denoiser."):]]) for k, v in tensors.items() if k in expected}
+    state = {k[len("denoiser."):]: v.to(dtypes[k[len("denoiser."):]]) for k, v in tensors.items() if k.startswith("denoiser.")}
     denoiser.load_state_dict(state, strict=True)
     denoiser.eval().to(device)
     return LoadedPrimitive(
@@ -360,33 +323,15 @@ def load_primitive(
     )
 
 
-_SHA256 = re.compile(r"^[0-9a-f]{64}$")
 # The schedule section's keys and the types their values must have (besides "class_name").
 _SCHEDULE_TYPES = {"num_steps": int, "beta_start": float, "beta_end": float, "beta_schedule": str, "variance": str}
 
 
-def _read_config(config_path: Path) -> dict:
-    return read_json_object(config_path, WeightsError)
-
-
-def _type_name(value: Any) -> str:
-    return "null" if value is None else type(value).__name__
-
-
 def _parse_config(info: dict, config_path: Path) -> tuple[ModelConfig, dict]:
-    """The ModelConfig and the (type-checked) schedule section of a ``config.json``."""
-    if info.get("_class_name") != CLASS_NAME:
-        raise WeightsError(f"{config_path}: _class_name is {info.get('_class_name')!r}, expected {CLASS_NAME!r}")
-    version = info.get("format_version", FORMAT_VERSION)
-    if isinstance(version, bool) or not isinstance(version, int):
-        raise WeightsError(f"{config_path}: format_version must be an integer, got {_type_name(version)} {version!r}")
-    if version > FORMAT_VERSION:
-        raise WeightsError(
-            f"{config_path}: format_version {version} is newer than this cpmlang "
-            f"({cpmlang.__version__}) reads ({FORMAT_VERSION})"
-        )
+    """The ModelConfig and the (type-checked) schedule section of a ``config.json`` (its class and
+    format_version are :func:`~cpmlang.artifacts.read_artifact`'s to check)."""
     if "relation" in info and not isinstance(info["relation"], str):
-        raise WeightsError(f"{config_path}: relation must be a string, got {_type_name(info['relation'])}")
+        raise WeightsError(f"{config_path}: relation must be a string, got {type_name(info['relation'])}")
     for key in ("model", "schedule"):
         if not isinstance(info.get(key), dict):
             raise WeightsError(f"{config_path}: missing or invalid {key!r} section")
@@ -404,7 +349,7 @@ def _parse_config(info: dict, config_path: Path) -> tuple[ModelConfig, dict]:
         ok = (isinstance(value, (int, float)) if wanted is float else isinstance(value, wanted)) and not isinstance(value, bool)
         if not ok:
             raise WeightsError(
-                f"{config_path}: schedule: {key} has the wrong type ({_type_name(value)}: {value!r}); expected {wanted.__name__}"
+                f"{config_path}: schedule: {key} has the wrong type ({type_name(value)}: {value!r}); expected {wanted.__name__}"
             )
     if schedule.get("num_steps", config.diffusion_steps) != config.diffusion_steps:
         raise WeightsError(
@@ -413,35 +358,12 @@ def _parse_config(info: dict, config_path: Path) -> tuple[ModelConfig, dict]:
     return config, schedule
 
 
-def _recorded_hash(info: dict, config_path: Path, weights_path: Path, name: str) -> str:
-    """The weights' sha256 that ``config.json`` records (required)."""
-    weights = info.get("weights")
-    if weights is not None and not isinstance(weights, dict):
-        raise WeightsError(f"{config_path}: weights must be an object, got {_type_name(weights)}")
-    recorded = (weights or {}).get("sha256")
-    if recorded is None:
-        raise WeightsError(
-            f"{config_path}: records no sha256 of {WEIGHTS_NAME} (weights.sha256), so the weights cannot be "
-            f"checked; it comes from an older cpmlang. Re-export the primitive: `cpmlang train primitive {name} "
-            f"--resume` from its run, or train it again; or, if you trust the file, record its hash yourself "
-            f"(`sha256sum {weights_path}`) as \"weights\": {{\"sha256\": \"...\"}} in {config_path}"
-        )
-    if not isinstance(recorded, str) or not _SHA256.match(recorded):
-        raise WeightsError(f"{config_path}: weights.sha256 must be 64 lower-case hex digits, got {recorded!r}")
-    return recorded
-
-
 def _min_std(info: dict, config: ModelConfig, config_path: Path) -> tuple[float, ...]:
     section = info.get("normalizer", {})
     if not isinstance(section, dict):
-        raise WeightsError(f"{config_path}: normalizer must be an object, got {_type_name(section)}")
+        raise WeightsError(f"{config_path}: normalizer must be an object, got {type_name(section)}")
     value = section.get("min_std", list(config.min_std))
     if (not isinstance(value, list) or len(value) != 6
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
         raise WeightsError(f"{config_path}: normalizer.min_std must be a list of 6 numbers, got {value!r}")
     return tuple(float(x) for x in value)
-
-
-def _few(items: list[str], n: int = 4) -> str:
-    shown = ", ".join(items[:n])
-    return shown + (f" and {len(items) - n} more" if len(items) > n else "")

@@ -25,13 +25,9 @@ import datetime as dt
 import functools
 import inspect
 import json
-import logging
 import os
 import pickle
-import platform
-import re
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,7 +36,6 @@ import lightning.pytorch as pl
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.callbacks.progress.tqdm_progress import Tqdm
-from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from cpmlang.errors import CpmError
@@ -48,30 +43,15 @@ from cpmlang.models.config import ModelConfig, resolve_config
 from cpmlang.models.data import split_file_name
 from cpmlang.models.io import WEIGHTS_NAME, save_primitive
 from cpmlang.models.module import PrimitiveDataModule, PrimitiveModule
+from cpmlang.provenance import git_commit, machine
+from cpmlang.training import BestWeights, build_trainer, format_duration, parse_max_time, quiet_lightning, trainer_accelerator
 
-__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "git_commit", "trainer_accelerator",
+# parse_max_time and trainer_accelerator are cpmlang.training's, re-exported here for the CLI.
+__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "trainer_accelerator",
            "load_checkpoint_safely", "SafeCheckpointIO"]
 
 LAST_CHECKPOINT = "last.ckpt"
 RUN_CONFIG = "model_config.json"
-ACCELERATOR_VARIABLE = "CPMLANG_ACCELERATOR"
-ACCELERATORS = ("cpu", "gpu", "cuda", "mps", "auto")
-
-
-def trainer_accelerator(requested: str | None = None) -> str:
-    """Lightning's ``accelerator`` for every training of cpmlang (primitives, baselines, segmenter).
-
-    ``cpu`` unless the environment variable ``CPMLANG_ACCELERATOR`` says otherwise (``gpu`` or
-    ``auto`` on a GPU machine, for the ``paper`` scale). CPU is the default so that a machine
-    with a GPU reproduces the committed CPU numbers unless asked. Exported weights are always
-    moved to the CPU, and sampling runs on the CPU. ``requested`` (``--accelerator``) wins over
-    the variable.
-    """
-    value = (requested or os.environ.get(ACCELERATOR_VARIABLE, "cpu")).strip() or "cpu"
-    if value not in ACCELERATORS:
-        source = "--accelerator" if requested else ACCELERATOR_VARIABLE
-        raise CpmError(f"{source}={value!r}: expected one of {', '.join(ACCELERATORS)}")
-    return value
 
 
 @dataclass
@@ -92,91 +72,9 @@ class TrainResult:
     card: dict[str, Any] = field(default_factory=dict)
 
 
-def parse_max_time(text: str | None) -> dt.timedelta | None:
-    """``DD:HH:MM:SS``, ``HH:MM:SS``, a number of minutes (``15``, ``2.5``) or ``90s``/``10m``/``2h``."""
-    if text is None:
-        return None
-    text = str(text).strip()
-    try:
-        if re.fullmatch(r"\d+(\.\d+)?", text):
-            return dt.timedelta(minutes=float(text))
-        match = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([smhd])", text)
-        if match:
-            unit = {"s": "seconds", "m": "minutes", "h": "hours", "d": "days"}[match.group(2)]
-            return dt.timedelta(**{unit: float(match.group(1))})
-        parts = [int(p) for p in text.split(":")]
-        if len(parts) in (3, 4):
-            d, h, m, s = ([0] + parts)[-4:]
-            return dt.timedelta(days=d, hours=h, minutes=m, seconds=s)
-    except ValueError:
-        pass
-    raise CpmError(f"--max-time {text!r}: expected DD:HH:MM:SS, HH:MM:SS, minutes (e.g. 15) or 90s/10m/2h")
-
-
-def _format_duration(delta: dt.timedelta) -> str:
-    """``DD:HH:MM:SS``, Lightning's own format for ``max_time``."""
-    seconds = int(round(delta.total_seconds()))
-    return f"{seconds // 86400:02d}:{seconds // 3600 % 24:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
-
-
 def default_run_dir(relation: str, split: str) -> Path:
     """``runs/<relation>-<split>`` (``category:mug`` -> ``category-mug``)."""
     return Path("runs") / f"{relation}-{split_file_name(split)}"
-
-
-def git_commit(start: Path | None = None) -> str | None:
-    """The commit checked out in the repository around ``start`` (default: the working
-    directory, then the package), read from ``.git`` directly (no git process)."""
-    candidates = [Path(start) if start else Path.cwd(), Path(__file__).resolve().parent]
-    for base in candidates:
-        for directory in [base.resolve(), *base.resolve().parents]:
-            git = directory / ".git"
-            if git.is_file():  # a worktree: "gitdir: <path>"
-                text = git.read_text().strip()
-                if text.startswith("gitdir:"):
-                    git = (directory / text.split(":", 1)[1].strip()).resolve()
-            if git.is_dir():
-                return _read_head(git)
-    return None
-
-
-def _read_head(git: Path) -> str | None:
-    try:
-        head = (git / "HEAD").read_text().strip()
-        if not head.startswith("ref:"):
-            return head
-        ref = head.split(":", 1)[1].strip()
-        common = git
-        if (git / "commondir").is_file():
-            common = (git / (git / "commondir").read_text().strip()).resolve()
-        for root in (git, common):
-            if (root / ref).is_file():
-                return (root / ref).read_text().strip()
-            packed = root / "packed-refs"
-            if packed.is_file():
-                for line in packed.read_text().splitlines():
-                    if line.endswith(" " + ref):
-                        return line.split()[0]
-    except OSError:
-        return None
-    return None
-
-
-def _quiet_lightning() -> None:
-    # Lightning's info lines ("GPU available: False", the litmodels/litlogger tips) and
-    # warnings that are expected here (CPU data loading in-process, short epochs) only add
-    # noise to training logs.
-    logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)
-    logging.getLogger("lightning.fabric.utilities.rank_zero").setLevel(logging.WARNING)
-    for pattern in (
-        r".*does not have many workers.*",
-        r".*The number of training batches .* is smaller than the logging interval.*",
-        r".*Checkpoint directory .* exists and is not empty.*",
-        r".*is supported for historical reasons but its usage is discouraged.*",
-        r".*that has `shuffle=True`, it is strongly recommended.*",
-        r".*isinstance\(treespec, LeafSpec\)` is deprecated.*",
-    ):
-        warnings.filterwarnings("ignore", message=pattern)
 
 
 def load_checkpoint_safely(path: str | Path) -> dict[str, Any]:
@@ -261,33 +159,6 @@ def _check_checkpoint_fits(path: Path, checkpoint: dict, model: pl.LightningModu
 
 def _fit_accepts_weights_only() -> bool:
     return "weights_only" in inspect.signature(pl.Trainer.fit).parameters
-
-
-class BestWeights(pl.Callback):
-    """Keeps a copy of the denoiser's weights at the lowest ``val_loss`` seen (also across
-    ``--resume``, through the checkpoint's callback state)."""
-
-    def __init__(self) -> None:
-        self.best: float | None = None
-        self.best_step: int | None = None
-        self.weights: dict[str, torch.Tensor] | None = None
-        self.last_val: float | None = None
-
-    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        if trainer.sanity_checking or "val_loss" not in trainer.callback_metrics:
-            return
-        value = float(trainer.callback_metrics["val_loss"])
-        self.last_val = value
-        if self.best is None or value < self.best:
-            self.best, self.best_step = value, trainer.global_step
-            self.weights = {k: v.detach().clone() for k, v in pl_module.denoiser.state_dict().items()}
-
-    def state_dict(self) -> dict:
-        return {"best": self.best, "best_step": self.best_step, "weights": self.weights, "last_val": self.last_val}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.best, self.best_step = state.get("best"), state.get("best_step")
-        self.weights, self.last_val = state.get("weights"), state.get("last_val")
 
 
 class Timing(pl.Callback):
@@ -489,7 +360,7 @@ def train_primitive(
         CpmError: missing data or split, bad config, nothing to resume, no steps, or shipped
             weights in the way without ``force``.
     """
-    _quiet_lightning()
+    quiet_lightning()
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(relation, split)
     if max_steps is not None and max_steps < 1 or max_epochs is not None and max_epochs < 1:
         raise CpmError(f"--max-steps and --max-epochs must be at least 1 (got {max_steps if max_steps is not None else max_epochs}): "
@@ -516,7 +387,7 @@ def train_primitive(
         config = config.replace(
             max_epochs=max_epochs,
             max_steps=max_steps if max_steps is not None else -1,
-            max_time=_format_duration(limit) if limit is not None else None,
+            max_time=format_duration(limit) if limit is not None else None,
         )
     time_limit = parse_max_time(config.max_time)
     if devices < 1 or num_nodes < 1:
@@ -544,7 +415,7 @@ def train_primitive(
         atomic_write_text(run_dir / RUN_CONFIG, json.dumps(config.to_dict(), indent=2) + "\n")
     has_val = data.val_set is not None
     batches_per_epoch = max(1, len(data.train_dataloader()) // devices)
-    best = BestWeights()
+    best = BestWeights("denoiser")
     timing = Timing()
     callbacks = [
         # last.ckpt every 200 steps and on an exception (Ctrl-C), and (FinalCheckpoint) at the end.
@@ -562,25 +433,22 @@ def train_primitive(
     ]
     if progress:
         callbacks.append(RunProgressBar(refresh_rate=50))
-    trainer = pl.Trainer(
+    trainer = build_trainer(
+        run_dir,
         accelerator=accelerator,
+        max_steps=config.max_steps,
+        max_epochs=config.max_epochs if config.max_epochs is not None else -1,
+        max_time=time_limit,
+        callbacks=callbacks,
+        progress=progress,
+        validation=has_val,
+        batches_per_epoch=batches_per_epoch,
         devices=devices,
         num_nodes=num_nodes,
         strategy=strategy,
         precision=config.precision,
         gradient_clip_val=config.grad_clip or None,
-        max_epochs=config.max_epochs if config.max_epochs is not None else -1,
-        max_steps=config.max_steps,
-        max_time=time_limit,
         check_val_every_n_epoch=config.check_val_every_n_epoch,
-        limit_val_batches=1.0 if has_val else 0,
-        num_sanity_val_steps=0,
-        log_every_n_steps=max(1, min(50, batches_per_epoch)),
-        logger=CSVLogger(save_dir=run_dir, name="logs"),
-        callbacks=callbacks,
-        enable_progress_bar=progress,
-        enable_model_summary=False,
-        default_root_dir=run_dir,
         plugins=[SafeCheckpointIO({str(last_ckpt): checkpoint} if checkpoint is not None else None)],
     )
 
@@ -666,7 +534,7 @@ def _card(relation, config, data, trainer, result, exported, devices, strategy, 
             "train_seconds": round(result.seconds, 1),
             "samples_per_second": round(result.samples_per_second, 1),
             "torch_threads_per_process": torch.get_num_threads(),
-            "machine": f"{platform.machine()} {platform.processor() or ''} ({os.cpu_count()} cores)".strip(),
+            "machine": machine(),
             "finished": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         },
         "command": command or "(called from Python)",

@@ -51,6 +51,10 @@ def generate(category: str, seed: int) -> PartLabelledObject:
     """
     if category not in CATEGORIES:
         raise unknown_category(category)
+    if category not in GENERATORS:  # imported straight from this module: the generator modules register on import
+        from cpmlang.objects import load_generators
+
+        load_generators()
     rng = np.random.default_rng([abs(int(seed)), int(seed) < 0, zlib.crc32(category.encode())])
     obj = GENERATORS[category](rng, int(seed))
     parts = CATEGORIES[category].parts

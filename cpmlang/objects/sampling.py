@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cpmlang.geometry.points import sample_surface
 from cpmlang.objects.base import PartLabelledObject
 
 
@@ -22,11 +23,6 @@ def sample_points(
         (masks overlap where parts do).
     """
     rng = np.random.default_rng(rng)
-    tri = obj.vertices[obj.faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    face = rng.choice(len(tri), size=n, p=area / area.sum())
     # Uniform barycentric coordinates: the square-root trick keeps the density flat.
-    s, t = np.sqrt(rng.random(n)), rng.random(n)
-    a, b, c = tri[face, 0], tri[face, 1], tri[face, 2]
-    points = (1 - s)[:, None] * a + (s * (1 - t))[:, None] * b + (s * t)[:, None] * c
+    points, face = sample_surface(obj.vertices, obj.faces, n, rng, barycentric="sqrt", return_faces=True)
     return points, {name: mask[face] for name, mask in obj.face_parts.items()}

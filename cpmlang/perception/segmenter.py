@@ -31,17 +31,15 @@ Weights are shared as ``weights/segmenter/`` (``model.safetensors``, ``config.js
 ``README.md``); loading uses no pickle. ``config.json`` records the sha256 of
 ``model.safetensors`` and loading requires and checks it; every value of ``config.json`` is
 type-checked and bounded, and the network's tensor shapes are compared with the safetensors
-header before the network is built. An export replaces the previous one as a primitive's does
-(:mod:`cpmlang.models.io`): every file is written and flushed first, then all are renamed with
+header before the network is built (all of it :mod:`cpmlang.artifacts`, the one format of every
+trained network; a ``config.json`` written before ``format_version`` existed reads as version 1).
+An export replaces the previous one as a primitive's does: every file is written and flushed first, then all are renamed with
 ``config.json`` last, so a killed export leaves the old segmenter whole, and a kill between two
 renames leaves a pair whose sha256 check fails instead of a silently mixed one.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -49,6 +47,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from cpmlang.artifacts import CONFIG_NAME, WEIGHTS_NAME, ArtifactKind, read_artifact, write_artifact
 from cpmlang.errors import CpmError
 from cpmlang.objects.catalog import PART_NAMES, PART_WITHIN
 from cpmlang.paths import shipped_weights_dir
@@ -57,11 +56,31 @@ DEFAULT_DIRECTORY = shipped_weights_dir() / "segmenter"
 THRESHOLD = 0.5
 SINGLE_REGION_PARTS: tuple[str, ...] = ("tip", "head")  # parts that are one connected region on every tool
 REGION_RADIUS = 0.015  # metres: points closer than this are one region
-CONFIG_KEYS = ("class_name", "library", "sha256")  # config.json's keys besides the network's sizes
+CONFIG_KEYS = ("class_name", "library", "sha256", "format_version")  # config.json's keys besides the network's sizes
 # Bounds of the sizes a config may ask for: far above any useful segmenter, low enough that
 # building and running one fits in memory (segmenting computes num_points^2 distances).
 LIMITS = {"num_points": 8192, "neighbours": 256, "width": 65536, "layers": 64, "parts": 64}
-_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+# How config.json records the segmenter (the layout of the shipped weights/*/config.json): its
+# class under "class_name" (optional there), the weights' sha256 at the top level.
+KIND = ArtifactKind(
+    "PartSegmenter",
+    class_key="class_name",
+    hash_key=("sha256",),
+    class_required=False,
+    advice="train the segmenter again",
+    messages={
+        "missing_weights": "{directory}: no trained part segmenter here; train one with `cpmlang train segmenter`",
+        "missing_config": "{directory}: no trained part segmenter here; train one with `cpmlang train segmenter`",
+        "no_hash": ("{config}: records no sha256 of " + "model.safetensors, so the weights cannot be checked; it comes "
+                    "from an older cpmlang. Train it again (`cpmlang train segmenter --out {directory}`), or, if you "
+                    "trust the file, record its hash yourself (`sha256sum {weights}`) as \"sha256\": \"...\" in {config}"),
+        "hash_differs": ("{weights}: unreadable weights: their sha256 does not match the one recorded in {config} "
+                         "(the file is corrupted, or the two files come from different exports); {advice}"),
+        "unreadable": "{weights}: unreadable weights ({error})",
+        "not_safetensors": "{weights}: unreadable weights (not safetensors: {error})",
+        "mismatch": "{weights}: weights do not match {config} ({error})",
+    },
+)
 
 
 @dataclass(frozen=True)
@@ -295,19 +314,8 @@ def save_segmenter(model: PartSegmenter, directory: str | Path, card: str) -> No
     """Write ``model.safetensors``, ``config.json`` (recording the weights' sha256) and the model
     card ``README.md``: all written in full first, then renamed, ``config.json`` last (see the
     module's docstring)."""
-    from safetensors.torch import save
-
-    from cpmlang.files import atomic_write_files
-
-    directory = Path(directory)
-    blob = save({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()})
-    config = {"class_name": "PartSegmenter", "library": "cpmlang", "sha256": hashlib.sha256(blob).hexdigest(),
-              **asdict(model.config)}
-    atomic_write_files([
-        (directory / "model.safetensors", blob),
-        (directory / "README.md", card.encode("utf-8")),
-        (directory / "config.json", json.dumps(config, indent=2).encode("utf-8")),
-    ])
+    config = {"library": "cpmlang", "sha256": None, **asdict(model.config)}  # sha256: set by write_artifact
+    write_artifact(directory, model.state_dict(), config, card, KIND)
 
 
 def load_segmenter(directory: str | Path = DEFAULT_DIRECTORY) -> PartSegmenter:
@@ -319,57 +327,18 @@ def load_segmenter(directory: str | Path = DEFAULT_DIRECTORY) -> PartSegmenter:
             weights; weights whose sha256 differs, that are not safetensors, or whose tensors do
             not fit the config (checked on the header, before the network is built).
     """
-    from safetensors.torch import load as load_bytes
+    def parse(data: dict, config_path: Path) -> SegmenterConfig:
+        if "library" in data and data["library"] != "cpmlang":
+            raise CpmError(f"{config_path}: library is {data['library']!r}, expected 'cpmlang'")
+        return SegmenterConfig.from_dict({k: v for k, v in data.items() if k not in CONFIG_KEYS}, str(config_path))
 
-    from cpmlang.files import read_json_object, safetensors_shapes
+    def expected(config: SegmenterConfig) -> dict:
+        with torch.device("meta"):  # shapes only: nothing of the config's sizes is allocated
+            return {k: tuple(v.shape) for k, v in PartSegmenter(config).state_dict().items()}
 
-    directory = Path(directory)
-    config_path, weights_path = directory / "config.json", directory / "model.safetensors"
-    if not weights_path.exists() or not config_path.exists():
-        raise CpmError(f"{directory}: no trained part segmenter here; train one with `cpmlang train segmenter`")
-    data = read_json_object(config_path)
-    for key, wanted in (("class_name", "PartSegmenter"), ("library", "cpmlang")):
-        if key in data and data[key] != wanted:
-            raise CpmError(f"{config_path}: {key} is {data[key]!r}, expected {wanted!r}")
-    config = SegmenterConfig.from_dict({k: v for k, v in data.items() if k not in CONFIG_KEYS}, str(config_path))
-    recorded = data.get("sha256")
-    if recorded is None:
-        raise CpmError(
-            f"{config_path}: records no sha256 of model.safetensors, so the weights cannot be checked; it comes "
-            f"from an older cpmlang. Train it again (`cpmlang train segmenter --out {directory}`), or, if you trust "
-            f"the file, record its hash yourself (`sha256sum {weights_path}`) as \"sha256\": \"...\" in {config_path}"
-        )
-    if not isinstance(recorded, str) or not _SHA256.match(recorded):
-        raise CpmError(f"{config_path}: sha256 must be 64 lower-case hex digits, got {_shown(recorded)}")
-    try:
-        blob = weights_path.read_bytes()
-    except OSError as error:
-        raise CpmError(f"{weights_path}: unreadable weights ({error.strerror or error})") from None
-    if hashlib.sha256(blob).hexdigest() != recorded:
-        raise CpmError(
-            f"{weights_path}: unreadable weights: their sha256 does not match the one recorded in {config_path} "
-            "(the file is corrupted, or the two files come from different exports); train the segmenter again"
-        )
-    try:
-        shapes = safetensors_shapes(blob)
-    except ValueError as error:
-        raise CpmError(f"{weights_path}: unreadable weights (not safetensors: {error})") from None
-    with torch.device("meta"):  # shapes only: nothing of the config's sizes is allocated
-        expected = {k: tuple(v.shape) for k, v in PartSegmenter(config).state_dict().items()}
-    missing = sorted(set(expected) - set(shapes))
-    unexpected = sorted(set(shapes) - set(expected))
-    wrong = sorted(k for k in set(expected) & set(shapes) if expected[k] != shapes[k])
-    if missing or unexpected or wrong:
-        detail = "; ".join(part for part in (
-            f"missing tensors {', '.join(missing[:3])}" if missing else "",
-            f"unexpected tensors {', '.join(unexpected[:3])}" if unexpected else "",
-            ", ".join(f"{k} {shapes[k]} (config implies {expected[k]})" for k in wrong[:3]),
-        ) if part)
-        raise CpmError(f"{weights_path}: weights do not match {config_path} ({detail})")
-    try:
-        state = load_bytes(blob)
-    except Exception as error:  # noqa: BLE001 - SafetensorError and others on bad bytes
-        raise CpmError(f"{weights_path}: unreadable weights ({error})") from None
+    artifact = read_artifact(directory, KIND, parse=parse, expected=expected)
+    config, state = artifact.parsed, artifact.tensors
+    weights_path, config_path = artifact.directory / WEIGHTS_NAME, artifact.directory / CONFIG_NAME
     model = PartSegmenter(config)
     try:
         model.load_state_dict(state)

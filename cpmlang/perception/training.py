@@ -173,8 +173,8 @@ def train_segmenter(
 
     from cpmlang.data.clouds import load_clouds
     from cpmlang.errors import CpmError
-    from cpmlang.models.train import trainer_accelerator
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
+    from cpmlang.training import build_trainer
 
     unknown = [c for c in holdout if c not in CATEGORIES]
     if unknown:
@@ -201,14 +201,11 @@ def train_segmenter(
     else:
         loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=len(dataset) > batch_size)
     model = SegmenterModule(config, part_pos_weight(arrays[1].numpy()))
-    trainer = L.Trainer(
-        accelerator=trainer_accelerator(),
+    trainer = build_trainer(
         max_steps=max_steps,
         max_time={"minutes": max_time_minutes} if max_time_minutes else None,
-        logger=False,
+        progress=progress,
         enable_checkpointing=False,
-        enable_progress_bar=progress,
-        enable_model_summary=False,
         gradient_clip_val=1.0,
     )
     start = time.perf_counter()
@@ -246,7 +243,7 @@ def train_segmenter(
 
 
 def _card(result: dict, data_dir: str) -> str:
-    from cpmlang.bench.report import provenance
+    from cpmlang.provenance import provenance
 
     meta = provenance()
     held = ", ".join(result["holdout"]) or "none"

@@ -20,6 +20,8 @@ from functools import lru_cache
 import numpy as np
 
 from cpmlang.errors import CpmError
+from cpmlang.geometry.points import sample_surface, triangle_areas
+from cpmlang.geometry.poses import transform_points
 from cpmlang.scene import ObjectObservation
 from cpmlang.sim.cavity import Cavity
 
@@ -45,23 +47,9 @@ def _canonical_cavity(category: str, seed: int) -> Cavity | None:
     return Cavity.from_info(obj.info, np.eye(4), obj.vertices, obj.faces)
 
 
-def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``pose @ x`` for points (n, 3) (float64)."""
-    return np.asarray(points, np.float64) @ pose[:3, :3].T + pose[:3, 3]
-
-
-def sample_faces(vertices: np.ndarray, faces: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    """``count`` points uniformly on the surface of the triangles ``faces`` (area-weighted)."""
-    triangles = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
-    if len(faces) == 0 or area.sum() <= 0:
-        return np.zeros((0, 3))
-    chosen = rng.choice(len(faces), size=count, p=area / area.sum())
-    u, v = rng.random((2, count))
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = triangles[chosen]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+# ``count`` points uniformly on the surface of the triangles ``faces`` (area-weighted); the name
+# and ``transform_points`` stay here for the modules and tests that import them from sim.
+sample_faces = sample_surface
 
 
 @dataclass
@@ -156,8 +144,7 @@ def _check_mesh(vertices: np.ndarray, faces: np.ndarray, role: str) -> None:
             f"the scene's {role} object has an empty mesh ({len(vertices)} vertices, {len(faces)} faces): "
             f"simulation needs a triangle mesh in {keys} (see docs/formats.md, Scene file)"
         )
-    triangles = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1).sum()
+    area = triangle_areas(vertices, faces).sum()
     if not area > 0:
         raise CpmError(
             f"the scene's {role} object's mesh has no area ({len(faces)} degenerate faces): "

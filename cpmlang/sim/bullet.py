@@ -26,6 +26,8 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
+from cpmlang.geometry.poses import quaternion_xyzw
+
 __all__ = ["quiet", "pybullet", "session", "Session", "Compound", "PENETRATION_TOLERANCE"]
 
 # Penetration deeper than this is interpenetration (docs/formats.md, Task scores): surfaces that merely touch
@@ -66,25 +68,6 @@ def pybullet():
             import pybullet as module
         _module = module
     return _module
-
-
-def _quaternion(rotation: np.ndarray) -> list[float]:
-    """(x, y, z, w), PyBullet's order, of a rotation matrix (scipy's is ~50x slower per call)."""
-    m = rotation
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    return [float(x) for x in q]
 
 
 _names = itertools.count()
@@ -155,7 +138,7 @@ class Session:
             os.unlink(name)  # parsed by now
         pose = np.eye(4) if pose is None else pose
         body = self.createMultiBody(
-            baseMass=mass, baseCollisionShapeIndex=shape, basePosition=pose[:3, 3].tolist(), baseOrientation=_quaternion(pose[:3, :3])
+            baseMass=mass, baseCollisionShapeIndex=shape, basePosition=pose[:3, 3].tolist(), baseOrientation=quaternion_xyzw(pose[:3, :3])
         )
         self.changeDynamics(body, -1, collisionMargin=0.0, lateralFriction=friction, restitution=0.0)
         if mass > 0:
@@ -163,7 +146,7 @@ class Session:
         return body
 
     def set_pose(self, body: int, pose: np.ndarray) -> None:
-        self.resetBasePositionAndOrientation(body, pose[:3, 3].tolist(), _quaternion(pose[:3, :3]))
+        self.resetBasePositionAndOrientation(body, pose[:3, 3].tolist(), quaternion_xyzw(pose[:3, :3]))
 
     def get_pose(self, body: int) -> np.ndarray:
         position, orientation = self.getBasePositionAndOrientation(body)

@@ -20,18 +20,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cpmlang.errors import CpmError
+from cpmlang.geometry.poses import pose_from, transform_points
 from cpmlang.geometry.se3 import interpolate
 from cpmlang.scene import Scene
-from cpmlang.sim.bodies import ObjectModel, object_model, transform_points
+from cpmlang.sim.bodies import ObjectModel, object_model
 
 __all__ = ["good_pour_poses", "good_place_poses"]
-
-
-def _rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3] = rotation
-    pose[:3, 3] = translation
-    return pose
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:
@@ -48,7 +42,7 @@ def _canonical_frame(model: ObjectModel, forward_part: str, origin: np.ndarray) 
     forward = model.parts.get(forward_part)
     x = _horizontal(forward.mean(axis=0) - origin) if forward is not None and len(forward) else np.array([1.0, 0, 0])
     z = np.array([0.0, 0.0, 1.0])
-    return _rigid(np.column_stack([x, np.cross(z, x), z]), origin)
+    return pose_from(np.column_stack([x, np.cross(z, x), z]), origin)
 
 
 def _to_trajectory(target: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -99,7 +93,7 @@ def good_pour_poses(
     aim_target = axis[:2] + offset * opening * outward[:2]
     end_xy = aim_target - (end_rotation @ aim_point)[:2]
     end_z = top + clearance - (canonical @ end_rotation.T)[:, 2].min()
-    end = _to_trajectory(_rigid(end_rotation, [*end_xy, end_z]), frame)
+    end = _to_trajectory(pose_from(end_rotation, [*end_xy, end_z]), frame)
 
     # Start: upright, same yaw, F's centroid over where it ends, bottom `clearance` above A's top.
     centre = scene.function.centroid
@@ -107,7 +101,7 @@ def good_pour_poses(
     start_canonical_centre = transform_points(np.linalg.inv(frame), centre[None])[0]
     start_xy = end_centre[:2] - (yaw @ start_canonical_centre)[:2]
     start_z = top + clearance - canonical[:, 2].min()
-    start = _to_trajectory(_rigid(yaw, [*start_xy, start_z]), frame)
+    start = _to_trajectory(pose_from(yaw, [*start_xy, start_z]), frame)
 
     # The path turns F about its centroid; lift both poses if any waypoint dips below the
     # clearance (F's support towards -z can dip between the two ends).
@@ -157,7 +151,7 @@ def good_place_poses(
     floor = cavity.world(np.array([[0.0, 0.0, cavity.floor_height]]))[0]
     footprint = 0.5 * (head_points[:, :2].min(axis=0) + head_points[:, :2].max(axis=0))
     translation = [*(floor[:2] - footprint), floor[2] + tip_gap - vertices[:, 2].min()]
-    end = _to_trajectory(_rigid(rotation, translation), frame)
+    end = _to_trajectory(pose_from(rotation, translation), frame)
     start = end.copy()
     start[2, 3] += cavity.rim_height - cavity.floor_height + start_height
     return np.stack([start, end])

@@ -17,7 +17,7 @@ torch.set_num_threads(1)
 @pytest.fixture(scope="session")
 def smoke_data(tmp_path_factory):
     """The smoke scale's dataset (12 pour + 18 safe_place candidates), simulated once."""
-    from cpmlang.bench.experiments import SCALES
+    from cpmlang.bench.scales import SCALES
     from cpmlang.bench.tables import ensure_smoke_data
 
     return ensure_smoke_data(tmp_path_factory.mktemp("bench-data"), SCALES["smoke"].generate)

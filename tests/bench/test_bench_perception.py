@@ -7,8 +7,10 @@ import json
 
 import pytest
 
-from cpmlang.bench.experiments import SCALES, Cache, Experiment
+from cpmlang.bench.cache import Cache
+from cpmlang.bench.experiments import Experiment
 from cpmlang.bench.perception import CONDITIONS, run_perception_benchmark
+from cpmlang.bench.scales import SCALES
 from cpmlang.errors import CpmError
 
 SCALE = SCALES["smoke"]

@@ -8,8 +8,10 @@ import time
 
 import pytest
 
-from cpmlang.bench.experiments import SCALES, Cache, Experiment
-from cpmlang.bench.tables import TABLES, all_experiments, run_tables, select_experiments
+from cpmlang.bench.cache import Cache
+from cpmlang.bench.experiments import TABLES, Experiment, all_experiments, select_experiments
+from cpmlang.bench.scales import SCALES
+from cpmlang.bench.tables import run_tables
 
 SCALE = SCALES["smoke"]
 
@@ -118,7 +120,7 @@ def test_killing_a_parallel_run_leaves_no_workers(tmp_path):
     pids = tmp_path / "pids"
     script.write_text(
         "import os, signal, sys, time\n"
-        "from cpmlang.bench.experiments import run_jobs\n"
+        "from cpmlang.bench.pool import run_jobs\n"
         "def job(path):\n"
         "    signal.signal(signal.SIGTERM, lambda *a: None)\n"
         "    with open(path, 'a') as f: f.write(f'{os.getpid()}\\n')\n"

@@ -10,9 +10,11 @@ import pytest
 
 from cpmlang.baselines import build_method
 from cpmlang.baselines.cpm import load_task_skill
-from cpmlang.bench.experiments import SCALES, Cache, Experiment
+from cpmlang.bench.cache import Cache
+from cpmlang.bench.experiments import Experiment
+from cpmlang.bench.scales import SCALES
 from cpmlang.bench.tables import run_tables
-from cpmlang.bench.weights import CANDIDATES, run_weight_study
+from cpmlang.bench.weights import CANDIDATES, WeightedCache, run_weight_study
 from cpmlang.data.splits import load_split
 from cpmlang.errors import CpmError
 
@@ -52,7 +54,7 @@ def test_weight_study_chooses_on_validation_and_reuses_the_tables_cell(smoke_dat
         split = load_split(smoke_data, row["split"])
         for weights in CANDIDATES["safe_place"]:
             scale = SCALE.with_changes(cases={**SCALE.cases, "safe_place": 3})
-            record = Cache(cache, scale, smoke_data, weights=weights, part="val").evaluated(experiment, 0)
+            record = WeightedCache(cache, scale, smoke_data, weights=weights, part="val").evaluated(experiment, 0)
             assert record is not None and record["inputs"]["part"] == "val"
             assert {r["demo_id"] for r in record["records"]} <= set(split["val"])
     report = (tmp_path / "weights.md").read_text()

@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from cpmlang.baselines.training import load_network, save_network
-from cpmlang.bench.experiments import _read_entry
+from cpmlang.bench.cache import _read_entry
 from cpmlang.errors import CpmError
 
 

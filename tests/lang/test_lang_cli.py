@@ -174,6 +174,20 @@ def test_help(capsys, command):
     assert f"usage: cpmlang {command}" in capsys.readouterr().out
 
 
+def test_cpmlang_check_imports_no_mesh_or_simulator():
+    """``cpmlang check`` learns the part names from the catalogue alone (cpmlang.objects is lazy)."""
+    code = (
+        "import sys\n"
+        "from cpmlang.cli import main\n"
+        "assert main(['check', 'skills/pour.cpm']) == 0\n"
+        "heavy = [m for m in ('torch', 'pybullet', 'lightning', 'manifold3d', 'trimesh') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+        "assert 'cpmlang.objects.catalog' in sys.modules and 'cpmlang.objects.geometry' not in sys.modules\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+
+
 def test_language_commands_import_no_torch():
     """The commands themselves (not the other command groups) stay light."""
     code = (
@@ -184,7 +198,7 @@ def test_language_commands_import_no_torch():
         "for argv in (['check', 'skills'], ['fmt', '--check', 'skills'], ['primitives']):\n"
         "    args = parser.parse_args(argv)\n"
         "    assert args.func(args) == 0, argv\n"
-        "heavy = [m for m in ('torch', 'pybullet', 'lightning') if m in sys.modules]\n"
+        "heavy = [m for m in ('torch', 'pybullet', 'lightning', 'manifold3d', 'trimesh') if m in sys.modules]\n"
         "assert not heavy, heavy\n"
     )
     result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)

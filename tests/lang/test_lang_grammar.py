@@ -230,16 +230,18 @@ def test_property_round_trip(text):
 
 
 def test_every_mistake_example_is_recognised_as_itself():
-    """The example table of parser._MISTAKES is consistent: each example names its own mistake."""
+    """The example table of lang.mistakes is consistent: each example names its own mistake."""
     from lark.exceptions import UnexpectedToken
 
-    from cpmlang.lang.parser import _MISTAKES, _lark, _match_mistake
+    from cpmlang.lang.grammar import lark_parser
+    from cpmlang.lang.mistakes import MISTAKES
+    from cpmlang.lang.syntax_errors import match_mistake
 
-    for mistake in _MISTAKES:
+    for mistake in MISTAKES:
         for example in mistake.examples:
             with pytest.raises(UnexpectedToken) as caught:
-                _lark().parse(example)
-            assert _match_mistake(caught.value) is mistake, (mistake.name, example)
+                lark_parser().parse(example)
+            assert match_mistake(caught.value) is mistake, (mistake.name, example)
 
 
 @pytest.mark.parametrize(

@@ -216,7 +216,7 @@ def test_checking_needs_no_torch():
         "from cpmlang.registry import Registry\n"
         f"g = load_skill({str(REPO / 'skills' / 'pour.cpm')!r}, Registry.discover())\n"
         "assert g.skill == 'pour'\n"
-        "heavy = [m for m in ('torch', 'pybullet', 'lightning') if m in sys.modules]\n"
+        "heavy = [m for m in ('torch', 'pybullet', 'lightning', 'manifold3d', 'trimesh') if m in sys.modules]\n"
         "assert not heavy, heavy\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)

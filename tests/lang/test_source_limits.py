@@ -87,3 +87,17 @@ def test_check_of_20k_constraints_with_errors(tmp_path, capsys, line):
     # Most of this is parsing (lark, ~5 s here); the error reports themselves take ~0.5 s.
     assert time.perf_counter() - started < 60
     assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_formatting_a_20k_line_commented_skill_is_linear():
+    """Comments are attached by bisection; comparing each with every statement took minutes."""
+    from cpmlang.lang import format_skill, parse
+
+    body = "".join(f"    # note {i}\n    align(rim(F), rim(A)) weight {i + 1}.0  # trailing {i}\n" for i in range(10_000))
+    source = "# a skill\nskill big(F, A) {\n" + body + "}\n# the end\n"
+    started = time.perf_counter()
+    formatted = format_skill(parse(source))
+    # Lark's parse is most of it (~5 s here); the quadratic attachment took 2 minutes.
+    assert time.perf_counter() - started < 30
+    assert formatted == source

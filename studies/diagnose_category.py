@@ -9,8 +9,8 @@ centroid ends relative to the demonstration's, and F's tilt. This is a diagnosis
 cases, not a tuned result: the tables keep the benchmarked configuration.
 
 Run from the repository root after `cpmlang bench tables --scale cpu`:
-    python results/bench/diagnose_category.py pan > results/bench/diagnose_pan.txt
-    python results/bench/diagnose_category.py wine_glass > results/bench/diagnose_wine_glass.txt
+    python studies/diagnose_category.py pan > results/bench/diagnose_pan.txt
+    python studies/diagnose_category.py wine_glass > results/bench/diagnose_wine_glass.txt
 """
 
 import glob
@@ -22,7 +22,7 @@ import torch
 from cpmlang.baselines import build_method
 from cpmlang.baselines.cpm import load_task_skill, skill_supported
 from cpmlang.baselines.data import split_demonstrations
-from cpmlang.bench.experiments import draw_cases
+from cpmlang.bench.jobs import draw_cases
 from cpmlang.compose.pipeline import run_skill
 from cpmlang.lang import load_skill
 from cpmlang.paths import skills_dir

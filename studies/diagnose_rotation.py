@@ -9,7 +9,7 @@ cached test evaluations (no sampling, no simulation: the per-case scores in
 prints each method's mean task score per bucket, on novel instances and novel categories.
 
 Run from the repository root after `cpmlang bench tables --scale cpu`:
-    python results/bench/diagnose_rotation.py > results/bench/diagnose_rotation.txt
+    python studies/diagnose_rotation.py > results/bench/diagnose_rotation.txt
 """
 
 import json
@@ -18,8 +18,9 @@ from collections import defaultdict
 import numpy as np
 
 from cpmlang.baselines.data import split_demonstrations
-from cpmlang.bench.experiments import SCALES, Cache, Experiment
-from cpmlang.bench.tables import default_cache
+from cpmlang.bench.cache import Cache
+from cpmlang.bench.experiments import Experiment
+from cpmlang.bench.scales import SCALES, default_cache
 
 BUCKETS = [(0, 120), (120, 150), (150, 181)]
 METHODS = ["cpm", "cpm_6d", "transformer_bc", "part_aware_pc_ddpm", "pc_ddpm", "taxpose", "replay"]

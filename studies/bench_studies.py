@@ -17,7 +17,7 @@ cells are their DDIM cells, marked "=". Each cell: mean over the held-out catego
 mean ± std of that average over the 3 seeds.
 
 Run from the repository root:
-    python results/bench/studies.py > results/bench/studies.md
+    python studies/bench_studies.py > results/bench/studies.md
 """
 
 import json
@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cpmlang.bench.experiments import SCALES, Cache, Experiment
+from cpmlang.bench.cache import Cache
+from cpmlang.bench.experiments import BASELINES, Experiment
 from cpmlang.bench.report import provenance
-from cpmlang.bench.tables import BASELINES
+from cpmlang.bench.scales import SCALES
+from cpmlang.bench.weights import WeightedCache
 
 DETERMINISTIC = {"transformer_bc", "taxpose", "replay"}
 LABELS = {"replay": "Replay", "transformer_bc": "Transformer-BC", "taxpose": "TAX-Pose", "pc_ddpm": "PC-DDPM", "part_aware_pc_ddpm": "Part-Aware PC-DDPM", "cpm": "CPM"}
@@ -82,7 +84,7 @@ for setting in ("category", "instance"):
                 per_split = []
                 for split in splits:
                     weights = chosen.get((task, split))
-                    c = Cache("runs/bench/cpu", cpu, "data", weights=weights or None)
+                    c = WeightedCache("runs/bench/cpu", cpu, "data", weights=weights or None)
                     seeds = [c.evaluated(Experiment(task, split, "cpm"), s) for s in cpu.seeds]
                     per_split.append([s["score"] for s in seeds] if all(seeds) else None)
                 value = None if any(p is None for p in per_split) else (float(np.mean(per_split, axis=0).mean()), float(np.mean(per_split, axis=0).std(ddof=1)))
@@ -101,5 +103,5 @@ for task, categories in cpu.categories.items():
             theirs = cell(baseline_cache, task, [f"category:{category}"], best[task])
             print(f"| {name} | {task} | {category} | {fmt(ours)} | {LABELS[best[task]]} {fmt(theirs)} |")
 
-meta = provenance("python results/bench/studies.py > results/bench/studies.md")
+meta = provenance("python studies/bench_studies.py > results/bench/studies.md")
 print(f"\nProduced by `{meta['command']}` at commit `{meta['commit']}` on {meta['machine']}, {meta['date']}.")

@@ -1,0 +1,144 @@
+"""The benchmark's jobs: train one experiment, evaluate one experiment at one seed.
+
+They are top-level functions of plain-dict specs (:meth:`~cpmlang.bench.cache.Cache.train_spec`,
+:meth:`~cpmlang.bench.cache.Cache.eval_spec`) so that a process pool or Ray can run them
+(:mod:`cpmlang.bench.pool`); each writes its cache entry last, atomically.
+
+Protocol (paper, appendix "Evaluation Details"; docs/formats.md, Task scores): the test cases of a seed are
+drawn from the split's held-out test demonstrations (so a solution exists) that have the
+parts the skill requires, in an order fixed by the seed, task and split alone (the same cases
+for every method; a single primitive skips the cases lacking its parts, as the paper did);
+each method samples K poses per case, and every sample is simulated and scored.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from cpmlang.bench.cache import _sha
+from cpmlang.bench.experiments import Experiment
+from cpmlang.errors import CpmError
+from cpmlang.files import atomic_write_text
+
+__all__ = ["draw_cases", "eval_job", "train_job"]
+
+
+def _failure(error: BaseException) -> dict:
+    message = error.render() if isinstance(error, CpmError) else f"{type(error).__name__}: {error}"
+    return {"ok": False, "error": message, "traceback": None if isinstance(error, CpmError) else traceback.format_exc()}
+
+
+def train_job(spec: dict) -> dict:
+    """Train one experiment's method and write ``done.json``; returns the record (or a failure)."""
+    import torch
+
+    from cpmlang.baselines import build_method
+    from cpmlang.models.config import ModelConfig
+
+    torch.set_num_threads(spec["threads"])
+    experiment = Experiment(**spec["experiment"])
+    folder = Path(spec["folder"])
+    start = time.perf_counter()
+    try:
+        method = build_method(experiment.method)
+        artifacts = method.train(
+            spec["data_dir"], experiment.split, experiment.task, ModelConfig.from_dict(spec["config"]), folder,
+            max_steps=spec["max_steps"], max_time=spec["max_time"],
+        )
+    except Exception as error:  # noqa: BLE001 - one failed training must not stop the other experiments
+        return {"experiment": experiment.name, **_failure(error)}
+    info = json.loads((Path(artifacts) / "method.json").read_text())
+    record = {
+        "ok": True, "experiment": experiment.name, "inputs": spec["inputs"], "seconds": round(time.perf_counter() - start, 2),
+        "training": info.get("training", {}), "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    atomic_write_text(folder / "done.json", json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def _valid_poses(poses: np.ndarray, samples: int) -> bool:
+    if poses.shape != (samples, 2, 4, 4) or not np.isfinite(poses).all():
+        return False
+    R = poses[..., :3, :3]
+    orthonormal = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max() < 1e-4
+    return bool(orthonormal and (np.linalg.det(R) > 0).all() and np.allclose(poses[..., 3, :], [0, 0, 0, 1]))
+
+
+def draw_cases(test_demos: list, task: str, split: str, seed: int, count: int, usable) -> list:
+    """The seed's test cases: the test demonstrations in an order fixed by (seed, task, split),
+    keeping the first ``count`` for which ``usable(scene)`` holds. Returns (demo, scene) pairs."""
+    order = np.random.default_rng([seed, int(_sha(f"{task}/{split}")[:8], 16)]).permutation(len(test_demos))
+    chosen = []
+    for index in order:
+        scene = test_demos[index].to_scene()
+        if usable(scene):
+            chosen.append((test_demos[index], scene))
+            if len(chosen) == count:
+                break
+    return chosen
+
+
+def eval_job(spec: dict) -> dict:
+    """Evaluate one experiment at one seed and write its JSON; returns it (or a failure)."""
+    import torch
+
+    from cpmlang.baselines import build_method
+    from cpmlang.baselines.cpm import load_task_skill, skill_supported
+    from cpmlang.baselines.data import split_demonstrations
+    from cpmlang.sim import score_trajectories
+
+    torch.set_num_threads(spec["threads"])
+    experiment = Experiment(**spec["experiment"])
+    task, samples, seed = experiment.task, spec["samples"], spec["seed"]
+    start = time.perf_counter()
+    try:
+        method = build_method(experiment.method, sampler=spec["sampler"], sampler_steps=spec["sampler_steps"]).load(spec["artifacts"])
+        # An evaluation variant of the weights study (bench.weights.WeightedCache): other
+        # composition weights, or the split's validation demonstrations.
+        if spec.get("weights"):
+            method.reweight(spec["weights"])
+        graph = load_task_skill(task)
+        part = spec.get("part", "test")
+        demonstrations = split_demonstrations(spec["data_dir"], task, experiment.split)[part]
+        # Validation cases are drawn in their own order (so they never coincide with test ones).
+        order_split = experiment.split if part == "test" else f"{experiment.split}/{part}"
+        cases = draw_cases(demonstrations, task, order_split, seed, spec["cases"], lambda s: skill_supported(graph, s) and method.applicable(s))
+        records = []
+        for index, (demo, scene) in enumerate(cases):
+            record = {"demo_id": demo.demo_id, "function_category": demo.function_category, "anchor_category": demo.anchor_category, "error": None}
+            t0 = time.perf_counter()
+            try:
+                poses = np.asarray(method.sample(scene, samples, seed=seed * 100_003 + index), dtype=np.float64)
+            except CpmError as error:  # e.g. a part the method needs is missing: every sample fails
+                poses, record["error"] = None, error.render()
+            t1 = time.perf_counter()
+            if poses is not None and not _valid_poses(poses, samples):
+                poses, record["error"] = None, "the method returned non-rigid or malformed poses"
+            results = score_trajectories(scene, task, poses) if poses is not None else []
+            record["scores"] = [float(r.score) for r in results] or [0.0] * samples
+            record["successes"] = [bool(r.success) for r in results] or [False] * samples
+            record["sample_seconds"] = round(t1 - t0, 4)
+            record["score_seconds"] = round(time.perf_counter() - t1, 4)
+            records.append(record)
+    except Exception as error:  # noqa: BLE001
+        return {"experiment": experiment.name, "seed": seed, **_failure(error)}
+    scores = [s for r in records for s in r["scores"]]
+    successes = [s for r in records for s in r["successes"]]
+    result = {
+        "ok": True, "experiment": experiment.name, "seed": seed, "inputs": spec["inputs"],
+        "cases": len(records), "trials": len(scores),
+        "score": float(np.mean(scores)) if scores else None,
+        "success_rate": 100.0 * float(np.mean(successes)) if successes else None,
+        "errors": sum(r["error"] is not None for r in records),
+        "seconds": round(time.perf_counter() - start, 2),
+        "sample_seconds_per_case": float(np.mean([r["sample_seconds"] for r in records])) if records else None,
+        "score_seconds_per_trial": float(sum(r["score_seconds"] for r in records) / max(len(scores), 1)),
+        "records": records,
+    }
+    atomic_write_text(spec["path"], json.dumps(result, indent=1) + "\n")
+    return result

@@ -1,0 +1,165 @@
+"""Rendering the benchmark's report: markdown tables beside the paper's numbers, bar plots of
+the per-category scores, ``REPORT.md`` and ``REPORT.json``, and one JSON per experiment."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from cpmlang.bench.aggregate import cell_value, measured_costs
+from cpmlang.bench.experiments import TABLES, TASKS, Experiment, Table, all_experiments
+from cpmlang.bench.paper_numbers import paper_value
+from cpmlang.bench.scales import Scale
+from cpmlang.files import atomic_write_text
+
+__all__ = ["plot_categories", "render_table", "write_experiment_files", "write_report"]
+
+
+def _fmt(mean, std=None) -> str:
+    if mean is None:
+        return "n/a"
+    return f"{mean:.1f} ± {std:.1f}" if std is not None else f"{mean:.1f}"
+
+
+def _fmt_paper(value) -> str:
+    if value is None:
+        return "–"
+    return f"{value[0]:.2f} ± {value[1]:.2f}" if isinstance(value, tuple) else f"{value:.2f}"
+
+
+def _label(name: str, task: str) -> str:
+    """A method's row label (a primitive as its constraint, ``<align, rim, rim>``)."""
+    from cpmlang.baselines import build_method
+
+    if name.startswith("primitive:"):
+        from cpmlang.baselines.cpm import load_task_skill
+
+        relation = name.split(":", 1)[1]
+        c = next(c for c in load_task_skill(task).constraints if c.relation == relation)
+        return f"⟨{c.relation}, {c.function_part}, {c.anchor_part}⟩"
+    return build_method(name).label
+
+
+def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[list[str], list[dict]]:
+    """Markdown lines of one table, and its cells as data (ours: mean, std; the paper's)."""
+    lines, cells = [f"### {table.title}", ""], []
+
+    def cell(task: str, method: str, categories: tuple[str, ...], category: str | None = None) -> tuple[str, str]:
+        ours = cell_value(table, results, task, method, categories)
+        paper = paper_value(table.key, method, task, category)
+        cells.append({"method": method, "task": task, "category": category, **ours, "paper": paper})
+        partial = table.average and ours["splits"] not in (0, len(categories))
+        return _fmt(ours["mean"], ours["std"]) + (f" ({ours['splits']}/{len(categories)} categories)" if partial else ""), _fmt_paper(paper)
+
+    if table.setting == "category" and not table.average:  # one column per held-out category
+        columns = [(t, c) for t in TASKS for c in scale.categories[t]]
+        lines += ["| Method | " + " | ".join(f"{t}: {c}" for t, c in columns) + " |", "|---|" + "---:|" * len(columns)]
+        for method in table.methods(TASKS[0]):
+            row = [f"{ours} (paper {paper})" for ours, paper in (cell(t, method, (c,), c) for t, c in columns)]
+            lines.append(f"| {_label(method, TASKS[0])} | " + " | ".join(row) + " |")
+    elif all(table.methods(t) == table.methods(TASKS[0]) for t in TASKS):  # one column per task
+        lines += ["| Method | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in TASKS) + " |", "|---|" + "---:|---:|" * len(TASKS)]
+        for method in table.methods(TASKS[0]):
+            row = [value for t in TASKS for value in cell(t, method, scale.categories[t])]
+            lines.append(f"| {_label(method, TASKS[0])} | " + " | ".join(row) + " |")
+    else:  # rows differ per task (table 4): one sub-table per task, as the paper prints it
+        for task in TASKS:
+            lines += [f"| {task} | ours | paper |", "|---|---:|---:|"]
+            for method in table.methods(task):
+                lines.append(f"| {_label(method, task)} | " + " | ".join(cell(task, method, scale.categories[task])) + " |")
+            lines.append("")
+    return lines + [""], cells
+
+
+def plot_categories(table: Table, results: dict[str, dict], scale: Scale, path: Path) -> Path:
+    """Grouped bars of a category table (ours, with the spread over seeds; the paper's as x)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, len(TASKS), figsize=(6 * len(TASKS), 4), squeeze=False)
+    for ax, task in zip(axes[0], TASKS):
+        methods, categories = table.methods(task), scale.categories[task]
+        width = 0.8 / len(methods)
+        for i, method in enumerate(methods):
+            x = np.arange(len(categories)) + (i - (len(methods) - 1) / 2) * width
+            cells = [cell_value(table, results, task, method, (c,)) for c in categories]
+            ax.bar(x, [c["mean"] or 0 for c in cells], width, yerr=[c["std"] or 0 for c in cells], label=_label(method, task), capsize=2)
+            paper = [paper_value(table.key if table.key != "table4" else "table2", method, task, c) for c in categories]
+            paper = [p[0] if isinstance(p, tuple) else p for p in paper]
+            ax.scatter(x, [np.nan if p is None else p for p in paper], marker="x", color="black", zorder=3, s=18)
+        ax.set_xticks(np.arange(len(categories)), categories)
+        ax.set_ylim(0, 100)
+        ax.set_title(f"{task} (held-out function category)")
+        ax.set_ylabel("success rate (%)" if table.metric == "success_rate" else "task score")
+    axes[0][-1].legend(fontsize=7, loc="upper right")
+    figure.suptitle(f"{table.title}; x = the paper's number, bars = ours ({scale.name} scale)", fontsize=9)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
+
+
+def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Path, summary: dict, command: str | None) -> Path:
+    from cpmlang.bench.report import write_result
+
+    sampler = scale.sampler + (f"-{scale.sampler_steps}" if scale.sampler_steps else "")
+    budget = f"{scale.train_steps} steps" if scale.train_steps else "the config's stopping rule"
+    if scale.train_time:
+        budget += f" or {scale.train_time} (DD:HH:MM:SS), whichever comes first"
+    spread = f"mean ± sample std over {len(scale.seeds)} seeds" if len(scale.seeds) > 1 else "one seed, so no spread"
+    introduction = (
+        f"Our numbers ({spread}) beside **the paper's published numbers** (Liu et al., CoRL 2023, tables 1-4 and the appendix tables), "
+        "always labelled *paper*. "
+        f"Protocol: per seed, {scale.cases['pour']} pour and {scale.cases['safe_place']} safe_place test cases drawn from "
+        f"the split's held-out demonstrations (fewer where the split has fewer), K = {scale.samples} samples each, every "
+        f"sample simulated and scored. Every network: the `{scale.model}` config, {budget}; diffusion sampler {sampler}. "
+        f"Data: `{data_dir}`."
+    )
+    caveats = (
+        "Differences from the paper: procedural objects instead of PartNet/ShapeNet; one training per experiment "
+        "(the seeds vary test cases and samples, not the weights); Transformer-BC and TAX-Pose are deterministic, so "
+        "their K samples differ only through the random subsample of input points; this scale's data, networks and "
+        "budgets are much smaller than the paper's."
+    )
+    lines = [f"# Benchmark tables ({scale.name} scale)", "", introduction, "", caveats, ""]
+    if (out / "READING.md").is_file():
+        # Written by a person after looking at the numbers (why they differ from the paper's).
+        lines += ["**How to read these numbers** (what was measured about why they differ from the paper's): [READING.md](READING.md).", ""]
+    tables = {}
+    for table in TABLES.values():
+        table_lines, cells = render_table(table, results, scale)
+        lines += table_lines
+        tables[table.key] = cells
+        if table.key in ("table2", "table2_success", "table4"):
+            image = plot_categories(table, results, scale, out / f"{table.key}.png")
+            lines += [f"![{table.key}]({image.name})", ""]
+    missing = [e.name for e in all_experiments(scale) if e.name not in results]
+    if missing:
+        lines += [f"Not available ({len(missing)}): " + ", ".join(f"`{m}`" for m in missing[:40]) + (" ..." if len(missing) > 40 else ""), ""]
+    if summary.get("failed"):
+        lines += ["Failed in this run:", ""] + [f"- `{k}`: {v.splitlines()[0]}" for k, v in summary["failed"].items()] + [""]
+    train_s, trial_s = measured_costs(results)
+    lines += [
+        "### Costs measured in this run",
+        "",
+        f"- training: {np.mean(train_s):.1f} s per training on average ({len(train_s)} trainings, each with all its networks)" if train_s else "- training: n/a",
+        *[f"- {t}: {np.mean(v):.3f} s per simulated trial" for t, v in trial_s.items() if v],
+        "",
+    ]
+    data = {"scale": scale.name, "data_dir": str(data_dir), "tables": tables, "experiments": results, "summary": {k: v for k, v in summary.items() if k != "report"}}
+    _, md = write_result("REPORT", data, "\n".join(lines), out, command=command)
+    return md
+
+
+def write_experiment_files(results: dict[str, dict], scale: Scale, out: Path, command: str | None) -> None:
+    """``<out>/experiments/<slug>.json``: each experiment's result, with its provenance."""
+    from cpmlang.bench.report import provenance
+
+    for result in results.values():
+        path = out / "experiments" / f"{Experiment(result['task'], result['split'], result['method']).slug}.json"
+        atomic_write_text(path, json.dumps({"provenance": provenance(command), "scale": scale.name, **result}, indent=2) + "\n")

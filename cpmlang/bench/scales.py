@@ -1,0 +1,129 @@
+"""The benchmark's scales: how big one run of the tables is (data, networks, training budget,
+protocol), and where a scale's results and cache go by default."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from cpmlang.errors import CpmError, did_you_mean
+
+__all__ = ["SCALES", "Scale", "default_cache", "default_out", "get_scale", "scales_markdown"]
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How big one run of the tables is: data, models, training budget and protocol.
+
+    Attributes:
+        name: ``smoke``, ``cpu``, ``cpu-2x`` or ``paper``.
+        model: the ModelConfig preset of every network.
+        train_steps: optimiser steps per network (``None``: the config's own rule).
+        train_time: wall-clock cap per network (``DD:HH:MM:SS``, or None).
+        cases: test cases per seed, per task.
+        samples: K, samples per case.
+        seeds: evaluation seeds (each draws its own cases and samples).
+        sampler, sampler_steps: the diffusion methods' sampler.
+        categories: held-out function categories of tables 2-4, per task.
+        generate: candidates per task to simulate into the cache when no ``--data`` is given
+            (None: use the ``data`` folder).
+        paper_data: the paper's dataset size in candidates per task (documentation).
+        cost: what a full run costs, for the README.
+    """
+
+    name: str
+    model: str
+    train_steps: int | None
+    train_time: str | None
+    cases: dict[str, int]
+    samples: int
+    seeds: tuple[int, ...]
+    sampler: str
+    sampler_steps: int | None
+    categories: dict[str, tuple[str, ...]]
+    generate: dict[str, int] | None = None
+    model_overrides: dict[str, Any] = field(default_factory=dict)
+    cost: str = ""
+
+    def config(self):
+        """The ModelConfig every network of this scale uses."""
+        from cpmlang.models.config import resolve_config
+
+        return resolve_config(self.model, dict(self.model_overrides) or None)
+
+    def with_changes(self, **changes: Any) -> Scale:
+        return replace(self, **changes)
+
+
+_PAPER_CATEGORIES = {"pour": ("bowl", "wine_glass", "mug", "pan"), "safe_place": ("fork", "pen", "scissors")}
+
+# The one table of sizes. Costs are measured on this project's 2-core CPU machine (see the
+# bench README section in the report); "model" = one network's training.
+SCALES: dict[str, Scale] = {
+    "smoke": Scale(
+        name="smoke", model="tiny", train_steps=20, train_time=None,
+        cases={"pour": 2, "safe_place": 4}, samples=2, seeds=(0,), sampler="ddim", sampler_steps=4,
+        categories={"pour": ("mug",), "safe_place": ("fork",)},
+        generate={"pour": 12, "safe_place": 18},
+        cost="about 2 minutes on 2 loaded cores: ~30 s to simulate 30 candidates, 24 tiny trainings "
+        "(~1 s each), 30 experiments x 2-4 cases x 2 samples (pour trials ~1 s each dominate)",
+    ),
+    "cpu": Scale(
+        name="cpu", model="small", train_steps=500, train_time="00:00:02:30",
+        cases={"pour": 6, "safe_place": 30}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
+        categories=_PAPER_CATEGORIES,
+        cost="about 2.5 hours with `--workers 2` on this 2-core machine (measured in the committed run): 68 trainings "
+        "at 500 steps per network, ~80 min in all (PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives "
+        "230-420 s; TAX-Pose, ~1.9 s per step, stops at the 2.5-minute cap after ~80 steps; replay 1 s), then "
+        "89 experiments x 3 seeds x K = 5 in ~35 min: pour 6 cases (~1 s per simulated trial), safe_place 30 cases",
+    ),
+    "paper": Scale(
+        name="paper", model="paper", train_steps=None, train_time=None,
+        cases={"pour": 100, "safe_place": 100}, samples=5, seeds=(0, 1, 2), sampler="ddpm", sampler_steps=None,
+        categories=_PAPER_CATEGORIES,
+        cost="a GPU job, not run here: the paper's data (`cpmlang data generate --task pour --num 8000`, "
+        "`--task safe_place --num 9000`), the `paper` config (PCT, 2000 epochs per network: ~5 samples/s "
+        "on this CPU), the 200-step DDPM, 100 cases x 5 samples x 3 seeds (1500 trials per experiment)",
+    ),
+}
+
+
+# The training-budget study of issue 7 (README, results/bench-cpu-2x): the `cpu` scale with twice
+# the optimiser steps, run for CPM and the best baseline of each task only. The time cap is
+# loose so that the step count, not the machine's load, sets the budget.
+SCALES["cpu-2x"] = SCALES["cpu"].with_changes(
+    name="cpu-2x", train_steps=1000, train_time="00:00:10:00",
+    cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with `--workers 2`",
+)
+
+
+def get_scale(name: str) -> Scale:
+    if name not in SCALES:
+        raise CpmError(f"unknown scale {name!r}; {did_you_mean(name, SCALES)}")
+    return SCALES[name]
+
+
+def default_out(scale: str) -> Path:
+    """``results/bench`` for the committed ``cpu`` run, ``results/bench-<scale>`` otherwise."""
+    from cpmlang.paths import results_dir
+
+    return results_dir() / ("bench" if scale == "cpu" else f"bench-{scale}")
+
+
+def default_cache(scale: str) -> Path:
+    from cpmlang.paths import runs_dir
+
+    return runs_dir() / "bench" / scale
+
+
+def scales_markdown() -> str:
+    """The scales' sizes and costs as a markdown table (for the README)."""
+    lines = ["| scale | model | steps per network | cases per seed (pour / safe_place) | K | seeds | sampler | held-out categories | cost |", "|---|---|---:|---|---:|---:|---|---|---|"]
+    for s in SCALES.values():
+        categories = "; ".join(f"{t}: {', '.join(c)}" for t, c in s.categories.items())
+        lines.append(
+            f"| `{s.name}` | `{s.model}` | {s.train_steps or 'config'}{' (≤ ' + s.train_time + ')' if s.train_time else ''} | "
+            f"{s.cases['pour']} / {s.cases['safe_place']} | {s.samples} | {len(s.seeds)} | {s.sampler}{'-' + str(s.sampler_steps) if s.sampler_steps else ''} | {categories} | {s.cost} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,179 @@
+"""The Lightning pieces every training of cpmlang shares: primitives, baselines and the segmenter.
+
+At the package's top level, beside :mod:`cpmlang.files`, because three layers that may not import
+one another (:mod:`cpmlang.models.train`, :mod:`cpmlang.baselines.training`,
+:mod:`cpmlang.perception.training`) build their Trainers here:
+
+* :func:`build_trainer`: the one Trainer builder (accelerator, quiet defaults, CSV logs);
+* :class:`BestWeights`: the weights at the lowest validation loss, the export rule of all three;
+* :func:`quiet_lightning`: the logging and warnings set-up of a training run;
+* :func:`parse_max_time` and :func:`format_duration`: ``--max-time`` values;
+* :func:`trainer_accelerator`: which accelerator training uses.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import os
+import re
+import warnings
+from pathlib import Path
+from typing import Any, Iterable
+
+import lightning.pytorch as pl
+import torch
+
+from cpmlang.errors import CpmError
+
+__all__ = ["build_trainer", "BestWeights", "quiet_lightning", "parse_max_time", "format_duration",
+           "trainer_accelerator", "ACCELERATOR_VARIABLE", "ACCELERATORS"]
+
+ACCELERATOR_VARIABLE = "CPMLANG_ACCELERATOR"
+ACCELERATORS = ("cpu", "gpu", "cuda", "mps", "auto")
+
+
+def trainer_accelerator(requested: str | None = None) -> str:
+    """Lightning's ``accelerator`` for every training of cpmlang (primitives, baselines, segmenter).
+
+    ``cpu`` unless the environment variable ``CPMLANG_ACCELERATOR`` says otherwise (``gpu`` or
+    ``auto`` on a GPU machine, for the ``paper`` scale). CPU is the default so that a machine
+    with a GPU reproduces the committed CPU numbers unless asked. Exported weights are always
+    moved to the CPU, and sampling runs on the CPU. ``requested`` (``--accelerator``) wins over
+    the variable.
+    """
+    value = (requested or os.environ.get(ACCELERATOR_VARIABLE, "cpu")).strip() or "cpu"
+    if value not in ACCELERATORS:
+        source = "--accelerator" if requested else ACCELERATOR_VARIABLE
+        raise CpmError(f"{source}={value!r}: expected one of {', '.join(ACCELERATORS)}")
+    return value
+
+
+def parse_max_time(text: str | None) -> dt.timedelta | None:
+    """``DD:HH:MM:SS``, ``HH:MM:SS``, a number of minutes (``15``, ``2.5``) or ``90s``/``10m``/``2h``."""
+    if text is None:
+        return None
+    text = str(text).strip()
+    try:
+        if re.fullmatch(r"\d+(\.\d+)?", text):
+            return dt.timedelta(minutes=float(text))
+        match = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([smhd])", text)
+        if match:
+            unit = {"s": "seconds", "m": "minutes", "h": "hours", "d": "days"}[match.group(2)]
+            return dt.timedelta(**{unit: float(match.group(1))})
+        parts = [int(p) for p in text.split(":")]
+        if len(parts) in (3, 4):
+            d, h, m, s = ([0] + parts)[-4:]
+            return dt.timedelta(days=d, hours=h, minutes=m, seconds=s)
+    except ValueError:
+        pass
+    raise CpmError(f"--max-time {text!r}: expected DD:HH:MM:SS, HH:MM:SS, minutes (e.g. 15) or 90s/10m/2h")
+
+
+def format_duration(delta: dt.timedelta) -> str:
+    """``DD:HH:MM:SS``, Lightning's own format for ``max_time``."""
+    seconds = int(round(delta.total_seconds()))
+    return f"{seconds // 86400:02d}:{seconds // 3600 % 24:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+def quiet_lightning() -> None:
+    """Silence what only adds noise to training logs: Lightning's info lines ("GPU available:
+    False", the litmodels/litlogger tips) and warnings that are expected here (CPU data loading
+    in-process, short epochs)."""
+    logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)
+    logging.getLogger("lightning.fabric.utilities.rank_zero").setLevel(logging.WARNING)
+    for pattern in (
+        r".*does not have many workers.*",
+        r".*The number of training batches .* is smaller than the logging interval.*",
+        r".*Checkpoint directory .* exists and is not empty.*",
+        r".*is supported for historical reasons but its usage is discouraged.*",
+        r".*that has `shuffle=True`, it is strongly recommended.*",
+        r".*isinstance\(treespec, LeafSpec\)` is deprecated.*",
+    ):
+        warnings.filterwarnings("ignore", message=pattern)
+
+
+class BestWeights(pl.Callback):
+    """Keeps a copy of the weights at the lowest ``val_loss`` seen (also across ``--resume``,
+    through the checkpoint's callback state).
+
+    Args:
+        attribute: the submodule whose weights are kept (``"denoiser"`` for a primitive), or
+            None for the whole LightningModule.
+    """
+
+    def __init__(self, attribute: str | None = None) -> None:
+        self.attribute = attribute
+        self.best: float | None = None
+        self.best_step: int | None = None
+        self.weights: dict[str, torch.Tensor] | None = None
+        self.last_val: float | None = None
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if trainer.sanity_checking or "val_loss" not in trainer.callback_metrics:
+            return
+        value = float(trainer.callback_metrics["val_loss"])
+        self.last_val = value
+        if self.best is None or value < self.best:
+            self.best, self.best_step = value, int(trainer.global_step)
+            module = getattr(pl_module, self.attribute) if self.attribute else pl_module
+            self.weights = {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+    def state_dict(self) -> dict:
+        return {"best": self.best, "best_step": self.best_step, "weights": self.weights, "last_val": self.last_val}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.best, self.best_step = state.get("best"), state.get("best_step")
+        self.weights, self.last_val = state.get("weights"), state.get("last_val")
+
+
+def build_trainer(
+    run_dir: str | Path | None = None,
+    *,
+    accelerator: str | None = None,
+    max_steps: int = -1,
+    max_epochs: int | None = None,
+    max_time: str | dt.timedelta | dict | None = None,
+    callbacks: Iterable[pl.Callback] = (),
+    progress: bool = False,
+    validation: bool | None = None,
+    batches_per_epoch: int | None = None,
+    **options: Any,
+) -> pl.Trainer:
+    """A Lightning Trainer as every training of cpmlang wants one.
+
+    Args:
+        run_dir: where the CSV logs (``<run_dir>/logs``) go; None: no logger.
+        accelerator: ``--accelerator``; default :func:`trainer_accelerator`.
+        max_steps, max_epochs, max_time: the stopping rule (``max_time`` as
+            :func:`parse_max_time` reads it, a timedelta or Lightning's dict).
+        callbacks: the run's callbacks.
+        progress: show Lightning's progress bar.
+        validation: when given, validate on the whole validation set if True, never if False,
+            and skip the sanity check.
+        batches_per_epoch: when given, log every ``min(50, batches_per_epoch)`` steps.
+        options: any other Trainer argument (``devices``, ``strategy``, ``precision``,
+            ``gradient_clip_val``, ``plugins``...); None values are left to Lightning.
+    """
+    if isinstance(max_time, str):
+        max_time = parse_max_time(max_time)
+    settings: dict[str, Any] = {
+        "accelerator": trainer_accelerator(accelerator),
+        "max_steps": max_steps,
+        "max_epochs": max_epochs,
+        "max_time": max_time,
+        "callbacks": list(callbacks),
+        "enable_progress_bar": progress,
+        "enable_model_summary": False,
+        "logger": False,
+    }
+    if run_dir is not None:
+        from lightning.pytorch.loggers import CSVLogger
+
+        settings.update(logger=CSVLogger(save_dir=str(run_dir), name="logs"), default_root_dir=str(run_dir))
+    if validation is not None:
+        settings.update(limit_val_batches=1.0 if validation else 0, num_sanity_val_steps=0)
+    if batches_per_epoch is not None:
+        settings["log_every_n_steps"] = max(1, min(50, batches_per_epoch))
+    settings.update(options)
+    return pl.Trainer(**{k: v for k, v in settings.items() if v is not None})
