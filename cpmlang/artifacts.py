@@ -34,15 +34,26 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_files, read_json_object, safetensors_shapes
 
-__all__ = ["ArtifactKind", "Artifact", "write_artifact", "read_artifact", "shape_problems", "few", "type_name",
-           "WEIGHTS_NAME", "CONFIG_NAME", "CARD_NAME"]
+__all__ = [
+    "ArtifactKind",
+    "Artifact",
+    "write_artifact",
+    "read_artifact",
+    "shape_problems",
+    "few",
+    "type_name",
+    "WEIGHTS_NAME",
+    "CONFIG_NAME",
+    "CARD_NAME",
+]
 
 WEIGHTS_NAME = "model.safetensors"
 CONFIG_NAME = "config.json"
@@ -56,12 +67,16 @@ _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 MESSAGES = {
     "missing_weights": "{weights}: missing; {advice}",
     "missing_config": "{config}: missing (it must accompany " + WEIGHTS_NAME + "); {advice}",
-    "no_hash": ("{config}: records no sha256 of " + WEIGHTS_NAME + " ({key}), so the weights cannot be checked; "
-                "it comes from an older cpmlang. {advice}; or, if you trust the file, record its hash yourself "
-                "(`sha256sum {weights}`) as {key} in {config}"),
+    "no_hash": (
+        "{config}: records no sha256 of " + WEIGHTS_NAME + " ({key}), so the weights cannot be checked; "
+        "it comes from an older cpmlang. {advice}; or, if you trust the file, record its hash yourself "
+        "(`sha256sum {weights}`) as {key} in {config}"
+    ),
     "bad_hash": "{config}: {key} must be 64 lower-case hex digits, got {value}",
-    "hash_differs": ("{weights}: its sha256 does not match the one recorded in {config}: the file is corrupted, "
-                     "or the two files come from different exports; {advice}"),
+    "hash_differs": (
+        "{weights}: its sha256 does not match the one recorded in {config}: the file is corrupted, "
+        "or the two files come from different exports; {advice}"
+    ),
     "unreadable": "{weights}: cannot be read ({error})",
     "not_safetensors": "{weights}: not a readable safetensors file (truncated or corrupted): {error}",
     "mismatch": "{weights}: does not match " + CONFIG_NAME + ": {error}",
@@ -208,9 +223,7 @@ def read_artifact(
                 raise
             raise kind.error(str(error) if str(config_path) in str(error) else f"{config_path}: {error}") from None
         except (KeyError, TypeError, ValueError, RuntimeError) as error:
-            raise kind.error(
-                f"{config_path}: the network cannot be built from it ({type(error).__name__}: {error})"
-            ) from None
+            raise kind.error(f"{config_path}: the network cannot be built from it ({type(error).__name__}: {error})") from None
         problems = shape_problems(wanted, shapes, kind.optional_prefix)
         problems += more_problems(parsed, shapes) if more_problems else []
         if problems:
@@ -226,8 +239,9 @@ def read_artifact(
     return Artifact(directory=directory, info=info, parsed=parsed, shapes=shapes, tensors=tensors)
 
 
-def shape_problems(expected: dict[str, tuple[int, ...]], shapes: dict[str, tuple[int, ...]],
-                   optional_prefix: str | None = None) -> list[str]:
+def shape_problems(
+    expected: dict[str, tuple[int, ...]], shapes: dict[str, tuple[int, ...]], optional_prefix: str | None = None
+) -> list[str]:
     """What differs between the tensors a network has and those a file's header declares."""
     problems = []
     missing = sorted(set(expected) - set(shapes))

@@ -20,14 +20,24 @@ import os
 import re
 import tempfile
 import time
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Iterable, Iterator
+from typing import IO
 
 import numpy as np
 
-__all__ = ["atomic_writer", "atomic_write_text", "atomic_write_bytes", "atomic_write_files", "atomic_save_npz",
-           "file_sha256", "remove_stale_temporaries", "safetensors_shapes", "STALE_SECONDS"]
+__all__ = [
+    "atomic_writer",
+    "atomic_write_text",
+    "atomic_write_bytes",
+    "atomic_write_files",
+    "atomic_save_npz",
+    "file_sha256",
+    "remove_stale_temporaries",
+    "safetensors_shapes",
+    "STALE_SECONDS",
+]
 
 STALE_SECONDS = 3600.0
 # mkstemp's names: prefix ".NAME.", 8 characters of [a-z0-9_], suffix ".tmp".
@@ -35,8 +45,9 @@ _TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
 
 
 @contextmanager
-def atomic_writer(path: str | Path, mode: str = "wb", *, permissions: int | None = None,
-                  encoding: str | None = None) -> Iterator[IO]:
+def atomic_writer(
+    path: str | Path, mode: str = "wb", *, permissions: int | None = None, encoding: str | None = None
+) -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success rename it onto ``path``.
 
     The file gets the permissions of any new file (``0o666`` less the umask), not mkstemp's
@@ -93,7 +104,7 @@ def atomic_write_files(files: Iterable[tuple[str | Path, bytes]]) -> None:
             os.fchmod(handle, 0o666 & ~_current_umask())
             view = memoryview(data)
             while view:
-                view = view[os.write(handle, view):]
+                view = view[os.write(handle, view) :]
             os.fsync(handle)
         for _, temporary, path in staged:
             os.replace(temporary, path)
@@ -149,7 +160,7 @@ def safetensors_shapes(data: bytes) -> dict[str, tuple[int, ...]]:
     if length < 2 or length > len(data) - 8:
         raise ValueError(f"header length {length} does not fit the file's {len(data)} bytes")
     try:
-        header = json.loads(bytes(data[8:8 + length]).decode("utf-8"))
+        header = json.loads(bytes(data[8 : 8 + length]).decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as error:
         raise ValueError(f"header is not JSON ({error})") from None
     if not isinstance(header, dict):

@@ -29,7 +29,8 @@ not yet finished are cancelled.
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 from cpmlang.errors import CpmError
 
@@ -74,8 +75,9 @@ class LocalExecutor(Executor):
         elif self.start_method == "fork":
             import multiprocessing
 
-            pool = multiprocessing.get_context("fork").Pool(self.workers, _worker_start, (self.initializer,),
-                                                            maxtasksperchild=self.max_tasks_per_child)
+            pool = multiprocessing.get_context("fork").Pool(
+                self.workers, _worker_start, (self.initializer,), maxtasksperchild=self.max_tasks_per_child
+            )
             try:
                 yield from pool.imap_unordered(function, jobs)
             finally:
@@ -85,8 +87,11 @@ class LocalExecutor(Executor):
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             with ProcessPoolExecutor(
-                self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_start,
-                initargs=(self.initializer,), max_tasks_per_child=self.max_tasks_per_child,
+                self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_start,
+                initargs=(self.initializer,),
+                max_tasks_per_child=self.max_tasks_per_child,
             ) as pool:
                 futures = [pool.submit(function, job) for job in jobs]
                 try:

@@ -65,8 +65,9 @@ def _read_head(git: Path) -> str | None:
 
 def _is_dirty(directory: Path) -> bool:
     try:
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=directory,
-                                capture_output=True, text=True)
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=directory, capture_output=True, text=True
+        )
     except OSError:
         return False
     return bool(status.stdout.strip())

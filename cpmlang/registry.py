@@ -198,8 +198,7 @@ class Registry:
             other = self._specs.get(spec.name)
             if other is not None:
                 raise RegistryError(
-                    f"primitive '{spec.name}' is defined twice: in {_display(other.directory)} "
-                    f"and in {_display(spec.directory)}",
+                    f"primitive '{spec.name}' is defined twice: in {_display(other.directory)} and in {_display(spec.directory)}",
                     hint="remove or rename one of the two folders",
                 )
             self._specs[spec.name] = spec
@@ -349,11 +348,7 @@ def load_spec(directory: str | os.PathLike[str]) -> PrimitiveSpec:
         raise fail("description", "expected a one-line description")
 
     signature = data["signature"]
-    if (
-        not isinstance(signature, list)
-        or len(signature) != 2
-        or sorted(map(str, signature)) != sorted(ROLES)
-    ):
+    if not isinstance(signature, list) or len(signature) != 2 or sorted(map(str, signature)) != sorted(ROLES):
         raise fail(
             "signature",
             f"expected the roles of the two arguments, [function, anchor] or [anchor, function]; got {signature!r}",
@@ -452,4 +447,3 @@ def _display(path: str | os.PathLike[str]) -> str:
         return str(path.resolve().relative_to(Path.cwd().resolve())) if path.is_absolute() else str(path)
     except (ValueError, OSError):
         return str(path)
-

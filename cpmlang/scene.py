@@ -155,8 +155,10 @@ class _Checker:
         largest = float(np.abs(value).max()) if value.size else 0.0
         if largest > MAX_COORDINATE:
             raise self.fail(
-                key, f"{expected} with coordinates within +-{MAX_COORDINATE:g} m of the world origin "
-                "(metres; docs/formats.md, Conventions)", f"a coordinate of magnitude {largest:.3g}"
+                key,
+                f"{expected} with coordinates within +-{MAX_COORDINATE:g} m of the world origin "
+                "(metres; docs/formats.md, Conventions)",
+                f"a coordinate of magnitude {largest:.3g}",
             )
 
     def scalar(self, key: str, value, kind: str, expected: str):
@@ -173,7 +175,9 @@ class _Checker:
         if not np.isfinite(value).all():
             raise self.fail(key, expected, "NaN or inf")
         rot = value[:3, :3]
-        if not (np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) and np.linalg.det(rot) > 0 and np.allclose(value[3], [0, 0, 0, 1])):
+        if not (
+            np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) and np.linalg.det(rot) > 0 and np.allclose(value[3], [0, 0, 0, 1])
+        ):
             raise self.fail(key, expected, "a matrix that is not a rotation and translation")
         self.bounded(key, value[:3, 3], expected)
         return value.astype(np.float64)
@@ -186,8 +190,11 @@ def _check_observation(obs: ObjectObservation, role: str, check: _Checker, requi
         raise check.fail(f"{role}_points", "float32 (N, 3) with N >= 1", "no points")
     if len(points) > 1 and (points == points[0]).all():
         x, y, z = points[0].tolist()
-        raise check.fail(f"{role}_points", "points of an object with an extent",
-                         f"{len(points)} copies of one point ({x:.4g}, {y:.4g}, {z:.4g})")
+        raise check.fail(
+            f"{role}_points",
+            "points of an object with an extent",
+            f"{len(points)} copies of one point ({x:.4g}, {y:.4g}, {z:.4g})",
+        )
     names = list(obs.part_names)
     masks = obs.part_masks
     if names or require_parts:
@@ -200,7 +207,9 @@ def _check_observation(obs: ObjectObservation, role: str, check: _Checker, requi
             raise check.fail(f"{role}_part_names", "distinct part names", str(names))
         masks = check.array(f"{role}_part_masks", masks, "b", len(names), bool, f"bool (N, {len(names)})")
         if len(masks) != len(points):
-            raise check.fail(f"{role}_part_masks", f"bool ({len(points)}, {len(names)}) matching {role}_points", f"shape {masks.shape}")
+            raise check.fail(
+                f"{role}_part_masks", f"bool ({len(points)}, {len(names)}) matching {role}_points", f"shape {masks.shape}"
+            )
         counts = masks.sum(axis=0)
         for name, count in zip(names, counts):
             if count == 0:
@@ -273,8 +282,15 @@ def byte_limit(max_bytes: int | None = None, variable: str = MAX_BYTES_VARIABLE,
     return value
 
 
-def read_npz(path: Path, where: str, defined, max_bytes: int, variable: str = MAX_BYTES_VARIABLE,
-             error=SceneError, doc: str = "docs/formats.md, Scene file") -> dict[str, np.ndarray]:
+def read_npz(
+    path: Path,
+    where: str,
+    defined,
+    max_bytes: int,
+    variable: str = MAX_BYTES_VARIABLE,
+    error=SceneError,
+    doc: str = "docs/formats.md, Scene file",
+) -> dict[str, np.ndarray]:
     """The arrays of the keys in ``defined`` that an ``.npz`` archive holds, read within a limit.
 
     Every member's ``.npy`` header (shape and dtype) is read first, and the arrays are read
@@ -305,8 +321,10 @@ def read_npz(path: Path, where: str, defined, max_bytes: int, variable: str = MA
                     except (ValueError, TypeError, SyntaxError) as bad:
                         raise error(f"{where}: key '{key}': expected a NumPy array (.npy member), got {bad}") from None
                 if dtype.hasobject:
-                    raise error(f"{where}: key '{key}': expected an array of numbers, bools or strings, got "
-                                f"dtype {dtype} (pickled Python objects are never read; see {doc})")
+                    raise error(
+                        f"{where}: key '{key}': expected an array of numbers, bools or strings, got "
+                        f"dtype {dtype} (pickled Python objects are never read; see {doc})"
+                    )
                 members[key] = (info, math.prod(shape) * dtype.itemsize)
             total = sum(size for _, size in members.values())
             if total > max_bytes:
@@ -402,13 +420,17 @@ def _warn_about(scene: Scene, where: str) -> None:
     for role in ROLES:
         count = len(scene.role(role).points)
         if count < FEW_POINTS:
-            _warn_once(f"{where}: key '{role}_points': only {count} point{'s' if count != 1 else ''} "
-                       f"(fewer than {FEW_POINTS}); part frames and the primitives' inputs are built from them")
+            _warn_once(
+                f"{where}: key '{role}_points': only {count} point{'s' if count != 1 else ''} "
+                f"(fewer than {FEW_POINTS}); part frames and the primitives' inputs are built from them"
+            )
     from scipy.spatial import cKDTree
 
     f, a = scene.function.points, scene.anchor.points
     distance, _ = cKDTree(a).query(f, distance_upper_bound=OVERLAP_DISTANCE)
     on_a = float(np.isfinite(distance).mean())
     if on_a >= OVERLAP_FRACTION:
-        _warn_once(f"{where}: {100 * on_a:.0f}% of function_points lie within {OVERLAP_DISTANCE * 1000:g} mm of "
-                   "anchor_points: F and A overlap (the same cloud twice, or F inside A?)")
+        _warn_once(
+            f"{where}: {100 * on_a:.0f}% of function_points lie within {OVERLAP_DISTANCE * 1000:g} mm of "
+            "anchor_points: F and A overlap (the same cloud twice, or F inside A?)"
+        )

@@ -18,16 +18,25 @@ import logging
 import os
 import re
 import warnings
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import lightning.pytorch as pl
 import torch
 
 from cpmlang.errors import CpmError
 
-__all__ = ["build_trainer", "BestWeights", "quiet_lightning", "parse_max_time", "format_duration",
-           "trainer_accelerator", "ACCELERATOR_VARIABLE", "ACCELERATORS"]
+__all__ = [
+    "build_trainer",
+    "BestWeights",
+    "quiet_lightning",
+    "parse_max_time",
+    "format_duration",
+    "trainer_accelerator",
+    "ACCELERATOR_VARIABLE",
+    "ACCELERATORS",
+]
 
 ACCELERATOR_VARIABLE = "CPMLANG_ACCELERATOR"
 ACCELERATORS = ("cpu", "gpu", "cuda", "mps", "auto")

@@ -118,21 +118,28 @@ class TrajectoryFile:
         """The JSON-ready dict of the trajectory format (docs/formats.md, Trajectory file)."""
         constraints = []
         for c in self.constraints:
-            entry = {"relation": c.relation, "function_part": c.function_part, "anchor_part": c.anchor_part,
-                     "weight": float(c.weight), "used": bool(c.used)}
+            entry = {
+                "relation": c.relation,
+                "function_part": c.function_part,
+                "anchor_part": c.anchor_part,
+                "weight": float(c.weight),
+                "used": bool(c.used),
+            }
             if c.reason is not None:
                 entry["reason"] = c.reason
             constraints.append(entry)
         document = {"format_version": self.format_version}
         if self.format_version >= 2:
             document["cpmlang_version"] = self.cpmlang_version
-        document.update({
-            "skill": self.skill,
-            "skill_file": self.skill_file,
-            "scene": self.scene,
-            "constraints": constraints,
-            "sampler": dict(self.sampler),
-        })
+        document.update(
+            {
+                "skill": self.skill,
+                "skill_file": self.skill_file,
+                "scene": self.scene,
+                "constraints": constraints,
+                "sampler": dict(self.sampler),
+            }
+        )
         if self.format_version >= 2:
             document["primitives"] = [p.to_document() for p in self.primitives]
         document["samples"] = [
@@ -142,7 +149,7 @@ class TrajectoryFile:
         return document
 
     @classmethod
-    def from_document(cls, document: Any, where: str = "trajectory") -> "TrajectoryFile":
+    def from_document(cls, document: Any, where: str = "trajectory") -> TrajectoryFile:
         """Check a parsed document and build the dataclasses; :class:`TrajectoryError` if malformed."""
         return _parse(document, where)
 
@@ -192,11 +199,13 @@ def _primitive_records(where: str, document: dict) -> list[PrimitiveRecord]:
         sha256 = _field(where, entry, "sha256", f"{path}.sha256", (str,), "a string")
         if len(sha256) != 64 or not set(sha256) <= _SHA256_DIGITS:
             raise _fail(where, f"{path}.sha256", "64 lower-case hex digits", repr(sha256[:70]))
-        records.append(PrimitiveRecord(
-            name=_field(where, entry, "name", f"{path}.name", (str,), "a string"),
-            sha256=sha256,
-            directory=_field(where, entry, "directory", f"{path}.directory", (str,), "a string"),
-        ))
+        records.append(
+            PrimitiveRecord(
+                name=_field(where, entry, "name", f"{path}.name", (str,), "a string"),
+                sha256=sha256,
+                directory=_field(where, entry, "directory", f"{path}.directory", (str,), "a string"),
+            )
+        )
     return records
 
 
@@ -249,10 +258,17 @@ def _parse(document: Any, where: str) -> TrajectoryFile:
         if rank != i:
             raise _fail(where, f"{path}.rank", f"{i} (samples ordered best first)", rank)
         poses = _poses(where, _field(where, entry, "poses", f"{path}.poses", (list,), "(2, 4, 4) numbers"), f"{path}.poses", 2)
-        waypoints = _poses(where, _field(where, entry, "waypoints", f"{path}.waypoints", (list,), "(K, 4, 4) numbers"), f"{path}.waypoints", None)
+        waypoints = _poses(
+            where, _field(where, entry, "waypoints", f"{path}.waypoints", (list,), "(K, 4, 4) numbers"), f"{path}.waypoints", None
+        )
         for end, index in (("start", 0), ("end", -1)):
             if np.abs(waypoints[index] - poses[index]).max() > _ENDPOINT_TOLERANCE:
-                raise _fail(where, f"{path}.waypoints", f"the {'first' if index == 0 else 'last'} waypoint equal to the {end} pose", "a different matrix")
+                raise _fail(
+                    where,
+                    f"{path}.waypoints",
+                    f"the {'first' if index == 0 else 'last'} waypoint equal to the {end} pose",
+                    "a different matrix",
+                )
         samples.append(TrajectorySample(rank, poses, waypoints))
     return TrajectoryFile(skill, samples, skill_file, scene, constraints, dict(sampler), version, cpmlang_version, primitives)
 

@@ -32,16 +32,28 @@ from cpmlang.bench.scales import SCALES
 from cpmlang.bench.weights import WeightedCache
 
 DETERMINISTIC = {"transformer_bc", "taxpose", "replay"}
-LABELS = {"replay": "Replay", "transformer_bc": "Transformer-BC", "taxpose": "TAX-Pose", "pc_ddpm": "PC-DDPM", "part_aware_pc_ddpm": "Part-Aware PC-DDPM", "cpm": "CPM"}
+LABELS = {
+    "replay": "Replay",
+    "transformer_bc": "Transformer-BC",
+    "taxpose": "TAX-Pose",
+    "pc_ddpm": "PC-DDPM",
+    "part_aware_pc_ddpm": "Part-Aware PC-DDPM",
+    "cpm": "CPM",
+}
 cpu = SCALES["cpu"]
 configs = {
     "cpu, DDIM-20 (the tables)": (Cache("runs/bench/cpu", cpu, "data"), None),
     "cpu, DDPM-200": (Cache("runs/bench/cpu", cpu.with_changes(sampler="ddpm", sampler_steps=None), "data"), "ddpm"),
     "cpu-2x (1000 steps), DDIM-20": (Cache("runs/bench/cpu-2x", SCALES["cpu-2x"], "data"), None),
-    "cpu-2x (1000 steps), DDPM-200": (Cache("runs/bench/cpu-2x", SCALES["cpu-2x"].with_changes(sampler="ddpm", sampler_steps=None), "data"), "ddpm"),
+    "cpu-2x (1000 steps), DDPM-200": (
+        Cache("runs/bench/cpu-2x", SCALES["cpu-2x"].with_changes(sampler="ddpm", sampler_steps=None), "data"),
+        "ddpm",
+    ),
 }
 weights_file = Path("results/bench/weights.json")
-chosen = {(r["task"], r["split"]): r["chosen"] for r in json.loads(weights_file.read_text())["rows"]} if weights_file.is_file() else {}
+chosen = (
+    {(r["task"], r["split"]): r["chosen"] for r in json.loads(weights_file.read_text())["rows"]} if weights_file.is_file() else {}
+)
 
 
 def cell(cache, task, splits, method, metric="score"):
@@ -66,7 +78,9 @@ print("# Issue 7 studies: what was tried, novel categories (and novel instances)
 print(__doc__.split("Run from")[0].strip().replace("\n\n", "\n\n"))
 for setting in ("category", "instance"):
     for metric in ("score", "success_rate"):
-        print(f"\n## {'Novel categories, averaged over held-out categories' if setting == 'category' else 'Novel instances'}: {'task score' if metric == 'score' else 'success rate (%)'}\n")
+        print(
+            f"\n## {'Novel categories, averaged over held-out categories' if setting == 'category' else 'Novel instances'}: {'task score' if metric == 'score' else 'success rate (%)'}\n"
+        )
         print("| configuration | task | " + " | ".join(LABELS[m] for m in BASELINES) + " |")
         print("|---|---|" + "---:|" * len(BASELINES))
         for task, categories in cpu.categories.items():
@@ -87,9 +101,21 @@ for setting in ("category", "instance"):
                     c = WeightedCache("runs/bench/cpu", cpu, "data", weights=weights or None)
                     seeds = [c.evaluated(Experiment(task, split, "cpm"), s) for s in cpu.seeds]
                     per_split.append([s["score"] for s in seeds] if all(seeds) else None)
-                value = None if any(p is None for p in per_split) else (float(np.mean(per_split, axis=0).mean()), float(np.mean(per_split, axis=0).std(ddof=1)))
-                label = "; ".join(f"{s.split(':')[-1]}: {', '.join(f'{r} {w:g}' for r, w in chosen[(task, s)].items()) or 'skill'}" for s in splits if (task, s) in chosen)
-                print(f"| cpu, DDIM-20, weights chosen on validation ({label}) | {task} | " + " | ".join(["·"] * (len(BASELINES) - 1)) + f" | {fmt(value)} |")
+                value = (
+                    None
+                    if any(p is None for p in per_split)
+                    else (float(np.mean(per_split, axis=0).mean()), float(np.mean(per_split, axis=0).std(ddof=1)))
+                )
+                label = "; ".join(
+                    f"{s.split(':')[-1]}: {', '.join(f'{r} {w:g}' for r, w in chosen[(task, s)].items()) or 'skill'}"
+                    for s in splits
+                    if (task, s) in chosen
+                )
+                print(
+                    f"| cpu, DDIM-20, weights chosen on validation ({label}) | {task} | "
+                    + " | ".join(["·"] * (len(BASELINES) - 1))
+                    + f" | {fmt(value)} |"
+                )
 
 print("\n## Per held-out category, task score (CPM and the best baseline of each task)\n")
 print("| configuration | task | category | CPM | best baseline |")
@@ -98,7 +124,11 @@ best = {"pour": "transformer_bc", "safe_place": "part_aware_pc_ddpm"}
 for task, categories in cpu.categories.items():
     for category in categories:
         for name, (cache, sampler) in configs.items():
-            baseline_cache = Cache(cache.root, cache.scale.with_changes(sampler="ddim", sampler_steps=20), "data") if sampler and best[task] in DETERMINISTIC else cache
+            baseline_cache = (
+                Cache(cache.root, cache.scale.with_changes(sampler="ddim", sampler_steps=20), "data")
+                if sampler and best[task] in DETERMINISTIC
+                else cache
+            )
             ours = cell(cache, task, [f"category:{category}"], "cpm")
             theirs = cell(baseline_cache, task, [f"category:{category}"], best[task])
             print(f"| {name} | {task} | {category} | {fmt(ours)} | {LABELS[best[task]]} {fmt(theirs)} |")

@@ -39,7 +39,10 @@ test = split_demonstrations("data", "pour", f"category:{category}")["test"]
 cases = draw_cases(test, "pour", f"category:{category}", 0, 4, lambda scene: skill_supported(graph, scene))
 has_handle = all("handle" in scene.function.part_names for _, scene in cases)
 print(f"models: {folder}; {len(cases)} test cases x 5 samples")
-configurations = [("as benchmarked (DDIM-20, the pour skill)", graph, "ddim", 20), ("DDPM-200, the pour skill", graph, "ddpm", None)]
+configurations = [
+    ("as benchmarked (DDIM-20, the pour skill)", graph, "ddim", 20),
+    ("DDPM-200, the pour skill", graph, "ddpm", None),
+]
 if has_handle:
     configurations.append(("DDIM-20, align + tilt (facing_up dropped)", no_handle, "ddim", 20))
 configurations += [(f"DDIM-20, {r} alone", skill, "ddim", 20) for r, skill in alone.items()]
@@ -56,7 +59,9 @@ for name, skill, sampler, steps in configurations:
         scores += [r.score for r in results]
         penetrating += sum(bool(r.details.get("interpenetration")) for r in results)
     demo_tilts = [np.degrees(np.arccos(np.clip(d.poses[1][2, 2], -1.0, 1.0))) for d, _ in cases]
-    print(f"{name}: score {np.mean(scores):.1f}; interpenetrating {penetrating}/{len(scores)}; "
-          f"F's end height minus the demonstration's {100 * np.mean(heights):+.1f} cm; "
-          f"F's rim centroid {100 * np.median(rims):.1f} cm (median) from the demonstration's; "
-          f"tilt {np.mean(tilts):.0f} deg (demonstrations {np.mean(demo_tilts):.0f})")
+    print(
+        f"{name}: score {np.mean(scores):.1f}; interpenetrating {penetrating}/{len(scores)}; "
+        f"F's end height minus the demonstration's {100 * np.mean(heights):+.1f} cm; "
+        f"F's rim centroid {100 * np.median(rims):.1f} cm (median) from the demonstration's; "
+        f"tilt {np.mean(tilts):.0f} deg (demonstrations {np.mean(demo_tilts):.0f})"
+    )

@@ -50,12 +50,18 @@ for task, categories in scale.categories.items():
                         bucket = next(i for i, (lo, hi) in enumerate(BUCKETS) if lo <= a < hi)
                         rows[method][bucket] += case["scores"]
         counts = [sum(lo <= a < hi for a in angles.values()) for lo, hi in BUCKETS]
-        print(f"\n{task}, {setting}: test demonstrations per end-pose rotation bucket " + ", ".join(f"{lo}-{min(hi, 180)} deg: {n}" for (lo, hi), n in zip(BUCKETS, counts)))
+        print(
+            f"\n{task}, {setting}: test demonstrations per end-pose rotation bucket "
+            + ", ".join(f"{lo}-{min(hi, 180)} deg: {n}" for (lo, hi), n in zip(BUCKETS, counts))
+        )
         print(f"  {'method':<20}" + "".join(f"{f'{lo}-{min(hi, 180)} deg':>22}" for lo, hi in BUCKETS))
         for method in METHODS:
             if method not in rows:
                 continue
-            cells = [f"{np.mean(rows[method][b]):6.1f} ({len(rows[method][b]):3d} trials)" if rows[method][b] else f"{'n/a':>20}" for b in range(len(BUCKETS))]
+            cells = [
+                f"{np.mean(rows[method][b]):6.1f} ({len(rows[method][b]):3d} trials)" if rows[method][b] else f"{'n/a':>20}"
+                for b in range(len(BUCKETS))
+            ]
             print(f"  {method:<20}" + "".join(f"{c:>22}" for c in cells))
 
 print("\nFraction of training rotations above 150 degrees, per relation (the primitives' examples, end pose):")

@@ -45,6 +45,8 @@ def test_bad_input_is_a_clear_error():
 
 
 def test_import_cpmlang_loads_no_torch():
-    code = "import sys, cpmlang; assert 'torch' not in sys.modules and 'pybullet' not in sys.modules; print(sorted(cpmlang.__all__))"
+    code = (
+        "import sys, cpmlang; assert 'torch' not in sys.modules and 'pybullet' not in sys.modules; print(sorted(cpmlang.__all__))"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "run" in done.stdout and "evaluate" in done.stdout

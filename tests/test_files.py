@@ -71,7 +71,7 @@ def test_a_locked_old_temporary_of_another_process_is_kept(tmp_path):
 def test_text_is_utf8_and_permissions_can_be_kept(tmp_path):
     target = tmp_path / "s.cpm"
     atomic_write_text(target, "skill é\n", permissions=0o640)
-    assert target.read_bytes() == "skill é\n".encode("utf-8")
+    assert target.read_bytes() == "skill é\n".encode()
     assert stat.S_IMODE(target.stat().st_mode) == 0o640
 
 

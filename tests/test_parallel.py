@@ -39,7 +39,9 @@ def _same_shard_bytes(a, b):
 # -- local -------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("options", [{"workers": 1}, {"workers": 2, "start_method": "fork", "max_tasks_per_child": 1}, {"workers": 2}])
+@pytest.mark.parametrize(
+    "options", [{"workers": 1}, {"workers": 2, "start_method": "fork", "max_tasks_per_child": 1}, {"workers": 2}]
+)
 def test_local_backend_runs_every_job_and_reraises_errors(options):
     executor = LocalExecutor(**options)
     assert sorted(executor.map_unordered(math.sqrt, [16.0, 1.0, 9.0, 4.0])) == [1.0, 2.0, 3.0, 4.0]
@@ -68,7 +70,22 @@ def test_missing_ray_is_a_one_line_error(monkeypatch, tmp_path, capsys):
         make_executor("ray")
     assert str(caught.value) == RAY_MISSING and "pip install 'cpmlang[ray]'" in RAY_MISSING
     assert main(["data", "generate", "--task", "pour", "--num", "2", "--out", str(tmp_path / "data"), "--backend", "ray"]) == 1
-    assert main(["bench", "tables", "--backend", "ray", "--dry-run", "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out")]) == 1
+    assert (
+        main(
+            [
+                "bench",
+                "tables",
+                "--backend",
+                "ray",
+                "--dry-run",
+                "--cache",
+                str(tmp_path / "cache"),
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        == 1
+    )
     err = capsys.readouterr().err
     assert err.splitlines() == [RAY_MISSING, RAY_MISSING]
     assert not list(tmp_path.rglob("shard-*.npz"))
@@ -126,7 +143,9 @@ def test_ray_and_local_generate_the_same_shards_and_resume_alike(ray_instance, t
 
     local, remote = tmp_path / "local", tmp_path / "ray"
     generate_dataset("safe_place", 2 * SHARD, local, workers=1, shard_size=SHARD, base_seed=3, progress=False)
-    summary = generate_dataset("safe_place", 2 * SHARD, remote, shard_size=SHARD, base_seed=3, progress=False, backend="ray", workers=None)
+    summary = generate_dataset(
+        "safe_place", 2 * SHARD, remote, shard_size=SHARD, base_seed=3, progress=False, backend="ray", workers=None
+    )
     assert summary["new_shards"] == 2
     _same_shard_bytes(local, remote)
     assert (local / "safe_place" / "manifest.json").read_bytes() == (remote / "safe_place" / "manifest.json").read_bytes()

@@ -71,8 +71,16 @@ class CPM(PoseModel):
             if _trained(out):  # a resumed experiment keeps the primitives it finished
                 continue
             result = train_primitive(
-                relation, data_dir=data_dir, config=config, split=split, max_steps=max_steps, max_time=max_time,
-                out_dir=out, run_dir=run_dir / "runs" / relation, threads=torch.get_num_threads(), progress=False,
+                relation,
+                data_dir=data_dir,
+                config=config,
+                split=split,
+                max_steps=max_steps,
+                max_time=max_time,
+                out_dir=out,
+                run_dir=run_dir / "runs" / relation,
+                threads=torch.get_num_threads(),
+                progress=False,
             )
             stats[relation] = {"steps": result.steps, "seconds": round(result.seconds, 2), "best_val_loss": result.best_val_loss}
             # Lightning's resume checkpoints are not needed once the weights are exported.
@@ -104,7 +112,17 @@ class CPM(PoseModel):
         from cpmlang.compose.pipeline import run_skill
 
         # Every sample is scored, so the ranking (which only orders them) is skipped.
-        result = run_skill(self.graph, scene, num_samples, seed=seed, sampler=self.sampler, steps=self.sampler_steps, primitives=self.primitives, rank=False, composition=self.composition)
+        result = run_skill(
+            self.graph,
+            scene,
+            num_samples,
+            seed=seed,
+            sampler=self.sampler,
+            steps=self.sampler_steps,
+            primitives=self.primitives,
+            rank=False,
+            composition=self.composition,
+        )
         return result.poses
 
 
@@ -139,12 +157,16 @@ class SinglePrimitive(CPM):
     def _relations(self) -> tuple[str, ...]:
         matches = [c for c in self.graph.constraints if c.relation == self.parameter]
         if not matches:
-            raise CpmError(f"skill '{self.graph.skill}' has no constraint with relation '{self.parameter}' (it uses {', '.join(self.graph.relations)})")
+            raise CpmError(
+                f"skill '{self.graph.skill}' has no constraint with relation '{self.parameter}' (it uses {', '.join(self.graph.relations)})"
+            )
         self.constraint = matches[0]
         return (self.parameter,)
 
     def applicable(self, scene) -> bool:
-        return self.constraint.function_part in scene.function.part_names and self.constraint.anchor_part in scene.anchor.part_names
+        return (
+            self.constraint.function_part in scene.function.part_names and self.constraint.anchor_part in scene.anchor.part_names
+        )
 
     def sample(self, scene, num_samples: int, seed: int) -> np.ndarray:
         from cpmlang.compose.pipeline import build_terms

@@ -51,7 +51,9 @@ class VectorDenoiser(PrimitiveDenoiser):
     def __init__(self, config: ModelConfig, pose_dim: int = POSE_DIM) -> None:
         super().__init__(config)
         self.pose_dim = pose_dim
-        self.pose_encoder = nn.Sequential(nn.Linear(pose_dim, config.pose_hidden_dim), nn.ReLU(), nn.Linear(config.pose_hidden_dim, config.feature_dim))
+        self.pose_encoder = nn.Sequential(
+            nn.Linear(pose_dim, config.pose_hidden_dim), nn.ReLU(), nn.Linear(config.pose_hidden_dim, config.feature_dim)
+        )
         self.head = nn.Sequential(nn.Linear(config.width, config.width), nn.ReLU(), nn.Linear(config.width, pose_dim))
 
     def denoise(self, x_t: Tensor, t: Tensor, anchor_features: Tensor, function_features: Tensor) -> Tensor:
@@ -62,7 +64,14 @@ class VectorDenoiser(PrimitiveDenoiser):
         t = torch.as_tensor(t, device=x_t.device)
         t = t.expand(B) if t.ndim == 0 else t
         dtype = self.head[0].weight.dtype
-        features = torch.cat([anchor_features.to(dtype).expand(B, -1)[:, None], function_features.to(dtype).expand(B, -1)[:, None], self.pose_encoder(x_t.to(dtype))], dim=1)
+        features = torch.cat(
+            [
+                anchor_features.to(dtype).expand(B, -1)[:, None],
+                function_features.to(dtype).expand(B, -1)[:, None],
+                self.pose_encoder(x_t.to(dtype)),
+            ],
+            dim=1,
+        )
         positions = self.position(self.positions).expand(B, -1, -1)
         time = self.time(t)[:, None].expand(-1, 2 + N, -1)
         out = self.transformer(self.project(torch.cat([features, positions, time], dim=-1)))
@@ -115,7 +124,9 @@ class CPM6D(PoseModel):
         graph = load_task_skill(task)
         demos = split_demonstrations(data_dir, task, split)
         tables = {part: self._tables(graph, demos[part]) for part in ("train", "val")}
-        all_train = torch.from_numpy(np.concatenate([v["vector"] for v in tables["train"].values()] or [np.zeros((0, 2, self.pose_dim))]))
+        all_train = torch.from_numpy(
+            np.concatenate([v["vector"] for v in tables["train"].values()] or [np.zeros((0, 2, self.pose_dim))])
+        )
         normalizer = VectorNormalizer.from_vectors(all_train)
         stats = {}
         for relation in graph.relations:
@@ -124,10 +135,22 @@ class CPM6D(PoseModel):
                 table = tables[part][relation]
                 z = normalizer.normalize(torch.from_numpy(table["vector"])).numpy()
                 clouds = {"anchor_points": table["anchor_points"], "function_points": table["function_points"]}
-                sets.append(CloudDataset(clouds, {"z": z}, config.num_points, random=random, seed=config.seed) if len(z) else None)
+                sets.append(
+                    CloudDataset(clouds, {"z": z}, config.num_points, random=random, seed=config.seed) if len(z) else None
+                )
             module = VectorDiffusionModule(config.to_dict(), self.pose_dim)
             stats[relation] = fit(module, sets[0], sets[1], config, run_dir / "runs" / relation, max_steps, max_time)
-            save_network(artifacts / relation, module.denoiser, {"relation": relation, "model": config.to_dict(), "pose_dim": self.pose_dim, "normalizer": normalizer.to_dict(), "training": stats[relation]})
+            save_network(
+                artifacts / relation,
+                module.denoiser,
+                {
+                    "relation": relation,
+                    "model": config.to_dict(),
+                    "pose_dim": self.pose_dim,
+                    "normalizer": normalizer.to_dict(),
+                    "training": stats[relation],
+                },
+            )
         self.write_info(artifacts, task, split, config, training=stats)
         self.load(artifacts)
         return artifacts
@@ -142,11 +165,18 @@ class CPM6D(PoseModel):
             pose = object_frame_poses(demo.poses, scene.anchor.centroid, scene.function.centroid)
             vector = cls.to_vector(torch.from_numpy(pose)).numpy()
             for constraint in graph.constraints:
-                if constraint.function_part not in scene.function.part_names or constraint.anchor_part not in scene.anchor.part_names:
+                if (
+                    constraint.function_part not in scene.function.part_names
+                    or constraint.anchor_part not in scene.anchor.part_names
+                ):
                     continue
                 rng = demo_rng(demo.demo_id, constraint.relation, constraint.function_part, constraint.anchor_part)
-                columns[constraint.relation]["anchor_points"].append(part_cloud(scene.anchor, constraint.anchor_part, STORED_POINTS, rng)[0])
-                columns[constraint.relation]["function_points"].append(part_cloud(scene.function, constraint.function_part, STORED_POINTS, rng)[0])
+                columns[constraint.relation]["anchor_points"].append(
+                    part_cloud(scene.anchor, constraint.anchor_part, STORED_POINTS, rng)[0]
+                )
+                columns[constraint.relation]["function_points"].append(
+                    part_cloud(scene.function, constraint.function_part, STORED_POINTS, rng)[0]
+                )
                 columns[constraint.relation]["vector"].append(vector)
         empty = {"anchor_points": (0, STORED_POINTS, 3), "function_points": (0, STORED_POINTS, 3), "vector": (0, 2, cls.pose_dim)}
         return {r: {k: np.stack(v) if v else np.zeros(empty[k], np.float32) for k, v in c.items()} for r, c in columns.items()}
@@ -157,7 +187,9 @@ class CPM6D(PoseModel):
         self.graph = load_task_skill(info["task"])
         self.models, infos = {}, {}
         for relation in self.graph.relations:
-            self.models[relation], infos[relation] = load_network(artifacts / relation, lambda i: VectorDenoiser(ModelConfig.from_dict(i["model"]), i.get("pose_dim", POSE_DIM)))
+            self.models[relation], infos[relation] = load_network(
+                artifacts / relation, lambda i: VectorDenoiser(ModelConfig.from_dict(i["model"]), i.get("pose_dim", POSE_DIM))
+            )
         first = infos[self.graph.relations[0]]
         self.normalizer = VectorNormalizer.from_dict(first["normalizer"])
         self.schedule = ModelConfig.from_dict(first["model"]).make_schedule()
@@ -185,7 +217,9 @@ class CPM6D(PoseModel):
             # All models predict the noise of the same variable: sum directly, no change of frame.
             return sum(w * m.denoise(x.float(), steps, a, f).double() for m, w, a, f in terms)
 
-        z = reverse_diffusion(self.schedule, composed_noise, (num_samples, 2, self.pose_dim), seed, self.sampler, self.sampler_steps)
+        z = reverse_diffusion(
+            self.schedule, composed_noise, (num_samples, 2, self.pose_dim), seed, self.sampler, self.sampler_steps
+        )
         poses = self.to_pose(self.normalizer.denormalize(z))
         return object_frame_to_world(poses, scene.anchor.centroid, scene.function.centroid)
 

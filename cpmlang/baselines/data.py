@@ -101,7 +101,10 @@ def object_cloud_batch(scene, count: int, num_samples: int, rng: np.random.Gener
     """``num_samples`` independent draws of both whole objects' object-frame points (no masks):
     anchor and function clouds, each (num_samples, count, 3) float32. The deterministic
     methods' K samples differ only through these draws."""
-    clouds = [(object_cloud(scene.anchor, count, rng)[0][:, :3], object_cloud(scene.function, count, rng)[0][:, :3]) for _ in range(num_samples)]
+    clouds = [
+        (object_cloud(scene.anchor, count, rng)[0][:, :3], object_cloud(scene.function, count, rng)[0][:, :3])
+        for _ in range(num_samples)
+    ]
     return torch.from_numpy(np.stack([a for a, _ in clouds])), torch.from_numpy(np.stack([f for _, f in clouds]))
 
 
@@ -118,7 +121,9 @@ def object_tables(demos: list, count: int = STORED_POINTS) -> dict[str, np.ndarr
     """Whole-object views of demonstrations: ``anchor_points``, ``function_points``
     (M, count, 3 + C) object-frame clouds with masks, ``poses`` (M, 2, 4, 4) object-frame key
     poses, and the object frames' world origins ``anchor_centroid``, ``function_centroid``."""
-    columns: dict[str, list] = {k: [] for k in ("anchor_points", "function_points", "poses", "anchor_centroid", "function_centroid")}
+    columns: dict[str, list] = {
+        k: [] for k in ("anchor_points", "function_points", "poses", "anchor_centroid", "function_centroid")
+    }
     for demo in demos:
         scene = demo.to_scene()
         rng = demo_rng(demo.demo_id, "object-clouds")
@@ -130,7 +135,13 @@ def object_tables(demos: list, count: int = STORED_POINTS) -> dict[str, np.ndarr
         columns["anchor_centroid"].append(anchor_centroid)
         columns["function_centroid"].append(function_centroid)
     channels = 3 + MASK_CHANNELS
-    empty = {"anchor_points": (0, count, channels), "function_points": (0, count, channels), "poses": (0, 2, 4, 4), "anchor_centroid": (0, 3), "function_centroid": (0, 3)}
+    empty = {
+        "anchor_points": (0, count, channels),
+        "function_points": (0, count, channels),
+        "poses": (0, 2, 4, 4),
+        "anchor_centroid": (0, 3),
+        "function_centroid": (0, 3),
+    }
     return {k: np.stack(v) if v else np.zeros(empty[k]) for k, v in columns.items()}
 
 
@@ -146,7 +157,9 @@ class CloudDataset(Dataset):
         seed: seed of the fixed draws.
     """
 
-    def __init__(self, clouds: dict[str, np.ndarray], values: dict[str, np.ndarray], num_points: int, random: bool, seed: int = 0) -> None:
+    def __init__(
+        self, clouds: dict[str, np.ndarray], values: dict[str, np.ndarray], num_points: int, random: bool, seed: int = 0
+    ) -> None:
         self.clouds = {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)) for k, v in clouds.items()}
         self.values = {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)) for k, v in values.items()}
         lengths = {len(v) for v in (*self.clouds.values(), *self.values.values())}

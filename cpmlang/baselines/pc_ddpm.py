@@ -38,6 +38,7 @@ from cpmlang.models.normalization import TangentNormalizer
 
 __all__ = ["PCDDPM", "MaskedPCT", "MaskedPointNet", "PartAwareDenoiser", "PartAwarePCDDPM"]
 
+
 def _check_channels(points: Tensor, channels: int) -> None:
     if points.ndim != 3 or points.shape[-1] != channels:
         raise ValueError(f"expected point clouds of shape (B, P, {channels}) (xyz and part masks), got {tuple(points.shape)}")
@@ -103,7 +104,15 @@ class PartAwareDenoiser(PrimitiveDenoiser):
 class DiffusionModule(PrimitiveModule):
     """PrimitiveModule's objective on whole-object clouds, optionally with part masks."""
 
-    def __init__(self, config: dict, normalizer_mean: list, normalizer_std: list, min_std: list, relation: str = "", part_aware: bool = False) -> None:
+    def __init__(
+        self,
+        config: dict,
+        normalizer_mean: list,
+        normalizer_std: list,
+        min_std: list,
+        relation: str = "",
+        part_aware: bool = False,
+    ) -> None:
         super().__init__(config, normalizer_mean, normalizer_std, min_std, relation)
         if part_aware:
             self.denoiser = PartAwareDenoiser(self.model_config)
@@ -142,8 +151,19 @@ class PCDDPM(PoseModel):
         train, val = object_tables(demos["train"]), object_tables(demos["val"])
         normalizer = TangentNormalizer.from_poses(train["poses"], config.min_std)
         train_set = CloudDataset(self._clouds(train), {"xi": _tangents(train)}, config.num_points, random=True)
-        val_set = CloudDataset(self._clouds(val), {"xi": _tangents(val)}, config.num_points, random=False, seed=config.seed) if len(val["poses"]) else None
-        module = DiffusionModule(config.to_dict(), normalizer.mean.tolist(), normalizer.std.tolist(), list(normalizer.min_std), self.name, self.part_aware)
+        val_set = (
+            CloudDataset(self._clouds(val), {"xi": _tangents(val)}, config.num_points, random=False, seed=config.seed)
+            if len(val["poses"])
+            else None
+        )
+        module = DiffusionModule(
+            config.to_dict(),
+            normalizer.mean.tolist(),
+            normalizer.std.tolist(),
+            list(normalizer.min_std),
+            self.name,
+            self.part_aware,
+        )
         stats = fit(module, train_set, val_set, config, run_dir, max_steps, max_time)
         card = {"relation": self.name, "method": self.label, "task": task, "split": split, "training": stats}
         save_primitive(artifacts / "model", module.denoiser, normalizer, config, card, relation=self.name)
@@ -173,9 +193,13 @@ class PCDDPM(PoseModel):
         clouds = self._clouds({"anchor_points": anchor, "function_points": function})
         # A monolithic model is a composition of one term whose "parts" are the whole objects.
         term = ConstraintTerm(
-            self.name, 1.0, self.primitive,
-            torch.from_numpy(clouds["anchor_points"]), torch.from_numpy(clouds["function_points"]),
-            torch.from_numpy(anchor_centroid), torch.from_numpy(function_centroid),
+            self.name,
+            1.0,
+            self.primitive,
+            torch.from_numpy(clouds["anchor_points"]),
+            torch.from_numpy(clouds["function_points"]),
+            torch.from_numpy(anchor_centroid),
+            torch.from_numpy(function_centroid),
         )
         poses = ComposedSampler([term]).sample(num_samples, seed=seed, sampler=self.sampler, steps=self.sampler_steps)
         return poses.numpy()

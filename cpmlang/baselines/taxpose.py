@@ -122,7 +122,9 @@ class TaxPoseNet(nn.Module):
         self.scale = config.point_scale
         widths = list(config.encoder_options.get("widths", (64, 128, 256)))
         self.embed = nn.ModuleDict({role: PointEmbedding(widths, d) for role in ("anchor", "function")})
-        self.attend = nn.ModuleDict({role: CrossAttention(d, config.num_heads, config.ff_dim, config.dropout) for role in ("anchor", "function")})
+        self.attend = nn.ModuleDict(
+            {role: CrossAttention(d, config.num_heads, config.ff_dim, config.dropout) for role in ("anchor", "function")}
+        )
         self.residual = nn.ModuleDict({"anchor": _mlp(d, 3), "function": _mlp(d, 3)})
         self.weight = nn.ModuleDict({"anchor": _mlp(d, 1), "function": _mlp(d, 1)})
 
@@ -135,7 +137,9 @@ class TaxPoseNet(nn.Module):
         d = pa.shape[-1]
         virtual_f = torch.softmax(pf @ pa.transpose(1, 2) / math.sqrt(d), dim=-1) @ a + self.residual["function"](pf)
         virtual_a = torch.softmax(pa @ pf.transpose(1, 2) / math.sqrt(d), dim=-1) @ f + self.residual["anchor"](pa)
-        weights = torch.softmax(torch.cat([self.weight["function"](pf), self.weight["anchor"](pa)], dim=1).squeeze(-1).float(), dim=1)
+        weights = torch.softmax(
+            torch.cat([self.weight["function"](pf), self.weight["anchor"](pa)], dim=1).squeeze(-1).float(), dim=1
+        )
         pose = weighted_kabsch(torch.cat([f, virtual_a], 1), torch.cat([virtual_f, a], 1), weights)
         pose = torch.cat([pose[:, :3, :3], pose[:, :3, 3:] / self.scale], dim=-1)
         pose = torch.cat([pose, torch.tensor([[[0.0, 0.0, 0.0, 1.0]]], dtype=pose.dtype).expand(pose.shape[0], 1, 4)], dim=1)
@@ -180,7 +184,12 @@ class TaxPoseModule(LossModule):
             truth = poses[:, n]
             moved = _move(truth, f, scale)
             anchor_in_f = (a - scale * truth[:, None, :3, 3]) @ truth[:, :3, :3]  # T^-1 a, row vectors
-            total = total + F.mse_loss(_move(pose, f, scale), moved) + F.mse_loss(virtual_f.double(), moved) + F.mse_loss(virtual_a.double(), anchor_in_f)
+            total = (
+                total
+                + F.mse_loss(_move(pose, f, scale), moved)
+                + F.mse_loss(virtual_f.double(), moved)
+                + F.mse_loss(virtual_a.double(), anchor_in_f)
+            )
         return total.float()
 
 
@@ -198,7 +207,11 @@ class TaxPose(PoseModel):
         for part, random in (("train", True), ("val", False)):
             table = object_tables(demos[part])
             clouds = {k: table[k][..., :3] for k in ("anchor_points", "function_points")}
-            sets.append(CloudDataset(clouds, {"poses": table["poses"]}, config.num_points, random=random, seed=config.seed) if len(table["poses"]) else None)
+            sets.append(
+                CloudDataset(clouds, {"poses": table["poses"]}, config.num_points, random=random, seed=config.seed)
+                if len(table["poses"])
+                else None
+            )
         module = TaxPoseModule(config.to_dict())
         stats = fit(module, sets[0], sets[1], config, run_dir, max_steps, max_time)
         save_network(artifacts / "model", module.networks, {"model": config.to_dict(), "training": stats})

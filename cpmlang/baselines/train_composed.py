@@ -79,7 +79,9 @@ class JointModule(LossModule):
             pose = se3_exp(reference.denormalize(u))
             inputs = [u]
             for j in range(1, len(self.relations)):
-                moved = change_part_frame(pose, batch[f"anchor_offset_{j}"][:, None].double(), batch[f"function_offset_{j}"][:, None].double())
+                moved = change_part_frame(
+                    pose, batch[f"anchor_offset_{j}"][:, None].double(), batch[f"function_offset_{j}"][:, None].double()
+                )
                 inputs.append(self.normalizers[j].normalize(se3_log(moved)))
         predictions = [
             self.denoisers[relation](z.detach().float(), t, batch[f"anchor_points_{j}"], batch[f"function_points_{j}"])
@@ -95,7 +97,9 @@ class JointModule(LossModule):
         return F.huber_loss(composed.float(), noise.float(), delta=self.model_config.huber_delta)
 
 
-def joint_tables(graph, demos: list, count: int = STORED_POINTS) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[np.ndarray]]:
+def joint_tables(
+    graph, demos: list, count: int = STORED_POINTS
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[np.ndarray]]:
     """Per demonstration and constraint: centred part clouds, presence, offsets of the part
     frames from the reference constraint's, and the reference's tangent key poses.
 
@@ -106,7 +110,10 @@ def joint_tables(graph, demos: list, count: int = STORED_POINTS) -> tuple[dict[s
     """
     constraints = graph.constraints
     clouds = {f"{role}_points_{j}": [] for j in range(len(constraints)) for role in ("anchor", "function")}
-    values = {"xi": [], **{f"{key}_{j}": [] for j in range(len(constraints)) for key in ("present", "anchor_offset", "function_offset")}}
+    values = {
+        "xi": [],
+        **{f"{key}_{j}": [] for j in range(len(constraints)) for key in ("present", "anchor_offset", "function_offset")},
+    }
     part_poses: list[list[np.ndarray]] = [[] for _ in constraints]
     for demo in demos:
         scene = demo.to_scene()
@@ -131,7 +138,10 @@ def joint_tables(graph, demos: list, count: int = STORED_POINTS) -> tuple[dict[s
             values[f"function_offset_{j}"].append(function_centroid - frames[0][1])
         values["xi"].append(se3_log(torch.from_numpy(part_poses[0][-1])).numpy())
     clouds = {k: np.stack(v) if v else np.zeros((0, count, 3), np.float32) for k, v in clouds.items()}
-    values = {k: np.stack(v) if v else np.zeros((0, 2, 6) if k == "xi" else (0, 3) if "offset" in k else (0,)) for k, v in values.items()}
+    values = {
+        k: np.stack(v) if v else np.zeros((0, 2, 6) if k == "xi" else (0, 3) if "offset" in k else (0,))
+        for k, v in values.items()
+    }
     return clouds, values, [np.stack(p) if p else np.zeros((0, 2, 4, 4)) for p in part_poses]
 
 
@@ -153,20 +163,37 @@ class TrainComposedCPM(CPM):
         normalizers = []
         for constraint, poses in zip(graph.constraints, part_poses):
             if not len(poses):
-                raise CpmError(f"split {split!r}: no training demonstration of {task!r} has the parts of {constraint.expression()}")
+                raise CpmError(
+                    f"split {split!r}: no training demonstration of {task!r} has the parts of {constraint.expression()}"
+                )
             normalizers.append(TangentNormalizer.from_poses(poses, config.min_std))
         train_set = CloudDataset(clouds, values, config.num_points, random=True)
         val_clouds, val_values, _ = joint_tables(graph, demos["val"])
-        val_set = CloudDataset(val_clouds, val_values, config.num_points, random=False, seed=config.seed) if len(val_values["xi"]) else None
+        val_set = (
+            CloudDataset(val_clouds, val_values, config.num_points, random=False, seed=config.seed)
+            if len(val_values["xi"])
+            else None
+        )
         module = JointModule(
-            config.to_dict(), [c.relation for c in graph.constraints], [c.weight for c in graph.constraints],
-            [n.mean.tolist() for n in normalizers], [n.std.tolist() for n in normalizers], list(normalizers[0].min_std),
+            config.to_dict(),
+            [c.relation for c in graph.constraints],
+            [c.weight for c in graph.constraints],
+            [n.mean.tolist() for n in normalizers],
+            [n.std.tolist() for n in normalizers],
+            list(normalizers[0].min_std),
         )
         stats = fit(module, train_set, val_set, config, run_dir, max_steps, max_time)
         for j, constraint in enumerate(graph.constraints):
             if constraint.relation not in [c.relation for c in graph.constraints[:j]]:
                 card = {"relation": constraint.relation, "method": self.label, "task": task, "split": split, "training": stats}
-                save_primitive(artifacts / constraint.relation, module.denoisers[constraint.relation], normalizers[j], config, card, relation=constraint.relation)
+                save_primitive(
+                    artifacts / constraint.relation,
+                    module.denoisers[constraint.relation],
+                    normalizers[j],
+                    config,
+                    card,
+                    relation=constraint.relation,
+                )
         self.write_info(artifacts, task, split, config, training=stats)
         self.load(artifacts)
         return artifacts

@@ -41,11 +41,15 @@ KIND = ArtifactKind(
     messages={
         "missing_weights": "{weights}: missing; train the method again",
         "missing_config": "{config}: missing; train the method again",
-        "no_hash": ("{config}: records no valid sha256 of {weights.name} ({key}): it comes from an older cpmlang or "
-                    "was edited; train the method again (in a benchmark cache: delete the model folder holding its "
-                    "done.json, and rerun)"),
-        "hash_differs": ("{weights}: its sha256 does not match the one recorded in {config} (corrupted, or from "
-                         "another training); train the method again"),
+        "no_hash": (
+            "{config}: records no valid sha256 of {weights.name} ({key}): it comes from an older cpmlang or "
+            "was edited; train the method again (in a benchmark cache: delete the model folder holding its "
+            "done.json, and rerun)"
+        ),
+        "hash_differs": (
+            "{weights}: its sha256 does not match the one recorded in {config} (corrupted, or from "
+            "another training); train the method again"
+        ),
     },
 )
 
@@ -157,5 +161,7 @@ def load_network(directory: str | Path, build) -> tuple[nn.Module, dict[str, Any
     try:
         network.load_state_dict(artifact.tensors, strict=True)
     except Exception as error:  # noqa: BLE001 - SafetensorError, RuntimeError: the same problem
-        raise CpmError(f"{artifact.directory / 'model.safetensors'}: does not match {artifact.directory / 'config.json'} ({error})") from None
+        raise CpmError(
+            f"{artifact.directory / 'model.safetensors'}: does not match {artifact.directory / 'config.json'} ({error})"
+        ) from None
     return network.eval(), info

@@ -67,8 +67,13 @@ class BCNetwork(nn.Module):
         nn.init.normal_(self.step, std=0.02)
         self.pose_in = nn.Sequential(nn.Linear(POSE_DIM, config.pose_hidden_dim), nn.ReLU(), nn.Linear(config.pose_hidden_dim, d))
         self.transformer = nn.Transformer(
-            d_model=d, nhead=config.num_heads, num_encoder_layers=config.num_layers, num_decoder_layers=config.num_layers,
-            dim_feedforward=config.ff_dim, dropout=config.dropout, batch_first=True,
+            d_model=d,
+            nhead=config.num_heads,
+            num_encoder_layers=config.num_layers,
+            num_decoder_layers=config.num_layers,
+            dim_feedforward=config.ff_dim,
+            dropout=config.dropout,
+            batch_first=True,
         )
         self.head = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, POSE_DIM))
 
@@ -133,7 +138,11 @@ class TransformerBC(PoseModel):
             sets.append(CloudDataset(clouds, {"z": z}, config.num_points, random=random, seed=config.seed) if len(z) else None)
         module = BCModule(config.to_dict())
         stats = fit(module, sets[0], sets[1], config, run_dir, max_steps, max_time)
-        save_network(artifacts / "model", module.network, {"model": config.to_dict(), "normalizer": normalizer.to_dict(), "training": stats})
+        save_network(
+            artifacts / "model",
+            module.network,
+            {"model": config.to_dict(), "normalizer": normalizer.to_dict(), "training": stats},
+        )
         self.write_info(artifacts, task, split, config, training=stats)
         self.load(artifacts)
         return artifacts

@@ -22,8 +22,27 @@ def aggregate(experiment: Experiment, seeds: list[dict], training: dict | None) 
     """One experiment's result over its seeds."""
     usable = [s for s in seeds if s.get("trials")]
     out = {
-        "experiment": experiment.name, "task": experiment.task, "split": experiment.split, "method": experiment.method,
-        "seeds": [{k: s.get(k) for k in ("seed", "cases", "trials", "score", "success_rate", "errors", "seconds", "sample_seconds_per_case", "score_seconds_per_trial")} for s in seeds],
+        "experiment": experiment.name,
+        "task": experiment.task,
+        "split": experiment.split,
+        "method": experiment.method,
+        "seeds": [
+            {
+                k: s.get(k)
+                for k in (
+                    "seed",
+                    "cases",
+                    "trials",
+                    "score",
+                    "success_rate",
+                    "errors",
+                    "seconds",
+                    "sample_seconds_per_case",
+                    "score_seconds_per_trial",
+                )
+            }
+            for s in seeds
+        ],
         "cases_per_seed": [s.get("cases") for s in seeds],
         "training": training,
     }
@@ -40,7 +59,11 @@ def collect_results(cache: Cache, data_dir: Path, skipped: dict[str, str]) -> di
     scale = cache.scale
     results = {}
     for experiment in all_experiments(scale):
-        if experiment.name in skipped or split_digest(data_dir, experiment.split) is None or not (data_dir / experiment.task).is_dir():
+        if (
+            experiment.name in skipped
+            or split_digest(data_dir, experiment.split) is None
+            or not (data_dir / experiment.task).is_dir()
+        ):
             continue
         seeds = [cache.evaluated(experiment, s) for s in scale.seeds]
         if any(s is None for s in seeds):
@@ -59,13 +82,29 @@ def cell_value(table: Table, results: dict[str, dict], task: str, method: str, c
     if len(found) == 1:
         return {"mean": found[0][table.metric], "std": found[0][f"{table.metric}_std"], "splits": 1}
     # Average over categories per seed, then the spread of those averages over seeds.
-    per_seed = [np.mean([r[f"{table.metric}_per_seed"][i] for r in found]) for i in range(min(len(r[f"{table.metric}_per_seed"]) for r in found))]
+    per_seed = [
+        np.mean([r[f"{table.metric}_per_seed"][i] for r in found])
+        for i in range(min(len(r[f"{table.metric}_per_seed"]) for r in found))
+    ]
     return {"mean": float(np.mean(per_seed)), "std": _spread(per_seed), "splits": len(found)}
 
 
 def measured_costs(results: dict[str, dict]) -> tuple[list[float], dict[str, list[float]]]:
     """Seconds per training (each training once) and seconds per simulated trial, per task."""
-    trainings = {r["training"]["inputs"]["method"] + str(r["training"]["inputs"]["split"]) + r["task"]: r["training"] for r in results.values() if r.get("training")}
+    trainings = {
+        r["training"]["inputs"]["method"] + str(r["training"]["inputs"]["split"]) + r["task"]: r["training"]
+        for r in results.values()
+        if r.get("training")
+    }
     train_s = [t["seconds"] for t in trainings.values()]
-    trial_s = {t: [s["score_seconds_per_trial"] for r in results.values() if r["task"] == t for s in r["seeds"] if s.get("score_seconds_per_trial")] for t in TASKS}
+    trial_s = {
+        t: [
+            s["score_seconds_per_trial"]
+            for r in results.values()
+            if r["task"] == t
+            for s in r["seeds"]
+            if s.get("score_seconds_per_trial")
+        ]
+        for t in TASKS
+    }
     return train_s, trial_s

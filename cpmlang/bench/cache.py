@@ -80,7 +80,11 @@ def data_fingerprint(data_dir: str | Path, task: str) -> str:
     files = sorted((data_dir / task).glob("shard-*.npz"))
     if not files:
         raise CpmError(f"{data_dir}: no demonstrations of {task!r}; run `cpmlang data generate --task {task} --out {data_dir}`")
-    files += [data_dir / "examples" / f"{r}.npz" for r in load_task_skill(task).relations if (data_dir / "examples" / f"{r}.npz").exists()]
+    files += [
+        data_dir / "examples" / f"{r}.npz"
+        for r in load_task_skill(task).relations
+        if (data_dir / "examples" / f"{r}.npz").exists()
+    ]
     return _sha("\n".join(f"{p.relative_to(data_dir)}:{file_digest(p)}" for p in files))
 
 
@@ -180,18 +184,30 @@ class Cache:
     def train_spec(self, experiment: Experiment, threads: int = 1) -> dict:
         training = experiment.training
         return {
-            "experiment": asdict(training), "data_dir": str(self.data_dir), "folder": str(self.model_folder(experiment)),
-            "config": self.config.to_dict(), "max_steps": self.scale.train_steps, "max_time": self.scale.train_time,
-            "inputs": self.training_inputs(experiment), "threads": threads,
+            "experiment": asdict(training),
+            "data_dir": str(self.data_dir),
+            "folder": str(self.model_folder(experiment)),
+            "config": self.config.to_dict(),
+            "max_steps": self.scale.train_steps,
+            "max_time": self.scale.train_time,
+            "inputs": self.training_inputs(experiment),
+            "threads": threads,
         }
 
     def eval_spec(self, experiment: Experiment, seed: int, threads: int = 1) -> dict:
         s = self.scale
         return {
-            "experiment": asdict(experiment), "data_dir": str(self.data_dir), "seed": seed,
-            "artifacts": str(self.model_folder(experiment) / "artifacts"), "cases": s.cases[experiment.task],
-            "samples": s.samples, "sampler": s.sampler, "sampler_steps": s.sampler_steps,
-            "path": str(self.evaluation_path(experiment, seed)), "inputs": self.evaluation_inputs(experiment, seed), "threads": threads,
+            "experiment": asdict(experiment),
+            "data_dir": str(self.data_dir),
+            "seed": seed,
+            "artifacts": str(self.model_folder(experiment) / "artifacts"),
+            "cases": s.cases[experiment.task],
+            "samples": s.samples,
+            "sampler": s.sampler,
+            "sampler_steps": s.sampler_steps,
+            "path": str(self.evaluation_path(experiment, seed)),
+            "inputs": self.evaluation_inputs(experiment, seed),
+            "threads": threads,
         }
 
 

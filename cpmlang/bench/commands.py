@@ -7,7 +7,13 @@ import sys
 from pathlib import Path
 
 __all__ = [
-    "data_command", "perception_command", "primitives_command", "sampler_command", "segmenter_command", "tables_command", "weights_command",
+    "data_command",
+    "perception_command",
+    "primitives_command",
+    "sampler_command",
+    "segmenter_command",
+    "tables_command",
+    "weights_command",
 ]
 
 
@@ -15,7 +21,9 @@ def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def tables_command(scale: str, *, scales: bool = False, dry_run: bool = False, backend: str = "local", workers: int | None = None, **options) -> int:
+def tables_command(
+    scale: str, *, scales: bool = False, dry_run: bool = False, backend: str = "local", workers: int | None = None, **options
+) -> int:
     """``bench tables``: the scales' table (``scales``), the dry run's lists, or the run's summary."""
     from cpmlang.bench.scales import scales_markdown
     from cpmlang.bench.tables import run_tables
@@ -63,7 +71,9 @@ def weights_command(scale: str, data_dir: str | Path, **options) -> int:
 
     data = run_weight_study(scale, data_dir, log=_stderr, **options)
     for row in data["rows"]:
-        print(f"{row['task']:<11} {row['split']:<20} chosen {row['chosen'] or 'skill weights'}: test {row['test_score_chosen']} (skill weights {row['test_score_skill_weights']})")
+        print(
+            f"{row['task']:<11} {row['split']:<20} chosen {row['chosen'] or 'skill weights'}: test {row['test_score_chosen']} (skill weights {row['test_score_skill_weights']})"
+        )
     return 0
 
 
@@ -81,7 +91,9 @@ def data_command(data_dir: str | Path, out_dir: str | Path | None) -> int:
     return 0
 
 
-def segmenter_command(data_dir: str, cache: str | None, max_steps: int, out_dir: str | None, compare: list[str] | None, val: str) -> int:
+def segmenter_command(
+    data_dir: str, cache: str | None, max_steps: int, out_dir: str | None, compare: list[str] | None, val: str
+) -> int:
     """``bench segmenter``: the held-out-group benchmark, or (``compare``) trained segmenters on a validation render."""
     from cpmlang.bench.segmenter import run_segmenter_benchmark
     from cpmlang.training import quiet_lightning as _quiet_lightning
@@ -110,15 +122,25 @@ def perception_command(
     from cpmlang.bench.perception import run_perception_benchmark
     from cpmlang.bench.scales import get_scale
 
-    defaults = {"pour": 10, "safe_place": 20} if setting == "instance" else {"pour": 10, "safe_place": 10} if primitives == "shipped" else None
+    defaults = (
+        {"pour": 10, "safe_place": 20}
+        if setting == "instance"
+        else {"pour": 10, "safe_place": 10}
+        if primitives == "shipped"
+        else None
+    )
     cases = None
     if pour_cases is not None or place_cases is not None or defaults:
         base = defaults or get_scale(scale).cases
-        cases = {"pour": pour_cases if pour_cases is not None else base["pour"],
-                 "safe_place": place_cases if place_cases is not None else base["safe_place"]}
+        cases = {
+            "pour": pour_cases if pour_cases is not None else base["pour"],
+            "safe_place": place_cases if place_cases is not None else base["safe_place"],
+        }
     data = run_perception_benchmark(data_dir, cases, setting=setting, scale=scale, primitives=primitives, log=_stderr, **options)
     for row in data["rows"]:
         score = "n/a" if row["score"] is None else f"{row['score']:5.1f}"
         success = "n/a" if row["success_rate"] is None else f"{row['success_rate']:.0%}"
-        print(f"{row['task']:<11} {row['split']:<20} {row['condition']:<44} score {score}  success {success}  failed {row['runs_failed']}")
+        print(
+            f"{row['task']:<11} {row['split']:<20} {row['condition']:<44} score {score}  success {success}  failed {row['runs_failed']}"
+        )
     return 0

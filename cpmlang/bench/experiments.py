@@ -29,7 +29,17 @@ from cpmlang.errors import CpmError
 if TYPE_CHECKING:
     from cpmlang.bench.scales import Scale
 
-__all__ = ["ABLATIONS", "BASELINES", "TABLES", "TASKS", "Experiment", "Table", "all_experiments", "select_experiments", "table_experiments"]
+__all__ = [
+    "ABLATIONS",
+    "BASELINES",
+    "TABLES",
+    "TASKS",
+    "Experiment",
+    "Table",
+    "all_experiments",
+    "select_experiments",
+    "table_experiments",
+]
 
 
 @dataclass(frozen=True, order=True)
@@ -105,11 +115,37 @@ TABLES: dict[str, Table] = {
     t.key: t
     for t in [
         Table("table1", "Table 1: novel instances of seen categories (task score)", "instance", lambda task: BASELINES),
-        Table("table2", "Table 2: novel categories, by held-out function category (task score)", "category", lambda task: BASELINES),
-        Table("table3", "Table 3: ablations, novel categories, averaged over held-out categories (task score)", "category", lambda task: ABLATIONS, average=True),
-        Table("table4", "Table 4: single primitives vs composition, novel categories, averaged (task score)", "category", _primitives, average=True),
-        Table("table1_success", "Table 1 (appendix): novel instances (success rate, %)", "instance", lambda task: BASELINES, "success_rate"),
-        Table("table2_success", "Table 2 (appendix): novel categories (success rate, %)", "category", lambda task: BASELINES, "success_rate"),
+        Table(
+            "table2", "Table 2: novel categories, by held-out function category (task score)", "category", lambda task: BASELINES
+        ),
+        Table(
+            "table3",
+            "Table 3: ablations, novel categories, averaged over held-out categories (task score)",
+            "category",
+            lambda task: ABLATIONS,
+            average=True,
+        ),
+        Table(
+            "table4",
+            "Table 4: single primitives vs composition, novel categories, averaged (task score)",
+            "category",
+            _primitives,
+            average=True,
+        ),
+        Table(
+            "table1_success",
+            "Table 1 (appendix): novel instances (success rate, %)",
+            "instance",
+            lambda task: BASELINES,
+            "success_rate",
+        ),
+        Table(
+            "table2_success",
+            "Table 2 (appendix): novel categories (success rate, %)",
+            "category",
+            lambda task: BASELINES,
+            "success_rate",
+        ),
     ]
 }
 
@@ -119,7 +155,12 @@ def _splits(table: Table, scale: Scale, task: str) -> list[str]:
 
 
 def table_experiments(table: Table, scale: Scale) -> list[Experiment]:
-    return [Experiment(task, split, method) for task in TASKS for split in _splits(table, scale, task) for method in table.methods(task)]
+    return [
+        Experiment(task, split, method)
+        for task in TASKS
+        for split in _splits(table, scale, task)
+        for method in table.methods(task)
+    ]
 
 
 def all_experiments(scale: Scale) -> list[Experiment]:
@@ -140,7 +181,9 @@ def select_experiments(scale: Scale, only: list[str] | None) -> list[Experiment]
             continue
         matched = [e for e in experiments if fnmatch.fnmatchcase(e.name, pattern)]
         if not matched:
-            raise CpmError(f"--only {pattern!r} matches no experiment; tables: {', '.join(TABLES)}; experiments look like {experiments[0].name}")
+            raise CpmError(
+                f"--only {pattern!r} matches no experiment; tables: {', '.join(TABLES)}; experiments look like {experiments[0].name}"
+            )
         chosen.update(matched)
     return sorted(chosen)
 
@@ -148,7 +191,19 @@ def select_experiments(scale: Scale, only: list[str] | None) -> list[Experiment]
 # Names this module held before the harness was split by job, and where they live now.
 _MOVED = {
     **dict.fromkeys(("SCALES", "Scale", "get_scale"), "scales"),
-    **dict.fromkeys(("EVALUATION_VERSION", "HARNESS_VERSION", "Cache", "data_fingerprint", "file_digest", "split_digest", "skill_digest", "_read_entry"), "cache"),
+    **dict.fromkeys(
+        (
+            "EVALUATION_VERSION",
+            "HARNESS_VERSION",
+            "Cache",
+            "data_fingerprint",
+            "file_digest",
+            "split_digest",
+            "skill_digest",
+            "_read_entry",
+        ),
+        "cache",
+    ),
     **dict.fromkeys(("draw_cases", "eval_job", "train_job"), "jobs"),
     "run_jobs": "pool",
 }

@@ -47,15 +47,24 @@ def train_job(spec: dict) -> dict:
     try:
         method = build_method(experiment.method)
         artifacts = method.train(
-            spec["data_dir"], experiment.split, experiment.task, ModelConfig.from_dict(spec["config"]), folder,
-            max_steps=spec["max_steps"], max_time=spec["max_time"],
+            spec["data_dir"],
+            experiment.split,
+            experiment.task,
+            ModelConfig.from_dict(spec["config"]),
+            folder,
+            max_steps=spec["max_steps"],
+            max_time=spec["max_time"],
         )
     except Exception as error:  # noqa: BLE001 - one failed training must not stop the other experiments
         return {"experiment": experiment.name, **_failure(error)}
     info = json.loads((Path(artifacts) / "method.json").read_text())
     record = {
-        "ok": True, "experiment": experiment.name, "inputs": spec["inputs"], "seconds": round(time.perf_counter() - start, 2),
-        "training": info.get("training", {}), "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "ok": True,
+        "experiment": experiment.name,
+        "inputs": spec["inputs"],
+        "seconds": round(time.perf_counter() - start, 2),
+        "training": info.get("training", {}),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
     atomic_write_text(folder / "done.json", json.dumps(record, indent=2) + "\n")
     return record
@@ -97,7 +106,9 @@ def eval_job(spec: dict) -> dict:
     task, samples, seed = experiment.task, spec["samples"], spec["seed"]
     start = time.perf_counter()
     try:
-        method = build_method(experiment.method, sampler=spec["sampler"], sampler_steps=spec["sampler_steps"]).load(spec["artifacts"])
+        method = build_method(experiment.method, sampler=spec["sampler"], sampler_steps=spec["sampler_steps"]).load(
+            spec["artifacts"]
+        )
         # An evaluation variant of the weights study (bench.weights.WeightedCache): other
         # composition weights, or the split's validation demonstrations.
         if spec.get("weights"):
@@ -107,10 +118,17 @@ def eval_job(spec: dict) -> dict:
         demonstrations = split_demonstrations(spec["data_dir"], task, experiment.split)[part]
         # Validation cases are drawn in their own order (so they never coincide with test ones).
         order_split = experiment.split if part == "test" else f"{experiment.split}/{part}"
-        cases = draw_cases(demonstrations, task, order_split, seed, spec["cases"], lambda s: skill_supported(graph, s) and method.applicable(s))
+        cases = draw_cases(
+            demonstrations, task, order_split, seed, spec["cases"], lambda s: skill_supported(graph, s) and method.applicable(s)
+        )
         records = []
         for index, (demo, scene) in enumerate(cases):
-            record = {"demo_id": demo.demo_id, "function_category": demo.function_category, "anchor_category": demo.anchor_category, "error": None}
+            record = {
+                "demo_id": demo.demo_id,
+                "function_category": demo.function_category,
+                "anchor_category": demo.anchor_category,
+                "error": None,
+            }
             t0 = time.perf_counter()
             try:
                 poses = np.asarray(method.sample(scene, samples, seed=seed * 100_003 + index), dtype=np.float64)
@@ -130,8 +148,12 @@ def eval_job(spec: dict) -> dict:
     scores = [s for r in records for s in r["scores"]]
     successes = [s for r in records for s in r["successes"]]
     result = {
-        "ok": True, "experiment": experiment.name, "seed": seed, "inputs": spec["inputs"],
-        "cases": len(records), "trials": len(scores),
+        "ok": True,
+        "experiment": experiment.name,
+        "seed": seed,
+        "inputs": spec["inputs"],
+        "cases": len(records),
+        "trials": len(scores),
         "score": float(np.mean(scores)) if scores else None,
         "success_rate": 100.0 * float(np.mean(successes)) if successes else None,
         "errors": sum(r["error"] is not None for r in records),

@@ -8,8 +8,15 @@ Keys: method names of :mod:`cpmlang.baselines`, tasks, held-out function categor
 
 from __future__ import annotations
 
-_CATEGORIES = (("pour", "bowl"), ("pour", "wine_glass"), ("pour", "mug"), ("pour", "pan"),
-               ("safe_place", "fork"), ("safe_place", "pen"), ("safe_place", "scissors"))
+_CATEGORIES = (
+    ("pour", "bowl"),
+    ("pour", "wine_glass"),
+    ("pour", "mug"),
+    ("pour", "pan"),
+    ("safe_place", "fork"),
+    ("safe_place", "pen"),
+    ("safe_place", "scissors"),
+)
 
 # Table 1: novel instances, task score.
 TABLE1 = {
@@ -56,7 +63,15 @@ _TABLE2_SUCCESS_ROWS = {
     "transformer_bc": ((10.00, 2.51), (19.20, 0.92), (5.80, 1.93), (29.33, 2.04), (24.00, 1.51), (27.33, 2.34), (18.47, 2.93)),
     "taxpose": ((21.00, 1.00), (3.00, 1.00), (8.00, 1.00), (42.67, 2.08), (47.67, 3.21), (62.67, 4.04), (33.33, 1.15)),
     "pc_ddpm": ((56.53, 2.00), (70.67, 3.06), (68.67, 4.31), (59.93, 2.80), (38.00, 3.83), (43.47, 1.68), (28.47, 0.83)),
-    "part_aware_pc_ddpm": ((54.87, 2.10), (68.33, 2.97), (65.20, 4.61), (62.00, 3.56), (28.67, 1.68), (42.40, 3.12), (17.67, 2.70)),
+    "part_aware_pc_ddpm": (
+        (54.87, 2.10),
+        (68.33, 2.97),
+        (65.20, 4.61),
+        (62.00, 3.56),
+        (28.67, 1.68),
+        (42.40, 3.12),
+        (17.67, 2.70),
+    ),
     "cpm": ((76.40, 1.78), (78.93, 3.14), (76.00, 5.26), (54.67, 1.50), (53.93, 2.91), (56.53, 2.04), (62.07, 1.72)),
 }
 TABLE2_SUCCESS = {m: {f"{t}/{c}": v for (t, c), v in zip(_CATEGORIES, row)} for m, row in _TABLE2_SUCCESS_ROWS.items()}

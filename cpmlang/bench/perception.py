@@ -63,10 +63,19 @@ def _conditions_rows(task: str, split: str, demos: list, sample: Callable, sampl
             scores += [trial.score for trial in trials]
             successes += [trial.success for trial in trials]
             case_scores.append(float(np.mean([trial.score for trial in trials])))
-        rows.append({"task": task, "split": split, "condition": name, "cases": len(demos), "samples": samples,
-                     "case_scores": case_scores,
-                     "score": float(np.mean(scores)) if scores else None,
-                     "success_rate": float(np.mean(successes)) if successes else None, "runs_failed": failed})
+        rows.append(
+            {
+                "task": task,
+                "split": split,
+                "condition": name,
+                "cases": len(demos),
+                "samples": samples,
+                "case_scores": case_scores,
+                "score": float(np.mean(scores)) if scores else None,
+                "success_rate": float(np.mean(successes)) if successes else None,
+                "runs_failed": failed,
+            }
+        )
     return rows
 
 
@@ -81,7 +90,14 @@ def _instance_rows(data_dir: str, cases: dict, samples: int, split: str, segment
         graph = load_skill(skills_dir() / f"{task}.cpm")
         primitives = load_primitives([c.relation for c in graph.constraints])
         demos = [demo for demo, _ in draw(data_dir, task, "test", count, split)]
-        rows += _conditions_rows(task, split, demos, lambda scene, index: run_skill(graph, scene, samples, seed=index, primitives=primitives).poses, samples, segmenter)
+        rows += _conditions_rows(
+            task,
+            split,
+            demos,
+            lambda scene, index: run_skill(graph, scene, samples, seed=index, primitives=primitives).poses,
+            samples,
+            segmenter,
+        )
     return rows
 
 
@@ -99,7 +115,9 @@ def _shipped_category_rows(data_dir: str, cases: dict, samples: int, segmenter_c
     return rows
 
 
-def _tables_category_rows(data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log) -> list[dict]:
+def _tables_category_rows(
+    data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log
+) -> list[dict]:
     from cpmlang.baselines import build_method
     from cpmlang.baselines.cpm import load_task_skill, skill_supported
     from cpmlang.baselines.data import split_demonstrations
@@ -122,14 +140,28 @@ def _tables_category_rows(data_dir: str, scale_name: str, cache_dir, cases: dict
                     f"{cache.model_folder(experiment)}: no trained CPM for {experiment.name}; run "
                     f"`cpmlang bench tables --scale {scale.name} --only '{experiment.name}'` first"
                 )
-            method = build_method("cpm", sampler=scale.sampler, sampler_steps=scale.sampler_steps).load(cache.model_folder(experiment) / "artifacts")
+            method = build_method("cpm", sampler=scale.sampler, sampler_steps=scale.sampler_steps).load(
+                cache.model_folder(experiment) / "artifacts"
+            )
             test = split_demonstrations(data_dir, task, experiment.split)["test"]
             # The benchmark's seed-0 cases and sample seeds (bench.experiments.eval_job).
-            demos = [demo for demo, _ in draw_cases(test, task, experiment.split, seed, count, lambda s: skill_supported(graph, s) and method.applicable(s))]
+            demos = [
+                demo
+                for demo, _ in draw_cases(
+                    test, task, experiment.split, seed, count, lambda s: skill_supported(graph, s) and method.applicable(s)
+                )
+            ]
             if log:
                 log(f"{experiment.name}: {len(demos)} cases x {len(CONDITIONS)} conditions")
             segmenter = load_group_segmenter(category, segmenter_cache)
-            rows += _conditions_rows(task, experiment.split, demos, lambda scene, index: method.sample(scene, samples, seed=seed * 100_003 + index), samples, segmenter)
+            rows += _conditions_rows(
+                task,
+                experiment.split,
+                demos,
+                lambda scene, index: method.sample(scene, samples, seed=seed * 100_003 + index),
+                samples,
+                segmenter,
+            )
     return rows
 
 
@@ -171,31 +203,41 @@ def run_perception_benchmark(
     if setting == "instance":
         rows = _instance_rows(data_dir, cases or {"pour": 10, "safe_place": 20}, samples, split, load_segmenter())
         name, command = "perception", f"cpmlang bench perception --data {data_dir}"
-        intro = ("CPM (the shipped primitives) on held-out scenes (novel instances: the sampler benchmark's seed-0 test cases), "
-                 f"K = {samples} samples each, every sample simulated, default sampler. Predicted masks come from the shipped "
-                 "segmenter, whose training clouds contain none of these instances. A run fails (scores 0) when the segmenter "
-                 "misses a part that a required constraint needs.")
+        intro = (
+            "CPM (the shipped primitives) on held-out scenes (novel instances: the sampler benchmark's seed-0 test cases), "
+            f"K = {samples} samples each, every sample simulated, default sampler. Predicted masks come from the shipped "
+            "segmenter, whose training clouds contain none of these instances. A run fails (scores 0) when the segmenter "
+            "misses a part that a required constraint needs."
+        )
     elif setting == "category":
         if primitives not in PRIMITIVE_SOURCES:
             raise CpmError(f"unknown --primitives {primitives!r}; expected one of {', '.join(PRIMITIVE_SOURCES)}")
         if primitives == "shipped":
             rows = _shipped_category_rows(data_dir, cases or {"pour": 10, "safe_place": 10}, samples, segmenter_cache, log)
-            who = ("the shipped primitives (trained on the instance split: they saw other instances of the category, so the "
-                   "absolute scores are not novel-category scores; the gap between true and predicted masks is what this "
-                   "measures)")
+            who = (
+                "the shipped primitives (trained on the instance split: they saw other instances of the category, so the "
+                "absolute scores are not novel-category scores; the gap between true and predicted masks is what this "
+                "measures)"
+            )
         else:
             rows = _tables_category_rows(data_dir, scale, cache_dir, cases, samples, segmenter_cache, log)
             who = f"the CPM that `cpmlang bench tables --scale {scale}` trained without the category"
         name = "perception-category"
         command = f"cpmlang bench perception --setting category --primitives {primitives} --data {data_dir}"
-        intro = (f"CPM on novel function categories: {who}, on the category split's test cases (re-rendered from their seeds), "
-                 f"K = {samples} samples each, every sample simulated, default sampler. Predicted masks come from the segmenter "
-                 "that held the category out (`cpmlang bench segmenter`, column *segmenter*), so the segmenter never saw the "
-                 "category. A run fails (scores 0) when the segmenter misses a part that a required constraint needs.")
+        intro = (
+            f"CPM on novel function categories: {who}, on the category split's test cases (re-rendered from their seeds), "
+            f"K = {samples} samples each, every sample simulated, default sampler. Predicted masks come from the segmenter "
+            "that held the category out (`cpmlang bench segmenter`, column *segmenter*), so the segmenter never saw the "
+            "category. A run fails (scores 0) when the segmenter misses a part that a required constraint needs."
+        )
     else:
         raise CpmError(f"unknown perception setting {setting!r}; expected 'instance' or 'category'")
     by_split = setting == "category"
-    header = "| task | held-out category | segmenter | condition | cases | task score | success | failed runs |" if by_split else "| task | condition | cases | task score | success | failed runs |"
+    header = (
+        "| task | held-out category | segmenter | condition | cases | task score | success | failed runs |"
+        if by_split
+        else "| task | condition | cases | task score | success | failed runs |"
+    )
     lines = [f"# Perception robustness ({setting})", "", intro, "", header, "|" + "---|" * (header.count("|") - 1)]
     for row in rows:
         score = "n/a" if row["score"] is None else f"{row['score']:.1f}"
@@ -206,9 +248,14 @@ def run_perception_benchmark(
             cells += [category, f"held out ({holdout_group(category)})"]
         cells += [row["condition"], str(row["cases"]), score, success, str(row["runs_failed"])]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Averages" + (" over the held-out categories" if by_split else "") + ", and predicted minus true masks "
-              "(paired over the same cases and samples, 95% bootstrap interval over cases):", "",
-              "| task | condition | task score | success | predicted - true |", "|---|---|---:|---:|---|"]
+    lines += [
+        "",
+        "Averages" + (" over the held-out categories" if by_split else "") + ", and predicted minus true masks "
+        "(paired over the same cases and samples, 95% bootstrap interval over cases):",
+        "",
+        "| task | condition | task score | success | predicted - true |",
+        "|---|---|---:|---:|---|",
+    ]
     gaps = {}
     for task in dict.fromkeys(r["task"] for r in rows):
         for condition, *_ in CONDITIONS:
@@ -218,7 +265,10 @@ def run_perception_benchmark(
             cell = f"| {task} | {condition} | {np.mean([r['score'] for r in chosen]):.1f} | {np.mean([r['success_rate'] for r in chosen]):.0%} |"
             reference = condition.replace("predicted masks", "true masks")
             if condition != reference:
-                pairs = [(r, next(t for t in rows if (t["task"], t["split"], t["condition"]) == (task, r["split"], reference))) for r in chosen]
+                pairs = [
+                    (r, next(t for t in rows if (t["task"], t["split"], t["condition"]) == (task, r["split"], reference)))
+                    for r in chosen
+                ]
                 difference = np.concatenate([np.subtract(r["case_scores"], t["case_scores"]) for r, t in pairs])
                 low, high = bootstrap_interval(difference)
                 gaps[f"{task}: {condition}"] = {"mean": float(difference.mean()), "interval": [low, high]}
@@ -226,8 +276,13 @@ def run_perception_benchmark(
             else:
                 cell += " |"
             lines.append(cell)
-    data = {"setting": setting, "split": split if setting == "instance" else "category",
-            "primitives": primitives if by_split else "shipped", "scale": scale if by_split and primitives == "tables" else None,
-            "gaps": gaps, "rows": rows}
+    data = {
+        "setting": setting,
+        "split": split if setting == "instance" else "category",
+        "primitives": primitives if by_split else "shipped",
+        "scale": scale if by_split and primitives == "tables" else None,
+        "gaps": gaps,
+        "rows": rows,
+    }
     write_result(name, data, "\n".join(lines), out_dir, command=command)
     return data

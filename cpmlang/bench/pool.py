@@ -25,8 +25,14 @@ def _die_with_parent() -> None:
 
 
 def run_jobs(
-    function, specs: list[dict], workers: int | None = 1, progress=None, *, backend: str = "local",
-    ray_address: str | None = None, threads: int = 1,
+    function,
+    specs: list[dict],
+    workers: int | None = 1,
+    progress=None,
+    *,
+    backend: str = "local",
+    ray_address: str | None = None,
+    threads: int = 1,
 ) -> list[dict]:
     """Run jobs and return their results in the order they finish (see :mod:`cpmlang.parallel`).
 

@@ -11,7 +11,10 @@ __all__ = ["run_primitives_benchmark"]
 
 
 def run_primitives_benchmark(
-    data_dir: str | Path = "data", names: list[str] | None = None, cases: int = 40, out_dir: str | Path | None = None,
+    data_dir: str | Path = "data",
+    names: list[str] | None = None,
+    cases: int = 40,
+    out_dir: str | Path | None = None,
     log: Callable[[str], None] | None = print,
 ) -> dict[str, dict]:
     """Measure each primitive (default: every trained one), write its card's quality and the
@@ -38,12 +41,21 @@ def run_primitives_benchmark(
         results[name] = quality
         if log:
             log(name + " " + json.dumps({k: v for k, v in quality.items() if isinstance(v, dict)}))
-    lines = ["# Primitives sampled alone", "", "Median best-of-5 error against the demonstrated pose on held-out examples (novel instances), and the samples' spread.", "",
-             "| primitive | start: best t (cm) | start: best R (deg) | end: best t (cm) | end: best R (deg) | end: spread t (cm) | end: spread R (deg) |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "# Primitives sampled alone",
+        "",
+        "Median best-of-5 error against the demonstrated pose on held-out examples (novel instances), and the samples' spread.",
+        "",
+        "| primitive | start: best t (cm) | start: best R (deg) | end: best t (cm) | end: best R (deg) | end: spread t (cm) | end: spread R (deg) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for name, q in results.items():
-        lines.append(f"| {name} | {q['best_translation_cm']['start']:.2f} | {q['best_rotation_deg']['start']:.1f} | "
-                     f"{q['best_translation_cm']['end']:.2f} | {q['best_rotation_deg']['end']:.1f} | "
-                     f"{q['spread_translation_cm']['end']:.2f} | {q['spread_rotation_deg']['end']:.1f} |")
-    write_result("primitives", {"primitives": results}, "\n".join(lines), out_dir, command=f"cpmlang bench primitives --data {data_dir}")
+        lines.append(
+            f"| {name} | {q['best_translation_cm']['start']:.2f} | {q['best_rotation_deg']['start']:.1f} | "
+            f"{q['best_translation_cm']['end']:.2f} | {q['best_rotation_deg']['end']:.1f} | "
+            f"{q['spread_translation_cm']['end']:.2f} | {q['spread_rotation_deg']['end']:.1f} |"
+        )
+    write_result(
+        "primitives", {"primitives": results}, "\n".join(lines), out_dir, command=f"cpmlang bench primitives --data {data_dir}"
+    )
     return results

@@ -51,7 +51,9 @@ def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[
         paper = paper_value(table.key, method, task, category)
         cells.append({"method": method, "task": task, "category": category, **ours, "paper": paper})
         partial = table.average and ours["splits"] not in (0, len(categories))
-        return _fmt(ours["mean"], ours["std"]) + (f" ({ours['splits']}/{len(categories)} categories)" if partial else ""), _fmt_paper(paper)
+        return _fmt(ours["mean"], ours["std"]) + (
+            f" ({ours['splits']}/{len(categories)} categories)" if partial else ""
+        ), _fmt_paper(paper)
 
     if table.setting == "category" and not table.average:  # one column per held-out category
         columns = [(t, c) for t in TASKS for c in scale.categories[t]]
@@ -60,7 +62,10 @@ def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[
             row = [f"{ours} (paper {paper})" for ours, paper in (cell(t, method, (c,), c) for t, c in columns)]
             lines.append(f"| {_label(method, TASKS[0])} | " + " | ".join(row) + " |")
     elif all(table.methods(t) == table.methods(TASKS[0]) for t in TASKS):  # one column per task
-        lines += ["| Method | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in TASKS) + " |", "|---|" + "---:|---:|" * len(TASKS)]
+        lines += [
+            "| Method | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in TASKS) + " |",
+            "|---|" + "---:|---:|" * len(TASKS),
+        ]
         for method in table.methods(TASKS[0]):
             row = [value for t in TASKS for value in cell(t, method, scale.categories[t])]
             lines.append(f"| {_label(method, TASKS[0])} | " + " | ".join(row) + " |")
@@ -87,7 +92,14 @@ def plot_categories(table: Table, results: dict[str, dict], scale: Scale, path: 
         for i, method in enumerate(methods):
             x = np.arange(len(categories)) + (i - (len(methods) - 1) / 2) * width
             cells = [cell_value(table, results, task, method, (c,)) for c in categories]
-            ax.bar(x, [c["mean"] or 0 for c in cells], width, yerr=[c["std"] or 0 for c in cells], label=_label(method, task), capsize=2)
+            ax.bar(
+                x,
+                [c["mean"] or 0 for c in cells],
+                width,
+                yerr=[c["std"] or 0 for c in cells],
+                label=_label(method, task),
+                capsize=2,
+            )
             paper = [paper_value(table.key if table.key != "table4" else "table2", method, task, c) for c in categories]
             paper = [p[0] if isinstance(p, tuple) else p for p in paper]
             ax.scatter(x, [np.nan if p is None else p for p in paper], marker="x", color="black", zorder=3, s=18)
@@ -129,7 +141,10 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
     lines = [f"# Benchmark tables ({scale.name} scale)", "", introduction, "", caveats, ""]
     if (out / "READING.md").is_file():
         # Written by a person after looking at the numbers (why they differ from the paper's).
-        lines += ["**How to read these numbers** (what was measured about why they differ from the paper's): [READING.md](READING.md).", ""]
+        lines += [
+            "**How to read these numbers** (what was measured about why they differ from the paper's): [READING.md](READING.md).",
+            "",
+        ]
     tables = {}
     for table in TABLES.values():
         table_lines, cells = render_table(table, results, scale)
@@ -140,18 +155,31 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
             lines += [f"![{table.key}]({image.name})", ""]
     missing = [e.name for e in all_experiments(scale) if e.name not in results]
     if missing:
-        lines += [f"Not available ({len(missing)}): " + ", ".join(f"`{m}`" for m in missing[:40]) + (" ..." if len(missing) > 40 else ""), ""]
+        lines += [
+            f"Not available ({len(missing)}): "
+            + ", ".join(f"`{m}`" for m in missing[:40])
+            + (" ..." if len(missing) > 40 else ""),
+            "",
+        ]
     if summary.get("failed"):
         lines += ["Failed in this run:", ""] + [f"- `{k}`: {v.splitlines()[0]}" for k, v in summary["failed"].items()] + [""]
     train_s, trial_s = measured_costs(results)
     lines += [
         "### Costs measured in this run",
         "",
-        f"- training: {np.mean(train_s):.1f} s per training on average ({len(train_s)} trainings, each with all its networks)" if train_s else "- training: n/a",
+        f"- training: {np.mean(train_s):.1f} s per training on average ({len(train_s)} trainings, each with all its networks)"
+        if train_s
+        else "- training: n/a",
         *[f"- {t}: {np.mean(v):.3f} s per simulated trial" for t, v in trial_s.items() if v],
         "",
     ]
-    data = {"scale": scale.name, "data_dir": str(data_dir), "tables": tables, "experiments": results, "summary": {k: v for k, v in summary.items() if k != "report"}}
+    data = {
+        "scale": scale.name,
+        "data_dir": str(data_dir),
+        "tables": tables,
+        "experiments": results,
+        "summary": {k: v for k, v in summary.items() if k != "report"},
+    }
     _, md = write_result("REPORT", data, "\n".join(lines), out, command=command)
     return md
 

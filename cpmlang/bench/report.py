@@ -12,7 +12,9 @@ from cpmlang.provenance import provenance
 __all__ = ["provenance", "write_result"]  # provenance: re-exported for the benchmark modules
 
 
-def write_result(name: str, data: dict, markdown: str, out_dir: str | Path | None = None, command: str | None = None) -> tuple[Path, Path]:
+def write_result(
+    name: str, data: dict, markdown: str, out_dir: str | Path | None = None, command: str | None = None
+) -> tuple[Path, Path]:
     """Write ``<out>/<name>.json`` and ``<out>/<name>.md``; both carry the provenance block."""
     out = Path(out_dir) if out_dir else results_dir()
     meta = provenance(command)

@@ -31,10 +31,10 @@ import sys
 import tempfile
 import time
 import zipfile
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -88,10 +88,17 @@ class ProbeResult:
     detail: str = ""
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "outcome": self.outcome, "status": self.status, "seconds": round(self.seconds, 2), "detail": self.detail}
+        return {
+            "name": self.name,
+            "outcome": self.outcome,
+            "status": self.status,
+            "seconds": round(self.seconds, 2),
+            "detail": self.detail,
+        }
 
 
 # --- running --------------------------------------------------------------------------------------
+
 
 def _limit_memory() -> None:  # runs in the child, before exec
     resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
@@ -111,8 +118,15 @@ def command(args: list[str]) -> list[str]:
 
 def _run_and_wait(probe: Probe, folder: Path, args: list[str]) -> tuple[int | None, str]:
     try:
-        done = subprocess.run(command(args), cwd=folder, env=_environment(probe, folder), capture_output=True,
-                              timeout=probe.time_limit, preexec_fn=_limit_memory, stdin=subprocess.DEVNULL)
+        done = subprocess.run(
+            command(args),
+            cwd=folder,
+            env=_environment(probe, folder),
+            capture_output=True,
+            timeout=probe.time_limit,
+            preexec_fn=_limit_memory,
+            stdin=subprocess.DEVNULL,
+        )
     except subprocess.TimeoutExpired as expired:
         return None, _text(expired.stderr) + _text(expired.stdout)
     return done.returncode, _text(done.stderr) + "\n" + _text(done.stdout)
@@ -137,7 +151,9 @@ def run_probe(probe: Probe, root: Path) -> ProbeResult:
         before = {name: _digest(folder / name) for name in probe.protect}
         status, output = (probe.run or _run_and_wait)(probe, folder, args)
     except Exception as error:  # noqa: BLE001 - a broken probe is reported, not raised
-        return ProbeResult(probe.name, "crash", None, time.perf_counter() - start, f"probe setup failed: {type(error).__name__}: {error}")
+        return ProbeResult(
+            probe.name, "crash", None, time.perf_counter() - start, f"probe setup failed: {type(error).__name__}: {error}"
+        )
     seconds = time.perf_counter() - start
     tail = output.strip()[-600:]
     if status is None:
@@ -174,6 +190,7 @@ def run_probes(probes: list[Probe], root: str | Path | None = None, workers: int
 
 # --- inputs ---------------------------------------------------------------------------------------
 
+
 def _skill(name: str = "pour") -> Path:
     from cpmlang.paths import skills_dir
 
@@ -207,8 +224,13 @@ def _valid_trajectory(folder: Path) -> dict:
 
     eye = np.eye(4).tolist()
     return {
-        "format_version": 2, "cpmlang_version": __version__, "skill": "pour", "skill_file": str(_skill()),
-        "scene": "scene.npz", "constraints": [], "primitives": [],
+        "format_version": 2,
+        "cpmlang_version": __version__,
+        "skill": "pour",
+        "skill_file": str(_skill()),
+        "scene": "scene.npz",
+        "constraints": [],
+        "primitives": [],
         "sampler": {"name": "ddpm", "steps": 200, "seed": 0},
         "samples": [{"rank": 0, "poses": [eye, eye], "waypoints": [eye, eye]}],
     }
@@ -216,6 +238,7 @@ def _valid_trajectory(folder: Path) -> dict:
 
 def _file(name: str, content: bytes | str) -> Callable[[Path], Path]:
     """A setup step: write ``content`` to ``<folder>/name``, return the path."""
+
     def write(folder: Path) -> Path:
         path = folder / name
         path.write_bytes(content if isinstance(content, bytes) else content.encode())
@@ -226,6 +249,7 @@ def _file(name: str, content: bytes | str) -> Callable[[Path], Path]:
 
 def _then(step: Callable[[Path], object], args: list[str]) -> Callable[[Path], list[str]]:
     """A setup: run ``step`` in the folder, then return ``args``."""
+
     def setup(folder: Path) -> list[str]:
         step(folder)
         return list(args)
@@ -235,14 +259,23 @@ def _then(step: Callable[[Path], object], args: list[str]) -> Callable[[Path], l
 
 # --- probe classes --------------------------------------------------------------------------------
 
+
 def skill_probes() -> list[Probe]:
     """Bad skill files for ``cpmlang check``: every message must name the file."""
     text = _skill().read_text() if _skill().is_file() else ""
     probes: list[Probe] = []
 
     def check(name: str, content: str | bytes, message: str | None = r"skill\.cpm", exit_codes=(1,), time_limit=TIME_LIMIT):
-        probes.append(Probe(f"skill/{name}", _then(_file("skill.cpm", content), ["check", "skill.cpm"]),
-                            exit_codes, message, protect=("skill.cpm",), time_limit=time_limit))
+        probes.append(
+            Probe(
+                f"skill/{name}",
+                _then(_file("skill.cpm", content), ["check", "skill.cpm"]),
+                exit_codes,
+                message,
+                protect=("skill.cpm",),
+                time_limit=time_limit,
+            )
+        )
 
     # truncations at 24 places through the shipped pour skill: each a syntax error somewhere
     cut_points = sorted({int(len(text) * k / 25) for k in range(1, 25)})
@@ -253,7 +286,9 @@ def skill_probes() -> list[Probe]:
     check("unknown-relation", "skill s(F, A) {\n    hover(rim(F), rim(A))\n}\n", r"skill\.cpm:2:\d+: .*hover")
     check("unknown-part", "skill s(F, A) {\n    align(spout(F), rim(A))\n}\n", r"skill\.cpm:2:\d+: .*spout")
     check("unknown-role", "skill s(F, A) {\n    align(rim(B), rim(A))\n}\n", r"skill\.cpm:2:\d+:")
-    check("duplicate-constraint", "skill s(F, A) {\n    align(rim(F), rim(A))\n    align(rim(F), rim(A))\n}\n", r"skill\.cpm:3:\d+:")
+    check(
+        "duplicate-constraint", "skill s(F, A) {\n    align(rim(F), rim(A))\n    align(rim(F), rim(A))\n}\n", r"skill\.cpm:3:\d+:"
+    )
     check("bad-weight", "skill s(F, A) {\n    align(rim(F), rim(A)) weight lots\n}\n", r"skill\.cpm:2:\d+:")
     check("negative-weight", "skill s(F, A) {\n    align(rim(F), rim(A)) weight -1\n}\n", r"skill\.cpm:2:\d+:")
     check("huge-weight", "skill s(F, A) {\n    align(rim(F), rim(A)) weight 1e400\n}\n", r"skill\.cpm:2:\d+:")
@@ -275,14 +310,33 @@ def skill_probes() -> list[Probe]:
 
     probes.append(Probe("skill/missing-file", lambda f: ["check", "absent.cpm"], (1,), r"absent\.cpm"))
     probes.append(Probe("skill/a-directory", _then(lambda f: (f / "dir.cpm").mkdir(), ["check", "dir.cpm"]), (0, 1), None))
-    probes.append(Probe("skill/unreadable", _then(lambda f: _unreadable(f / "secret.cpm"), ["check", "secret.cpm"]), (1,), r"secret\.cpm"))
-    probes.append(Probe("skill/fifo", _then(lambda f: os.mkfifo(f / "pipe.cpm"), ["check", "pipe.cpm"]), (1,), r"pipe\.cpm", time_limit=30))
+    probes.append(
+        Probe("skill/unreadable", _then(lambda f: _unreadable(f / "secret.cpm"), ["check", "secret.cpm"]), (1,), r"secret\.cpm")
+    )
+    probes.append(
+        Probe("skill/fifo", _then(lambda f: os.mkfifo(f / "pipe.cpm"), ["check", "pipe.cpm"]), (1,), r"pipe\.cpm", time_limit=30)
+    )
     probes.append(Probe("skill/dev-zero", lambda f: ["check", "/dev/zero"], (1,), r"/dev/zero", time_limit=30))
-    probes.append(Probe("skill/fmt-write-keeps-a-bad-file", _then(_file("bad.cpm", "skill s(F, A) {"), ["fmt", "--write", "bad.cpm"]),
-                        (1,), r"bad\.cpm", protect=("bad.cpm",)))
-    probes.append(Probe("skill/run-with-a-bad-skill", _then(lambda f: (_file("bad.cpm", "skill s(F, A) {")(f), _with_scene(f, [])),
-                                                            ["run", "bad.cpm", "--scene", "scene.npz"]),
-                        (1,), r"bad\.cpm", protect=("scene.npz",)))
+    probes.append(
+        Probe(
+            "skill/fmt-write-keeps-a-bad-file",
+            _then(_file("bad.cpm", "skill s(F, A) {"), ["fmt", "--write", "bad.cpm"]),
+            (1,),
+            r"bad\.cpm",
+            protect=("bad.cpm",),
+        )
+    )
+    probes.append(
+        Probe(
+            "skill/run-with-a-bad-skill",
+            _then(
+                lambda f: (_file("bad.cpm", "skill s(F, A) {")(f), _with_scene(f, [])), ["run", "bad.cpm", "--scene", "scene.npz"]
+            ),
+            (1,),
+            r"bad\.cpm",
+            protect=("scene.npz",),
+        )
+    )
     return probes
 
 
@@ -304,8 +358,14 @@ def scene_probes() -> list[Probe]:
     """Bad scene files for ``cpmlang run``: every message must name the scene file, and the key where one is at fault."""
     probes: list[Probe] = []
 
-    def scene(name: str, mutate: Callable[[dict], dict] | None = None, message: str | None = r"bad\.npz", exit_codes=(1,),
-              raw: Callable[[Path], None] | None = None, args: tuple = ()):
+    def scene(
+        name: str,
+        mutate: Callable[[dict], dict] | None = None,
+        message: str | None = r"bad\.npz",
+        exit_codes=(1,),
+        raw: Callable[[Path], None] | None = None,
+        args: tuple = (),
+    ):
         def setup(folder: Path, mutate=mutate, raw=raw) -> list[str]:
             if raw is not None:
                 raw(folder / "bad.npz")
@@ -315,7 +375,14 @@ def scene_probes() -> list[Probe]:
 
         probes.append(Probe(f"scene/{name}", setup, exit_codes, message, protect=("bad.npz",)))
 
-    required = ["anchor_points", "function_points", "anchor_part_names", "anchor_part_masks", "function_part_names", "function_part_masks"]
+    required = [
+        "anchor_points",
+        "function_points",
+        "anchor_part_names",
+        "anchor_part_masks",
+        "function_part_names",
+        "function_part_masks",
+    ]
     for key in required:
         scene(f"missing-{key}", lambda d, k=key: {x: v for x, v in d.items() if x != k}, rf"bad\.npz: .*{key}")
     for key in ("anchor_points", "function_points"):
@@ -330,27 +397,65 @@ def scene_probes() -> list[Probe]:
         scene(f"{key}-identical", lambda d, k=key: {**d, k: np.repeat(d[k][:1], len(d[k]), axis=0)}, None, (0, 1))
         scene(f"{key}-float64", lambda d, k=key: {**d, k: d[k].astype(np.float64)}, None, (0, 1))
     for role in ("anchor", "function"):
-        scene(f"{role}-masks-wrong-rows", lambda d, r=role: {**d, f"{r}_part_masks": d[f"{r}_part_masks"][:-5]}, rf"bad\.npz: .*'{role}_part_masks'")
-        scene(f"{role}-masks-wrong-columns", lambda d, r=role: {**d, f"{r}_part_masks": d[f"{r}_part_masks"][:, :1]}, rf"bad\.npz: .*{role}_part")
-        scene(f"{role}-masks-as-floats", lambda d, r=role: {**d, f"{r}_part_masks": d[f"{r}_part_masks"].astype(np.float32) * 0.5},
-              rf"bad\.npz: .*'{role}_part_masks'")
-        scene(f"{role}-names-as-numbers", lambda d, r=role: {**d, f"{r}_part_names": np.arange(len(d[f"{r}_part_names"]))},
-              rf"bad\.npz: .*'{role}_part_names'")
-        scene(f"{role}-names-duplicated", lambda d, r=role: {**d, f"{r}_part_names": np.array([d[f"{r}_part_names"][0]] * len(d[f"{r}_part_names"]))},
-              r"bad\.npz|part", (1,))
-        scene(f"{role}-names-unknown", lambda d, r=role: {**d, f"{r}_part_names": np.array([f"thing{i}" for i in range(len(d[f"{r}_part_names"]))])},
-              r"part|bad\.npz", (1,))
-        scene(f"{role}-empty-part", lambda d, r=role: {**d, f"{r}_part_masks": np.zeros_like(d[f"{r}_part_masks"])}, r"bad\.npz|part", (1,))
-        scene(f"{role}-mesh-faces-out-of-range", lambda d, r=role: {**d, f"{r}_mesh_faces": d[f"{r}_mesh_faces"] + 10**6}
-              if f"{r}_mesh_faces" in d else d, r"bad\.npz|mesh", (0, 1))
+        scene(
+            f"{role}-masks-wrong-rows",
+            lambda d, r=role: {**d, f"{r}_part_masks": d[f"{r}_part_masks"][:-5]},
+            rf"bad\.npz: .*'{role}_part_masks'",
+        )
+        scene(
+            f"{role}-masks-wrong-columns",
+            lambda d, r=role: {**d, f"{r}_part_masks": d[f"{r}_part_masks"][:, :1]},
+            rf"bad\.npz: .*{role}_part",
+        )
+        scene(
+            f"{role}-masks-as-floats",
+            lambda d, r=role: {**d, f"{r}_part_masks": d[f"{r}_part_masks"].astype(np.float32) * 0.5},
+            rf"bad\.npz: .*'{role}_part_masks'",
+        )
+        scene(
+            f"{role}-names-as-numbers",
+            lambda d, r=role: {**d, f"{r}_part_names": np.arange(len(d[f"{r}_part_names"]))},
+            rf"bad\.npz: .*'{role}_part_names'",
+        )
+        scene(
+            f"{role}-names-duplicated",
+            lambda d, r=role: {**d, f"{r}_part_names": np.array([d[f"{r}_part_names"][0]] * len(d[f"{r}_part_names"]))},
+            r"bad\.npz|part",
+            (1,),
+        )
+        scene(
+            f"{role}-names-unknown",
+            lambda d, r=role: {**d, f"{r}_part_names": np.array([f"thing{i}" for i in range(len(d[f"{r}_part_names"]))])},
+            r"part|bad\.npz",
+            (1,),
+        )
+        scene(
+            f"{role}-empty-part",
+            lambda d, r=role: {**d, f"{r}_part_masks": np.zeros_like(d[f"{r}_part_masks"])},
+            r"bad\.npz|part",
+            (1,),
+        )
+        scene(
+            f"{role}-mesh-faces-out-of-range",
+            lambda d, r=role: {**d, f"{r}_mesh_faces": d[f"{r}_mesh_faces"] + 10**6} if f"{r}_mesh_faces" in d else d,
+            r"bad\.npz|mesh",
+            (0, 1),
+        )
     scene("format-version-99", lambda d: {**d, "format_version": np.array(99)}, r"bad\.npz: .*format_version")
     scene("format-version-string", lambda d: {**d, "format_version": np.array("one")}, r"bad\.npz: .*format_version")
     scene("category-as-number", lambda d: {**d, "function_category": np.array(3.5)}, r"bad\.npz: .*function_category", (1,))
     scene("extra-key-ignored", lambda d: {**d, "my_notes": np.array(["hello"])}, None, (0,))
     scene("extra-object-key-ignored", None, None, (0,), raw=_object_extra_key)
-    scene("f-overlapping-a", lambda d: {**d, "function_points": d["anchor_points"].copy(),
-                                        "function_part_masks": np.ones((len(d["anchor_points"]), d["function_part_masks"].shape[1]), bool)},
-          None, (0, 1))
+    scene(
+        "f-overlapping-a",
+        lambda d: {
+            **d,
+            "function_points": d["anchor_points"].copy(),
+            "function_part_masks": np.ones((len(d["anchor_points"]), d["function_part_masks"].shape[1]), bool),
+        },
+        None,
+        (0, 1),
+    )
     scene("text-file", None, r"bad\.npz: not a scene file", raw=lambda p: p.write_text("anchor_points = 1,2,3\n"))
     scene("empty-file", None, r"bad\.npz", raw=lambda p: p.write_bytes(b""))
     scene("zip-of-text", None, r"bad\.npz", raw=_zip_of_text)
@@ -417,8 +522,14 @@ def trajectory_probes() -> list[Probe]:
     """Bad trajectory files for ``cpmlang eval``: every message must name the trajectory file."""
     probes: list[Probe] = []
 
-    def trajectory(name: str, mutate: Callable[[dict], object] | None, message: str | None = r"bad\.json", exit_codes=(1,),
-                   raw: bytes | None = None, time_limit: float = TIME_LIMIT):
+    def trajectory(
+        name: str,
+        mutate: Callable[[dict], object] | None,
+        message: str | None = r"bad\.json",
+        exit_codes=(1,),
+        raw: bytes | None = None,
+        time_limit: float = TIME_LIMIT,
+    ):
         def setup(folder: Path, mutate=mutate, raw=raw) -> list[str]:
             _with_scene(folder, [])
             if raw is not None:
@@ -427,7 +538,9 @@ def trajectory_probes() -> list[Probe]:
                 (folder / "bad.json").write_text(json.dumps(mutate(_valid_trajectory(folder))))
             return ["eval", "--scene", "scene.npz", "--traj", "bad.json"]
 
-        probes.append(Probe(f"trajectory/{name}", setup, exit_codes, message, protect=("bad.json", "scene.npz"), time_limit=time_limit))
+        probes.append(
+            Probe(f"trajectory/{name}", setup, exit_codes, message, protect=("bad.json", "scene.npz"), time_limit=time_limit)
+        )
 
     for key in ("format_version", "skill", "samples"):
         trajectory(f"missing-{key}", lambda d, k=key: {x: v for x, v in d.items() if x != k}, rf"bad\.json: .*{key}")
@@ -451,7 +564,12 @@ def trajectory_probes() -> list[Probe]:
     trajectory("pose-reflection", pose([eye.tolist(), np.diag([1.0, 1, -1, 1]).tolist()]), r"bad\.json: .*poses")
     trajectory("pose-bad-last-row", pose([eye.tolist(), _with(eye, (3, 0), 1.0)]), r"bad\.json: .*poses")
     for metres in (100, 1000, 1e6, 1e9, 1e300):
-        trajectory(f"translated-{metres:g}m", pose([eye.tolist(), _with(eye, (0, 3), float(metres))]), r"bad\.json|travel|far", time_limit=60)
+        trajectory(
+            f"translated-{metres:g}m",
+            pose([eye.tolist(), _with(eye, (0, 3), float(metres))]),
+            r"bad\.json|travel|far",
+            time_limit=60,
+        )
     trajectory("rank-string", lambda d: {**d, "samples": [{**d["samples"][0], "rank": "first"}]}, r"bad\.json: .*rank")
     trajectory("top-level-list", lambda d: [d], r"bad\.json: .*JSON object")
     trajectory("not-json", None, r"bad\.json: .*JSON", raw=b"{format_version: 2,")
@@ -460,10 +578,22 @@ def trajectory_probes() -> list[Probe]:
     trajectory("deeply-nested", None, r"bad\.json", raw=b"[" * 200_000 + b"]" * 200_000, time_limit=60)
     trajectory("huge-number", lambda d: {**d, "format_version": 10**400}, r"bad\.json")
     trajectory("unknown-skill-task-from-the-categories", lambda d: {**d, "skill": "juggle"}, r"pour: mean score", (0,))
-    probes.append(Probe("trajectory/missing-file", lambda f: _with_scene(f, ["eval", "--scene", "scene.npz", "--traj", "absent.json"]),
-                        (1,), r"absent\.json"))
-    probes.append(Probe("trajectory/a-directory", _then(lambda f: ((f / "t.json").mkdir(), _with_scene(f, [])),
-                                                        ["eval", "--scene", "scene.npz", "--traj", "t.json"]), (1,), r"t\.json"))
+    probes.append(
+        Probe(
+            "trajectory/missing-file",
+            lambda f: _with_scene(f, ["eval", "--scene", "scene.npz", "--traj", "absent.json"]),
+            (1,),
+            r"absent\.json",
+        )
+    )
+    probes.append(
+        Probe(
+            "trajectory/a-directory",
+            _then(lambda f: ((f / "t.json").mkdir(), _with_scene(f, [])), ["eval", "--scene", "scene.npz", "--traj", "t.json"]),
+            (1,),
+            r"t\.json",
+        )
+    )
     probes.append(Probe("trajectory/scene-without-meshes", _scene_without_meshes, (1,), r"mesh"))
     return probes
 
@@ -515,19 +645,46 @@ def weights_probes() -> list[Probe]:
     damaged("config-is-a-list", lambda f: (f / "config.json").write_text("[]"))
     damaged("config-without-sha256", edit_config(lambda c: c.get("weights", {}).pop("sha256", None)))
     damaged("config-wrong-sha256", edit_config(lambda c: c.setdefault("weights", {}).update(sha256="0" * 64)))
-    for key, value in (("ff_dim", 10**9), ("num_points", 10**9), ("hidden_dim", "wide"), ("num_layers", None), ("num_heads", [2])):
+    for key, value in (
+        ("ff_dim", 10**9),
+        ("num_points", 10**9),
+        ("hidden_dim", "wide"),
+        ("num_layers", None),
+        ("num_heads", [2]),
+    ):
         damaged(f"config-{key}-{str(value)[:8]}", edit_config(lambda c, k=key, v=value: _set_model_key(c, k, v)))
     damaged("config-unknown-key", edit_config(lambda c: _set_model_key(c, "turbo", True)))
     damaged("spec-not-yaml", lambda f: (f / "spec.yaml").write_text("name: [align\n"), r"reg/align/spec\.yaml")
-    damaged("spec-missing-signature", lambda f: (f / "spec.yaml").write_text("name: align\ndescription: x\n"), r"reg/align/spec\.yaml")
-    damaged("spec-wrong-name", lambda f: (f / "spec.yaml").write_text("name: other\ndescription: x\nsignature: [function, anchor]\n"),
-            r"reg/align/spec\.yaml")
+    damaged(
+        "spec-missing-signature", lambda f: (f / "spec.yaml").write_text("name: align\ndescription: x\n"), r"reg/align/spec\.yaml"
+    )
+    damaged(
+        "spec-wrong-name",
+        lambda f: (f / "spec.yaml").write_text("name: other\ndescription: x\nsignature: [function, anchor]\n"),
+        r"reg/align/spec\.yaml",
+    )
     damaged("untrained", lambda f: (f / "model.safetensors").unlink(), r"align")
-    probes.append(Probe("weights/primitives-path-missing", lambda f: _with_scene(f, ["run", str(_skill()), "--scene", "scene.npz"]),
-                        (1,), r"CPMLANG_PRIMITIVES", env={"CPMLANG_PRIMITIVES": "{folder}/nowhere"}))
+    probes.append(
+        Probe(
+            "weights/primitives-path-missing",
+            lambda f: _with_scene(f, ["run", str(_skill()), "--scene", "scene.npz"]),
+            (1,),
+            r"CPMLANG_PRIMITIVES",
+            env={"CPMLANG_PRIMITIVES": "{folder}/nowhere"},
+        )
+    )
     probes.append(Probe("weights/segmenter-flipped-byte", _damaged_segmenter, (1,), r"seg"))
-    probes.append(Probe("weights/resume-pickle", _pickled_checkpoint, (1,), r"last\.ckpt: refused", absent=("PWNED",),
-                        env={"TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD": "1"}, time_limit=120))
+    probes.append(
+        Probe(
+            "weights/resume-pickle",
+            _pickled_checkpoint,
+            (1,),
+            r"last\.ckpt: refused",
+            absent=("PWNED",),
+            env={"TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD": "1"},
+            time_limit=120,
+        )
+    )
     return probes
 
 
@@ -566,22 +723,48 @@ def _pickled_checkpoint(folder: Path) -> list[str]:
     run_dir.mkdir(parents=True)
     (run_dir / "last.ckpt").write_bytes(pickle.dumps({"state_dict": Payload()}))
     _tiny_examples(folder / "data")
-    return ["train", "primitive", "align", "--data", "data", "--config", "tiny", "--resume", "--run-dir", "run",
-            "--out", "out/align", "--no-progress", "--threads", "1"]
+    return [
+        "train",
+        "primitive",
+        "align",
+        "--data",
+        "data",
+        "--config",
+        "tiny",
+        "--resume",
+        "--run-dir",
+        "run",
+        "--out",
+        "out/align",
+        "--no-progress",
+        "--threads",
+        "1",
+    ]
 
 
 def _tiny_examples(data: Path) -> None:
     """The smallest dataset ``train primitive align`` reads (demonstrations, splits, examples),
     made as a user makes one."""
-    subprocess.run(command(["data", "generate", "--task", "pour", "--num", "6", "--workers", "1", "--shard-size", "6",
-                            "--out", str(data)]), check=True, capture_output=True, timeout=TIME_LIMIT)
+    subprocess.run(
+        command(["data", "generate", "--task", "pour", "--num", "6", "--workers", "1", "--shard-size", "6", "--out", str(data)]),
+        check=True,
+        capture_output=True,
+        timeout=TIME_LIMIT,
+    )
 
 
 def cloud_probes() -> list[Probe]:
     """Bad raw clouds for ``cpmlang run --cloud``: every message must name the cloud file or the option."""
     probes: list[Probe] = []
 
-    def cloud(name: str, write: Callable[[Path], str], message: str | None = r"cloud", exit_codes=(1,), extra: tuple = (), time_limit=TIME_LIMIT):
+    def cloud(
+        name: str,
+        write: Callable[[Path], str],
+        message: str | None = r"cloud",
+        exit_codes=(1,),
+        extra: tuple = (),
+        time_limit=TIME_LIMIT,
+    ):
         def setup(folder: Path, write=write, extra=extra) -> list[str]:
             path = write(folder)
             return ["run", str(_skill("safe_place")), "--cloud", path, "--out", "t.json", "--samples", "1", *extra]
@@ -602,11 +785,24 @@ def cloud_probes() -> list[Probe]:
 
         return write
 
-    cloud("header-only-ply", ply(b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n"))
+    cloud(
+        "header-only-ply",
+        ply(b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n"),
+    )
     cloud("ply-missing-header-end", ply(b"ply\nformat ascii 1.0\nelement vertex 3\n"))
     cloud("ply-garbage", ply(b"\x00\x01 not a ply"))
-    cloud("ply-too-few-rows", ply(b"ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n"))
-    cloud("ply-strings", ply(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\na b c\n"))
+    cloud(
+        "ply-too-few-rows",
+        ply(
+            b"ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n"
+        ),
+    )
+    cloud(
+        "ply-strings",
+        ply(
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\na b c\n"
+        ),
+    )
     cloud("npz-strings", npz(np.array([["a", "b", "c"]] * 10)))
     cloud("npz-wrong-key", npz(np.zeros((10, 3), np.float32), key="xyz"))
     cloud("npz-2-columns", npz(np.zeros((10, 2), np.float32)))
@@ -659,8 +855,15 @@ def argument_probes() -> list[Probe]:
     probes: list[Probe] = []
 
     def run_args(name: str, extra: list[str], message: str, exit_codes=(2,)):
-        probes.append(Probe(f"arguments/run-{name}", lambda f, e=extra: _with_scene(f, ["run", str(_skill()), "--scene", "scene.npz", *e]),
-                            exit_codes, message, protect=("scene.npz",)))
+        probes.append(
+            Probe(
+                f"arguments/run-{name}",
+                lambda f, e=extra: _with_scene(f, ["run", str(_skill()), "--scene", "scene.npz", *e]),
+                exit_codes,
+                message,
+                protect=("scene.npz",),
+            )
+        )
 
     for value in ("0", "-3", "1000000", "2.5", "many", ""):
         run_args(f"samples-{value or 'empty'}", ["--samples", value], r"--samples")
@@ -689,23 +892,56 @@ def argument_probes() -> list[Probe]:
     cli("train-negative-devices", ["train", "primitive", "align", "--devices", "-1"], r"--devices")
     cli("train-unknown-primitive", ["train", "primitive", "hover", "--max-steps", "1"], r"hover", (1,))
     cli("train-bad-max-time", ["train", "primitive", "align", "--max-time", "soon"], r"--max-time", (1,))
-    cli("train-bad-accelerator", ["train", "primitive", "align", "--accelerator", "tpu", "--max-steps", "1", "--out", "o/align"], r"tpu", (1,))
+    cli(
+        "train-bad-accelerator",
+        ["train", "primitive", "align", "--accelerator", "tpu", "--max-steps", "1", "--out", "o/align"],
+        r"tpu",
+        (1,),
+    )
     cli("data-zero-num", ["data", "generate", "--task", "pour", "--num", "0"], r"--num")
     cli("data-unknown-task", ["data", "generate", "--task", "juggle", "--num", "1"], r"--task")
     cli("data-negative-workers", ["data", "generate", "--task", "pour", "--num", "1", "--workers", "-1"], r"--workers")
-    cli("data-ray-address-without-ray", ["data", "generate", "--task", "pour", "--num", "1", "--ray-address", "x:1"], r"--ray-address", (1, 2))
+    cli(
+        "data-ray-address-without-ray",
+        ["data", "generate", "--task", "pour", "--num", "1", "--ray-address", "x:1"],
+        r"--ray-address",
+        (1, 2),
+    )
     cli("bench-zero-workers", ["bench", "tables", "--workers", "0"], r"--workers")
     cli("scene-unknown-category", ["scene", "make", "--function", "teapot", "--anchor", "bowl", "-o", "s.npz"], r"teapot", (1, 2))
-    cli("scene-zero-cameras", ["scene", "make", "--function", "mug", "--anchor", "bowl", "--cameras", "0", "-o", "s.npz"], r"--cameras")
-    cli("scene-negative-noise", ["scene", "make", "--function", "mug", "--anchor", "bowl", "--noise", "-1", "-o", "s.npz"], r"--noise|noise", (1, 2))
+    cli(
+        "scene-zero-cameras",
+        ["scene", "make", "--function", "mug", "--anchor", "bowl", "--cameras", "0", "-o", "s.npz"],
+        r"--cameras",
+    )
+    cli(
+        "scene-negative-noise",
+        ["scene", "make", "--function", "mug", "--anchor", "bowl", "--noise", "-1", "-o", "s.npz"],
+        r"--noise|noise",
+        (1, 2),
+    )
     cli("eval-missing-scene", ["eval", "--scene", "absent.npz", "--traj", "absent.json"], r"absent\.(npz|json)", (1,))
     cli("primitives-missing-root", ["primitives", "--root", "nowhere"], r"nowhere", (1,))
     cli("segment-missing-scene", ["segment", "absent.npz", "-o", "x.npz"], r"absent\.npz", (1,))
     cli("version", ["--version"], r"cpmlang \d", (0,))
-    probes.append(Probe("arguments/demo-folder-is-a-file", _then(_file("demo", "mine"), ["demo"]), (1,),
-                        r"demo: exists and is not a folder", protect=("demo",)))
-    probes.append(Probe("arguments/demo-out-dir-under-a-file", _then(_file("x", "mine"), ["demo", "--out-dir", "x/demo"]), (1,),
-                        r"x", protect=("x",)))
+    probes.append(
+        Probe(
+            "arguments/demo-folder-is-a-file",
+            _then(_file("demo", "mine"), ["demo"]),
+            (1,),
+            r"demo: exists and is not a folder",
+            protect=("demo",),
+        )
+    )
+    probes.append(
+        Probe(
+            "arguments/demo-out-dir-under-a-file",
+            _then(_file("x", "mine"), ["demo", "--out-dir", "x/demo"]),
+            (1,),
+            r"x",
+            protect=("x",),
+        )
+    )
     return probes
 
 
@@ -713,21 +949,61 @@ def signal_probes() -> list[Probe]:
     """Ctrl-C and SIGTERM during work: exit 130 / 143, no traceback from the command or its workers."""
     probes = []
     for name, number, status in (("sigint", signal.SIGINT, 130), ("sigterm", signal.SIGTERM, 143)):
-        for what, args in (("data-generate", ["data", "generate", "--task", "safe_place", "--num", "200", "--workers", "2", "--out", "d"]),
-                           ("run", None)):
-            probes.append(Probe(f"signals/{what}-{name}", (lambda f, a=args: a if a else _with_scene(
-                f, ["run", str(_skill()), "--scene", "scene.npz", "--samples", "200", "--sampler", "ddpm", "--out", "t.json"])),
-                (status,), None, run=_interrupt(number), time_limit=120))
-    probes.append(Probe("signals/closed-pipe", lambda f: ["check", "--json", str(_skill().parent)], (141,), None, run=_close_pipe))
+        for what, args in (
+            ("data-generate", ["data", "generate", "--task", "safe_place", "--num", "200", "--workers", "2", "--out", "d"]),
+            ("run", None),
+        ):
+            probes.append(
+                Probe(
+                    f"signals/{what}-{name}",
+                    (
+                        lambda f, a=args: (
+                            a
+                            if a
+                            else _with_scene(
+                                f,
+                                [
+                                    "run",
+                                    str(_skill()),
+                                    "--scene",
+                                    "scene.npz",
+                                    "--samples",
+                                    "200",
+                                    "--sampler",
+                                    "ddpm",
+                                    "--out",
+                                    "t.json",
+                                ],
+                            )
+                        )
+                    ),
+                    (status,),
+                    None,
+                    run=_interrupt(number),
+                    time_limit=120,
+                )
+            )
+    probes.append(
+        Probe("signals/closed-pipe", lambda f: ["check", "--json", str(_skill().parent)], (141,), None, run=_close_pipe)
+    )
     return probes
 
 
 def _interrupt(number: int):
     """A runner that signals the command once it is working: SIGINT to its whole process group, as
     Ctrl-C in a terminal does (workers included), SIGTERM to the command, as ``kill PID`` does."""
+
     def run(probe: Probe, folder: Path, args: list[str]) -> tuple[int | None, str]:
-        process = subprocess.Popen(command(args), cwd=folder, env=_environment(probe, folder), stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, preexec_fn=_limit_memory, stdin=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen(
+            command(args),
+            cwd=folder,
+            env=_environment(probe, folder),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            preexec_fn=_limit_memory,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         time.sleep(6.0)  # past the imports, into the work
         if number == signal.SIGINT:
             os.killpg(process.pid, number)
@@ -745,8 +1021,14 @@ def _interrupt(number: int):
 
 
 def _close_pipe(probe: Probe, folder: Path, args: list[str]) -> tuple[int | None, str]:
-    process = subprocess.Popen(command(args), cwd=folder, env=_environment(probe, folder), stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, preexec_fn=_limit_memory)
+    process = subprocess.Popen(
+        command(args),
+        cwd=folder,
+        env=_environment(probe, folder),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=_limit_memory,
+    )
     process.stdout.close()
     _, err = process.communicate(timeout=probe.time_limit)
     return process.returncode, _text(err)
@@ -754,11 +1036,16 @@ def _close_pipe(probe: Probe, folder: Path, args: list[str]) -> tuple[int | None
 
 def writer_probes() -> list[Probe]:
     """Two processes writing the same output at once: both finish, and the file is whole."""
+
     def together(probe: Probe, folder: Path, commands: list[list[str]]) -> tuple[int, str]:
         """Start every command at once, wait for all: (the worst exit status, all output)."""
         env = _environment(probe, folder)
-        processes = [subprocess.Popen(command(args), cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                      preexec_fn=_limit_memory) for args in commands]
+        processes = [
+            subprocess.Popen(
+                command(args), cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_limit_memory
+            )
+            for args in commands
+        ]
         outputs = [_text(b"".join(p.communicate(timeout=probe.time_limit)[::-1])) for p in processes]
         return max(p.returncode for p in processes), "\n".join(outputs)
 
@@ -784,20 +1071,54 @@ def writer_probes() -> list[Probe]:
         return status, output
 
     return [
-        Probe("writers/two-runs-one-trajectory", lambda f: _with_scene(f, ["run", str(_skill()), "--scene", "scene.npz", "--out", "t.json"]),
-              (0,), None, run=two_runs, time_limit=120),
-        Probe("writers/two-data-generates-one-folder", lambda f: ["data", "generate", "--task", "safe_place", "--num", "40", "--workers", "1",
-                                                                  "--out", "d", "--shard-size", "10"], (0,), None, run=two_generates, time_limit=180),
+        Probe(
+            "writers/two-runs-one-trajectory",
+            lambda f: _with_scene(f, ["run", str(_skill()), "--scene", "scene.npz", "--out", "t.json"]),
+            (0,),
+            None,
+            run=two_runs,
+            time_limit=120,
+        ),
+        Probe(
+            "writers/two-data-generates-one-folder",
+            lambda f: [
+                "data",
+                "generate",
+                "--task",
+                "safe_place",
+                "--num",
+                "40",
+                "--workers",
+                "1",
+                "--out",
+                "d",
+                "--shard-size",
+                "10",
+            ],
+            (0,),
+            None,
+            run=two_generates,
+            time_limit=180,
+        ),
     ]
 
 
 def all_probes() -> list[Probe]:
     """Every probe, by class."""
-    return [*skill_probes(), *scene_probes(), *trajectory_probes(), *weights_probes(), *cloud_probes(),
-            *argument_probes(), *signal_probes(), *writer_probes()]
+    return [
+        *skill_probes(),
+        *scene_probes(),
+        *trajectory_probes(),
+        *weights_probes(),
+        *cloud_probes(),
+        *argument_probes(),
+        *signal_probes(),
+        *writer_probes(),
+    ]
 
 
 # --- report ---------------------------------------------------------------------------------------
+
 
 def summarise(results: list[ProbeResult]) -> dict:
     """Counts by class and outcome."""
@@ -818,8 +1139,8 @@ def markdown(results: list[ProbeResult], summary: dict) -> str:
         "",
         f"{summary['probes']} probes (`cpmlang/bench/robustness.py`): bad skill, scene, trajectory, weights and cloud files, "
         "bad arguments, signals during work and concurrent writers, each run as `python -m cpmlang ...` in its own process "
-        f"under a {MEMORY_LIMIT >> 30} GiB address-space cap and a time limit. \"clear error\": the expected exit status, a "
-        "message naming the file, key or option, no traceback; \"ok\": a probe that must succeed did.",
+        f'under a {MEMORY_LIMIT >> 30} GiB address-space cap and a time limit. "clear error": the expected exit status, a '
+        'message naming the file, key or option, no traceback; "ok": a probe that must succeed did.',
         "",
         "| class | probes | ok | clear error | traceback | hang | crash | data lost |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -842,6 +1163,8 @@ def run_benchmark(out_dir: str | Path | None = None, workers: int = 2, only: str
     from cpmlang.bench.report import write_result
 
     probes = [p for p in all_probes() if not only or re.search(only, p.name)]
-    results = run_probes(probes, workers=workers, progress=lambda r: print(f"{r.outcome:>11}  {r.seconds:5.1f} s  {r.name}", flush=True))
+    results = run_probes(
+        probes, workers=workers, progress=lambda r: print(f"{r.outcome:>11}  {r.seconds:5.1f} s  {r.name}", flush=True)
+    )
     summary = summarise(results)
     return write_result("robustness", {**summary, "results": [r.to_dict() for r in results]}, markdown(results, summary), out_dir)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -94,8 +94,14 @@ EXTRA = [
 
 # What the test report shows (DEFAULT: the shipped default sampler).
 TEST_VARIANTS = (
-    "ddpm-200", "ddpm-200 naive", "default (DEFAULT)", "ddim-20", "ddim-40-eta0.5",
-    "default (DEFAULT) path ranking", "default (DEFAULT) direct sum", "ddpm-200 direct sum",
+    "ddpm-200",
+    "ddpm-200 naive",
+    "default (DEFAULT)",
+    "ddim-20",
+    "ddim-40-eta0.5",
+    "default (DEFAULT) path ranking",
+    "default (DEFAULT) direct sum",
+    "ddpm-200 direct sum",
 )
 
 
@@ -109,7 +115,7 @@ def all_variants(default: str | None = None) -> dict[str, Variant]:
     return variants
 
 
-@lru_cache(maxsize=None)
+@cache
 def cases(data_dir: str, task: str, part: str, count: int, split: str = "instance") -> list:
     """The (demo, scene) cases of a split's ``part``, as the benchmark draws them (seed 0).
 
@@ -129,8 +135,15 @@ def _run(variant: Variant, graph, scene, samples: int, seed: int, primitives: di
     from cpmlang.compose.pipeline import run_skill
 
     return run_skill(
-        graph, scene, samples, seed=seed, sampler=variant.spec, naive=variant.naive, primitives=primitives,
-        composition=variant.composition, ranking=variant.ranking,
+        graph,
+        scene,
+        samples,
+        seed=seed,
+        sampler=variant.spec,
+        naive=variant.naive,
+        primitives=primitives,
+        composition=variant.composition,
+        ranking=variant.ranking,
     )
 
 
@@ -151,13 +164,26 @@ def score_variant(
     for index, (split, (demo, scene)) in enumerate(drawn):
         result = _run(variant, graph, scene, samples, index, primitives[split])
         trials = score_trajectories(scene, task, result.poses)
-        records.append({
-            "split": split, "demo_id": demo.demo_id, "function_category": demo.function_category,
-            "scores": [float(t.score) for t in trials], "successes": [bool(t.success) for t in trials],
-            "seconds": round(result.seconds, 4),
-        })
-    return {"variant": variant.label, "sampler": variant.spec.to_dict(), "naive": variant.naive,
-            "composition": variant.composition, "ranking": variant.ranking, "task": task, "part": part, "cases": records}
+        records.append(
+            {
+                "split": split,
+                "demo_id": demo.demo_id,
+                "function_category": demo.function_category,
+                "scores": [float(t.score) for t in trials],
+                "successes": [bool(t.success) for t in trials],
+                "seconds": round(result.seconds, 4),
+            }
+        )
+    return {
+        "variant": variant.label,
+        "sampler": variant.spec.to_dict(),
+        "naive": variant.naive,
+        "composition": variant.composition,
+        "ranking": variant.ranking,
+        "task": task,
+        "part": part,
+        "cases": records,
+    }
 
 
 def timing_key(variant: Variant) -> str:
@@ -165,7 +191,9 @@ def timing_key(variant: Variant) -> str:
     spec = {k: v for k, v in variant.spec.to_dict().items() if k != "name"}
     if spec.get("oversample") == 1:  # a field added after the timing passes: absent means 1
         del spec["oversample"]
-    return json.dumps({**spec, "naive": variant.naive, "composition": variant.composition, "ranking": variant.ranking}, sort_keys=True)
+    return json.dumps(
+        {**spec, "naive": variant.naive, "composition": variant.composition, "ranking": variant.ranking}, sort_keys=True
+    )
 
 
 def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: int, primitives: dict, tasks=TASKS) -> dict:
@@ -184,7 +212,9 @@ def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: 
                 _run(variant, graph, scene, samples, index, primitives["instance"])
                 seconds[task][variant.label].append(time.perf_counter() - start)
     return {
-        task: {timing_key(v): {"label": v.label, "median": float(np.median(rows[v.label])), "all": rows[v.label]} for v in variants}
+        task: {
+            timing_key(v): {"label": v.label, "median": float(np.median(rows[v.label])), "all": rows[v.label]} for v in variants
+        }
         for task, rows in seconds.items()
     }
 
@@ -232,9 +262,12 @@ def choose_default(rows: dict[str, dict[str, dict]]) -> dict:
         candidates.append((float(np.mean([rows[task][label]["all"] for task in tasks])), label))
     candidates.sort(reverse=True)
     rule = choose_default.__doc__.split(":", 1)[1].strip().replace("\n    ", " ").replace("TIME_BUDGET", f"{TIME_BUDGET:g}")
-    return {"rule": rule, "budget": TIME_BUDGET,
-            "ranking": [{"variant": label, "mean_all": score} for score, label in candidates],
-            "chosen": candidates[0][1] if candidates else None}
+    return {
+        "rule": rule,
+        "budget": TIME_BUDGET,
+        "ranking": [{"variant": label, "mean_all": score} for score, label in candidates],
+        "chosen": candidates[0][1] if candidates else None,
+    }
 
 
 def _verdict(interval: tuple[float, float]) -> str:
@@ -291,7 +324,9 @@ def run_sampler_benchmark(
         primitives = {}
         for category in categories:
             folder = root / f"category-{category}"
-            primitives[f"category-{category}"] = {p.name: load_primitive(p) for p in sorted(folder.iterdir()) if (p / "config.json").is_file()}
+            primitives[f"category-{category}"] = {
+                p.name: load_primitive(p) for p in sorted(folder.iterdir()) if (p / "config.json").is_file()
+            }
         if part != "test":
             raise CpmError("category splits are for reporting: use --part test (choose on the instance split's validation cases)")
     else:
@@ -307,14 +342,19 @@ def run_sampler_benchmark(
             timing = json.loads(timing_path.read_text())
         else:
             shipped = primitives if "instance" in primitives else {"instance": load_primitives(sorted(relations))}
-            timing = time_variants(list(all_variants(default or DEFAULT_SAMPLER).values()), data_dir, time_scenes, samples, shipped, tasks)
+            timing = time_variants(
+                list(all_variants(default or DEFAULT_SAMPLER).values()), data_dir, time_scenes, samples, shipped, tasks
+            )
             atomic_write_text(timing_path, json.dumps(timing) + "\n")
         if time_only:
             return {"timing": timing}
     results: dict[str, dict[str, dict]] = {task: {} for task in tasks}
     for task in tasks:
         for variant in chosen:
-            path = folder / f"{task}__{variant.label.replace(' ', '_').replace('(', '').replace(')', '')}__{counts[task]}x{samples}.json"
+            path = (
+                folder
+                / f"{task}__{variant.label.replace(' ', '_').replace('(', '').replace(')', '')}__{counts[task]}x{samples}.json"
+            )
             if path.is_file():
                 results[task][variant.label] = json.loads(path.read_text())
                 continue
@@ -326,8 +366,16 @@ def run_sampler_benchmark(
             result["wall_seconds"] = round(time.perf_counter() - start, 1)
             atomic_write_text(path, json.dumps(result) + "\n")
             results[task][variant.label] = result
-            print(f"{part} {task} {variant.label}: {np.mean([c['scores'] for c in result['cases']]):.1f} ({result['wall_seconds']} s)", flush=True)
-    rows = {task: {label: summarise(r, results[task][reference_label] if label != reference_label else None) for label, r in by.items()} for task, by in results.items()}
+            print(
+                f"{part} {task} {variant.label}: {np.mean([c['scores'] for c in result['cases']]):.1f} ({result['wall_seconds']} s)",
+                flush=True,
+            )
+    rows = {
+        task: {
+            label: summarise(r, results[task][reference_label] if label != reference_label else None) for label, r in by.items()
+        }
+        for task, by in results.items()
+    }
     for task in tasks:
         for label, row in rows[task].items():
             row["evaluations"] = known[label].spec.evaluations(200)
@@ -336,8 +384,19 @@ def run_sampler_benchmark(
                 row["seconds_per_run"] = timing[task][key]["median"]
                 row["time_vs_ddpm200"] = row["seconds_per_run"] / timing[task][timing_key(known[reference_label])]["median"]
     choice = choose_default(rows) if part == "val" and timing else None
-    data = {"part": part, "split": split_label, "choice": choice, "cases": {t: counts[t] for t in tasks}, "samples": samples, "reference": reference_label, "rows": rows,
-            "variants": {v.label: {"sampler": v.spec.to_dict(), "naive": v.naive, "composition": v.composition, "ranking": v.ranking} for v in chosen}}
+    data = {
+        "part": part,
+        "split": split_label,
+        "choice": choice,
+        "cases": {t: counts[t] for t in tasks},
+        "samples": samples,
+        "reference": reference_label,
+        "rows": rows,
+        "variants": {
+            v.label: {"sampler": v.spec.to_dict(), "naive": v.naive, "composition": v.composition, "ranking": v.ranking}
+            for v in chosen
+        },
+    }
     name = "sampler" if part == "test" else f"sampler-{part}"
     if categories:
         name = f"sampler-category-{'-'.join(tasks)}"
@@ -356,37 +415,55 @@ def _markdown(data: dict, timing: dict) -> str:
         where = f"shipped primitives; instance split (novel instances), {part} demonstrations"
     else:
         names = data["split"].removeprefix("category-").split("+")
-        where = (f"held-out categories {', '.join(names)} (novel categories), each with primitives trained without "
-                 f"it (`runs/sampler-primitives/category-<name>`, 1,500 steps each), {part} demonstrations, per category")
+        where = (
+            f"held-out categories {', '.join(names)} (novel categories), each with primitives trained without "
+            f"it (`runs/sampler-primitives/category-<name>`, 1,500 steps each), {part} demonstrations, per category"
+        )
     lines = [
         f"# Composed sampler: score and time by variant ({part} cases, {data['split']})",
         "",
         f"Protocol: {where} drawn as the benchmark draws them "
         f"(seed 0): safe_place {data['cases'].get('safe_place', '-')} cases, pour {data['cases'].get('pour', '-')} cases; K = {data['samples']} "
-        "samples per case, each simulated and scored; \"all K\" = mean over the samples, \"rank 0\" = the ranked-first "
-        "sample. [a, b] = 95% bootstrap interval over cases; \"vs ddpm-200\" = paired difference on the same cases "
+        'samples per case, each simulated and scored; "all K" = mean over the samples, "rank 0" = the ranked-first '
+        'sample. [a, b] = 95% bootstrap interval over cases; "vs ddpm-200" = paired difference on the same cases '
         "(ahead / tie / behind by whether its interval excludes 0). Evaluations = noise predictions of the composition "
         "per run (ranking not counted)."
-        + (" Time: median seconds of one `run` (sampling + ranking) on one thread, variants interleaved over "
-           "the same scenes." if timing else ""),
+        + (
+            " Time: median seconds of one `run` (sampling + ranking) on one thread, variants interleaved over the same scenes."
+            if timing
+            else ""
+        ),
         "",
     ]
     if data.get("choice"):
         choice = data["choice"]
         ranked = ", ".join(f"{c['variant']} {c['mean_all']:.1f}" for c in choice["ranking"])
-        lines += ["## Choice of the default", "",
-                  "Variants were run in rounds on these validation cases (each round chosen after the rounds before; "
-                  "see `VARIANTS` in `cpmlang/bench/sampler.py`). Pour ran a subset: the DPM-Solver++ variants, "
-                  "quadratic spacing and the rounds' dominated settings were far behind on safe_place and were not run "
-                  "on pour. Round 4 (`-x2`: twice the samples drawn, the best ranked half kept) ran on safe_place only, "
-                  "after the test report, and cannot change the default; its all-K score is raised by that selection "
-                  "and is not comparable with the others', its rank-0 score is. No test case was used for the choice.",
-                  "", f"Rule: {choice['rule']}", "",
-                  f"Within the budget (mean all-K over the tasks): {ranked}.", "", f"Chosen: **{choice['chosen']}**.", ""]
+        lines += [
+            "## Choice of the default",
+            "",
+            "Variants were run in rounds on these validation cases (each round chosen after the rounds before; "
+            "see `VARIANTS` in `cpmlang/bench/sampler.py`). Pour ran a subset: the DPM-Solver++ variants, "
+            "quadratic spacing and the rounds' dominated settings were far behind on safe_place and were not run "
+            "on pour. Round 4 (`-x2`: twice the samples drawn, the best ranked half kept) ran on safe_place only, "
+            "after the test report, and cannot change the default; its all-K score is raised by that selection "
+            "and is not comparable with the others', its rank-0 score is. No test case was used for the choice.",
+            "",
+            f"Rule: {choice['rule']}",
+            "",
+            f"Within the budget (mean all-K over the tasks): {ranked}.",
+            "",
+            f"Chosen: **{choice['chosen']}**.",
+            "",
+        ]
     for task in data["rows"]:
-        lines += [f"## {task}", "", "| variant | evals | s / run | time / ddpm-200 | all K [95% CI] | vs ddpm-200 | rank 0 [95% CI] | vs ddpm-200 |",
-                  "|---|---:|---:|---:|---|---|---|---|"]
+        lines += [
+            f"## {task}",
+            "",
+            "| variant | evals | s / run | time / ddpm-200 | all K [95% CI] | vs ddpm-200 | rank 0 [95% CI] | vs ddpm-200 |",
+            "|---|---:|---:|---:|---|---|---|---|",
+        ]
         for label, row in data["rows"][task].items():
+
             def cell(key):
                 low, high = row[f"{key}_ci"]
                 return f"{row[key]:.1f} [{low:.1f}, {high:.1f}]"
@@ -399,7 +476,9 @@ def _markdown(data: dict, timing: dict) -> str:
 
             seconds = f"{row['seconds_per_run']:.2f}" if "seconds_per_run" in row else "-"
             ratio = f"{row['time_vs_ddpm200']:.2f}" if "time_vs_ddpm200" in row else "-"
-            lines.append(f"| {label} | {row['evaluations']} | {seconds} | {ratio} | {cell('all')} | {diff('all')} | {cell('rank0')} | {diff('rank0')} |")
+            lines.append(
+                f"| {label} | {row['evaluations']} | {seconds} | {ratio} | {cell('all')} | {diff('all')} | {cell('rank0')} | {diff('rank0')} |"
+            )
         lines.append("")
     return "\n".join(lines)
 

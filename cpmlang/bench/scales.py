@@ -62,16 +62,30 @@ _PAPER_CATEGORIES = {"pour": ("bowl", "wine_glass", "mug", "pan"), "safe_place":
 # bench README section in the report); "model" = one network's training.
 SCALES: dict[str, Scale] = {
     "smoke": Scale(
-        name="smoke", model="tiny", train_steps=20, train_time=None,
-        cases={"pour": 2, "safe_place": 4}, samples=2, seeds=(0,), sampler="ddim", sampler_steps=4,
+        name="smoke",
+        model="tiny",
+        train_steps=20,
+        train_time=None,
+        cases={"pour": 2, "safe_place": 4},
+        samples=2,
+        seeds=(0,),
+        sampler="ddim",
+        sampler_steps=4,
         categories={"pour": ("mug",), "safe_place": ("fork",)},
         generate={"pour": 12, "safe_place": 18},
         cost="about 2 minutes on 2 loaded cores: ~30 s to simulate 30 candidates, 24 tiny trainings "
         "(~1 s each), 30 experiments x 2-4 cases x 2 samples (pour trials ~1 s each dominate)",
     ),
     "cpu": Scale(
-        name="cpu", model="small", train_steps=500, train_time="00:00:02:30",
-        cases={"pour": 6, "safe_place": 30}, samples=5, seeds=(0, 1, 2), sampler="ddim", sampler_steps=20,
+        name="cpu",
+        model="small",
+        train_steps=500,
+        train_time="00:00:02:30",
+        cases={"pour": 6, "safe_place": 30},
+        samples=5,
+        seeds=(0, 1, 2),
+        sampler="ddim",
+        sampler_steps=20,
         categories=_PAPER_CATEGORIES,
         cost="about 2.5 hours with `--workers 2` on this 2-core machine (measured in the committed run): 68 trainings "
         "at 500 steps per network, ~80 min in all (PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives "
@@ -79,8 +93,15 @@ SCALES: dict[str, Scale] = {
         "89 experiments x 3 seeds x K = 5 in ~35 min: pour 6 cases (~1 s per simulated trial), safe_place 30 cases",
     ),
     "paper": Scale(
-        name="paper", model="paper", train_steps=None, train_time=None,
-        cases={"pour": 100, "safe_place": 100}, samples=5, seeds=(0, 1, 2), sampler="ddpm", sampler_steps=None,
+        name="paper",
+        model="paper",
+        train_steps=None,
+        train_time=None,
+        cases={"pour": 100, "safe_place": 100},
+        samples=5,
+        seeds=(0, 1, 2),
+        sampler="ddpm",
+        sampler_steps=None,
         categories=_PAPER_CATEGORIES,
         cost="a GPU job, not run here: the paper's data (`cpmlang data generate --task pour --num 8000`, "
         "`--task safe_place --num 9000`), the `paper` config (PCT, 2000 epochs per network: ~5 samples/s "
@@ -93,7 +114,9 @@ SCALES: dict[str, Scale] = {
 # the optimiser steps, run for CPM and the best baseline of each task only. The time cap is
 # loose so that the step count, not the machine's load, sets the budget.
 SCALES["cpu-2x"] = SCALES["cpu"].with_changes(
-    name="cpu-2x", train_steps=1000, train_time="00:00:10:00",
+    name="cpu-2x",
+    train_steps=1000,
+    train_time="00:00:10:00",
     cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with `--workers 2`",
 )
 
@@ -119,7 +142,10 @@ def default_cache(scale: str) -> Path:
 
 def scales_markdown() -> str:
     """The scales' sizes and costs as a markdown table (for the README)."""
-    lines = ["| scale | model | steps per network | cases per seed (pour / safe_place) | K | seeds | sampler | held-out categories | cost |", "|---|---|---:|---|---:|---:|---|---|---|"]
+    lines = [
+        "| scale | model | steps per network | cases per seed (pour / safe_place) | K | seeds | sampler | held-out categories | cost |",
+        "|---|---|---:|---|---:|---:|---|---|---|",
+    ]
     for s in SCALES.values():
         categories = "; ".join(f"{t}: {', '.join(c)}" for t, c in s.categories.items())
         lines.append(

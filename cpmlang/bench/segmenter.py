@@ -34,7 +34,9 @@ def group_segmenter_folder(group: str, cache: str | Path = DEFAULT_CACHE) -> Pat
     return Path(cache) / group
 
 
-def ensure_group_segmenter(group: str, data_dir: str, cache: str | Path = DEFAULT_CACHE, max_steps: int = 2000, log=None, config=None) -> dict:
+def ensure_group_segmenter(
+    group: str, data_dir: str, cache: str | Path = DEFAULT_CACHE, max_steps: int = 2000, log=None, config=None
+) -> dict:
     """The metrics of the segmenter that held ``group`` out, training it first if it is not cached."""
     from cpmlang.perception.training import train_segmenter
 
@@ -62,13 +64,24 @@ def load_group_segmenter(category: str, cache: str | Path = DEFAULT_CACHE):
 
 
 def _median_centroid_error(table: dict, parts=TOOL_PARTS) -> float | None:
-    values = [entry["centroid_error_cm"] for by_part in table.values() for part, entry in by_part.items()
-              if part in parts and entry["centroid_error_cm"] is not None]
+    values = [
+        entry["centroid_error_cm"]
+        for by_part in table.values()
+        for part, entry in by_part.items()
+        if part in parts and entry["centroid_error_cm"] is not None
+    ]
     return float(np.median(values)) if values else None
 
 
-def run_segmenter_benchmark(data_dir: str = "data", cache: str | Path = DEFAULT_CACHE, max_steps: int = 2000,
-                            shipped: str | Path | None = None, out_dir=None, log=None, config=None) -> dict:
+def run_segmenter_benchmark(
+    data_dir: str = "data",
+    cache: str | Path = DEFAULT_CACHE,
+    max_steps: int = 2000,
+    shipped: str | Path | None = None,
+    out_dir=None,
+    log=None,
+    config=None,
+) -> dict:
     """Train (or reuse) the held-out-group segmenters and write ``results/segmenter.{json,md}``."""
     from cpmlang.bench.report import write_result
     from cpmlang.data.clouds import load_clouds
@@ -99,13 +112,33 @@ def run_segmenter_benchmark(data_dir: str = "data", cache: str | Path = DEFAULT_
     tools = {c: t for c, t in held_tables.items() if CATEGORIES[c].kind == "tool"}
     ms = segmentation_milliseconds(shipped_model, test_clouds)
     data = {
-        "protocol": {"data": f"{data_dir}/clouds", "max_steps": max_steps, "groups": {g: list(c) for g, c in HOLDOUT_GROUPS.items()}},
-        "shipped": {k: shipped_result.get(k) for k in ("steps", "max_steps", "seconds", "train_clouds", "holdout", "ms_per_object", "mean_iou_seen")},
+        "protocol": {
+            "data": f"{data_dir}/clouds",
+            "max_steps": max_steps,
+            "groups": {g: list(c) for g, c in HOLDOUT_GROUPS.items()},
+        },
+        "shipped": {
+            k: shipped_result.get(k)
+            for k in ("steps", "max_steps", "seconds", "train_clouds", "holdout", "ms_per_object", "mean_iou_seen")
+        },
         "novel_instances": novel,
         "held_out_categories": held_tables,
         "group_of": group_of,
-        "groups": {g: {k: r.get(k) for k in ("steps", "seconds", "clock_cap_bound", "train_clouds", "mean_iou_seen", "mean_iou_holdout", "ms_per_object")}
-                   for g, r in groups.items()},
+        "groups": {
+            g: {
+                k: r.get(k)
+                for k in (
+                    "steps",
+                    "seconds",
+                    "clock_cap_bound",
+                    "train_clouds",
+                    "mean_iou_seen",
+                    "mean_iou_holdout",
+                    "ms_per_object",
+                )
+            }
+            for g, r in groups.items()
+        },
         "summary": {
             "mean_iou_novel_instances": mean_iou(novel),
             "mean_iou_held_out_categories": mean_iou(held_tables),
@@ -113,8 +146,9 @@ def run_segmenter_benchmark(data_dir: str = "data", cache: str | Path = DEFAULT_
             "ms_per_object": ms,
         },
     }
-    write_result("segmenter", data, _markdown(data), out_dir,
-                 command=f"cpmlang bench segmenter --data {data_dir} --max-steps {max_steps}")
+    write_result(
+        "segmenter", data, _markdown(data), out_dir, command=f"cpmlang bench segmenter --data {data_dir} --max-steps {max_steps}"
+    )
     return data
 
 
@@ -149,16 +183,26 @@ def _markdown(data: dict) -> str:
         "|---|---|---:|---:|---|---:|---:|",
     ]
     shipped = data["shipped"]
-    lines.append(f"| shipped (weights/segmenter) | none | {shipped['steps']} | {shipped['seconds'] / 60:.1f} | "
-                 f"{'yes' if shipped['steps'] < shipped['max_steps'] else 'no'} | {fmt(s['mean_iou_novel_instances'])} | n/a |")
+    lines.append(
+        f"| shipped (weights/segmenter) | none | {shipped['steps']} | {shipped['seconds'] / 60:.1f} | "
+        f"{'yes' if shipped['steps'] < shipped['max_steps'] else 'no'} | {fmt(s['mean_iou_novel_instances'])} | n/a |"
+    )
     for group, r in data["groups"].items():
-        lines.append(f"| {group} | {', '.join(data['protocol']['groups'][group])} | {r['steps']} | {r['seconds'] / 60:.1f} | "
-                     f"{'yes' if r['clock_cap_bound'] else 'no'} | {fmt(r['mean_iou_seen'])} | {fmt(r['mean_iou_holdout'])} |")
-    lines += ["", "| setting | category | part | IoU | centroid error (cm, median) | clouds | part not found |", "|---|---|---|---:|---:|---:|---:|"]
+        lines.append(
+            f"| {group} | {', '.join(data['protocol']['groups'][group])} | {r['steps']} | {r['seconds'] / 60:.1f} | "
+            f"{'yes' if r['clock_cap_bound'] else 'no'} | {fmt(r['mean_iou_seen'])} | {fmt(r['mean_iou_holdout'])} |"
+        )
+    lines += [
+        "",
+        "| setting | category | part | IoU | centroid error (cm, median) | clouds | part not found |",
+        "|---|---|---|---:|---:|---:|---:|",
+    ]
     for setting, table in (("novel instance", data["novel_instances"]), ("held-out category", data["held_out_categories"])):
         for category, parts in sorted(table.items()):
             for part, e in parts.items():
-                lines.append(f"| {setting} | {category} | {part} | {fmt(e['iou'])} | {fmt(e['centroid_error_cm'], '{:.2f}')} | {e['clouds']} | {e['missed']} |")
+                lines.append(
+                    f"| {setting} | {category} | {part} | {fmt(e['iou'])} | {fmt(e['centroid_error_cm'], '{:.2f}')} | {e['clouds']} | {e['missed']} |"
+                )
     return "\n".join(lines)
 
 
@@ -198,17 +242,28 @@ def compare_on_validation(folders: list[str | Path], val_dir: str, out_dir=None)
                 "rules": rules,
                 "table": table,
             }
-    lines = ["# Part segmenter: choosing the training recipe on validation clouds", "",
-             f"Validation clouds: `{val_dir}/clouds` ({len(clouds)} clouds of fresh instances, a render with its own base "
-             "seed; no test cloud is used for the choice).", "",
-             "| segmenter | training clouds | steps | categories balanced | mean IoU | mean IoU, tools | tool head/tip centroid error (cm, median) |",
-             "|---|---:|---:|---|---:|---:|---:|"]
+    lines = [
+        "# Part segmenter: choosing the training recipe on validation clouds",
+        "",
+        f"Validation clouds: `{val_dir}/clouds` ({len(clouds)} clouds of fresh instances, a render with its own base "
+        "seed; no test cloud is used for the choice).",
+        "",
+        "| segmenter | training clouds | steps | categories balanced | mean IoU | mean IoU, tools | tool head/tip centroid error (cm, median) |",
+        "|---|---:|---:|---|---:|---:|---:|",
+    ]
     for name, row in rows.items():
         r = row["recipe"]
         err = row["tool_head_tip_centroid_error_cm"]
-        lines.append(f"| `{name}` | {r['train_clouds']} | {r['steps']} | {'yes' if r['balance'] else 'no'} | {row['mean_iou']:.3f} | "
-                     f"{row['mean_iou_tools']:.3f} | {'n/a' if err is None else f'{err:.2f}'} |")
+        lines.append(
+            f"| `{name}` | {r['train_clouds']} | {r['steps']} | {'yes' if r['balance'] else 'no'} | {row['mean_iou']:.3f} | "
+            f"{row['mean_iou_tools']:.3f} | {'n/a' if err is None else f'{err:.2f}'} |"
+        )
     data = {"validation": f"{val_dir}/clouds", "clouds": len(clouds), "segmenters": rows}
-    write_result("segmenter-val", data, "\n".join(lines), out_dir,
-                 command=f"cpmlang bench segmenter --compare {' '.join(map(str, folders))} --val {val_dir}")
+    write_result(
+        "segmenter-val",
+        data,
+        "\n".join(lines),
+        out_dir,
+        command=f"cpmlang bench segmenter --compare {' '.join(map(str, folders))} --val {val_dir}",
+    )
     return data

@@ -20,7 +20,17 @@ from pathlib import Path
 
 from cpmlang.bench.aggregate import aggregate, collect_results
 from cpmlang.bench.cache import Cache, split_digest
-from cpmlang.bench.experiments import ABLATIONS, BASELINES, TABLES, TASKS, Experiment, Table, all_experiments, select_experiments, table_experiments
+from cpmlang.bench.experiments import (
+    ABLATIONS,
+    BASELINES,
+    TABLES,
+    TASKS,
+    Experiment,
+    Table,
+    all_experiments,
+    select_experiments,
+    table_experiments,
+)
 from cpmlang.bench.jobs import eval_job, train_job
 from cpmlang.bench.pool import run_jobs
 from cpmlang.bench.render import write_experiment_files, write_report
@@ -29,8 +39,21 @@ from cpmlang.files import atomic_write_text
 
 # The names of the tables' layout and of the scales stay importable from here.
 __all__ = [
-    "ABLATIONS", "BASELINES", "SCALES", "TABLES", "TASKS", "Table", "aggregate", "all_experiments", "default_cache", "default_out",
-    "ensure_smoke_data", "run_tables", "scales_markdown", "select_experiments", "table_experiments",
+    "ABLATIONS",
+    "BASELINES",
+    "SCALES",
+    "TABLES",
+    "TASKS",
+    "Table",
+    "aggregate",
+    "all_experiments",
+    "default_cache",
+    "default_out",
+    "ensure_smoke_data",
+    "run_tables",
+    "scales_markdown",
+    "select_experiments",
+    "table_experiments",
 ]
 
 
@@ -147,7 +170,9 @@ def run_tables(
         summary["to_evaluate"] = [f"{e.name}@{s}" for e, s in to_evaluate]
         return summary
 
-    log(f"{scale.name}: {len(selected)} experiments; {len(to_train)} trainings and {len(to_evaluate)} evaluations to run, the rest cached ({cache_root})")
+    log(
+        f"{scale.name}: {len(selected)} experiments; {len(to_train)} trainings and {len(to_evaluate)} evaluations to run, the rest cached ({cache_root})"
+    )
 
     def trained_one(record: dict) -> None:
         if record["ok"]:

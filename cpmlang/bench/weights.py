@@ -106,12 +106,16 @@ def run_weight_study(
     validation_scale = scale_obj.with_changes(cases={**scale_obj.cases, **validation_cases}, seeds=(validation_seed,))
 
     experiments = [
-        Experiment(task, split, "cpm") for task in tasks for split in ("instance", *(f"category:{c}" for c in scale_obj.categories[task]))
+        Experiment(task, split, "cpm")
+        for task in tasks
+        for split in ("instance", *(f"category:{c}" for c in scale_obj.categories[task]))
     ]
     plain = Cache(cache_root, scale_obj, data_dir)
     missing = [e.name for e in experiments if plain.trained(e) is None]
     if missing:
-        raise CpmError(f"{cache_root}: CPM not trained for {', '.join(missing)}; run `cpmlang bench tables --scale {scale_obj.name}` first")
+        raise CpmError(
+            f"{cache_root}: CPM not trained for {', '.join(missing)}; run `cpmlang bench tables --scale {scale_obj.name}` first"
+        )
 
     # 1. Every candidate on validation cases.
     specs, where = [], {}
@@ -122,7 +126,12 @@ def run_weight_study(
             if cache.evaluated(experiment, validation_seed) is None:
                 specs.append(cache.eval_spec(experiment, validation_seed))
     log(f"weights: {len(specs)} validation evaluations to run")
-    run_jobs(eval_job, specs, workers, lambda r: log(f"validation {r['experiment']} {r.get('inputs', {}).get('weights')}: {r.get('score')}"))
+    run_jobs(
+        eval_job,
+        specs,
+        workers,
+        lambda r: log(f"validation {r['experiment']} {r.get('inputs', {}).get('weights')}: {r.get('score')}"),
+    )
 
     # 2. The best candidate per split; 3. its test evaluation on the tables' cases and seeds.
     chosen, specs = {}, []
@@ -142,15 +151,26 @@ def run_weight_study(
     for experiment in experiments:
         best, scores = chosen[experiment]
         candidates = CANDIDATES[experiment.task]
-        test = [WeightedCache(cache_root, scale_obj, data_dir, weights=candidates[best]).evaluated(experiment, s) for s in scale_obj.seeds]
+        test = [
+            WeightedCache(cache_root, scale_obj, data_dir, weights=candidates[best]).evaluated(experiment, s)
+            for s in scale_obj.seeds
+        ]
         skill = [plain.evaluated(experiment, s) for s in scale_obj.seeds]
-        mean = lambda records: float(np.mean([r["score"] for r in records])) if all(r and r.get("score") is not None for r in records) else None  # noqa: E731
-        rows.append({
-            "task": experiment.task, "split": experiment.split,
-            "validation": [{"weights": w, "score": None if not np.isfinite(s) else float(s)} for w, s in zip(candidates, scores)],
-            "chosen": candidates[best],
-            "test_score_chosen": mean(test), "test_score_skill_weights": mean(skill),
-        })
+        mean = lambda records: (
+            float(np.mean([r["score"] for r in records])) if all(r and r.get("score") is not None for r in records) else None
+        )  # noqa: E731
+        rows.append(
+            {
+                "task": experiment.task,
+                "split": experiment.split,
+                "validation": [
+                    {"weights": w, "score": None if not np.isfinite(s) else float(s)} for w, s in zip(candidates, scores)
+                ],
+                "chosen": candidates[best],
+                "test_score_chosen": mean(test),
+                "test_score_skill_weights": mean(skill),
+            }
+        )
 
     lines = [
         "# Composition weights chosen on validation demonstrations",
@@ -161,14 +181,33 @@ def run_weight_study(
         f"then evaluated once on the tables' test cases ({scale_obj.cases['pour']} / {scale_obj.cases['safe_place']} per seed, "
         f"seeds {', '.join(map(str, scale_obj.seeds))}). No test number was used to choose.",
         "",
-        "| task | split | " + " | ".join(f"val: candidate {i}" for i in range(max(map(len, CANDIDATES.values())))) + " | chosen | test, chosen | test, skill's weights |",
+        "| task | split | "
+        + " | ".join(f"val: candidate {i}" for i in range(max(map(len, CANDIDATES.values()))))
+        + " | chosen | test, chosen | test, skill's weights |",
         "|---|---|" + "---:|" * max(map(len, CANDIDATES.values())) + "---|---:|---:|",
     ]
     for row in rows:
         cells = [f"{v['score']:.1f}" if v["score"] is not None else "n/a" for v in row["validation"]]
         fmt = lambda v: "n/a" if v is None else f"{v:.1f}"  # noqa: E731
-        lines.append(f"| {row['task']} | {row['split']} | " + " | ".join(cells) + f" | {_label(row['chosen'])} | {fmt(row['test_score_chosen'])} | {fmt(row['test_score_skill_weights'])} |")
-    lines += ["", "Candidates: " + "; ".join(f"{task}: " + ", ".join(f"{i} = {_label(w)}" for i, w in enumerate(c)) for task, c in CANDIDATES.items() if task in tasks)]
-    data = {"scale": scale_obj.name, "candidates": {t: CANDIDATES[t] for t in tasks}, "validation_cases": validation_cases, "rows": rows}
+        lines.append(
+            f"| {row['task']} | {row['split']} | "
+            + " | ".join(cells)
+            + f" | {_label(row['chosen'])} | {fmt(row['test_score_chosen'])} | {fmt(row['test_score_skill_weights'])} |"
+        )
+    lines += [
+        "",
+        "Candidates: "
+        + "; ".join(
+            f"{task}: " + ", ".join(f"{i} = {_label(w)}" for i, w in enumerate(c))
+            for task, c in CANDIDATES.items()
+            if task in tasks
+        ),
+    ]
+    data = {
+        "scale": scale_obj.name,
+        "candidates": {t: CANDIDATES[t] for t in tasks},
+        "validation_cases": validation_cases,
+        "rows": rows,
+    }
     write_result("weights", data, "\n".join(lines), out)
     return data

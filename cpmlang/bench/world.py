@@ -57,7 +57,9 @@ def run_world_benchmark(out_dir: str | Path = "results", seeds: int = 3, object_
                     pour_s.append(seconds)
                     pour_scores.append(result.score)
                 else:
-                    poses = good_place_poses(scene, np.radians(rng.uniform(0, 12)), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi))
+                    poses = good_place_poses(
+                        scene, np.radians(rng.uniform(0, 12)), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)
+                    )
                     seconds, result = _timed(simulator.safe_place, poses)
                     place_s.append(seconds)
                     place_scores.append(result.score)

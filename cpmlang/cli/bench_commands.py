@@ -14,7 +14,9 @@ def register(subparsers) -> None:
     world.add_argument("--out", default=None, help="results folder (default results/)")
     world.set_defaults(func=_world)
 
-    sampler = verbs.add_parser("sampler", help="sampler variants (naive, DDPM-200, few-step, correctors, direct sum): score and time")
+    sampler = verbs.add_parser(
+        "sampler", help="sampler variants (naive, DDPM-200, few-step, correctors, direct sum): score and time"
+    )
     sampler.add_argument("--data", default="data")
     sampler.add_argument("--part", choices=["val", "test"], default="test", help="val: choose the default; test: report it")
     sampler.add_argument("--safe-place-cases", type=positive_int, default=30)
@@ -23,8 +25,12 @@ def register(subparsers) -> None:
     sampler.add_argument("--variants", nargs="*", default=None, help="labels of the variants to run (default: all)")
     sampler.add_argument("--time-scenes", type=non_negative_int, default=0, help="scenes per task for the timing pass (0: none)")
     sampler.add_argument("--default", default=None, help="the sampler reported as the default (test part: the shipped default)")
-    sampler.add_argument("--categories", nargs="*", default=[], help="held-out categories: their test cases, with primitives trained without them")
-    sampler.add_argument("--category-primitives", default="runs/sampler-primitives", help="holds category-<name>/<relation>/ primitive folders")
+    sampler.add_argument(
+        "--categories", nargs="*", default=[], help="held-out categories: their test cases, with primitives trained without them"
+    )
+    sampler.add_argument(
+        "--category-primitives", default="runs/sampler-primitives", help="holds category-<name>/<relation>/ primitive folders"
+    )
     sampler.add_argument("--time-only", action="store_true", help="run (or read) the timing pass only")
     sampler.add_argument("--cached-only", action="store_true", help="report the finished results only, run nothing new")
     sampler.add_argument("--tasks", nargs="+", choices=["safe_place", "pour"], default=["safe_place", "pour"])
@@ -32,26 +38,55 @@ def register(subparsers) -> None:
     sampler.add_argument("--out", default=None)
     sampler.set_defaults(func=_sampler)
 
-    perception = verbs.add_parser("perception", help="CPM with true vs predicted part masks, with and without depth noise and dropout")
+    perception = verbs.add_parser(
+        "perception", help="CPM with true vs predicted part masks, with and without depth noise and dropout"
+    )
     perception.add_argument("--data", default="data")
-    perception.add_argument("--setting", default="instance", choices=["instance", "category"],
-                            help="instance: novel instances, shipped segmenter (default); category: novel categories, each with the segmenter that held it out")
-    perception.add_argument("--primitives", default="shipped", choices=["shipped", "tables"],
-                            help="with --setting category: the shipped primitives (default) or the novel-category CPMs of a `bench tables` run")
-    perception.add_argument("--segmenters", default=None, help="the held-out-group segmenters of `bench segmenter` (default weights/segmenter-held-out)")
-    perception.add_argument("--scale", default="cpu", help="the `bench tables` scale whose cached models --setting category uses (default cpu)")
+    perception.add_argument(
+        "--setting",
+        default="instance",
+        choices=["instance", "category"],
+        help="instance: novel instances, shipped segmenter (default); category: novel categories, each with the segmenter that held it out",
+    )
+    perception.add_argument(
+        "--primitives",
+        default="shipped",
+        choices=["shipped", "tables"],
+        help="with --setting category: the shipped primitives (default) or the novel-category CPMs of a `bench tables` run",
+    )
+    perception.add_argument(
+        "--segmenters",
+        default=None,
+        help="the held-out-group segmenters of `bench segmenter` (default weights/segmenter-held-out)",
+    )
+    perception.add_argument(
+        "--scale", default="cpu", help="the `bench tables` scale whose cached models --setting category uses (default cpu)"
+    )
     perception.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
-    perception.add_argument("--pour-cases", type=positive_int, default=None, help="default: 10 (per category with --setting category)")
+    perception.add_argument(
+        "--pour-cases", type=positive_int, default=None, help="default: 10 (per category with --setting category)"
+    )
     perception.add_argument("--place-cases", type=positive_int, default=None, help="default: 20 (instance) or 10 per category")
     perception.add_argument("--out", default=None)
     perception.set_defaults(func=_perception)
 
-    segmenter = verbs.add_parser("segmenter", help="the part segmenter: IoU and part centroids on novel instances and on held-out categories")
+    segmenter = verbs.add_parser(
+        "segmenter", help="the part segmenter: IoU and part centroids on novel instances and on held-out categories"
+    )
     segmenter.add_argument("--data", default="data", help="dataset folder with clouds/ (`cpmlang data clouds`)")
-    segmenter.add_argument("--cache", default=None, help="the held-out-group segmenters, trained when missing (default weights/segmenter-held-out)")
-    segmenter.add_argument("--max-steps", type=positive_int, default=2000, help="their training budget in optimiser steps (default 2000, as shipped)")
-    segmenter.add_argument("--compare", nargs="+", default=None, metavar="DIR",
-                           help="instead: score these trained segmenters on --val clouds (results/segmenter-val.md)")
+    segmenter.add_argument(
+        "--cache", default=None, help="the held-out-group segmenters, trained when missing (default weights/segmenter-held-out)"
+    )
+    segmenter.add_argument(
+        "--max-steps", type=positive_int, default=2000, help="their training budget in optimiser steps (default 2000, as shipped)"
+    )
+    segmenter.add_argument(
+        "--compare",
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="instead: score these trained segmenters on --val clouds (results/segmenter-val.md)",
+    )
     segmenter.add_argument("--val", default="data/val", help="with --compare: a validation render (default data/val)")
     segmenter.add_argument("--out", default=None)
     segmenter.set_defaults(func=_segmenter)
@@ -61,16 +96,21 @@ def register(subparsers) -> None:
     data.add_argument("--out", default=None)
     data.set_defaults(func=_data)
 
-    robustness = verbs.add_parser("robustness", help="the probe suite: generated bad inputs, faults and kills, each run as a user would",
-                                  description="Run every probe (bad skill, scene, trajectory, weights and cloud files, bad arguments, "
-                                  "signals, concurrent writers) as its own cpmlang process under a 4 GiB memory cap and a time limit, "
-                                  "and write results/robustness.json and .md: clear errors, tracebacks, hangs, crashes, data lost.")
+    robustness = verbs.add_parser(
+        "robustness",
+        help="the probe suite: generated bad inputs, faults and kills, each run as a user would",
+        description="Run every probe (bad skill, scene, trajectory, weights and cloud files, bad arguments, "
+        "signals, concurrent writers) as its own cpmlang process under a 4 GiB memory cap and a time limit, "
+        "and write results/robustness.json and .md: clear errors, tracebacks, hangs, crashes, data lost.",
+    )
     robustness.add_argument("--only", default=None, metavar="REGEX", help="only the probes whose name matches, e.g. '^scene/'")
     robustness.add_argument("--workers", type=positive_int, default=2, help="probes at once (default 2)")
     robustness.add_argument("--out", default=None, help="results folder (default results/)")
     robustness.set_defaults(func=_robustness)
 
-    primitives = verbs.add_parser("primitives", help="sample each trained primitive alone on held-out examples; fill its card's quality")
+    primitives = verbs.add_parser(
+        "primitives", help="sample each trained primitive alone on held-out examples; fill its card's quality"
+    )
     primitives.add_argument("names", nargs="*", help="primitives (default: every trained one)")
     primitives.add_argument("--data", default="data")
     primitives.add_argument("--cases", type=positive_int, default=40)
@@ -83,7 +123,12 @@ def register(subparsers) -> None:
         description="For the CPMs a `bench tables` run trained (one per split), score each candidate weighting of the skill "
         "on the split's validation demonstrations, keep the best, and evaluate it on the test cases (results/bench/weights.md).",
     )
-    weights.add_argument("--scale", default="cpu", choices=["smoke", "cpu", "cpu-2x", "paper"], help="the `bench tables` run whose CPMs are used (default cpu)")
+    weights.add_argument(
+        "--scale",
+        default="cpu",
+        choices=["smoke", "cpu", "cpu-2x", "paper"],
+        help="the `bench tables` run whose CPMs are used (default cpu)",
+    )
     weights.add_argument("--data", default="data", help="that run's dataset (default data/)")
     weights.add_argument("--cache", default=None, help="that run's cache folder (default runs/bench/<scale>)")
     weights.add_argument("--out", default=None, help="results folder (default the scale's, results/bench for cpu)")
@@ -99,20 +144,61 @@ def register(subparsers) -> None:
         "test cases in simulation, and write results/bench/REPORT.md beside the paper's numbers. Finished "
         "trainings and evaluations are cached under a key of their inputs; a killed run resumes.",
     )
-    tables.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "cpu-2x", "paper"], help="sizes of data, networks and protocol (default smoke)")
-    tables.add_argument("--data", default=None, help="dataset folder (default: smoke simulates one into the cache; cpu and paper use data/)")
-    tables.add_argument("--out", default=None, help="results folder (default results/bench for cpu, results/bench-<scale> otherwise)")
-    tables.add_argument("--only", nargs="+", default=None, metavar="EXPERIMENT", help="tables (table1 .. table4, table1_success, table2_success) or globs over experiment names such as 'pour/category:mug/*'")
+    tables.add_argument(
+        "--scale",
+        default="smoke",
+        choices=["smoke", "cpu", "cpu-2x", "paper"],
+        help="sizes of data, networks and protocol (default smoke)",
+    )
+    tables.add_argument(
+        "--data", default=None, help="dataset folder (default: smoke simulates one into the cache; cpu and paper use data/)"
+    )
+    tables.add_argument(
+        "--out", default=None, help="results folder (default results/bench for cpu, results/bench-<scale> otherwise)"
+    )
+    tables.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="EXPERIMENT",
+        help="tables (table1 .. table4, table1_success, table2_success) or globs over experiment names such as 'pour/category:mug/*'",
+    )
     tables.add_argument("--cache", default=None, help="cache folder (default runs/bench/<scale>)")
-    tables.add_argument("--workers", type=positive_int, default=None, help="parallel processes (default 1); with --backend ray, jobs at once (default: as many as the cluster runs)")
-    tables.add_argument("--threads", type=positive_int, default=1, help="torch threads per process (default 1); with --backend ray, the CPUs each job reserves")
-    tables.add_argument("--backend", choices=["local", "ray"], default="local",
-                        help="local: run the trainings and evaluations here (default); ray: as Ray tasks on the cluster at --ray-address, "
-                        "$RAY_ADDRESS or a new local one (same cache; the data and cache folders must be on a file system every node "
-                        "shares; pip install 'cpmlang[ray]')")
-    tables.add_argument("--ray-address", default=None, metavar="ADDR", help="with --backend ray: the Ray cluster to join (default: $RAY_ADDRESS, else a new local instance)")
-    tables.add_argument("--sampler", choices=list(SAMPLERS), default=None, help="evaluate the diffusion methods with this sampler instead of the scale's (the trainings are reused)")
-    tables.add_argument("--sampler-steps", type=positive_int, default=None, help="denoising steps of --sampler (default: the sampler's own)")
+    tables.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="parallel processes (default 1); with --backend ray, jobs at once (default: as many as the cluster runs)",
+    )
+    tables.add_argument(
+        "--threads",
+        type=positive_int,
+        default=1,
+        help="torch threads per process (default 1); with --backend ray, the CPUs each job reserves",
+    )
+    tables.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="local: run the trainings and evaluations here (default); ray: as Ray tasks on the cluster at --ray-address, "
+        "$RAY_ADDRESS or a new local one (same cache; the data and cache folders must be on a file system every node "
+        "shares; pip install 'cpmlang[ray]')",
+    )
+    tables.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="with --backend ray: the Ray cluster to join (default: $RAY_ADDRESS, else a new local instance)",
+    )
+    tables.add_argument(
+        "--sampler",
+        choices=list(SAMPLERS),
+        default=None,
+        help="evaluate the diffusion methods with this sampler instead of the scale's (the trainings are reused)",
+    )
+    tables.add_argument(
+        "--sampler-steps", type=positive_int, default=None, help="denoising steps of --sampler (default: the sampler's own)"
+    )
     tables.add_argument("--dry-run", action="store_true", help="list the experiments to train and evaluate, and what is cached")
     tables.add_argument("--scales", action="store_true", help="print the scales' sizes and costs and exit")
     tables.set_defaults(func=_tables)
@@ -137,9 +223,20 @@ def _sampler(args) -> int:
     from cpmlang.bench.commands import sampler_command
 
     return sampler_command(
-        args.data, args.part, {"safe_place": args.safe_place_cases, "pour": args.pour_cases}, args.samples,
-        args.variants, args.time_scenes, args.cache, args.out, args.default, tuple(args.tasks),
-        tuple(args.categories), args.category_primitives, time_only=args.time_only, cached_only=args.cached_only,
+        args.data,
+        args.part,
+        {"safe_place": args.safe_place_cases, "pour": args.pour_cases},
+        args.samples,
+        args.variants,
+        args.time_scenes,
+        args.cache,
+        args.out,
+        args.default,
+        tuple(args.tasks),
+        tuple(args.categories),
+        args.category_primitives,
+        time_only=args.time_only,
+        cached_only=args.cached_only,
     )
 
 
@@ -147,8 +244,12 @@ def _weights(args) -> int:
     from cpmlang.bench.commands import weights_command
 
     return weights_command(
-        args.scale, args.data, cache_dir=args.cache, out_dir=args.out,
-        validation_cases={"pour": args.pour_cases, "safe_place": args.place_cases}, workers=args.workers,
+        args.scale,
+        args.data,
+        cache_dir=args.cache,
+        out_dir=args.out,
+        validation_cases={"pour": args.pour_cases, "safe_place": args.place_cases},
+        workers=args.workers,
     )
 
 
@@ -156,9 +257,19 @@ def _tables(args) -> int:
     from cpmlang.bench.commands import tables_command
 
     return tables_command(
-        args.scale, scales=args.scales, data_dir=args.data, out_dir=args.out, only=args.only, cache_dir=args.cache,
-        workers=args.workers, threads=args.threads, dry_run=args.dry_run, sampler=args.sampler, sampler_steps=args.sampler_steps,
-        backend=args.backend, ray_address=args.ray_address,
+        args.scale,
+        scales=args.scales,
+        data_dir=args.data,
+        out_dir=args.out,
+        only=args.only,
+        cache_dir=args.cache,
+        workers=args.workers,
+        threads=args.threads,
+        dry_run=args.dry_run,
+        sampler=args.sampler,
+        sampler_steps=args.sampler_steps,
+        backend=args.backend,
+        ray_address=args.ray_address,
     )
 
 
@@ -184,6 +295,13 @@ def _perception(args) -> int:
     from cpmlang.bench.commands import perception_command
 
     return perception_command(
-        args.data, setting=args.setting, primitives=args.primitives, scale=args.scale, pour_cases=args.pour_cases,
-        place_cases=args.place_cases, out_dir=args.out, cache_dir=args.cache, segmenter_cache=args.segmenters,
+        args.data,
+        setting=args.setting,
+        primitives=args.primitives,
+        scale=args.scale,
+        pour_cases=args.pour_cases,
+        place_cases=args.place_cases,
+        out_dir=args.out,
+        cache_dir=args.cache,
+        segmenter_cache=args.segmenters,
     )

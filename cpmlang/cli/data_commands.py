@@ -14,20 +14,39 @@ def register(subparsers) -> None:
     generate = verbs.add_parser("generate", help="simulate expert candidates, keep the successes, write shards")
     generate.add_argument("--task", required=True, choices=["pour", "safe_place"])
     generate.add_argument("--num", type=positive_int, required=True, help="candidates to simulate (rounded up to whole shards)")
-    generate.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: 2); with --backend ray, shards in flight at once (default: as many as the cluster runs)")
+    generate.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="worker processes (default: 2); with --backend ray, shards in flight at once (default: as many as the cluster runs)",
+    )
     generate.add_argument("--out", default="data", help="dataset folder (default: data)")
     generate.add_argument("--seed", type=seed_int, default=0, help="base seed of the candidates")
     generate.add_argument("--shard-size", type=positive_int, default=None)
-    generate.add_argument("--backend", choices=["local", "ray"], default="local",
-                          help="local: a process pool on this machine (default); ray: one Ray task per shard, on the cluster at "
-                          "--ray-address, $RAY_ADDRESS or a new local one (same shards; --out must be on a file system every node shares; "
-                          "pip install 'cpmlang[ray]')")
-    generate.add_argument("--ray-address", default=None, metavar="ADDR", help="with --backend ray: the Ray cluster to join (default: $RAY_ADDRESS, else a new local instance)")
+    generate.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="local: a process pool on this machine (default); ray: one Ray task per shard, on the cluster at "
+        "--ray-address, $RAY_ADDRESS or a new local one (same shards; --out must be on a file system every node shares; "
+        "pip install 'cpmlang[ray]')",
+    )
+    generate.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="with --backend ray: the Ray cluster to join (default: $RAY_ADDRESS, else a new local instance)",
+    )
     generate.add_argument("--no-examples", action="store_true", help="do not rebuild splits and training examples")
     generate.set_defaults(func=_generate)
 
     clouds = verbs.add_parser("clouds", help="render part-labelled object clouds for the part segmenter (DIR/clouds)")
-    clouds.add_argument("--num", type=positive_int, default=6000, help="scenes to render, two clouds each (default 6000, as the shipped segmenter)")
+    clouds.add_argument(
+        "--num",
+        type=positive_int,
+        default=6000,
+        help="scenes to render, two clouds each (default 6000, as the shipped segmenter)",
+    )
     clouds.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: 2)")
     clouds.add_argument("--out", default="data", help="dataset folder (default: data)")
     clouds.add_argument("--seed", type=seed_int, default=0, help="base seed of the scenes")
@@ -63,7 +82,10 @@ def _rebuild_examples(data_dir, skills=None) -> None:
     demos = load_demonstrations(data_dir)
     write_splits(demos, data_dir)
     counts = build_examples(demos, skill_graphs(skills or skills_dir()), data_dir)
-    print(f"{len(demos)} demonstrations; training examples per relation: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    print(
+        f"{len(demos)} demonstrations; training examples per relation: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+    )
 
 
 def _clouds(args) -> int:
@@ -75,8 +97,10 @@ def _clouds(args) -> int:
     summary = generate_clouds(args.num, args.out, workers=args.workers or default_workers(), base_seed=args.seed)
     clouds = load_clouds(args.out)
     per_category = Counter(clouds.categories.tolist())
-    print(f"{len(clouds)} clouds from {summary['scenes']} scenes ({summary['new_shards']} new shards) in {args.out}/clouds; "
-          + ", ".join(f"{k} {v}" for k, v in sorted(per_category.items())))
+    print(
+        f"{len(clouds)} clouds from {summary['scenes']} scenes ({summary['new_shards']} new shards) in {args.out}/clouds; "
+        + ", ".join(f"{k} {v}" for k, v in sorted(per_category.items()))
+    )
     return 0
 
 
@@ -94,7 +118,9 @@ def _generate(args) -> int:
         ray_address=args.ray_address,
     )
     stats = dataset_statistics(args.out)[args.task]
-    print(f"{args.task}: {stats['kept']} kept of {stats['simulated']} simulated ({summary['new_shards']} new shards, {summary['seconds']:.0f} s)")
+    print(
+        f"{args.task}: {stats['kept']} kept of {stats['simulated']} simulated ({summary['new_shards']} new shards, {summary['seconds']:.0f} s)"
+    )
     if not args.no_examples:
         _rebuild_examples(args.out)
     return 0
@@ -109,7 +135,10 @@ def _stats(args) -> int:
         return 0
     for task, entry in stats.items():
         rate = entry["kept_per_worker_minute"]
-        print(f"{task}: {entry['kept']} kept / {entry['simulated']} simulated" + (f", {rate:.1f} kept per worker-minute" if rate else ""))
+        print(
+            f"{task}: {entry['kept']} kept / {entry['simulated']} simulated"
+            + (f", {rate:.1f} kept per worker-minute" if rate else "")
+        )
         print(f"  {'category':<14}{'simulated':>10}{'kept':>8}{'rate':>8}")
         for category, row in sorted(entry["categories"].items()):
             print(f"  {category:<14}{row['simulated']:>10}{row['kept']:>8}{row['success_rate']:>8.0%}")
@@ -147,7 +176,14 @@ def _examples(args) -> int:
     if args.index is None:
         print(f"{len(data['demo_ids'])} examples of {args.relation}")
         for i, (demo, skill, fp, ap, fc, ac) in enumerate(
-            zip(data["demo_ids"], data["skill"], data["function_part"], data["anchor_part"], data["function_category"], data["anchor_category"])
+            zip(
+                data["demo_ids"],
+                data["skill"],
+                data["function_part"],
+                data["anchor_part"],
+                data["function_category"],
+                data["anchor_category"],
+            )
         ):
             print(f"{i:6d}  {demo}  {skill}: {args.relation}({fp}({fc}), {ap}({ac}))")
         return 0
@@ -156,7 +192,12 @@ def _examples(args) -> int:
     from cpmlang.data.pictures import draw_example
 
     out = args.out or f"{args.relation}-{args.index}.png"
-    draw_example(data["anchor_points"][args.index], data["function_points"][args.index], data["poses"][args.index], out,
-                 title=f"{args.relation}: {data['demo_ids'][args.index]}")
+    draw_example(
+        data["anchor_points"][args.index],
+        data["function_points"][args.index],
+        data["poses"][args.index],
+        out,
+        title=f"{args.relation}: {data['demo_ids'][args.index]}",
+    )
     print(f"wrote {out}")
     return 0

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
-    segment = subparsers.add_parser("segment", help="predict part masks for a scene (or a raw scene cloud) with the learned segmenter")
+    segment = subparsers.add_parser(
+        "segment", help="predict part masks for a scene (or a raw scene cloud) with the learned segmenter"
+    )
     source = segment.add_mutually_exclusive_group(required=True)
     source.add_argument("scene", nargs="?", help="scene.npz (its part keys, if any, are replaced)")
     source.add_argument("--cloud", help="one point cloud of a whole table scene (.npz key 'points', or .ply)")
@@ -87,8 +89,12 @@ def _segment(args) -> int:
     from cpmlang.scene import save_scene
 
     scene, predictions = scene_from_input(
-        args.scene, args.cloud, parse_point(args.function_near, "--function-near"),
-        parse_point(args.anchor_near, "--anchor-near"), args.weights, force=True
+        args.scene,
+        args.cloud,
+        parse_point(args.function_near, "--function-near"),
+        parse_point(args.anchor_near, "--anchor-near"),
+        args.weights,
+        force=True,
     )
     save_scene(scene, args.out)
     print(describe_parts(scene, predictions))

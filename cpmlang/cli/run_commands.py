@@ -16,20 +16,42 @@ def register(subparsers) -> None:
     source.add_argument("--cloud", help="one point cloud of a whole table scene (.npz key 'points', or .ply)")
     run.add_argument("--function-near", default=None, help="with --cloud: x,y,z near the function object")
     run.add_argument("--anchor-near", default=None, help="with --cloud: x,y,z near the anchor object")
-    run.add_argument("--samples", type=samples_int, default=5, metavar="K", help=f"the number of trajectories, 1 to {MAX_SAMPLES} (default 5)")
+    run.add_argument(
+        "--samples", type=samples_int, default=5, metavar="K", help=f"the number of trajectories, 1 to {MAX_SAMPLES} (default 5)"
+    )
     run.add_argument("--seed", type=seed_int, default=0)
-    run.add_argument("--sampler", default=DEFAULT_SAMPLER, metavar="NAME",
-                     help="; ".join(f"{name}: {spec.description}" for name, spec in SAMPLERS.items()))
-    run.add_argument("--steps", type=positive_int, default=None, metavar="N", help="denoising steps, replacing the sampler's own (1 to the primitives' training steps, 200)")
+    run.add_argument(
+        "--sampler",
+        default=DEFAULT_SAMPLER,
+        metavar="NAME",
+        help="; ".join(f"{name}: {spec.description}" for name, spec in SAMPLERS.items()),
+    )
+    run.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="denoising steps, replacing the sampler's own (1 to the primitives' training steps, 200)",
+    )
     run.add_argument("--out", default=None, help="trajectory file (default: <skill>-traj.json)")
-    run.add_argument("--save-scene", default=None, metavar="OUT.npz",
-                     help="write the scene the skill ran on (with the segmenter's part masks when it segmented) to inspect, show or score")
+    run.add_argument(
+        "--save-scene",
+        default=None,
+        metavar="OUT.npz",
+        help="write the scene the skill ran on (with the segmenter's part masks when it segmented) to inspect, show or score",
+    )
     run.add_argument("--segmenter", default=None, metavar="DIR", help="segmenter weights folder (default weights/segmenter)")
     run.add_argument("--render", default=None, help="picture of the rank-0 trajectory (PNG)")
-    run.add_argument("--export", default=None, metavar="OUT.glb",
-                     help="3-D scene of A and every sample's trajectory (.glb or .gltf) to look at in any glTF viewer")
+    run.add_argument(
+        "--export",
+        default=None,
+        metavar="OUT.glb",
+        help="3-D scene of A and every sample's trajectory (.glb or .gltf) to look at in any glTF viewer",
+    )
     run.add_argument("--explain", default=None, help="picture of each primitive's samples beside the composition (PNG)")
-    run.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: measured fastest for the sampling loop)")
+    run.add_argument(
+        "--threads", type=positive_int, default=1, help="torch threads (default 1: measured fastest for the sampling loop)"
+    )
     run.set_defaults(func=_run)
 
     demo = subparsers.add_parser("demo", help="make a scene, pour from a mug into a bowl, simulate and score it")
@@ -69,8 +91,13 @@ def _run(args) -> int:
 
     get_sampler(args.sampler, args.steps)  # an unknown name fails here, before any loading
     inputs = [p for p in (args.skill, args.scene, args.cloud) if p]
-    for option, output in (("--out", args.out), ("--save-scene", args.save_scene), ("--render", args.render),
-                           ("--explain", args.explain), ("--export", args.export)):
+    for option, output in (
+        ("--out", args.out),
+        ("--save-scene", args.save_scene),
+        ("--render", args.render),
+        ("--explain", args.explain),
+        ("--export", args.export),
+    ):
         refuse_overwriting_inputs(option, output, inputs)
     if args.export:
         from cpmlang.sim.export import check_export_path
@@ -78,8 +105,11 @@ def _run(args) -> int:
         check_export_path(args.export)  # a bad suffix fails before sampling
     graph = load_skill(args.skill)
     scene, predictions = scene_from_input(
-        args.scene, args.cloud, parse_point(args.function_near, "--function-near"), parse_point(args.anchor_near, "--anchor-near"),
-        args.segmenter
+        args.scene,
+        args.cloud,
+        parse_point(args.function_near, "--function-near"),
+        parse_point(args.anchor_near, "--anchor-near"),
+        args.segmenter,
     )
     scene_file = args.scene or args.cloud
     segmented = predictions is not None
@@ -101,12 +131,16 @@ def _run(args) -> int:
     except (MissingPartError, SkillErrors) as error:
         if not segmented:
             raise
-        raise CpmError(f"{error}\n(the part masks are the segmenter's: it found no points of that part on that object; "
-                               "see the parts listed above, or give the scene its part keys)") from None
+        raise CpmError(
+            f"{error}\n(the part masks are the segmenter's: it found no points of that part on that object; "
+            "see the parts listed above, or give the scene its part keys)"
+        ) from None
     _report_dropped(result)
     out = args.out or str(default_output(args.skill))
     save_trajectory_document(trajectory_document(result, scene, args.skill, scene_file), out)
-    print(f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({result.settings['name']}, {result.settings['steps']} steps); wrote {out}")
+    print(
+        f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({result.settings['name']}, {result.settings['steps']} steps); wrote {out}"
+    )
     if args.render:
         from cpmlang.sim.pictures import draw_trajectory
 
@@ -121,9 +155,17 @@ def _run(args) -> int:
         from cpmlang.compose.explain import explain
         from cpmlang.compose.pipeline import build_terms
 
-        explain(build_terms(result.used, scene, {t.relation: t.primitive for t in result.sampler.terms}, args.seed),
-                scene, args.explain, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps,
-                constraints=result.used, skill=graph.skill)
+        explain(
+            build_terms(result.used, scene, {t.relation: t.primitive for t in result.sampler.terms}, args.seed),
+            scene,
+            args.explain,
+            num_samples=args.samples,
+            seed=args.seed,
+            sampler=args.sampler,
+            steps=args.steps,
+            constraints=result.used,
+            skill=graph.skill,
+        )
         print(f"wrote {args.explain}")
     return 0
 
@@ -147,8 +189,10 @@ def _demo(args) -> int:
     start = time.perf_counter()
     out = Path(args.out_dir)
     if out.exists() and not out.is_dir():
-        raise CpmError(f"{out}: exists and is not a folder; the demo writes its scene, trajectory and picture "
-                       "into a folder: remove the file or pass --out-dir DIR")
+        raise CpmError(
+            f"{out}: exists and is not a folder; the demo writes its scene, trajectory and picture "
+            "into a folder: remove the file or pass --out-dir DIR"
+        )
     out.mkdir(parents=True, exist_ok=True)
     scene = make_scene("mug", "bowl", args.seed)
     save_scene(scene, out / "scene.npz")

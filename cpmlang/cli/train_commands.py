@@ -42,18 +42,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     stop = p.add_mutually_exclusive_group()
     stop.add_argument("--max-epochs", type=positive_int, default=None, metavar="N")
     stop.add_argument("--max-steps", type=positive_int, default=None, metavar="N")
-    stop.add_argument(
-        "--max-time", default=None, metavar="T", help="DD:HH:MM:SS, or minutes (e.g. 10), or 90s/10m/2h"
-    )
+    stop.add_argument("--max-time", default=None, metavar="T", help="DD:HH:MM:SS, or minutes (e.g. 10), or 90s/10m/2h")
     p.add_argument("--devices", type=positive_int, default=1, metavar="N", help="processes (CPU) or GPUs per node (default 1)")
     p.add_argument("--strategy", default="auto", help="Lightning strategy, e.g. ddp (default auto)")
-    p.add_argument("--accelerator", default=None, metavar="cpu|gpu|auto",
-                   help="Lightning accelerator (default: $CPMLANG_ACCELERATOR, else cpu)")
-    p.add_argument("--num-nodes", type=positive_int, default=1, metavar="N", help="machines in a multi-node DDP run (default 1; see README)")
+    p.add_argument(
+        "--accelerator",
+        default=None,
+        metavar="cpu|gpu|auto",
+        help="Lightning accelerator (default: $CPMLANG_ACCELERATOR, else cpu)",
+    )
+    p.add_argument(
+        "--num-nodes", type=positive_int, default=1, metavar="N", help="machines in a multi-node DDP run (default 1; see README)"
+    )
     p.add_argument("--threads", type=positive_int, default=None, metavar="N", help="torch threads per process")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoints/last.ckpt")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="export folder, named NAME to be found by the registry (default: your own primitives folder, see above)")
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="export folder, named NAME to be found by the registry (default: your own primitives folder, see above)",
+    )
     p.add_argument("--force", action="store_true", help="allow replacing the shipped primitives/NAME")
     p.add_argument("--run-dir", default=None, metavar="DIR", help="logs and checkpoints (default: runs/NAME-SPLIT)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -84,9 +92,9 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
     import torch
 
     from cpmlang.errors import CpmError
-    from cpmlang.training import quiet_lightning
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
     from cpmlang.perception.training import train_segmenter
+    from cpmlang.training import quiet_lightning
 
     if args.max_steps < 1:
         raise CpmError(f"--max-steps must be at least 1, got {args.max_steps}")
@@ -97,8 +105,16 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     quiet_lightning()
     holdout = tuple(c for c in args.holdout.split(",") if c)
-    result = train_segmenter(args.data, out, holdout, args.max_steps, args.max_time, seed=args.seed, progress=not args.no_progress,
-                             balance=not args.no_balance)
+    result = train_segmenter(
+        args.data,
+        out,
+        holdout,
+        args.max_steps,
+        args.max_time,
+        seed=args.seed,
+        progress=not args.no_progress,
+        balance=not args.no_balance,
+    )
 
     def fmt(value):
         return f"{value:.3f}" if value is not None else "n/a"
@@ -157,7 +173,9 @@ def _where_the_registry_finds(out: Path, name: str) -> str:
     except Exception:  # a broken registry elsewhere must not hide the export
         found = None
     if found is not None and found.directory.resolve() == Path(out).resolve():
-        return f"the registry now uses it for '{name}' ({found.origin}); `cpmlang primitives` lists where each primitive comes from"
+        return (
+            f"the registry now uses it for '{name}' ({found.origin}); `cpmlang primitives` lists where each primitive comes from"
+        )
     if Path(out).name != name:
         return f"note: the registry finds a primitive only in a folder named after it ({name}/); rename {out} to use it"
     return f"to use it: CPMLANG_PRIMITIVES={Path(out).parent} cpmlang run ..."

@@ -23,9 +23,13 @@ def register(subparsers) -> None:
     make.add_argument("--dropout", type=float, default=0.0, metavar="P", help="fraction of points removed at random")
     make.add_argument("--cameras", type=positive_int, default=3, help="number of depth cameras (default 3)")
     make.add_argument("-o", "--out", required=True, help="scene file to write (.npz)")
-    make.add_argument("--raw", default=None, metavar="TABLE.ply",
-                      help="also write the raw cloud a depth camera would give: both objects on a sampled table plane, "
-                           "no part labels (.ply or .npz), for `cpmlang run --cloud`")
+    make.add_argument(
+        "--raw",
+        default=None,
+        metavar="TABLE.ply",
+        help="also write the raw cloud a depth camera would give: both objects on a sampled table plane, "
+        "no part labels (.ply or .npz), for `cpmlang run --cloud`",
+    )
     make.set_defaults(func=_scene_make)
     show = verbs.add_parser("show", help="draw a scene's points coloured by part (PNG)")
     show.add_argument("scene", help="scene file (.npz)")
@@ -35,11 +39,20 @@ def register(subparsers) -> None:
     evaluate = subparsers.add_parser("eval", help="simulate a trajectory file's samples in PyBullet and print their task scores")
     evaluate.add_argument("--scene", required=True, help="scene file (.npz)")
     evaluate.add_argument("--traj", required=True, help="trajectory file (.json, docs/formats.md, Trajectory file)")
-    evaluate.add_argument("--task", choices=["pour", "safe_place"], default=None,
-                          help="default: the trajectory's skill if it is a task, else the one the scene's categories take part in")
-    evaluate.add_argument("--max-travel", type=_metres, default=None, metavar="METRES",
-                          help="the farthest a key pose may move F's centroid (default: max(2 m, 5 x the scene's extent); "
-                               "docs/formats.md, Task scores)")
+    evaluate.add_argument(
+        "--task",
+        choices=["pour", "safe_place"],
+        default=None,
+        help="default: the trajectory's skill if it is a task, else the one the scene's categories take part in",
+    )
+    evaluate.add_argument(
+        "--max-travel",
+        type=_metres,
+        default=None,
+        metavar="METRES",
+        help="the farthest a key pose may move F's centroid (default: max(2 m, 5 x the scene's extent); "
+        "docs/formats.md, Task scores)",
+    )
     evaluate.add_argument("--json", action="store_true", help="print JSON")
     evaluate.set_defaults(func=_eval)
 
@@ -62,12 +75,26 @@ def _objects(args) -> int:
     from cpmlang.objects.catalog import CATEGORIES
 
     if args.json:
-        print(json.dumps({name: {"kind": c.kind, "parts": list(c.parts), "function_in": list(c.function_in),
-                                 "anchor_in": list(c.anchor_in)} for name, c in CATEGORIES.items()}, indent=1))
+        print(
+            json.dumps(
+                {
+                    name: {
+                        "kind": c.kind,
+                        "parts": list(c.parts),
+                        "function_in": list(c.function_in),
+                        "anchor_in": list(c.anchor_in),
+                    }
+                    for name, c in CATEGORIES.items()
+                },
+                indent=1,
+            )
+        )
         return 0
     rows = [("category", "kind", "parts", "function object in", "anchor in")]
-    rows += [(c.name, c.kind, ", ".join(c.parts), ", ".join(c.function_in) or "-", ", ".join(c.anchor_in) or "-")
-             for c in CATEGORIES.values()]
+    rows += [
+        (c.name, c.kind, ", ".join(c.parts), ", ".join(c.function_in) or "-", ", ".join(c.anchor_in) or "-")
+        for c in CATEGORIES.values()
+    ]
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for k, row in enumerate(rows):
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
@@ -127,13 +154,26 @@ def _eval(args) -> int:
         result = simulator.score(task, sample.poses)
         rows.append({"rank": sample.rank, "score": round(result.score, 2), "success": result.success, "details": result.details})
         if not args.json:
-            print(f"rank {sample.rank}: score {result.score:5.1f}  {'success' if result.success else 'failure'}  {_summary(task, result.details)}")
+            print(
+                f"rank {sample.rank}: score {result.score:5.1f}  {'success' if result.success else 'failure'}  {_summary(task, result.details)}"
+            )
             sys.stdout.flush()
     mean = sum(r["score"] for r in rows) / len(rows)
     rate = sum(r["success"] for r in rows) / len(rows)
     if args.json:
-        print(json.dumps({"scene": args.scene, "trajectory": args.traj, "task": task, "samples": rows,
-                          "mean_score": round(mean, 2), "success_rate": rate}, indent=1))
+        print(
+            json.dumps(
+                {
+                    "scene": args.scene,
+                    "trajectory": args.traj,
+                    "task": task,
+                    "samples": rows,
+                    "mean_score": round(mean, 2),
+                    "success_rate": rate,
+                },
+                indent=1,
+            )
+        )
     else:
         print(f"{task}: mean score {mean:.1f}, success {100 * rate:.0f}% over {len(rows)} samples")
     return 0

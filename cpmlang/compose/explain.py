@@ -63,12 +63,14 @@ def explain(
     composition = ComposedSampler(terms)
     panels = [(_caption(t, c), ComposedSampler([t]), c) for t, c in zip(terms, constraints)]
     steps_used = spec.steps or composition.schedule.num_steps
-    panels.append((
-        f"composition{': ' + skill if skill else ''} ({len(terms)} constraint{'s' if len(terms) != 1 else ''})\n"
-        f"sampler {spec.name}, {steps_used} steps",
-        composition,
-        None,
-    ))
+    panels.append(
+        (
+            f"composition{': ' + skill if skill else ''} ({len(terms)} constraint{'s' if len(terms) != 1 else ''})\n"
+            f"sampler {spec.name}, {steps_used} steps",
+            composition,
+            None,
+        )
+    )
     figure = plt.figure(figsize=(max(3.6 * len(panels), 8.0), FIGURE_HEIGHT))
     anchor = scene.anchor.points
     function = scene.function.points

@@ -65,7 +65,11 @@ def build_terms(used, scene, primitives: dict, seed: int = 0) -> list[Constraint
         count = primitive.config.num_points
         anchor, anchor_centroid = centred_part_points(scene.anchor.part_points(constraint.anchor_part), count, rng)
         function, function_centroid = centred_part_points(scene.function.part_points(constraint.function_part), count, rng)
-        terms.append(ConstraintTerm(constraint.relation, constraint.weight, primitive, anchor, function, anchor_centroid, function_centroid))
+        terms.append(
+            ConstraintTerm(
+                constraint.relation, constraint.weight, primitive, anchor, function, anchor_centroid, function_centroid
+            )
+        )
     return terms
 
 
@@ -104,7 +108,13 @@ def run_skill(
         order, scores = np.arange(num_samples), np.zeros(num_samples)
     seconds = time.perf_counter() - start
     return RunResult(
-        graph, used, dropped, composed, poses.numpy()[order], scores[order], seconds,
+        graph,
+        used,
+        dropped,
+        composed,
+        poses.numpy()[order],
+        scores[order],
+        seconds,
         {"name": spec.name, "steps": spec.steps or composed.schedule.num_steps, "seed": seed},
     )
 

@@ -40,7 +40,13 @@ def primitive_quality(primitive, examples, num_cases: int = 40, samples: int = 5
     for index in chosen:
         pick = lambda cloud: torch.from_numpy(cloud[resample_indices(len(cloud), count, rng)])  # noqa: E731
         term = ConstraintTerm(
-            primitive.relation, 1.0, primitive, pick(examples.anchor_points[index]), pick(examples.function_points[index]), zero, zero
+            primitive.relation,
+            1.0,
+            primitive,
+            pick(examples.anchor_points[index]),
+            pick(examples.function_points[index]),
+            zero,
+            zero,
         )
         with torch.no_grad():
             poses = ComposedSampler([term]).sample(samples, seed=int(index), sampler="ddim", steps=steps).numpy()
@@ -54,8 +60,14 @@ def primitive_quality(primitive, examples, num_cases: int = 40, samples: int = 5
         i, j = np.triu_indices(samples, 1)
         rows["spread_t"].append(np.linalg.norm(poses[i, :, :3, 3] - poses[j, :, :3, 3], axis=-1).mean(0) * 100)
         rows["spread_r"].append(_rotation_angle_deg(poses[i, :, :3, :3], poses[j, :, :3, :3]).mean(0))
-    names = {"best_t": "best_translation_cm", "best_r": "best_rotation_deg", "mean_t": "mean_translation_cm",
-             "mean_r": "mean_rotation_deg", "spread_t": "spread_translation_cm", "spread_r": "spread_rotation_deg"}
+    names = {
+        "best_t": "best_translation_cm",
+        "best_r": "best_rotation_deg",
+        "mean_t": "mean_translation_cm",
+        "mean_r": "mean_rotation_deg",
+        "spread_t": "spread_translation_cm",
+        "spread_r": "spread_rotation_deg",
+    }
     result = {"cases": int(len(chosen)), "samples": samples, "sampler": f"ddim-{steps}"}
     for key, name in names.items():
         values = np.stack(rows[key])  # (cases, 2)

@@ -100,7 +100,7 @@ class CloudSet:
         lo, hi = self.offsets[c], self.offsets[c + 1]
         return self.points[lo:hi], self.masks[lo:hi]
 
-    def select(self, keep: np.ndarray) -> "CloudSet":
+    def select(self, keep: np.ndarray) -> CloudSet:
         """The clouds where ``keep`` (C,) bool is true."""
         chosen = np.flatnonzero(keep)
         pieces = [self.cloud(c) for c in chosen]
@@ -132,8 +132,14 @@ def render_shard(shard: int, shard_size: int, base_seed: int, out_dir: str) -> i
     for index in range(shard * shard_size, (shard + 1) * shard_size):
         plan = plan_view(index, base_seed)
         try:
-            scene = make_scene(plan.function_category, plan.anchor_category, plan.scene_seed,
-                               num_cameras=plan.num_cameras, noise=plan.noise, dropout=plan.dropout)
+            scene = make_scene(
+                plan.function_category,
+                plan.anchor_category,
+                plan.scene_seed,
+                num_cameras=plan.num_cameras,
+                noise=plan.noise,
+                dropout=plan.dropout,
+            )
         except CpmError:  # a camera that saw nothing of one object: skip the scene
             continue
         for role in ("function", "anchor"):
@@ -164,8 +170,14 @@ def _render_shard_args(args):
     return render_shard(*args)
 
 
-def generate_clouds(num: int, out_dir: str | Path, workers: int = 1, shard_size: int = DEFAULT_SHARD_SIZE,
-                    base_seed: int = 0, progress: bool = True) -> dict:
+def generate_clouds(
+    num: int,
+    out_dir: str | Path,
+    workers: int = 1,
+    shard_size: int = DEFAULT_SHARD_SIZE,
+    base_seed: int = 0,
+    progress: bool = True,
+) -> dict:
     """Render (or resume) ``num`` scenes, rounded up to whole shards, into ``DIR/clouds``."""
     from tqdm import tqdm
 
@@ -179,8 +191,10 @@ def generate_clouds(num: int, out_dir: str | Path, workers: int = 1, shard_size:
         existing = read_manifest(manifest_file)
         for key in ("shard_size", "base_seed"):
             if existing.get(key) != manifest[key]:
-                raise CpmError(f"{manifest_file}: existing clouds have {key}={existing.get(key)}, this run asks for "
-                               f"{manifest[key]}; use another --out or the same settings")
+                raise CpmError(
+                    f"{manifest_file}: existing clouds have {key}={existing.get(key)}, this run asks for "
+                    f"{manifest[key]}; use another --out or the same settings"
+                )
     else:
         write_manifest(manifest_file, manifest)
     num_shards = -(-num // shard_size)

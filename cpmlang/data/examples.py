@@ -70,7 +70,10 @@ def build_examples(demos, graphs: dict, out_dir: str | Path, points: int = EXAMP
             column["anchor_part"].append(constraint.anchor_part)
     counts = {}
     for relation, column in columns.items():
-        arrays = {k: np.stack(v) if k in ("anchor_points", "function_points", "poses") else np.array(v, dtype=str) for k, v in column.items()}
+        arrays = {
+            k: np.stack(v) if k in ("anchor_points", "function_points", "poses") else np.array(v, dtype=str)
+            for k, v in column.items()
+        }
         atomic_save_npz(Path(out_dir) / "examples" / f"{relation}.npz", **arrays)
         counts[relation] = len(column["demo_ids"])
     return counts

@@ -23,8 +23,8 @@ import numpy as np
 
 from cpmlang.data.experts import expert_poses, plan_case
 from cpmlang.data.shards import Demonstration, read_manifest, read_shard, write_manifest, write_shard
-from cpmlang.files import atomic_save_npz
 from cpmlang.errors import CpmError
+from cpmlang.files import atomic_save_npz
 
 DEFAULT_SHARD_SIZE = 20
 
@@ -130,7 +130,11 @@ def task_dirs(data_dir: str | Path) -> list[Path]:
     data_dir = Path(data_dir)
     if not data_dir.exists():
         return []
-    return sorted(p for p in data_dir.iterdir() if (p / "manifest.json").exists() and "task" in read_manifest(p / "manifest.json", required=()))
+    return sorted(
+        p
+        for p in data_dir.iterdir()
+        if (p / "manifest.json").exists() and "task" in read_manifest(p / "manifest.json", required=())
+    )
 
 
 def load_demonstrations(data_dir: str | Path, task: str | None = None) -> list[Demonstration]:

@@ -106,9 +106,7 @@ def write_shard(path: Path, kept: list[tuple], attempts: list[dict]) -> None:
             np.concatenate([o.points for o in observations]).astype(np.float32) if kept else np.zeros((0, 3), np.float32)
         )
         arrays[f"{role}_masks"] = (
-            np.concatenate([_masks_in_catalogue_order(o) for o in observations])
-            if kept
-            else np.zeros((0, len(PART_NAMES)), bool)
+            np.concatenate([_masks_in_catalogue_order(o) for o in observations]) if kept else np.zeros((0, len(PART_NAMES)), bool)
         )
         arrays[f"{role}_category"] = np.array([o.category for o in observations], dtype=str).reshape(-1)
         arrays[f"{role}_seed"] = np.array([o.seed for o in observations], dtype=np.int64)
@@ -121,7 +119,9 @@ def read_shard(path: Path) -> tuple[list[Demonstration], dict[str, np.ndarray]]:
     try:
         data = dict(np.load(path, allow_pickle=False))
     except Exception as error:  # noqa: BLE001 - any unreadable shard is the same user-facing problem
-        raise CpmError(f"{path}: not a readable demonstration shard ({error}); delete it and rerun `cpmlang data generate` to rebuild it") from None
+        raise CpmError(
+            f"{path}: not a readable demonstration shard ({error}); delete it and rerun `cpmlang data generate` to rebuild it"
+        ) from None
     demos = []
     for i, demo_id in enumerate(data["demo_ids"]):
         f0, f1 = data["function_offsets"][i : i + 2]
@@ -168,8 +168,10 @@ def read_manifest(path: str | Path, required: tuple[str, ...] = ("shard_size", "
             records the shard size and base seed of the shards beside it.
     """
     path = Path(path)
-    fix = ("it records the shard size and base seed the shards beside it were made with: delete it and rerun "
-           "with those settings (it is written again), or use another --out")
+    fix = (
+        "it records the shard size and base seed the shards beside it were made with: delete it and rerun "
+        "with those settings (it is written again), or use another --out"
+    )
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as error:

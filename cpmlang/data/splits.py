@@ -124,5 +124,3 @@ def load_split(data_dir: str | Path, split: str) -> Split:
     if not parts["train"]:
         raise CpmError(f"{path}: the split has no training demonstrations")
     return Split(name=str(data.get("name", stem)), path=path, **parts)
-
-

@@ -51,9 +51,7 @@ def _hat(w: Tensor) -> Tensor:
     """Skew matrices ``[w]x`` of shape (*B, 3, 3) for rotation vectors (*B, 3)."""
     zero = torch.zeros_like(w[..., 0])
     wx, wy, wz = w.unbind(-1)
-    return torch.stack(
-        [zero, -wz, wy, wz, zero, -wx, -wy, wx, zero], dim=-1
-    ).reshape(*w.shape[:-1], 3, 3)
+    return torch.stack([zero, -wz, wy, wz, zero, -wx, -wy, wx, zero], dim=-1).reshape(*w.shape[:-1], 3, 3)
 
 
 def _coefficients(theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -104,9 +102,15 @@ def _matrix_to_quaternion(r: Tensor) -> Tensor:
     candidates = torch.stack(
         [
             torch.stack([1 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1),
-            torch.stack([r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1),
-            torch.stack([r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], 1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]], -1),
-            torch.stack([r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22], -1),
+            torch.stack(
+                [r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1
+            ),
+            torch.stack(
+                [r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], 1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]], -1
+            ),
+            torch.stack(
+                [r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22], -1
+            ),
         ],
         dim=-2,
     )  # (*B, 4 candidates, 4); candidate i has 4 q_i^2 at position i

@@ -57,9 +57,7 @@ class NameCheck:
     roles_ok: bool
 
 
-def check_names(
-    file: SkillFile, registry: Registry, part_names: Sequence[str] | None = None
-) -> NameCheck:
+def check_names(file: SkillFile, registry: Registry, part_names: Sequence[str] | None = None) -> NameCheck:
     """Resolve every name in ``file``: roles, relations, parts, argument roles, weights.
 
     Args:
@@ -204,4 +202,3 @@ def _cover(spans: Sequence[Span]) -> Span:
     """The smallest span from the first span's start to the last one's end."""
     first, last = spans[0], spans[-1]
     return Span(first.file, first.line, first.column, last.end_line, last.end_column)
-

@@ -148,9 +148,7 @@ def compile_skill(file: SkillFile, names: NameCheck, parent: CompositionGraph | 
     return Compiled(graph, ())
 
 
-def _constraint(
-    resolved: Resolved, statement: Require | Override, span: Span, inherited: Constraint | None = None
-) -> Constraint:
+def _constraint(resolved: Resolved, statement: Require | Override, span: Span, inherited: Constraint | None = None) -> Constraint:
     """The constraint a statement writes; for an override, unstated settings are inherited."""
     if statement.weight is not None:
         weight = statement.weight.value

@@ -14,9 +14,7 @@ from lark import Lark, Token
 
 from cpmlang.lang.syntax import Span
 
-KEYWORDS: frozenset[str] = frozenset(
-    {"skill", "extends", "optional", "required", "drop", "override", "weight"}
-)
+KEYWORDS: frozenset[str] = frozenset({"skill", "extends", "optional", "required", "drop", "override", "weight"})
 """Words the grammar reserves; no relation, part or skill may be named so."""
 
 # Lark's lexer callbacks are fixed when the parser is built, so comments are collected into one

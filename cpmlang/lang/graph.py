@@ -99,7 +99,9 @@ class CompositionGraph:
         (``{"facing_up": 0.5}``); relations not named keep their weights."""
         unknown = sorted(set(weights) - set(self.relations))
         if unknown:
-            raise CpmError(f"skill '{self.skill}' has no constraint with relation {', '.join(map(repr, unknown))} (it uses {', '.join(self.relations)})")
+            raise CpmError(
+                f"skill '{self.skill}' has no constraint with relation {', '.join(map(repr, unknown))} (it uses {', '.join(self.relations)})"
+            )
         for relation, weight in weights.items():
             if not (math.isfinite(weight) and weight >= 0):
                 raise CpmError(f"weight of {relation!r} must be finite and >= 0, got {weight!r}")
@@ -183,8 +185,7 @@ def select_constraints(
             expr = constraint.expression(graph.function_role, graph.anchor_role)
             errors.append(
                 MissingPartError(
-                    f"required constraint {expr} of skill '{graph.skill}' cannot be used: "
-                    + "; ".join(missing),
+                    f"required constraint {expr} of skill '{graph.skill}' cannot be used: " + "; ".join(missing),
                     constraint.span,
                     notes=[
                         f"the function object has parts: {_names(have_f)}",
@@ -232,4 +233,3 @@ def selection_records(
 
 def _names(parts: set[str]) -> str:
     return ", ".join(sorted(parts)) if parts else "(none)"
-

@@ -102,9 +102,7 @@ def load_skill(path: str | os.PathLike[str], registry: Registry | None = None) -
     return _Loader(registry).load(os.fspath(path), stack=())
 
 
-def load_skill_source(
-    text: str, path: str | os.PathLike[str] = "<string>", registry: Registry | None = None
-) -> CompositionGraph:
+def load_skill_source(text: str, path: str | os.PathLike[str] = "<string>", registry: Registry | None = None) -> CompositionGraph:
     """:func:`load_skill` for text already in memory; ``path`` names it and places ``extends``."""
     return _Loader(registry).compile(parse(text, path), stack=())
 
@@ -198,9 +196,7 @@ class _Loader:
                 ]
             return self.compile(parent_file, chain), []
         except SkillError as error:
-            note = SkillCheckError(
-                f"parent skill '{name.name}' ({shown}) has errors", name.span, source=file.source
-            )
+            note = SkillCheckError(f"parent skill '{name.name}' ({shown}) has errors", name.span, source=file.source)
             return None, [note, *error.errors]
 
 

@@ -48,7 +48,9 @@ MISTAKES: tuple[Mistake, ...] = (
         ("skill s {}", "skill s extends t {}", "skill s", "skill s F, A {}", "skill s }"),
     ),
     Mistake("roles_no_comma", "expected ',' between the role names, found {token}", "auto", ("skill s(F A) {}",)),
-    Mistake("roles_unclosed", "missing ')' after the roles", "after", ("skill s(F, A {}", "skill s(F, A", "skill s(F, A extends")),
+    Mistake(
+        "roles_unclosed", "missing ')' after the roles", "after", ("skill s(F, A {}", "skill s(F, A", "skill s(F, A extends")
+    ),
     Mistake(
         "roles_missing_name",
         "missing a role name, found {token}",

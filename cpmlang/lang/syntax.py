@@ -10,7 +10,6 @@ is the formatter's round-trip property. Comments and blank lines are kept as :cl
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Union
 
 
 @dataclass(frozen=True)
@@ -128,7 +127,7 @@ class Override:
     trivia: Trivia = Trivia()
 
 
-Statement = Union[Require, Drop, Override]
+Statement = Require | Drop | Override
 
 
 @dataclass(frozen=True)

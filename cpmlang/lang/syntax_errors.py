@@ -40,8 +40,7 @@ _TERMINALS = {
 }
 
 _STATEMENT_FORMS = (
-    "a statement is '[optional] CONSTRAINT [weight W]', 'drop CONSTRAINT' "
-    "or 'override [optional|required] CONSTRAINT [weight W]'"
+    "a statement is '[optional] CONSTRAINT [weight W]', 'drop CONSTRAINT' or 'override [optional|required] CONSTRAINT [weight W]'"
 )
 
 
@@ -144,9 +143,7 @@ def syntax_error(error: UnexpectedInput, text: str, path: str) -> SkillSyntaxErr
     return SkillSyntaxError(message, span, hint=hint, source=text)
 
 
-def _misplaced_word(
-    previous: Token, before: Token | None, message: str, span: Span, path: str
-) -> tuple[str, Span, str | None]:
+def _misplaced_word(previous: Token, before: Token | None, message: str, span: Span, path: str) -> tuple[str, Span, str | None]:
     """Explain a word read as a relation name because no constraint may start where it is.
 
     Where a keyword is not acceptable the contextual lexer reads it as a plain name, so

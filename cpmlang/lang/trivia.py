@@ -71,9 +71,7 @@ def attach_comments(skill: SkillDecl, comments: list[Token], text: str) -> Skill
     if description is not None:
         description = replace(description, trivia=trivia(1))
         offset = 2
-    statements: list[Statement] = [
-        replace(statement, trivia=trivia(offset + k)) for k, statement in enumerate(skill.statements)
-    ]
+    statements: list[Statement] = [replace(statement, trivia=trivia(offset + k)) for k, statement in enumerate(skill.statements)]
     return replace(
         skill,
         description=description,

@@ -37,13 +37,22 @@ __all__ = [
 # Every name is imported on first use: `cpmlang.models.sampling`'s table of samplers is read by
 # the CLI without torch, and code that samples never pays for `import lightning`.
 _HOMES = {
-    "PRESETS": "config", "ModelConfig": "config", "resolve_config": "config",
+    "PRESETS": "config",
+    "ModelConfig": "config",
+    "resolve_config": "config",
     "PrimitiveDenoiser": "denoiser",
-    "ENCODERS": "encoders", "build_encoder": "encoders", "register_encoder": "encoders",
-    "LoadedPrimitive": "io", "WeightsError": "io", "load_primitive": "io", "save_primitive": "io",
+    "ENCODERS": "encoders",
+    "build_encoder": "encoders",
+    "register_encoder": "encoders",
+    "LoadedPrimitive": "io",
+    "WeightsError": "io",
+    "load_primitive": "io",
+    "save_primitive": "io",
     "TangentNormalizer": "normalization",
-    "NoiseSchedule": "schedule", "ScheduleConfig": "schedule",
-    "PrimitiveModule": "module", "PrimitiveDataModule": "module",
+    "NoiseSchedule": "schedule",
+    "ScheduleConfig": "schedule",
+    "PrimitiveModule": "module",
+    "PrimitiveDataModule": "module",
     "train_primitive": "train",
 }
 

@@ -178,9 +178,20 @@ class ModelConfig:
 
     def validate(self) -> None:
         """Raise :class:`CpmError` naming the first inconsistent field."""
-        positive = ["num_points", "num_poses", "feature_dim", "pose_hidden_dim", "pos_dim", "time_dim",
-                    "num_layers", "num_heads", "ff_dim", "diffusion_steps", "batch_size",
-                    "check_val_every_n_epoch"]
+        positive = [
+            "num_points",
+            "num_poses",
+            "feature_dim",
+            "pose_hidden_dim",
+            "pos_dim",
+            "time_dim",
+            "num_layers",
+            "num_heads",
+            "ff_dim",
+            "diffusion_steps",
+            "batch_size",
+            "check_val_every_n_epoch",
+        ]
         for key in positive:
             if getattr(self, key) < 1:
                 raise CpmError(f"model config: {key} must be at least 1, got {getattr(self, key)}")
@@ -226,9 +237,7 @@ class ModelConfig:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
     @classmethod
-    def from_dict(
-        cls, data: dict[str, Any], base: "ModelConfig | None" = None, source: str = "model config"
-    ) -> "ModelConfig":
+    def from_dict(cls, data: dict[str, Any], base: ModelConfig | None = None, source: str = "model config") -> ModelConfig:
         """Build from a dict, on top of ``base`` (default: the class defaults).
 
         Raises:
@@ -247,7 +256,7 @@ class ModelConfig:
         return cls(**values)
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "ModelConfig":
+    def from_file(cls, path: str | Path) -> ModelConfig:
         """Load a ``.yaml``/``.yml``/``.json`` file. A top-level ``base: <preset>`` key starts
         from that preset and overrides only the keys given."""
         path = Path(path)
@@ -271,7 +280,7 @@ class ModelConfig:
             base = preset(data.pop("base"))
         return cls.from_dict(data, base=base, source=str(path))
 
-    def replace(self, **changes: Any) -> "ModelConfig":
+    def replace(self, **changes: Any) -> ModelConfig:
         """A copy with some fields changed (validated)."""
         return ModelConfig.from_dict(changes, base=self)
 
@@ -430,7 +439,9 @@ def resolve_config(spec: str | Path | dict | ModelConfig | None, overrides: dict
         config = ModelConfig.from_file(spec)
     else:
         hint = did_you_mean(spec, PRESETS, what="presets")
-        raise CpmError(f"unknown model config {str(spec)!r}; {hint}" + ("" if hint.startswith("did") else ", or a .yaml/.json file"))
+        raise CpmError(
+            f"unknown model config {str(spec)!r}; {hint}" + ("" if hint.startswith("did") else ", or a .yaml/.json file")
+        )
     if overrides:
         config = ModelConfig.from_dict(overrides, base=config)
     return config

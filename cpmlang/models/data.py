@@ -49,7 +49,7 @@ class RelationExamples:
     def __len__(self) -> int:
         return len(self.demo_ids)
 
-    def subset(self, mask: np.ndarray) -> "RelationExamples":
+    def subset(self, mask: np.ndarray) -> RelationExamples:
         return RelationExamples(
             self.relation,
             self.path,
@@ -85,9 +85,7 @@ def load_examples(data_dir: str | Path, relation: str) -> RelationExamples:
         with np.load(path, allow_pickle=False) as archive:
             data = {key: archive[key] for key in archive.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
-        raise CpmError(
-            f"{path}: cannot read the examples file ({error}); regenerate it with `cpmlang data generate`"
-        ) from None
+        raise CpmError(f"{path}: cannot read the examples file ({error}); regenerate it with `cpmlang data generate`") from None
     for key in _REQUIRED:
         if key not in data:
             raise CpmError(f"{path}: missing key {key!r} (keys present: {', '.join(sorted(data))})")

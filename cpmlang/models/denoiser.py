@@ -81,9 +81,7 @@ class PrimitiveDenoiser(nn.Module):
         # h_p, shared by the anchor and the function part.
         self.point_encoder = build_encoder(config.encoder, d, **config.encoder_options)
         # h_T: one MLP applied to each pose token separately.
-        self.pose_encoder = nn.Sequential(
-            nn.Linear(6, config.pose_hidden_dim), nn.ReLU(), nn.Linear(config.pose_hidden_dim, d)
-        )
+        self.pose_encoder = nn.Sequential(nn.Linear(6, config.pose_hidden_dim), nn.ReLU(), nn.Linear(config.pose_hidden_dim, d))
         # h_pos: positions 0 (anchor), 1 (function), 2.. (poses).
         self.position = nn.Embedding(2 + config.num_poses, config.pos_dim)
         # h_time: sinusoid, then a small MLP (as StructDiffusion and DDPM's code do).
@@ -215,17 +213,27 @@ class StackedDenoisers:
         self.head = [linear(lambda d: d.head[0]), linear(lambda d: d.head[2])]
         self.layers = []
         for i, layer in enumerate(first.transformer.layers):
-            self.layers.append({
-                "heads": layer.self_attn.num_heads,
-                "eps": (layer.norm1.eps, layer.norm2.eps),
-                "in": (stack(lambda d: d.transformer.layers[i].self_attn.in_proj_weight.transpose(0, 1)),
-                       stack(lambda d: d.transformer.layers[i].self_attn.in_proj_bias)[:, None]),
-                "out": linear(lambda d: d.transformer.layers[i].self_attn.out_proj),
-                "ff1": linear(lambda d: d.transformer.layers[i].linear1),
-                "ff2": linear(lambda d: d.transformer.layers[i].linear2),
-                "norm1": (stack(lambda d: d.transformer.layers[i].norm1.weight)[:, None], stack(lambda d: d.transformer.layers[i].norm1.bias)[:, None]),
-                "norm2": (stack(lambda d: d.transformer.layers[i].norm2.weight)[:, None], stack(lambda d: d.transformer.layers[i].norm2.bias)[:, None]),
-            })
+            self.layers.append(
+                {
+                    "heads": layer.self_attn.num_heads,
+                    "eps": (layer.norm1.eps, layer.norm2.eps),
+                    "in": (
+                        stack(lambda d: d.transformer.layers[i].self_attn.in_proj_weight.transpose(0, 1)),
+                        stack(lambda d: d.transformer.layers[i].self_attn.in_proj_bias)[:, None],
+                    ),
+                    "out": linear(lambda d: d.transformer.layers[i].self_attn.out_proj),
+                    "ff1": linear(lambda d: d.transformer.layers[i].linear1),
+                    "ff2": linear(lambda d: d.transformer.layers[i].linear2),
+                    "norm1": (
+                        stack(lambda d: d.transformer.layers[i].norm1.weight)[:, None],
+                        stack(lambda d: d.transformer.layers[i].norm1.bias)[:, None],
+                    ),
+                    "norm2": (
+                        stack(lambda d: d.transformer.layers[i].norm2.weight)[:, None],
+                        stack(lambda d: d.transformer.layers[i].norm2.bias)[:, None],
+                    ),
+                }
+            )
         self.final_norm = first.transformer.norm
         # The anchor, function and position parts of the tokens do not change between steps.
         positions = stack(lambda d: d.position(d.positions))  # (C, 2 + N, pos_dim)
@@ -238,7 +246,17 @@ class StackedDenoisers:
     def compatible(denoisers: list[PrimitiveDenoiser]) -> bool:
         """Whether the denoisers share one architecture the stacked path implements."""
         first = denoisers[0]
-        keys = ("feature_dim", "pose_hidden_dim", "pos_dim", "time_dim", "model_dim", "num_layers", "num_heads", "ff_dim", "num_poses")
+        keys = (
+            "feature_dim",
+            "pose_hidden_dim",
+            "pos_dim",
+            "time_dim",
+            "model_dim",
+            "num_layers",
+            "num_heads",
+            "ff_dim",
+            "num_poses",
+        )
         same = all(all(getattr(d.config, k) == getattr(first.config, k) for k in keys) for d in denoisers)
         return same and first.transformer.norm is None and not any(d.training for d in denoisers)
 
@@ -253,11 +271,14 @@ class StackedDenoisers:
             embedded = self.time_embedding(steps).expand(C, 1, -1).to(self.dtype)
             time = self._times[t] = _stacked_linear(F.gelu(_stacked_linear(embedded, *self.time[0])), *self.time[1])
         L = 2 + N
-        tokens = torch.cat([
-            torch.cat([self.parts[:, None].expand(C, B, 2, -1), poses], dim=2),
-            self.positions[:, None].expand(C, B, L, -1),
-            time[:, None].expand(C, B, L, -1),
-        ], dim=-1).reshape(C, B * L, -1)
+        tokens = torch.cat(
+            [
+                torch.cat([self.parts[:, None].expand(C, B, 2, -1), poses], dim=2),
+                self.positions[:, None].expand(C, B, L, -1),
+                time[:, None].expand(C, B, L, -1),
+            ],
+            dim=-1,
+        ).reshape(C, B * L, -1)
         if self.project is not None:
             tokens = _stacked_linear(tokens, *self.project)
         width = tokens.shape[-1]

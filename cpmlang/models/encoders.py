@@ -20,7 +20,7 @@ same code serves (B, P, C) clouds and (B, S, K, C) neighbourhoods.
 from __future__ import annotations
 
 import inspect
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 from torch import Tensor, nn
@@ -59,9 +59,7 @@ def build_encoder(name: str, out_dim: int, **options) -> nn.Module:
     allowed = [p for p in params if p not in ("self", "out_dim")]
     for key in options:
         if key not in allowed:
-            raise CpmError(
-                f"encoder {name!r}: unknown option {key!r}; its options are: {', '.join(allowed)}"
-            )
+            raise CpmError(f"encoder {name!r}: unknown option {key!r}; its options are: {', '.join(allowed)}")
     return cls(out_dim, **options)
 
 

@@ -49,8 +49,16 @@ from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.normalization import TangentNormalizer
 from cpmlang.models.schedule import NoiseSchedule
 
-__all__ = ["WeightsError", "LoadedPrimitive", "save_primitive", "load_primitive", "render_card",
-           "WEIGHTS_NAME", "CONFIG_NAME", "CARD_NAME"]
+__all__ = [
+    "WeightsError",
+    "LoadedPrimitive",
+    "save_primitive",
+    "load_primitive",
+    "render_card",
+    "WEIGHTS_NAME",
+    "CONFIG_NAME",
+    "CARD_NAME",
+]
 
 FORMAT_VERSION = 1
 CLASS_NAME = "PrimitiveDenoiser"
@@ -71,13 +79,17 @@ KIND = ArtifactKind(
     optional_prefix="normalizer.",
     messages={
         "missing_weights": "{weights}: no trained weights; train them with `cpmlang train primitive {name}`",
-        "no_hash": ("{config}: records no sha256 of " + WEIGHTS_NAME + " ({key}), so the weights cannot be checked; "
-                    "it comes from an older cpmlang. Re-export the primitive: `cpmlang train primitive {name} --resume` "
-                    "from its run, or train it again; or, if you trust the file, record its hash yourself "
-                    "(`sha256sum {weights}`) as \"weights\": {{\"sha256\": \"...\"}} in {config}"),
-        "hash_differs": ("{weights}: its sha256 does not match the one recorded in " + CONFIG_NAME + ": the file is "
-                         "corrupted, or the two files come from different exports (an export interrupted between "
-                         "its renames); re-export the primitive"),
+        "no_hash": (
+            "{config}: records no sha256 of " + WEIGHTS_NAME + " ({key}), so the weights cannot be checked; "
+            "it comes from an older cpmlang. Re-export the primitive: `cpmlang train primitive {name} --resume` "
+            "from its run, or train it again; or, if you trust the file, record its hash yourself "
+            '(`sha256sum {weights}`) as "weights": {{"sha256": "..."}} in {config}'
+        ),
+        "hash_differs": (
+            "{weights}: its sha256 does not match the one recorded in " + CONFIG_NAME + ": the file is "
+            "corrupted, or the two files come from different exports (an export interrupted between "
+            "its renames); re-export the primitive"
+        ),
     },
 )
 
@@ -214,8 +226,19 @@ def render_card(card: dict[str, Any], info: dict[str, Any] | None = None) -> str
     paragraph; a ``command`` is shown as a code block.
     """
     relation = card.get("relation", "primitive")
-    lines = ["---", "library_name: cpmlang", "tags:", "- cpmlang", "- diffusion", "- primitive",
-             f"- {relation}", "---", "", f"# Primitive `{relation}`", ""]
+    lines = [
+        "---",
+        "library_name: cpmlang",
+        "tags:",
+        "- cpmlang",
+        "- diffusion",
+        "- primitive",
+        f"- {relation}",
+        "---",
+        "",
+        f"# Primitive `{relation}`",
+        "",
+    ]
     lines.append(
         "A part-conditioned diffusion model over the two key poses (start, end) of the function "
         "part relative to the anchor part (Composable Part-Based Manipulation, sec. 3.2)."
@@ -247,9 +270,7 @@ def render_card(card: dict[str, Any], info: dict[str, Any] | None = None) -> str
 # -- loading -----------------------------------------------------------------------------------
 
 
-def load_primitive(
-    directory: str | Path, device: str | torch.device = "cpu", verify_hash: bool = True
-) -> LoadedPrimitive:
+def load_primitive(directory: str | Path, device: str | torch.device = "cpu", verify_hash: bool = True) -> LoadedPrimitive:
     """Load a primitive saved by :func:`save_primitive` (no pickle involved).
 
     Args:
@@ -288,8 +309,9 @@ def load_primitive(
                 problems.append(f"{key} has shape {shapes[key]}, expected ({parsed[0].num_poses}, 6)")
         return problems
 
-    artifact = read_artifact(directory, KIND, parse=_parse_config, expected=expected,
-                             more_problems=normalizer_problems, verify=verify_hash)
+    artifact = read_artifact(
+        directory, KIND, parse=_parse_config, expected=expected, more_problems=normalizer_problems, verify=verify_hash
+    )
     info, tensors = artifact.info, artifact.tensors
     config, schedule_section = artifact.parsed
     nonfinite = [k for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all()]
@@ -309,7 +331,7 @@ def load_primitive(
         raise WeightsError(f"{weights_path}: {error}") from None
     denoiser = PrimitiveDenoiser(config)
     dtypes = {k: v.dtype for k, v in denoiser.state_dict().items()}
-    state = {k[len("denoiser."):]: v.to(dtypes[k[len("denoiser."):]]) for k, v in tensors.items() if k.startswith("denoiser.")}
+    state = {k[len("denoiser.") :]: v.to(dtypes[k[len("denoiser.") :]]) for k, v in tensors.items() if k.startswith("denoiser.")}
     denoiser.load_state_dict(state, strict=True)
     denoiser.eval().to(device)
     return LoadedPrimitive(
@@ -363,7 +385,10 @@ def _min_std(info: dict, config: ModelConfig, config_path: Path) -> tuple[float,
     if not isinstance(section, dict):
         raise WeightsError(f"{config_path}: normalizer must be an object, got {type_name(section)}")
     value = section.get("min_std", list(config.min_std))
-    if (not isinstance(value, list) or len(value) != 6
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+    if (
+        not isinstance(value, list)
+        or len(value) != 6
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
+    ):
         raise WeightsError(f"{config_path}: normalizer.min_std must be a list of 6 numbers, got {value!r}")
     return tuple(float(x) for x in value)

@@ -141,7 +141,9 @@ class PrimitiveDataModule(pl.LightningDataModule):
         min_std: tuple[float, ...] = DEFAULT_MIN_STD,
     ) -> None:
         super().__init__()
-        data_dir = str(data_dir)  # plain types only: --resume loads checkpoints with weights_only=True (train.load_checkpoint_safely)
+        data_dir = str(
+            data_dir
+        )  # plain types only: --resume loads checkpoints with weights_only=True (train.load_checkpoint_safely)
         min_std = [float(x) for x in min_std]
         self.save_hyperparameters()
         self.data_dir = Path(data_dir)
@@ -159,7 +161,7 @@ class PrimitiveDataModule(pl.LightningDataModule):
         self.summary: dict = {}
 
     @classmethod
-    def from_config(cls, data_dir: str | Path, relation: str, split: str, config: ModelConfig) -> "PrimitiveDataModule":
+    def from_config(cls, data_dir: str | Path, relation: str, split: str, config: ModelConfig) -> PrimitiveDataModule:
         return cls(
             data_dir,
             relation,
@@ -265,7 +267,7 @@ class PrimitiveModule(LossModule):
         self.relation = relation
 
     @classmethod
-    def from_parts(cls, config: ModelConfig, normalizer: TangentNormalizer, relation: str = "") -> "PrimitiveModule":
+    def from_parts(cls, config: ModelConfig, normalizer: TangentNormalizer, relation: str = "") -> PrimitiveModule:
         return cls(
             config.to_dict(),
             normalizer.mean.tolist(),

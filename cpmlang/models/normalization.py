@@ -59,9 +59,7 @@ class TangentNormalizer:
         mean = torch.as_tensor(mean, dtype=torch.float64).detach().clone()
         std = torch.as_tensor(std, dtype=torch.float64).detach().clone()
         if mean.ndim != 2 or mean.shape[-1] != 6 or std.shape != mean.shape:
-            raise CpmError(
-                f"normaliser: mean and std must both have shape (N, 6), got {tuple(mean.shape)}, {tuple(std.shape)}"
-            )
+            raise CpmError(f"normaliser: mean and std must both have shape (N, 6), got {tuple(mean.shape)}, {tuple(std.shape)}")
         if not (torch.isfinite(mean).all() and torch.isfinite(std).all() and (std > 0).all()):
             raise CpmError("normaliser: statistics must be finite with std > 0")
         self.mean = mean
@@ -73,14 +71,12 @@ class TangentNormalizer:
         return self.mean.shape[0]
 
     @classmethod
-    def identity(cls, num_poses: int = 2) -> "TangentNormalizer":
+    def identity(cls, num_poses: int = 2) -> TangentNormalizer:
         """mean 0, std 1 (for tests and untrained models)."""
         return cls(torch.zeros(num_poses, 6), torch.ones(num_poses, 6), min_std=(0.0,) * 6)
 
     @classmethod
-    def from_tangents(
-        cls, xi: Tensor | np.ndarray, min_std: tuple[float, ...] = DEFAULT_MIN_STD
-    ) -> "TangentNormalizer":
+    def from_tangents(cls, xi: Tensor | np.ndarray, min_std: tuple[float, ...] = DEFAULT_MIN_STD) -> TangentNormalizer:
         """Statistics of tangent vectors ``xi`` (M, N, 6) over the M examples."""
         xi = torch.as_tensor(np.asarray(xi) if isinstance(xi, np.ndarray) else xi, dtype=torch.float64)
         if xi.ndim != 3 or xi.shape[-1] != 6 or xi.shape[0] < 1:
@@ -93,9 +89,7 @@ class TangentNormalizer:
         return cls(mean, torch.maximum(std, floor), min_std=tuple(floor.tolist()))
 
     @classmethod
-    def from_poses(
-        cls, poses: Tensor | np.ndarray, min_std: tuple[float, ...] = DEFAULT_MIN_STD
-    ) -> "TangentNormalizer":
+    def from_poses(cls, poses: Tensor | np.ndarray, min_std: tuple[float, ...] = DEFAULT_MIN_STD) -> TangentNormalizer:
         """Statistics of the tangent vectors of poses (M, N, 4, 4) (rigid transforms)."""
         poses = torch.as_tensor(np.asarray(poses) if isinstance(poses, np.ndarray) else poses, dtype=torch.float64)
         if poses.ndim != 4 or poses.shape[-2:] != (4, 4):

@@ -118,8 +118,13 @@ class SamplerSpec:
 SAMPLERS: dict[str, SamplerSpec] = {
     spec.name: spec
     for spec in (
-        SamplerSpec("ddim-eta", "ddim", 35, eta=0.5,
-                    description="DDIM with eta = 0.5, 35 steps (the default: about a fifth of ddpm's time)"),
+        SamplerSpec(
+            "ddim-eta",
+            "ddim",
+            35,
+            eta=0.5,
+            description="DDIM with eta = 0.5, 35 steps (the default: about a fifth of ddpm's time)",
+        ),
         SamplerSpec("ddpm", "ddpm", None, description="the paper's ancestral DDPM, all 200 steps (fewer with --steps: respaced)"),
         SamplerSpec("ddim", "ddim", 20, description="deterministic DDIM, 20 steps (fastest; worst on composed skills)"),
         SamplerSpec("dpmpp-2m", "dpmpp-2m", 20, description="DPM-Solver++(2M), 20 steps (poor on composed skills)"),
@@ -194,8 +199,10 @@ def reverse_diffusion(
     spec = get_sampler(sampler, steps)
     count = spec.steps or schedule.num_steps
     if count > schedule.num_steps:
-        raise CpmError(f"sampler '{spec.name}': {count} steps asked, but the primitives were trained with "
-                       f"{schedule.num_steps}; ask for 1 to {schedule.num_steps} (--steps)")
+        raise CpmError(
+            f"sampler '{spec.name}': {count} steps asked, but the primitives were trained with "
+            f"{schedule.num_steps}; ask for 1 to {schedule.num_steps} (--steps)"
+        )
     timesteps = spaced_timesteps(schedule.num_steps, count, spec.spacing)
     generator = torch.Generator().manual_seed(seed)
 

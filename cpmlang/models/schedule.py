@@ -61,15 +61,11 @@ class ScheduleConfig:
         if self.num_steps < 1:
             raise CpmError(f"schedule: num_steps must be at least 1, got {self.num_steps}")
         if self.beta_schedule not in _BETA_SCHEDULES:
-            raise CpmError(
-                f"schedule: unknown beta_schedule {self.beta_schedule!r}; known: {', '.join(_BETA_SCHEDULES)}"
-            )
+            raise CpmError(f"schedule: unknown beta_schedule {self.beta_schedule!r}; known: {', '.join(_BETA_SCHEDULES)}")
         if self.variance not in _VARIANCES:
             raise CpmError(f"schedule: unknown variance {self.variance!r}; known: {', '.join(_VARIANCES)}")
         if not 0 < self.beta_start <= self.beta_end < 1:
-            raise CpmError(
-                f"schedule: need 0 < beta_start <= beta_end < 1, got {self.beta_start}, {self.beta_end}"
-            )
+            raise CpmError(f"schedule: need 0 < beta_start <= beta_end < 1, got {self.beta_start}, {self.beta_end}")
 
 
 class NoiseSchedule:
@@ -101,7 +97,7 @@ class NoiseSchedule:
         return {"class_name": type(self).__name__, **asdict(self.config)}
 
     @classmethod
-    def from_config(cls, data: dict) -> "NoiseSchedule":
+    def from_config(cls, data: dict) -> NoiseSchedule:
         """Build from :meth:`to_config`'s output; unknown keys raise :class:`CpmError`."""
         data = {k: v for k, v in data.items() if k != "class_name"}
         known = set(ScheduleConfig.__dataclass_fields__)
@@ -112,10 +108,7 @@ class NoiseSchedule:
 
     def __repr__(self) -> str:
         c = self.config
-        return (
-            f"NoiseSchedule(T={c.num_steps}, {c.beta_schedule} {c.beta_start:g}..{c.beta_end:g}, "
-            f"variance={c.variance})"
-        )
+        return f"NoiseSchedule(T={c.num_steps}, {c.beta_schedule} {c.beta_start:g}..{c.beta_end:g}, variance={c.variance})"
 
     # -- helpers -----------------------------------------------------------------------------
 

@@ -47,8 +47,15 @@ from cpmlang.provenance import git_commit, machine
 from cpmlang.training import BestWeights, build_trainer, format_duration, parse_max_time, quiet_lightning, trainer_accelerator
 
 # parse_max_time and trainer_accelerator are cpmlang.training's, re-exported here for the CLI.
-__all__ = ["TrainResult", "train_primitive", "parse_max_time", "default_run_dir", "trainer_accelerator",
-           "load_checkpoint_safely", "SafeCheckpointIO"]
+__all__ = [
+    "TrainResult",
+    "train_primitive",
+    "parse_max_time",
+    "default_run_dir",
+    "trainer_accelerator",
+    "load_checkpoint_safely",
+    "SafeCheckpointIO",
+]
 
 LAST_CHECKPOINT = "last.ckpt"
 RUN_CONFIG = "model_config.json"
@@ -148,8 +155,11 @@ def _check_checkpoint_fits(path: Path, checkpoint: dict, model: pl.LightningModu
     saved = checkpoint["state_dict"]
     missing = sorted(set(expected) - set(saved))
     unexpected = sorted(set(saved) - set(expected))
-    wrong = sorted(k for k in set(expected) & set(saved)
-                   if not isinstance(saved[k], torch.Tensor) or tuple(saved[k].shape) != tuple(expected[k].shape))
+    wrong = sorted(
+        k
+        for k in set(expected) & set(saved)
+        if not isinstance(saved[k], torch.Tensor) or tuple(saved[k].shape) != tuple(expected[k].shape)
+    )
     if missing or unexpected or wrong:
         raise CpmError(
             f"{path}: the checkpoint was trained with a different model config; "
@@ -363,8 +373,10 @@ def train_primitive(
     quiet_lightning()
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(relation, split)
     if max_steps is not None and max_steps < 1 or max_epochs is not None and max_epochs < 1:
-        raise CpmError(f"--max-steps and --max-epochs must be at least 1 (got {max_steps if max_steps is not None else max_epochs}): "
-                       "a model with no training would be exported as if trained")
+        raise CpmError(
+            f"--max-steps and --max-epochs must be at least 1 (got {max_steps if max_steps is not None else max_epochs}): "
+            "a model with no training would be exported as if trained"
+        )
     out_dir, spec, model_entry = resolve_output(relation, out_dir, force)
     spec_dir = Path(spec.directory) if spec is not None else None
     checkpoint_dir = run_dir / "checkpoints"
@@ -489,9 +501,7 @@ def train_primitive(
         exported = f"lowest validation loss (step {best.best_step})"
     card = _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir)
     result.card = card
-    result.weights_path = save_primitive(
-        out_dir, denoiser.float().cpu(), data.normalizer, config, card, relation=relation
-    )
+    result.weights_path = save_primitive(out_dir, denoiser.float().cpu(), data.normalizer, config, card, relation=relation)
     write_registry_entry(out_dir, relation, spec)
     return result
 
@@ -535,10 +545,9 @@ def _card(relation, config, data, trainer, result, exported, devices, strategy, 
             "samples_per_second": round(result.samples_per_second, 1),
             "torch_threads_per_process": torch.get_num_threads(),
             "machine": machine(),
-            "finished": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "finished": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         },
         "command": command or "(called from Python)",
         "git_commit": git_commit() or "unknown",
-        "quality": "Not measured yet: sample this primitive alone with the composed sampler and record "
-        "its pose errors here.",
+        "quality": "Not measured yet: sample this primitive alone with the composed sampler and record its pose errors here.",
     }

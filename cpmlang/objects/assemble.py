@@ -26,9 +26,7 @@ def _object(category: str, seed: int, vertices, faces, masks: dict, pieces, info
     )
 
 
-def container(
-    category: str, seed: int, solids: list[Solid], info: dict, cut: list[Solid] = ()
-) -> PartLabelledObject:
+def container(category: str, seed: int, solids: list[Solid], info: dict, cut: list[Solid] = ()) -> PartLabelledObject:
     """A container from its vessel and handle solids, already in the canonical frame.
 
     Args:

@@ -30,9 +30,7 @@ def register(category: str) -> Callable[[Generator], Generator]:
 
 def check_registry() -> None:
     """Assert that every catalogue category has a generator (and nothing else has one)."""
-    assert set(GENERATORS) == set(CATEGORIES), (
-        f"generators {sorted(GENERATORS)} do not match the catalogue {sorted(CATEGORIES)}"
-    )
+    assert set(GENERATORS) == set(CATEGORIES), f"generators {sorted(GENERATORS)} do not match the catalogue {sorted(CATEGORIES)}"
 
 
 def unknown_category(category: str) -> CpmError:

@@ -437,8 +437,16 @@ def can_opener(rng: np.random.Generator, seed: int) -> PartLabelledObject:
         key.pieces = [key.vertices.copy()]
         xk = x_head + rng.uniform(0.4, 0.6) * (front - x_head)
         wing_h = rng.uniform(0.008, 0.014)
-        wing = flat_bar(_stations(xk - 0.0025, xk + 0.0025, 0.001), rng.uniform(0.012, 0.02), wing_h / 2, 4.0,
-                        cz=ht + stem_h + wing_h / 2 - 0.001, code=HEAD, chunks=1, m=12)
+        wing = flat_bar(
+            _stations(xk - 0.0025, xk + 0.0025, 0.001),
+            rng.uniform(0.012, 0.02),
+            wing_h / 2,
+            4.0,
+            cz=ht + stem_h + wing_h / 2 - 0.001,
+            code=HEAD,
+            chunks=1,
+            m=12,
+        )
         solids = [housing, wheel, key.moved(offset=(xk, 0, 0)), wing]
         aw, at, gap = rng.uniform(0.006, 0.009), rng.uniform(0.0035, 0.006), rng.uniform(0.001, 0.004)
         xs = _stations(0, x_head + 0.01, 0.005)

@@ -97,8 +97,10 @@ def load_cloud(path: str | Path, max_bytes: int | None = None) -> np.ndarray:
         points = data["points"]
     elif path.suffix == ".ply":
         if status.st_size > limit:
-            raise CpmError(f"{path}: {status.st_size} bytes, more than the limit of {limit} bytes for a cloud; "
-                           f"set ${MAX_BYTES_VARIABLE} (bytes) to allow more (see {_DOC})")
+            raise CpmError(
+                f"{path}: {status.st_size} bytes, more than the limit of {limit} bytes for a cloud; "
+                f"set ${MAX_BYTES_VARIABLE} (bytes) to allow more (see {_DOC})"
+            )
         points = _ply_vertices(path)
     else:
         raise CpmError(f"{path}: expected a .npz (key 'points') or .ply scene cloud")
@@ -113,8 +115,10 @@ def load_cloud(path: str | Path, max_bytes: int | None = None) -> np.ndarray:
         raise CpmError(f"{path}: points contain NaN or inf ({bad} of {len(points)} points); expected finite coordinates")
     largest = float(np.abs(points).max())
     if largest > MAX_COORDINATE:
-        raise CpmError(f"{path}: expected coordinates within +-{MAX_COORDINATE:g} m of the world origin (metres), "
-                       f"got a coordinate of magnitude {largest:.3g}")
+        raise CpmError(
+            f"{path}: expected coordinates within +-{MAX_COORDINATE:g} m of the world origin (metres), "
+            f"got a coordinate of magnitude {largest:.3g}"
+        )
     return points
 
 
@@ -129,7 +133,9 @@ def _ply_vertices(path: Path) -> np.ndarray:
     if isinstance(loaded, trimesh.Scene):  # what trimesh makes of a file without vertex data
         parts = [np.asarray(g.vertices) for g in loaded.geometry.values() if hasattr(g, "vertices")]
         if not parts:
-            raise CpmError(f"{path}: a .ply file without vertices (only a header?); expected (N, 3) points with N >= {MIN_CLOUD_POINTS}")
+            raise CpmError(
+                f"{path}: a .ply file without vertices (only a header?); expected (N, 3) points with N >= {MIN_CLOUD_POINTS}"
+            )
         return np.concatenate(parts)
     vertices = getattr(loaded, "vertices", None)
     if vertices is None:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 CHUNK_POINTS = 4096  # points whose neighbour pairs are held at once (bounds the memory)
 
 
@@ -34,7 +33,7 @@ def radius_components(points: np.ndarray, radius: float, chunk: int = CHUNK_POIN
     label = np.arange(count)
     lookup = np.arange(count)
     for start in range(0, count, chunk):
-        block = tree.indices[start:start + chunk]
+        block = tree.indices[start : start + chunk]
         pairs = cKDTree(points[block]).sparse_distance_matrix(tree, radius, output_type="ndarray")
         a, b = label[block[pairs["i"]]], label[pairs["j"]]
         join = a != b

@@ -71,11 +71,15 @@ KIND = ArtifactKind(
     messages={
         "missing_weights": "{directory}: no trained part segmenter here; train one with `cpmlang train segmenter`",
         "missing_config": "{directory}: no trained part segmenter here; train one with `cpmlang train segmenter`",
-        "no_hash": ("{config}: records no sha256 of " + "model.safetensors, so the weights cannot be checked; it comes "
-                    "from an older cpmlang. Train it again (`cpmlang train segmenter --out {directory}`), or, if you "
-                    "trust the file, record its hash yourself (`sha256sum {weights}`) as \"sha256\": \"...\" in {config}"),
-        "hash_differs": ("{weights}: unreadable weights: their sha256 does not match the one recorded in {config} "
-                         "(the file is corrupted, or the two files come from different exports); {advice}"),
+        "no_hash": (
+            "{config}: records no sha256 of " + "model.safetensors, so the weights cannot be checked; it comes "
+            "from an older cpmlang. Train it again (`cpmlang train segmenter --out {directory}`), or, if you "
+            'trust the file, record its hash yourself (`sha256sum {weights}`) as "sha256": "..." in {config}'
+        ),
+        "hash_differs": (
+            "{weights}: unreadable weights: their sha256 does not match the one recorded in {config} "
+            "(the file is corrupted, or the two files come from different exports); {advice}"
+        ),
         "unreadable": "{weights}: unreadable weights ({error})",
         "not_safetensors": "{weights}: unreadable weights (not safetensors: {error})",
         "mismatch": "{weights}: weights do not match {config} ({error})",
@@ -95,7 +99,7 @@ class SegmenterConfig:
     part_names: tuple[str, ...] = PART_NAMES
 
     @classmethod
-    def from_dict(cls, data: dict, source: str = "config") -> "SegmenterConfig":
+    def from_dict(cls, data: dict, source: str = "config") -> SegmenterConfig:
         """Build from ``config.json``'s sizes; every error names ``source`` and the key.
 
         Raises:
@@ -123,9 +127,15 @@ class SegmenterConfig:
                     raise CpmError(f"{source}: {key} must be a list of 1 to {LIMITS['layers']} widths, got {_shown(value)}")
                 values[key] = tuple(_size(v, source, f"{key}[{i}]", LIMITS["width"]) for i, v in enumerate(value))
             elif key == "part_names":
-                if (not isinstance(value, list) or not 1 <= len(value) <= LIMITS["parts"]
-                        or not all(isinstance(v, str) and v for v in value) or len(set(value)) != len(value)):
-                    raise CpmError(f"{source}: part_names must be a list of 1 to {LIMITS['parts']} distinct names, got {_shown(value)}")
+                if (
+                    not isinstance(value, list)
+                    or not 1 <= len(value) <= LIMITS["parts"]
+                    or not all(isinstance(v, str) and v for v in value)
+                    or len(set(value)) != len(value)
+                ):
+                    raise CpmError(
+                        f"{source}: part_names must be a list of 1 to {LIMITS['parts']} distinct names, got {_shown(value)}"
+                    )
                 values[key] = tuple(value)
         return cls(**values)
 
@@ -198,8 +208,9 @@ class PartSegmenter(nn.Module):
         self.edges = nn.ModuleList(EdgeConv(a, b) for a, b in zip(widths[:-1], widths[1:]))
         local_width = sum(c.edge_widths)
         self.global_mlp = _mlp([local_width, c.global_width])
-        self.head = nn.Sequential(_mlp([3 + local_width + c.global_width, *c.head_widths]),
-                                  nn.Linear(c.head_widths[-1], len(c.part_names)))
+        self.head = nn.Sequential(
+            _mlp([3 + local_width + c.global_width, *c.head_widths]), nn.Linear(c.head_widths[-1], len(c.part_names))
+        )
 
     def forward(self, points: Tensor, graphs: tuple[Tensor, Tensor] | None = None) -> Tensor:
         """Logits (B, N, P); ``graphs`` are the near and dilated neighbour indices (B, N, k) when
@@ -250,7 +261,9 @@ class PartPrediction:
     centroids: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def keep_strongest_region(mask: np.ndarray, points: np.ndarray, confidence: np.ndarray, radius: float = REGION_RADIUS) -> np.ndarray:
+def keep_strongest_region(
+    mask: np.ndarray, points: np.ndarray, confidence: np.ndarray, radius: float = REGION_RADIUS
+) -> np.ndarray:
     """The connected region (points closer than ``radius``) of ``mask`` (N,) with the largest
     summed ``confidence`` (N,); the other regions are dropped."""
     from cpmlang.perception.regions import radius_components
@@ -266,8 +279,14 @@ def keep_strongest_region(mask: np.ndarray, points: np.ndarray, confidence: np.n
 
 
 @torch.no_grad()
-def segment_object(model: PartSegmenter, points: np.ndarray, threshold: float = THRESHOLD, seed: int = 0,
-                   nested: bool = True, single_region: tuple[str, ...] = SINGLE_REGION_PARTS) -> PartPrediction:
+def segment_object(
+    model: PartSegmenter,
+    points: np.ndarray,
+    threshold: float = THRESHOLD,
+    seed: int = 0,
+    nested: bool = True,
+    single_region: tuple[str, ...] = SINGLE_REGION_PARTS,
+) -> PartPrediction:
     """Segment one object's cloud (N, 3) of any size (deterministic for a seed).
 
     With ``nested`` a point keeps a part of :data:`~cpmlang.objects.catalog.PART_WITHIN` only
@@ -327,6 +346,7 @@ def load_segmenter(directory: str | Path = DEFAULT_DIRECTORY) -> PartSegmenter:
             weights; weights whose sha256 differs, that are not safetensors, or whose tensors do
             not fit the config (checked on the header, before the network is built).
     """
+
     def parse(data: dict, config_path: Path) -> SegmenterConfig:
         if "library" in data and data["library"] != "cpmlang":
             raise CpmError(f"{config_path}: library is {data['library']!r}, expected 'cpmlang'")

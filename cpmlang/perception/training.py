@@ -74,7 +74,7 @@ def training_arrays(clouds, num_points: int, neighbours: int, seed: int = 0):
     near, wide = [], []
     with torch.no_grad():
         for start in range(0, len(points), 64):
-            block = points[start:start + 64]
+            block = points[start : start + 64]
             near.append(neighbour_graph(block, neighbours))
             wide.append(neighbour_graph(block, neighbours, dilation=2))
     return points, torch.from_numpy(np.stack(masks).astype(np.float32)), torch.cat(near), torch.cat(wide)
@@ -105,7 +105,11 @@ def evaluate_segmenter(model: PartSegmenter, clouds, categories: tuple[str, ...]
                 continue
             key = (category, part)
             counted[key] += 1
-            predicted = prediction.masks[:, prediction.part_names.index(part)] if part in prediction.part_names else np.zeros(len(points), bool)
+            predicted = (
+                prediction.masks[:, prediction.part_names.index(part)]
+                if part in prediction.part_names
+                else np.zeros(len(points), bool)
+            )
             inter[key] += np.logical_and(predicted, truth[:, j]).sum()
             union[key] += np.logical_or(predicted, truth[:, j]).sum()
             if predicted.any():
@@ -269,19 +273,27 @@ def _card(result: dict, data_dir: str) -> str:
 
         lines += [
             f"Mean IoU on novel instances of the trained categories: {fmt(result['mean_iou_seen'], '{:.3f}')}"
-            + (f"; on the held-out categories: {fmt(result['mean_iou_holdout'], '{:.3f}')}" if result["holdout"] else
-               " (no category held out: numbers on categories it never saw come from the benchmark's held-out "
-               "segmenters, `results/segmenter.md`)")
+            + (
+                f"; on the held-out categories: {fmt(result['mean_iou_holdout'], '{:.3f}')}"
+                if result["holdout"]
+                else " (no category held out: numbers on categories it never saw come from the benchmark's held-out "
+                "segmenters, `results/segmenter.md`)"
+            )
             + f". Segmenting one object: {result['ms_per_object']:.0f} ms (median, one thread).",
             "",
             "| setting | category | part | IoU | centroid error (cm, median) | clouds | part not found |",
             "|---|---|---|---:|---:|---:|---:|",
         ]
-        for setting, table in (("novel instance", result["novel_instances"]), ("held-out category", result["held_out_categories"])):
+        for setting, table in (
+            ("novel instance", result["novel_instances"]),
+            ("held-out category", result["held_out_categories"]),
+        ):
             for category, parts in sorted(table.items()):
                 for part, entry in parts.items():
-                    lines.append(f"| {setting} | {category} | {part} | {fmt(entry['iou'], '{:.3f}')} | "
-                                 f"{fmt(entry['centroid_error_cm'], '{:.2f}')} | {entry['clouds']} | {entry['missed']} |")
+                    lines.append(
+                        f"| {setting} | {category} | {part} | {fmt(entry['iou'], '{:.3f}')} | "
+                        f"{fmt(entry['centroid_error_cm'], '{:.2f}')} | {entry['clouds']} | {entry['missed']} |"
+                    )
     lines += ["", f"Command: `{meta['command']}` at commit `{meta['commit']}`, {meta['date']}."]
     return "\n".join(lines) + "\n"
 

@@ -80,7 +80,7 @@ class ObjectModel:
     def generated(self) -> bool:
         return bool(self.info)
 
-    def moved(self, transform: np.ndarray) -> "ObjectModel":
+    def moved(self, transform: np.ndarray) -> ObjectModel:
         """The same object after ``x -> transform @ x`` (poses as in docs/formats.md, Conventions)."""
         cavity = None if self.cavity is None else self.cavity.moved(transform)
         return ObjectModel(

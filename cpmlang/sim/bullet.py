@@ -21,8 +21,8 @@ import itertools
 import os
 import sys
 import tempfile
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -91,7 +91,11 @@ class Compound:
             v = np.asarray(v, np.float64)
             # Any faces that mention every vertex will do: Bullet takes the hull of the points.
             fan = np.column_stack([np.full(len(v) - 2, base + 1), np.arange(2, len(v)) + base, np.arange(3, len(v) + 1) + base])
-            chunks.append(f"o piece{k}\n" + ("v %.8f %.8f %.8f\n" * len(v)) % tuple(v.ravel()) + ("f %d %d %d\n" * len(fan)) % tuple(fan.ravel()))
+            chunks.append(
+                f"o piece{k}\n"
+                + ("v %.8f %.8f %.8f\n" * len(v)) % tuple(v.ravel())
+                + ("f %d %d %d\n" * len(fan)) % tuple(fan.ravel())
+            )
             base += len(v)
         self.obj_text = "".join(chunks)
         # Inertia per kg of a box of the pieces' extent: the moving body is servoed, so only
@@ -121,7 +125,7 @@ class Session:
 
     # -- bodies ---------------------------------------------------------------------------------
 
-    def convex_body(self, compound: "Compound", mass: float = 0.0, pose: np.ndarray | None = None, friction: float = 0.5) -> int:
+    def convex_body(self, compound: Compound, mass: float = 0.0, pose: np.ndarray | None = None, friction: float = 0.5) -> int:
         """One rigid body whose collision shape is ``compound`` (its local origin is the centre
         of mass, so the reported base pose is the pose of its local frame); mass 0 is static.
 
@@ -138,7 +142,10 @@ class Session:
             os.unlink(name)  # parsed by now
         pose = np.eye(4) if pose is None else pose
         body = self.createMultiBody(
-            baseMass=mass, baseCollisionShapeIndex=shape, basePosition=pose[:3, 3].tolist(), baseOrientation=quaternion_xyzw(pose[:3, :3])
+            baseMass=mass,
+            baseCollisionShapeIndex=shape,
+            basePosition=pose[:3, 3].tolist(),
+            baseOrientation=quaternion_xyzw(pose[:3, :3]),
         )
         self.changeDynamics(body, -1, collisionMargin=0.0, lateralFriction=friction, restitution=0.0)
         if mass > 0:

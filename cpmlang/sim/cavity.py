@@ -38,7 +38,7 @@ class Cavity:
     radii: np.ndarray
 
     @classmethod
-    def from_info(cls, info: dict, pose: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> "Cavity":
+    def from_info(cls, info: dict, pose: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> Cavity:
         """From a generated container: ``info`` (canonical frame), its canonical mesh and its
         canonical-to-world pose."""
         floor, rim = float(info["floor_height"]), float(info["rim_height"])
@@ -48,7 +48,7 @@ class Cavity:
         return cls(np.asarray(pose, np.float64), floor, rim, heights, radii)
 
     @classmethod
-    def from_mesh(cls, vertices: np.ndarray, faces: np.ndarray, levels: int = 12, directions: int = 24) -> "Cavity | None":
+    def from_mesh(cls, vertices: np.ndarray, faces: np.ndarray, levels: int = 12, directions: int = 24) -> Cavity | None:
         """Measure the cavity of an upright container mesh (world frame, any triangle soup).
 
         The rule, for meshes cpmlang did not make (no ``info``), with the container's axis
@@ -103,7 +103,7 @@ class Cavity:
         pose[:2, 3] = centre
         return cls(pose, floor, rim, heights, radii)
 
-    def moved(self, transform: np.ndarray) -> "Cavity":
+    def moved(self, transform: np.ndarray) -> Cavity:
         """The same cavity after the rigid motion ``transform`` of its container."""
         return Cavity(transform @ self.pose, self.floor_height, self.rim_height, self.heights, self.radii)
 
@@ -123,7 +123,9 @@ class Cavity:
         local = self.local(points)
         z = local[:, 2]
         r = np.linalg.norm(local[:, :2], axis=1)
-        return (z >= self.floor_height - below_floor) & (z <= self.rim_height + above_rim) & (r <= self.radius_at(z) + radial_margin)
+        return (
+            (z >= self.floor_height - below_floor) & (z <= self.rim_height + above_rim) & (r <= self.radius_at(z) + radial_margin)
+        )
 
     def world(self, local: np.ndarray) -> np.ndarray:
         """Cavity-frame points (n, 3) in the world."""

@@ -81,9 +81,7 @@ def _part_label(observation, index: int) -> str | None:
 
 def draw_scene(scene: Scene, path: str | Path) -> None:
     """Save a PNG of both objects' points, coloured by part, from two viewpoints."""
-    plt, figure, axes = _figure(
-        f"A: {scene.anchor.category or 'anchor'}   F: {scene.function.category or 'function'}"
-    )
+    plt, figure, axes = _figure(f"A: {scene.anchor.category or 'anchor'}   F: {scene.function.category or 'function'}")
     clouds = []
     for role, marker in (("anchor", "o"), ("function", "^")):
         observation = scene.role(role)

@@ -80,7 +80,9 @@ def good_pour_poses(
     # F's aim point: on the segment from its rim centre to the lip, the rim point that faces A
     # (canonical -x, the side opposite the handle).
     rim = function.cavity.rim_height
-    aim_point = transform_points(np.linalg.inv(frame), function.cavity.world(np.array([[-aim * float(function.cavity.radius_at(rim)), 0, rim]])))[0]
+    aim_point = transform_points(
+        np.linalg.inv(frame), function.cavity.world(np.array([[-aim * float(function.cavity.radius_at(rim)), 0, rim]]))
+    )[0]
     outward = np.array([np.cos(side_angle), np.sin(side_angle), 0.0])  # from A's axis towards F
     towards_a = -outward
     yaw = Rotation.from_rotvec([0, 0, side_angle]).as_matrix()  # canonical +x (handle) -> outward

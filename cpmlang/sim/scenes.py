@@ -42,7 +42,11 @@ class Camera:
         """The pixels that show one of ``bodies``: world points (n, 3), body ids, link indices."""
         p = session.p
         _, _, _, depth, seg = session.getCameraImage(
-            WIDTH, HEIGHT, self.view, self.projection, renderer=p.ER_TINY_RENDERER,
+            WIDTH,
+            HEIGHT,
+            self.view,
+            self.projection,
+            renderer=p.ER_TINY_RENDERER,
             flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
         )
         seg = np.asarray(seg, np.int64).reshape(-1)
@@ -108,16 +112,29 @@ def labelled_body(session, vertices: np.ndarray, faces: np.ndarray, face_parts: 
     for k in range(len(combos)):
         group = faces[which == k]
         used, local = np.unique(group, return_inverse=True)
-        shapes.append(session.createVisualShape(
-            session.p.GEOM_MESH, vertices=vertices[used].tolist(), indices=local.reshape(-1).tolist(), rgbaColor=[0.8, 0.8, 0.8, 1]
-        ))
+        shapes.append(
+            session.createVisualShape(
+                session.p.GEOM_MESH,
+                vertices=vertices[used].tolist(),
+                indices=local.reshape(-1).tolist(),
+                rgbaColor=[0.8, 0.8, 0.8, 1],
+            )
+        )
     n = len(shapes)
     body = session.createMultiBody(
-        baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=-1,
-        linkMasses=[0] * n, linkCollisionShapeIndices=[-1] * n, linkVisualShapeIndices=shapes,
-        linkPositions=[[0, 0, 0]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
-        linkInertialFramePositions=[[0, 0, 0]] * n, linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
-        linkParentIndices=[0] * n, linkJointTypes=[session.p.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
+        baseMass=0,
+        baseCollisionShapeIndex=-1,
+        baseVisualShapeIndex=-1,
+        linkMasses=[0] * n,
+        linkCollisionShapeIndices=[-1] * n,
+        linkVisualShapeIndices=shapes,
+        linkPositions=[[0, 0, 0]] * n,
+        linkOrientations=[[0, 0, 0, 1]] * n,
+        linkInertialFramePositions=[[0, 0, 0]] * n,
+        linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+        linkParentIndices=[0] * n,
+        linkJointTypes=[session.p.JOINT_FIXED] * n,
+        linkJointAxis=[[0, 0, 1]] * n,
     )
     return body, combos
 

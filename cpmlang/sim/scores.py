@@ -48,8 +48,19 @@ from cpmlang.scene import Scene
 from cpmlang.sim.bodies import ObjectModel, object_model, transform_points
 from cpmlang.sim.bullet import Compound, session
 
-__all__ = ["TrialResult", "TaskSimulator", "score_trajectory", "score_trajectories", "task_of", "max_travel_of",
-           "TASKS", "SUCCESS_SCORE", "MAX_TRAVEL_FLOOR", "MAX_TRAVEL_PER_EXTENT", "MAX_COLLISION_CHECKS"]
+__all__ = [
+    "TrialResult",
+    "TaskSimulator",
+    "score_trajectory",
+    "score_trajectories",
+    "task_of",
+    "max_travel_of",
+    "TASKS",
+    "SUCCESS_SCORE",
+    "MAX_TRAVEL_FLOOR",
+    "MAX_TRAVEL_PER_EXTENT",
+    "MAX_COLLISION_CHECKS",
+]
 
 TASKS = ("pour", "safe_place")
 SUCCESS_SCORE = 70.0
@@ -186,8 +197,11 @@ class TaskSimulator:
             for name, pose in zip(("start", "end"), poses):
                 moved = float(np.linalg.norm(transform_points(pose, centre)[0] - self.centre))
                 if not moved <= self.max_travel:
-                    rule = (f"max({MAX_TRAVEL_FLOOR:g} m, {MAX_TRAVEL_PER_EXTENT:g} x the scene's extent "
-                            f"{_extent(self.scene):.3g} m)" if self._default_travel else "as set")
+                    rule = (
+                        f"max({MAX_TRAVEL_FLOOR:g} m, {MAX_TRAVEL_PER_EXTENT:g} x the scene's extent {_extent(self.scene):.3g} m)"
+                        if self._default_travel
+                        else "as set"
+                    )
                     raise CpmError(
                         f"the {name} key pose moves F's centroid {moved:.4g} m; the limit is {self.max_travel:.4g} m "
                         f"({rule}; docs/formats.md, Task scores): check the trajectory's units, or allow more "
@@ -273,8 +287,13 @@ class TaskSimulator:
         # A particle still in F does not count even where F itself sits inside A's cavity.
         inside = self.anchor.cavity.contains(positions, radial_margin=RADIAL_SLACK, above_rim=ABOVE_RIM) & ~left
         score = 100.0 * inside.mean()
-        details = {"interpenetration": False, "particles": len(inside), "transferred": int(inside.sum()),
-                   "left_in_function": int(left.sum()), "hold_s": float(held)}
+        details = {
+            "interpenetration": False,
+            "particles": len(inside),
+            "transferred": int(inside.sum()),
+            "left_in_function": int(left.sum()),
+            "hold_s": float(held),
+        }
         return TrialResult(score, score >= SUCCESS_SCORE, details)
 
     def _simulate_pour(self, sim, anchor, function, poses, particles_at) -> tuple[np.ndarray, float]:
@@ -309,7 +328,7 @@ class TaskSimulator:
             sim.stepSimulation()
         fractions = np.linspace(0, 1, motion_steps + 1)[1:]
         for first in range(0, len(fractions), _WAYPOINT_CHUNK):  # a bounded number of targets in memory
-            for waypoint in self._waypoints(poses, fractions[first:first + _WAYPOINT_CHUNK]):
+            for waypoint in self._waypoints(poses, fractions[first : first + _WAYPOINT_CHUNK]):
                 self._servo(sim, function, self._body_pose(waypoint))
                 sim.stepSimulation()
         held = 0
@@ -353,17 +372,27 @@ class TaskSimulator:
         final = self._waypoints(poses, np.array([executed]))[0]
 
         def inside(points: np.ndarray) -> float:
-            return float(cavity.contains(
-                transform_points(final, points), radial_margin=RADIAL_SLACK, above_rim=HEAD_ABOVE_RIM, below_floor=HEAD_BELOW_FLOOR
-            ).mean())
+            return float(
+                cavity.contains(
+                    transform_points(final, points),
+                    radial_margin=RADIAL_SLACK,
+                    above_rim=HEAD_ABOVE_RIM,
+                    below_floor=HEAD_BELOW_FLOOR,
+                ).mean()
+            )
 
         head_fraction = inside(head)
         tip = self.function.parts.get("tip")
         tip_fraction = inside(tip) if tip is not None and len(tip) else head_fraction
         head_inside = tip_fraction >= TIP_INSIDE_FRACTION and head_fraction >= HEAD_INSIDE_FRACTION
         score = 100.0 * executed if head_inside else 0.0
-        details = {"interpenetration": False, "executed": float(executed), "head_inside": head_inside,
-                   "head_inside_fraction": head_fraction, "tip_inside_fraction": tip_fraction}
+        details = {
+            "interpenetration": False,
+            "executed": float(executed),
+            "head_inside": head_inside,
+            "head_inside_fraction": head_fraction,
+            "tip_inside_fraction": tip_fraction,
+        }
         return TrialResult(score, head_inside and score >= SUCCESS_SCORE, details)
 
 

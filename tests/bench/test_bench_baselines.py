@@ -11,7 +11,22 @@ import torch
 from cpmlang.baselines import build_method, method_names
 from cpmlang.errors import CpmError
 
-METHODS = ["cpm", "primitive:align", "primitive:touch", "cpm_6d", "cpm_object_frames", "cpm_train_composed", "cpm_direct_sum", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose", "replay"]
+pytestmark = pytest.mark.slow  # trains every baseline method for real; `-m "not slow"` skips it
+
+METHODS = [
+    "cpm",
+    "primitive:align",
+    "primitive:touch",
+    "cpm_6d",
+    "cpm_object_frames",
+    "cpm_train_composed",
+    "cpm_direct_sum",
+    "pc_ddpm",
+    "part_aware_pc_ddpm",
+    "transformer_bc",
+    "taxpose",
+    "replay",
+]
 
 
 def _task(name: str) -> str:
@@ -27,7 +42,17 @@ def _assert_rigid(poses: np.ndarray, samples: int) -> None:
 
 
 def test_registry_lists_every_method_and_suggests_names():
-    assert {"cpm", "primitive", "cpm_6d", "cpm_object_frames", "cpm_train_composed", "pc_ddpm", "part_aware_pc_ddpm", "transformer_bc", "taxpose"} <= set(method_names())
+    assert {
+        "cpm",
+        "primitive",
+        "cpm_6d",
+        "cpm_object_frames",
+        "cpm_train_composed",
+        "pc_ddpm",
+        "part_aware_pc_ddpm",
+        "transformer_bc",
+        "taxpose",
+    } <= set(method_names())
     with pytest.raises(CpmError, match="did you mean 'taxpose'"):
         build_method("taxpos")
     with pytest.raises(CpmError, match="primitive:<relation>"):
@@ -101,7 +126,10 @@ def test_masked_encoders_read_masks():
     from cpmlang.models.encoders import build_encoder
 
     points = torch.randn(2, 32, 9)
-    for name, options in (("masked_pointnet", {"widths": [8, 16]}), ("masked_pct", {"widths": [8, 8, 16], "centres": [16, 8], "neighbours": [4, 4], "attention_layers": 1, "fuse_dim": 16})):
+    for name, options in (
+        ("masked_pointnet", {"widths": [8, 16]}),
+        ("masked_pct", {"widths": [8, 8, 16], "centres": [16, 8], "neighbours": [4, 4], "attention_layers": 1, "fuse_dim": 16}),
+    ):
         encoder = build_encoder(name, 12, mask_channels=6, **options).eval()
         features = encoder(points)
         assert features.shape == (2, 12)
@@ -122,13 +150,23 @@ def test_training_time_composition_of_one_constraint_is_the_primitive_objective(
 
     config = preset("tiny")
     normalizer = TangentNormalizer.from_poses(se3_exp(0.1 * torch.randn(20, 2, 6, dtype=torch.float64)))
-    joint = JointModule(config.to_dict(), ["align"], [1.0], [normalizer.mean.tolist()], [normalizer.std.tolist()], list(normalizer.min_std))
+    joint = JointModule(
+        config.to_dict(), ["align"], [1.0], [normalizer.mean.tolist()], [normalizer.std.tolist()], list(normalizer.min_std)
+    )
     single = PrimitiveModule.from_parts(config, normalizer, "align")
     single.denoiser.load_state_dict(joint.denoisers["align"].state_dict())
     xi = se3_log(se3_exp(0.1 * torch.randn(4, 2, 6, dtype=torch.float64)))
-    batch = {"anchor_points_0": torch.randn(4, 32, 3) * 0.05, "function_points_0": torch.randn(4, 32, 3) * 0.05, "present_0": torch.ones(4), "xi": xi.float()}
+    batch = {
+        "anchor_points_0": torch.randn(4, 32, 3) * 0.05,
+        "function_points_0": torch.randn(4, 32, 3) * 0.05,
+        "present_0": torch.ones(4),
+        "xi": xi.float(),
+    }
     ours = joint.loss(batch, torch.Generator().manual_seed(3))
-    theirs = single.diffusion_loss({"anchor_points": batch["anchor_points_0"], "function_points": batch["function_points_0"], "xi": xi.float()}, torch.Generator().manual_seed(3))
+    theirs = single.diffusion_loss(
+        {"anchor_points": batch["anchor_points_0"], "function_points": batch["function_points_0"], "xi": xi.float()},
+        torch.Generator().manual_seed(3),
+    )
     torch.testing.assert_close(ours, theirs, atol=1e-5, rtol=1e-4)
     ours.backward()  # differentiable in the networks' parameters through J^T
     assert all(p.grad is not None for p in joint.denoisers["align"].head.parameters())

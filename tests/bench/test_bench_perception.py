@@ -13,6 +13,8 @@ from cpmlang.bench.perception import CONDITIONS, run_perception_benchmark
 from cpmlang.bench.scales import SCALES
 from cpmlang.errors import CpmError
 
+pytestmark = pytest.mark.slow  # trains and evaluates the perception benchmark end to end; `-m "not slow"` skips it
+
 SCALE = SCALES["smoke"]
 
 
@@ -34,8 +36,17 @@ def segmenters(tmp_path_factory):
 
 def test_category_setting_reuses_the_benchmarks_models_and_seed0_cases(smoke_data, smoke_run, segmenters, tmp_path):
     cache_dir = smoke_run[0]
-    data = run_perception_benchmark(str(smoke_data), None, samples=SCALE.samples, setting="category", scale="smoke", cache_dir=cache_dir,
-                                    primitives="tables", segmenter_cache=segmenters, out_dir=tmp_path)
+    data = run_perception_benchmark(
+        str(smoke_data),
+        None,
+        samples=SCALE.samples,
+        setting="category",
+        scale="smoke",
+        cache_dir=cache_dir,
+        primitives="tables",
+        segmenter_cache=segmenters,
+        out_dir=tmp_path,
+    )
     rows = data["rows"]
     splits = {(task, f"category:{c}") for task, categories in SCALE.categories.items() for c in categories}
     assert {(r["task"], r["split"]) for r in rows} == splits
@@ -58,14 +69,28 @@ def test_category_setting_reuses_the_benchmarks_models_and_seed0_cases(smoke_dat
 
 def test_category_setting_without_a_benchmark_run_names_the_command(smoke_data, segmenters, tmp_path):
     with pytest.raises(CpmError, match="bench tables --scale smoke"):
-        run_perception_benchmark(str(smoke_data), None, setting="category", scale="smoke", cache_dir=tmp_path / "empty",
-                                 primitives="tables", segmenter_cache=segmenters, out_dir=tmp_path)
+        run_perception_benchmark(
+            str(smoke_data),
+            None,
+            setting="category",
+            scale="smoke",
+            cache_dir=tmp_path / "empty",
+            primitives="tables",
+            segmenter_cache=segmenters,
+            out_dir=tmp_path,
+        )
 
 
 def test_category_setting_without_held_out_segmenters_is_a_clear_error(smoke_data, tmp_path):
     with pytest.raises(CpmError, match="run `cpmlang bench segmenter` first"):
-        run_perception_benchmark(str(smoke_data), {"pour": 1, "safe_place": 1}, setting="category", primitives="shipped",
-                                 segmenter_cache=tmp_path / "none", out_dir=tmp_path)
+        run_perception_benchmark(
+            str(smoke_data),
+            {"pour": 1, "safe_place": 1},
+            setting="category",
+            primitives="shipped",
+            segmenter_cache=tmp_path / "none",
+            out_dir=tmp_path,
+        )
 
 
 def test_instance_setting_runs_the_shipped_models_on_the_sampler_benchmarks_cases(smoke_data, tmp_path):
@@ -75,7 +100,9 @@ def test_instance_setting_runs_the_shipped_models_on_the_sampler_benchmarks_case
     rows = data["rows"]
     assert {(r["task"], r["condition"]) for r in rows} == {(t, c[0]) for t in ("pour", "safe_place") for c in CONDITIONS}
     for row in rows:
-        assert row["cases"] == len(row["case_scores"]) == len(cases(str(smoke_data), row["task"], "test", row["cases"], "instance"))
+        assert (
+            row["cases"] == len(row["case_scores"]) == len(cases(str(smoke_data), row["task"], "test", row["cases"], "instance"))
+        )
         assert row["score"] == pytest.approx(sum(row["case_scores"]) / len(row["case_scores"]))
     assert set(data["gaps"]) == {f"{t}: {c[0]}" for t in ("pour", "safe_place") for c in CONDITIONS if c[3]}
     report = (tmp_path / "perception.md").read_text()

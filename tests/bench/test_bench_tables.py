@@ -13,6 +13,8 @@ from cpmlang.bench.experiments import TABLES, Experiment, all_experiments, selec
 from cpmlang.bench.scales import SCALES
 from cpmlang.bench.tables import run_tables
 
+pytestmark = pytest.mark.slow  # runs the smoke benchmark and its cache end to end; `-m "not slow"` skips it
+
 SCALE = SCALES["smoke"]
 
 
@@ -103,7 +105,13 @@ def test_a_killed_run_resumes_at_the_unfinished_experiments(smoke_data, smoke_ru
 
 
 def test_only_selects_tables_and_globs():
-    assert {e.method for e in select_experiments(SCALE, ["table3"])} == {"cpm_6d", "cpm_object_frames", "cpm_train_composed", "cpm_direct_sum", "cpm"}
+    assert {e.method for e in select_experiments(SCALE, ["table3"])} == {
+        "cpm_6d",
+        "cpm_object_frames",
+        "cpm_train_composed",
+        "cpm_direct_sum",
+        "cpm",
+    }
     assert [e.name for e in select_experiments(SCALE, ["pour/instance/cpm"])] == ["pour/instance/cpm"]
     with pytest.raises(Exception, match="matches no experiment"):
         select_experiments(SCALE, ["nothing/*"])

@@ -18,6 +18,8 @@ from cpmlang.bench.weights import CANDIDATES, WeightedCache, run_weight_study
 from cpmlang.data.splits import load_split
 from cpmlang.errors import CpmError
 
+pytestmark = pytest.mark.slow  # runs the weight study end to end; `-m "not slow"` skips it
+
 SCALE = SCALES["smoke"]
 
 
@@ -40,7 +42,9 @@ def test_only_composed_methods_take_weights():
 def test_weight_study_chooses_on_validation_and_reuses_the_tables_cell(smoke_data, smoke_run, tmp_path):
     cache = tmp_path / "cache"
     shutil.copytree(smoke_run[0], cache)
-    data = run_weight_study("smoke", smoke_data, cache_dir=cache, out_dir=tmp_path, validation_cases={"safe_place": 3}, tasks=("safe_place",))
+    data = run_weight_study(
+        "smoke", smoke_data, cache_dir=cache, out_dir=tmp_path, validation_cases={"safe_place": 3}, tasks=("safe_place",)
+    )
     rows = data["rows"]
     assert {r["split"] for r in rows} == {"instance", "category:fork"}
     plain = Cache(cache, SCALE, smoke_data)
@@ -66,7 +70,16 @@ def test_another_sampler_reuses_the_trainings(smoke_data, smoke_run, tmp_path):
     cache = tmp_path / "cache"
     shutil.copytree(smoke_run[0], cache)
     only = ["safe_place/instance/cpm"]
-    summary = run_tables("smoke", data_dir=smoke_data, cache_dir=cache, out_dir=tmp_path / "out", only=only, sampler="ddim", sampler_steps=2, log=None)
+    summary = run_tables(
+        "smoke",
+        data_dir=smoke_data,
+        cache_dir=cache,
+        out_dir=tmp_path / "out",
+        only=only,
+        sampler="ddim",
+        sampler_steps=2,
+        log=None,
+    )
     assert summary["trained"] == [] and summary["evaluated"] == ["safe_place/instance/cpm@0"]
     assert "ddim-2" in (tmp_path / "out" / "REPORT.md").read_text()
     with pytest.raises(CpmError, match="unknown sampler 'euler'.*expected one of"):

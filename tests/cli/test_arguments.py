@@ -98,7 +98,8 @@ def test_a_closed_pipe_ends_quietly():
     """``cpmlang check --json skills | head``: the reader leaves before the output is written."""
     process = subprocess.Popen(
         [sys.executable, "-m", "cpmlang", "check", "--json", str(REPO / "skills")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
     process.stdout.close()  # before the command has written anything
     _, err = process.communicate(timeout=60)

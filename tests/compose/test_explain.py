@@ -23,8 +23,9 @@ def _primitive(seed: int, relation: str) -> LoadedPrimitive:
     torch.manual_seed(seed)
     config = preset("tiny")
     poses = se3_exp(0.3 * torch.randn(64, 2, 6, dtype=torch.float64))
-    return LoadedPrimitive(PrimitiveDenoiser(config).eval(), TangentNormalizer.from_poses(poses), config.make_schedule(),
-                           config, relation, None)
+    return LoadedPrimitive(
+        PrimitiveDenoiser(config).eval(), TangentNormalizer.from_poses(poses), config.make_schedule(), config, relation, None
+    )
 
 
 @pytest.fixture(scope="module")

@@ -19,8 +19,8 @@ from cpmlang.geometry import se3_exp
 from cpmlang.models.config import preset
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.io import load_primitive, save_primitive
-from cpmlang.models.sampling import DEFAULT_SAMPLER, SAMPLERS
 from cpmlang.models.normalization import TangentNormalizer
+from cpmlang.models.sampling import DEFAULT_SAMPLER, SAMPLERS
 from cpmlang.paths import REPO_ROOT
 from cpmlang.scene import load_scene, save_scene
 from cpmlang.sim import make_scene
@@ -60,8 +60,20 @@ def run(capsys, monkeypatch, registry, *args):
 
 def test_run_writes_the_trajectory_contract(capsys, monkeypatch, registry, scenes, tmp_path):
     out = tmp_path / "traj.json"
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "bowl.npz",
-                           "--samples", 3, "--seed", 1, "--out", out)
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/pour.cpm",
+        "--scene",
+        scenes / "bowl.npz",
+        "--samples",
+        3,
+        "--seed",
+        1,
+        "--out",
+        out,
+    )
     assert status == 0, captured.err
     assert "dropped optional constraint facing_up" in captured.err  # a bowl has no handle
     document = json.loads(out.read_text())
@@ -94,26 +106,59 @@ def test_provenance_without_a_recorded_hash_hashes_the_weights_file(registry):
     expected = hashlib.sha256((registry / "align" / "model.safetensors").read_bytes()).hexdigest()
     assert primitive_provenance(primitive)["sha256"] == expected
     primitive.info = {k: v for k, v in primitive.info.items() if k != "weights"}  # a config without it
-    assert primitive_provenance(primitive) == {"name": "align", "sha256": expected, "directory": str((registry / "align").resolve())}
+    assert primitive_provenance(primitive) == {
+        "name": "align",
+        "sha256": expected,
+        "directory": str((registry / "align").resolve()),
+    }
 
 
 def test_same_seed_same_file(capsys, monkeypatch, registry, scenes, tmp_path):
     outputs = []
     for name in ("a.json", "b.json"):
-        run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "bowl.npz", "--samples", 2, "--out", tmp_path / name)
+        run(
+            capsys,
+            monkeypatch,
+            registry,
+            REPO_ROOT / "skills/pour.cpm",
+            "--scene",
+            scenes / "bowl.npz",
+            "--samples",
+            2,
+            "--out",
+            tmp_path / name,
+        )
         outputs.append(json.loads((tmp_path / name).read_text())["samples"])
     assert outputs[0] == outputs[1]
 
 
 def test_untrained_primitive_is_a_clear_error(capsys, monkeypatch, registry, scenes, tmp_path):
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/safe_place.cpm", "--scene", scenes / "knife.npz", "--out", tmp_path / "t.json")
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/safe_place.cpm",
+        "--scene",
+        scenes / "knife.npz",
+        "--out",
+        tmp_path / "t.json",
+    )
     assert status == 1
     assert "is not trained" in captured.err and "cpmlang train primitive" in captured.err
 
 
 def test_missing_required_part_is_a_clear_error(capsys, monkeypatch, registry, scenes, tmp_path):
     # pour needs rim(F): a knife has none
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "knife.npz", "--out", tmp_path / "t.json")
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/pour.cpm",
+        "--scene",
+        scenes / "knife.npz",
+        "--out",
+        tmp_path / "t.json",
+    )
     assert status == 1
     assert "rim" in captured.err and "pour.cpm" in captured.err
 
@@ -125,15 +170,39 @@ def test_invalid_scene_is_a_clear_error(capsys, monkeypatch, registry, tmp_path)
 
 
 def test_unknown_sampler_is_a_clear_error(capsys, monkeypatch, registry, scenes, tmp_path):
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "bowl.npz",
-                           "--sampler", "ddmp", "--out", tmp_path / "t.json")
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/pour.cpm",
+        "--scene",
+        scenes / "bowl.npz",
+        "--sampler",
+        "ddmp",
+        "--out",
+        tmp_path / "t.json",
+    )
     assert status == 1 and "unknown sampler 'ddmp'" in captured.err and "expected one of ddim-eta, ddpm, ddim" in captured.err
 
 
 def test_named_samplers_run(capsys, monkeypatch, registry, scenes, tmp_path):
     for name in ("ddpm", "dpmpp-2m"):
-        status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", scenes / "bowl.npz",
-                               "--samples", 2, "--sampler", name, "--steps", 4, "--out", tmp_path / f"{name}.json")
+        status, captured = run(
+            capsys,
+            monkeypatch,
+            registry,
+            REPO_ROOT / "skills/pour.cpm",
+            "--scene",
+            scenes / "bowl.npz",
+            "--samples",
+            2,
+            "--sampler",
+            name,
+            "--steps",
+            4,
+            "--out",
+            tmp_path / f"{name}.json",
+        )
         assert status == 0, captured.err
         assert json.loads((tmp_path / f"{name}.json").read_text())["sampler"] == {"name": name, "steps": 4, "seed": 0}
 
@@ -152,12 +221,25 @@ def test_scene_from_another_source_with_other_point_counts(capsys, monkeypatch, 
     keep_f = np.arange(0, len(scene.function.points), 5)
     np.savez(
         tmp_path / "foreign.npz",
-        anchor_points=scene.anchor.points[keep_a], function_points=scene.function.points[keep_f],
-        anchor_part_names=np.array(scene.anchor.part_names), anchor_part_masks=scene.anchor.part_masks[keep_a],
-        function_part_names=np.array(scene.function.part_names), function_part_masks=scene.function.part_masks[keep_f],
+        anchor_points=scene.anchor.points[keep_a],
+        function_points=scene.function.points[keep_f],
+        anchor_part_names=np.array(scene.anchor.part_names),
+        anchor_part_masks=scene.anchor.part_masks[keep_a],
+        function_part_names=np.array(scene.function.part_names),
+        function_part_masks=scene.function.part_masks[keep_f],
     )
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour_no_handle.cpm", "--scene", tmp_path / "foreign.npz",
-                           "--out", tmp_path / "t.json", "--sampler", "ddpm")
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/pour_no_handle.cpm",
+        "--scene",
+        tmp_path / "foreign.npz",
+        "--out",
+        tmp_path / "t.json",
+        "--sampler",
+        "ddpm",
+    )
     assert status == 0, captured.err
     assert json.loads((tmp_path / "t.json").read_text())["sampler"]["steps"] == 200
 
@@ -186,8 +268,18 @@ def _unlabelled(scene_path, out):
 def test_a_part_the_segmenter_did_not_find_names_the_part_and_the_object(capsys, monkeypatch, registry, scenes, tmp_path):
     segmenter = _segmenter_without(tmp_path, "head")
     unlabelled = _unlabelled(scenes / "knife.npz", tmp_path / "knife-unlabelled.npz")
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/safe_place.cpm", "--scene", unlabelled,
-                           "--segmenter", segmenter, "--out", tmp_path / "t.json")
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/safe_place.cpm",
+        "--scene",
+        unlabelled,
+        "--segmenter",
+        segmenter,
+        "--out",
+        tmp_path / "t.json",
+    )
     assert status == 1
     assert "function object has no part 'head'" in captured.err
     assert "the part masks are the segmenter's" in captured.err
@@ -197,8 +289,22 @@ def test_a_part_the_segmenter_did_not_find_names_the_part_and_the_object(capsys,
 def test_save_scene_round_trips_the_segmented_scene(capsys, monkeypatch, registry, scenes, tmp_path):
     segmenter = _segmenter_without(tmp_path, "tip")
     unlabelled = _unlabelled(scenes / "bowl.npz", tmp_path / "bowl-unlabelled.npz")
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--scene", unlabelled, "--segmenter", segmenter,
-                           "--samples", 2, "--save-scene", tmp_path / "seen.npz", "--out", tmp_path / "t.json")
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/pour.cpm",
+        "--scene",
+        unlabelled,
+        "--segmenter",
+        segmenter,
+        "--samples",
+        2,
+        "--save-scene",
+        tmp_path / "seen.npz",
+        "--out",
+        tmp_path / "t.json",
+    )
     assert status == 0, captured.err
     seen = load_scene(tmp_path / "seen.npz")
     original = load_scene(scenes / "bowl.npz")
@@ -210,10 +316,41 @@ def test_save_scene_round_trips_the_segmented_scene(capsys, monkeypatch, registr
 def test_a_raw_table_cloud_made_from_a_scene_runs_and_scores(capsys, monkeypatch, registry, tmp_path):
     """`scene make --raw` -> `run --cloud --save-scene` -> `eval` against the original scene."""
     segmenter = _segmenter_without(tmp_path, "tip")
-    assert main(["scene", "make", "--function", "mug", "--anchor", "bowl", "--seed", "4", "-o", str(tmp_path / "s.npz"),
-                 "--raw", str(tmp_path / "table.ply")]) == 0
-    status, captured = run(capsys, monkeypatch, registry, REPO_ROOT / "skills/pour.cpm", "--cloud", tmp_path / "table.ply",
-                           "--segmenter", segmenter, "--samples", 2, "--save-scene", tmp_path / "seen.npz", "--out", tmp_path / "t.json")
+    assert (
+        main(
+            [
+                "scene",
+                "make",
+                "--function",
+                "mug",
+                "--anchor",
+                "bowl",
+                "--seed",
+                "4",
+                "-o",
+                str(tmp_path / "s.npz"),
+                "--raw",
+                str(tmp_path / "table.ply"),
+            ]
+        )
+        == 0
+    )
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/pour.cpm",
+        "--cloud",
+        tmp_path / "table.ply",
+        "--segmenter",
+        segmenter,
+        "--samples",
+        2,
+        "--save-scene",
+        tmp_path / "seen.npz",
+        "--out",
+        tmp_path / "t.json",
+    )
     assert status == 0, captured.err
     assert "segmented" in captured.out and "anchor A:" in captured.out
     original, seen = load_scene(tmp_path / "s.npz"), load_scene(tmp_path / "seen.npz")

@@ -1,6 +1,5 @@
 """The composed sampler: single-constraint equality, weight 0, determinism, the Jacobian pull-back."""
 
-import numpy as np
 import pytest
 import torch
 
@@ -31,7 +30,11 @@ def _term(primitive, seed: int, weight: float = 1.0) -> ConstraintTerm:
     generator = torch.Generator().manual_seed(seed)
     points = lambda: 0.03 * torch.randn(primitive.config.num_points, 3, generator=generator)  # noqa: E731
     return ConstraintTerm(
-        primitive.relation, weight, primitive, points(), points(),
+        primitive.relation,
+        weight,
+        primitive,
+        points(),
+        points(),
         0.1 * torch.randn(3, generator=generator, dtype=torch.float64),
         0.1 * torch.randn(3, generator=generator, dtype=torch.float64),
     )
@@ -143,7 +146,10 @@ def test_frame_change_has_unit_determinant_below_pi():
     generator = torch.Generator().manual_seed(0)
     xi = torch.randn(200, 6, generator=generator, dtype=torch.float64)
     xi[:, 3:] *= 3.0 * torch.rand(200, 1, generator=generator, dtype=torch.float64) / xi[:, 3:].norm(dim=-1, keepdim=True)
-    a, f = 0.2 * torch.randn(3, generator=generator, dtype=torch.float64), 0.2 * torch.randn(3, generator=generator, dtype=torch.float64)
+    a, f = (
+        0.2 * torch.randn(3, generator=generator, dtype=torch.float64),
+        0.2 * torch.randn(3, generator=generator, dtype=torch.float64),
+    )
     changed = se3_log(change_part_frame(se3_exp(xi), a, f))
     jacobian = frame_change_jacobian(xi, changed, a)
     torch.testing.assert_close(torch.linalg.det(jacobian), torch.ones(200, dtype=torch.float64), atol=1e-10, rtol=0)
@@ -179,7 +185,9 @@ def test_every_named_sampler_is_deterministic_and_rigid(primitives, name):
     again = ComposedSampler(terms).sample(2, seed=5, sampler=name, steps=6)
     torch.testing.assert_close(first, again, atol=0, rtol=0)
     rotations = first[..., :3, :3]
-    torch.testing.assert_close(rotations @ rotations.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand_as(rotations), atol=1e-9, rtol=0)
+    torch.testing.assert_close(
+        rotations @ rotations.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand_as(rotations), atol=1e-9, rtol=0
+    )
 
 
 def test_naive_loop_draws_the_same_samples(primitives):

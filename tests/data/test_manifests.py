@@ -13,12 +13,18 @@ from cpmlang.data.shards import read_manifest, write_manifest
 from cpmlang.errors import CpmError
 
 
-@pytest.mark.parametrize("text, message", [
-    ('{"task": "pour", "shard_si', r"corrupt dataset manifest, not valid JSON"),
-    ("[1, 2]", r"corrupt dataset manifest, expected a JSON object"),
-    ('{"task": "pour", "shard_size": "8", "base_seed": 0}', r"corrupt dataset manifest, shard_size is '8', expected an integer"),
-    ('{"task": "pour", "shard_size": 8}', r"corrupt dataset manifest, base_seed is None"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('{"task": "pour", "shard_si', r"corrupt dataset manifest, not valid JSON"),
+        ("[1, 2]", r"corrupt dataset manifest, expected a JSON object"),
+        (
+            '{"task": "pour", "shard_size": "8", "base_seed": 0}',
+            r"corrupt dataset manifest, shard_size is '8', expected an integer",
+        ),
+        ('{"task": "pour", "shard_size": 8}', r"corrupt dataset manifest, base_seed is None"),
+    ],
+)
 def test_corrupt_manifests_are_clear_errors(tmp_path, text, message):
     (tmp_path / "pour").mkdir()
     path = tmp_path / "pour" / "manifest.json"

@@ -95,8 +95,16 @@ def _written_trajectory_document(tmp_path) -> dict:
     used, dropped = select_constraints(graph, scene.function.part_names, scene.anchor.part_names)
     primitive = SimpleNamespace(relation="align", directory=tmp_path, info={"weights": {"sha256": "ab" * 32}})
     sampler = SimpleNamespace(terms=[SimpleNamespace(relation="align", primitive=primitive)])
-    result = RunResult(graph, used, dropped, sampler, np.tile(np.eye(4), (1, 2, 1, 1)), np.zeros(1), 0.0,
-                       {"name": "ddpm", "steps": 200, "seed": 0})
+    result = RunResult(
+        graph,
+        used,
+        dropped,
+        sampler,
+        np.tile(np.eye(4), (1, 2, 1, 1)),
+        np.zeros(1),
+        0.0,
+        {"name": "ddpm", "steps": 200, "seed": 0},
+    )
     document = trajectory_document(result, scene, "skills/pour.cpm", "scene.npz")
     TrajectoryFile.from_document(document)  # a valid document
     return document

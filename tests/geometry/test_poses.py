@@ -48,12 +48,20 @@ def test_is_rigid_per_pose():
     nearly = good.copy()
     nearly[0, 0] += 1e-6
     assert is_rigid(good) and is_rigid(nearly)
-    np.testing.assert_array_equal(is_rigid(np.stack([good, reflected, scaled, bottom, nearly])), [True, False, False, False, True])
+    np.testing.assert_array_equal(
+        is_rigid(np.stack([good, reflected, scaled, bottom, nearly])), [True, False, False, False, True]
+    )
     assert not is_rigid(nearly, tolerance=1e-7)
 
 
 def test_quaternion_matches_scipy_in_every_branch():
-    rotations = [*Rotation.random(100, random_state=4).as_matrix(), np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])]
+    rotations = [
+        *Rotation.random(100, random_state=4).as_matrix(),
+        np.eye(3),
+        np.diag([1.0, -1, -1]),
+        np.diag([-1.0, 1, -1]),
+        np.diag([-1.0, -1, 1]),
+    ]
     for r in rotations:
         q = np.array(quaternion_xyzw(r))
         expected = Rotation.from_matrix(r).as_quat()  # (x, y, z, w)

@@ -59,7 +59,7 @@ def test_check_reports_every_error_of_every_file(capsys, tmp_path, monkeypatch):
 
 def test_check_non_utf8_and_directory_without_skills(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "latin1.cpm").write_bytes(b"skill s(F, A) { \"caf\xe9\" align(rim(F), rim(A)) }")
+    (tmp_path / "latin1.cpm").write_bytes(b'skill s(F, A) { "caf\xe9" align(rim(F), rim(A)) }')
     status, _, err = run(capsys, "check", "latin1.cpm")
     assert status == 1 and "latin1.cpm: not valid UTF-8" in err
     (tmp_path / "empty").mkdir()

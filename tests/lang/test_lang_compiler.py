@@ -79,9 +79,7 @@ def test_every_shipped_part_is_a_catalogue_part(registry):
 
 
 def test_roles_may_have_any_names(registry):
-    graph = load_skill_source(
-        "skill s(mover, holder) { align(rim(mover), rim(holder)) }", registry=registry
-    )
+    graph = load_skill_source("skill s(mover, holder) { align(rim(mover), rim(holder)) }", registry=registry)
     assert (graph.function_role, graph.anchor_role) == ("mover", "holder")
     assert graph.constraints[0].expression("mover", "holder") == "align(rim(mover), rim(holder))"
 
@@ -93,9 +91,7 @@ def test_description_is_inherited(registry, tmp_path):
 
 
 def test_drop_then_add_again_appends(registry, tmp_path):
-    (tmp_path / "c.cpm").write_text(
-        "skill c(F, A) extends pour { drop align(rim(F), rim(A))  align(rim(F), rim(A)) weight 4 }"
-    )
+    (tmp_path / "c.cpm").write_text("skill c(F, A) extends pour { drop align(rim(F), rim(A))  align(rim(F), rim(A)) weight 4 }")
     graph = load_skill(tmp_path / "c.cpm", registry)
     assert keys(graph)[-1] == ("align", "rim", "rim", 4.0, False)
 

@@ -25,7 +25,7 @@ TOKENS = [
     "F", "A", "B", "pour", "safe_place", "pour_no_handle",
     "2.0", "-1", "0", "1e999", ".5", "*", ";", "\\", "é", "\x00", "\r", "\ufeff",
 ]  # fmt: skip
-CHARS = "(){},\"#\\*;:=.-+0123456789 \n\tabcFAé\x00\r[]"
+CHARS = '(){},"#\\*;:=.-+0123456789 \n\tabcFAé\x00\r[]'
 
 
 def mutate(text: str, rng: random.Random) -> str:

@@ -88,7 +88,10 @@ CASES: dict[str, tuple[dict[str, str | bytes], str]] = {
         "a.cpm",
     ),
     "parent_with_errors": (
-        {"base.cpm": skill("algn(rim(F), rim(A))", "skill base(F, A)"), "s.cpm": skill("tilt(body(F), body(A))", "skill s(F, A) extends base")},
+        {
+            "base.cpm": skill("algn(rim(F), rim(A))", "skill base(F, A)"),
+            "s.cpm": skill("tilt(body(F), body(A))", "skill s(F, A) extends base"),
+        },
         "s.cpm",
     ),
     "parent_name_mismatch": (

@@ -99,7 +99,10 @@ def test_trained_means_weights_exist(tmp_path):
         ("description: x\nsignature: [function, anchor]\n", "missing key 'name'"),
         ("name: stack\nsignature: [function, anchor]\n", "missing key 'description'"),
         ("name: stack\ndescription: x\n", "missing key 'signature'"),
-        ("name: stack\ndescripton: x\ndescription: x\nsignature: [function, anchor]\n", "unknown key 'descripton'; did you mean 'description'"),
+        (
+            "name: stack\ndescripton: x\ndescription: x\nsignature: [function, anchor]\n",
+            "unknown key 'descripton'; did you mean 'description'",
+        ),
         ("name: stack\ndescription: x\nsignature: [function, function]\n", "spec.yaml:3:1: key 'signature'"),
         ("name: stack\ndescription: x\nsignature: [function]\n", "key 'signature'"),
         ("name: other\ndescription: x\nsignature: [function, anchor]\n", "differs from the folder's name 'stack'"),
@@ -153,9 +156,7 @@ def test_duplicate_names_are_refused(tmp_path):
 
 
 def _fake_entry_points(monkeypatch, *targets):
-    entries = [
-        SimpleNamespace(name=f"ep{i}", value=f"pkg:obj{i}", load=(lambda t=t: t)) for i, t in enumerate(targets)
-    ]
+    entries = [SimpleNamespace(name=f"ep{i}", value=f"pkg:obj{i}", load=(lambda t=t: t)) for i, t in enumerate(targets)]
     monkeypatch.setattr(
         registry_module.metadata,
         "entry_points",

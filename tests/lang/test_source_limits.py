@@ -22,8 +22,9 @@ def test_a_fifo_is_refused_without_waiting_for_a_writer(tmp_path):
     fifo = tmp_path / "pipe.cpm"
     os.mkfifo(fifo)
     # In a child process, so that a regression fails on the timeout instead of hanging the suite.
-    done = subprocess.run([sys.executable, "-m", "cpmlang", "check", str(fifo)],
-                          capture_output=True, text=True, timeout=60, cwd=REPO)
+    done = subprocess.run(
+        [sys.executable, "-m", "cpmlang", "check", str(fifo)], capture_output=True, text=True, timeout=60, cwd=REPO
+    )
     assert done.returncode == 1
     assert "not a regular file (a FIFO, socket or device?), not a skill file" in done.stderr
     assert "Traceback" not in done.stderr

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from models_testkit import TINY_ENCODER_OPTIONS, write_synthetic_data
 
 torch.set_num_threads(1)

@@ -78,9 +78,7 @@ def write_synthetic_data(
     val = []
     if val_in_instance_split:
         val, train = train[:4], train[4:]
-    (root / "splits" / "instance.json").write_text(
-        json.dumps({"name": "instance", "train": train, "val": val, "test": test})
-    )
+    (root / "splits" / "instance.json").write_text(json.dumps({"name": "instance", "train": train, "val": val, "test": test}))
     categories = arrays["function_category"]
     for c in FUNCTION_CATEGORIES:
         held = [i for i, cat in zip(ids, categories) if cat == c]

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import pytest
 import torch
+from models_testkit import TINY_ENCODER_OPTIONS
 
 from cpmlang.errors import CpmError
 from cpmlang.models.config import preset
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.encoders import ENCODERS, build_encoder
-
-from models_testkit import TINY_ENCODER_OPTIONS
 
 
 def clouds(B: int, P: int, seed: int = 0) -> torch.Tensor:
@@ -144,7 +143,9 @@ def test_inference_encoder_equals_the_module():
         model = PrimitiveDenoiser(preset(name)).eval()
         tokens = torch.randn(5, 4, model.config.width)
         with torch.no_grad():
-            torch.testing.assert_close(_encoder_inference(model.transformer, tokens), model.transformer(tokens), atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(
+                _encoder_inference(model.transformer, tokens), model.transformer(tokens), atol=1e-5, rtol=1e-5
+            )
 
 
 def test_stacked_denoisers_equal_each_denoiser():

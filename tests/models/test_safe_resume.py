@@ -25,8 +25,17 @@ class _Payload:
 
 
 def _train(data, tmp_path, steps, resume=False):
-    return train_primitive("align", data_dir=data, config=None if resume else "tiny", max_steps=steps,
-                           out_dir=tmp_path / "out", run_dir=tmp_path / "run", resume=resume, progress=False, threads=1)
+    return train_primitive(
+        "align",
+        data_dir=data,
+        config=None if resume else "tiny",
+        max_steps=steps,
+        out_dir=tmp_path / "out",
+        run_dir=tmp_path / "run",
+        resume=resume,
+        progress=False,
+        threads=1,
+    )
 
 
 @pytest.mark.parametrize("variable", ["TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", None])

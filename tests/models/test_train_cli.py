@@ -21,14 +21,38 @@ def test_help_lists_the_options(capsys):
         main(["train", "primitive", "--help"])
     assert exit_.value.code == 0
     out = capsys.readouterr().out
-    for option in ("--data", "--config", "--split", "--max-epochs", "--max-steps", "--max-time", "--devices",
-                   "--strategy", "--resume", "--out", "--run-dir"):
+    for option in (
+        "--data",
+        "--config",
+        "--split",
+        "--max-epochs",
+        "--max-steps",
+        "--max-time",
+        "--devices",
+        "--strategy",
+        "--resume",
+        "--out",
+        "--run-dir",
+    ):
         assert option in out
 
 
 def test_missing_data_tells_the_user_to_generate_it(tmp_path, capsys):
-    status = main(["train", "primitive", "align", "--data", str(tmp_path / "nodata"), "--config", "tiny",
-                   "--out", str(tmp_path / "out"), "--run-dir", str(tmp_path / "run")])
+    status = main(
+        [
+            "train",
+            "primitive",
+            "align",
+            "--data",
+            str(tmp_path / "nodata"),
+            "--config",
+            "tiny",
+            "--out",
+            str(tmp_path / "out"),
+            "--run-dir",
+            str(tmp_path / "run"),
+        ]
+    )
     assert status == 1
     err = capsys.readouterr().err
     assert "nodata/examples/align.npz" in err and "cpmlang data generate" in err
@@ -44,21 +68,61 @@ def test_bad_arguments(tmp_path, capsys):
 
 def test_cli_trains_and_exports(synthetic_data, tmp_path, capsys):
     out = tmp_path / "out"
-    status = main(["train", "primitive", "align", "--data", str(synthetic_data), "--config", "tiny",
-                   "--split", "category:mug", "--max-steps", "3", "--out", str(out),
-                   "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"])
+    status = main(
+        [
+            "train",
+            "primitive",
+            "align",
+            "--data",
+            str(synthetic_data),
+            "--config",
+            "tiny",
+            "--split",
+            "category:mug",
+            "--max-steps",
+            "3",
+            "--out",
+            str(out),
+            "--run-dir",
+            str(tmp_path / "run"),
+            "--no-progress",
+            "--threads",
+            "1",
+        ]
+    )
     assert status == 0
     assert "exported" in capsys.readouterr().out
     assert load_primitive(out).relation == "align"
     assert "- name: category-mug" in (out / "README.md").read_text()
 
 
+@pytest.mark.slow  # two processes through Lightning DDP
 def test_ddp_two_processes_train_one_primitive(synthetic_data, tmp_path):
     """Two CPU processes (gloo) through Lightning's ``ddp``, which re-launches the command."""
     out, run = tmp_path / "out", tmp_path / "run"
-    command = [sys.executable, "-m", "cpmlang", "train", "primitive", "align", "--data", str(synthetic_data),
-               "--config", "tiny", "--max-steps", "5", "--devices", "2", "--strategy", "ddp",
-               "--out", str(out), "--run-dir", str(run), "--no-progress"]
+    command = [
+        sys.executable,
+        "-m",
+        "cpmlang",
+        "train",
+        "primitive",
+        "align",
+        "--data",
+        str(synthetic_data),
+        "--config",
+        "tiny",
+        "--max-steps",
+        "5",
+        "--devices",
+        "2",
+        "--strategy",
+        "ddp",
+        "--out",
+        str(out),
+        "--run-dir",
+        str(run),
+        "--no-progress",
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     env.setdefault("GLOO_SOCKET_IFNAME", "lo")  # loopback: sandboxes may have no other interface
     start = time.perf_counter()
@@ -76,12 +140,25 @@ def test_default_output_and_config_come_from_the_registry(synthetic_data, tmp_pa
     root = tmp_path / "primitives"
     (root / "align").mkdir(parents=True)
     (root / "align" / "spec.yaml").write_text(
-        "name: align\ndescription: Align the rims.\nsignature: [function, anchor]\n"
-        "model:\n  config: tiny\n  pos_dim: 6\n"
+        "name: align\ndescription: Align the rims.\nsignature: [function, anchor]\nmodel:\n  config: tiny\n  pos_dim: 6\n"
     )
     monkeypatch.setenv("CPMLANG_PRIMITIVES", str(root))
-    status = main(["train", "primitive", "align", "--data", str(synthetic_data), "--max-steps", "2",
-                   "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"])
+    status = main(
+        [
+            "train",
+            "primitive",
+            "align",
+            "--data",
+            str(synthetic_data),
+            "--max-steps",
+            "2",
+            "--run-dir",
+            str(tmp_path / "run"),
+            "--no-progress",
+            "--threads",
+            "1",
+        ]
+    )
     assert status == 0
     loaded = load_primitive(root / "align")
     assert loaded.config.name == "tiny" and loaded.config.pos_dim == 6  # the spec's override
@@ -92,8 +169,7 @@ def test_bad_override_in_spec_names_the_spec(synthetic_data, tmp_path, monkeypat
     root = tmp_path / "primitives"
     (root / "align").mkdir(parents=True)
     (root / "align" / "spec.yaml").write_text(
-        "name: align\ndescription: Align the rims.\nsignature: [function, anchor]\n"
-        "model:\n  config: tiny\n  hidden_dim: 64\n"
+        "name: align\ndescription: Align the rims.\nsignature: [function, anchor]\nmodel:\n  config: tiny\n  hidden_dim: 64\n"
     )
     monkeypatch.setenv("CPMLANG_PRIMITIVES", str(root))
     assert main(["train", "primitive", "align", "--data", str(synthetic_data), "--run-dir", str(tmp_path / "run")]) == 1
@@ -110,8 +186,24 @@ def test_default_output_is_the_users_folder_and_the_registry_uses_it(synthetic_d
     monkeypatch.setenv("CPMLANG_HOME", str(tmp_path / "home"))
     shipped = shipped_primitives_dir() / "align" / "model.safetensors"
     before = shipped.read_bytes()
-    status = main(["train", "primitive", "align", "--data", str(synthetic_data), "--config", "tiny", "--max-steps", "2",
-                   "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"])
+    status = main(
+        [
+            "train",
+            "primitive",
+            "align",
+            "--data",
+            str(synthetic_data),
+            "--config",
+            "tiny",
+            "--max-steps",
+            "2",
+            "--run-dir",
+            str(tmp_path / "run"),
+            "--no-progress",
+            "--threads",
+            "1",
+        ]
+    )
     assert status == 0
     out = capsys.readouterr().out
     mine = tmp_path / "home" / "primitives" / "align"
@@ -132,8 +224,24 @@ def test_shipped_weights_are_replaced_only_with_force(synthetic_data, tmp_path, 
     shutil.copytree(REPO_PRIMITIVES / "align", tmp_path / "primitives" / "align")
     assert shipped_primitives_dir() == tmp_path / "primitives"
     target = tmp_path / "primitives" / "align"
-    args = ["train", "primitive", "align", "--data", str(synthetic_data), "--config", "tiny", "--max-steps", "2",
-            "--out", str(target), "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"]
+    args = [
+        "train",
+        "primitive",
+        "align",
+        "--data",
+        str(synthetic_data),
+        "--config",
+        "tiny",
+        "--max-steps",
+        "2",
+        "--out",
+        str(target),
+        "--run-dir",
+        str(tmp_path / "run"),
+        "--no-progress",
+        "--threads",
+        "1",
+    ]
     before = (target / "model.safetensors").read_bytes()
     assert main(args) == 1
     assert "would replace the shipped primitive 'align'" in capsys.readouterr().err
@@ -146,8 +254,29 @@ def test_out_is_a_complete_registry_entry(synthetic_data, tmp_path, monkeypatch,
     from cpmlang.registry import Registry
 
     out = tmp_path / "mine" / "align"
-    assert main(["train", "primitive", "align", "--data", str(synthetic_data), "--config", "tiny", "--max-steps", "2",
-                 "--out", str(out), "--run-dir", str(tmp_path / "run"), "--no-progress", "--threads", "1"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "primitive",
+                "align",
+                "--data",
+                str(synthetic_data),
+                "--config",
+                "tiny",
+                "--max-steps",
+                "2",
+                "--out",
+                str(out),
+                "--run-dir",
+                str(tmp_path / "run"),
+                "--no-progress",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert f"CPMLANG_PRIMITIVES={out.parent}" in capsys.readouterr().out
     assert (out / "spec.yaml").read_text() == (REPO_PRIMITIVES / "align" / "spec.yaml").read_text()
     monkeypatch.setenv("CPMLANG_PRIMITIVES", str(out.parent))

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from models_testkit import synthetic_examples, write_synthetic_data
 
 from cpmlang.errors import CpmError
 from cpmlang.models.data import RelationExamples, load_split
@@ -15,15 +16,15 @@ from cpmlang.models.module import PrimitiveDataModule, PrimitiveExamples, Primit
 from cpmlang.models.normalization import TangentNormalizer
 from cpmlang.models.train import parse_max_time, train_primitive
 
-from models_testkit import synthetic_examples, write_synthetic_data
-
 
 def test_tiny_model_overfits_a_tiny_dataset(tiny_config):
     """Two examples, the tiny preset: the noise-prediction loss falls at least tenfold
     (measured: 20-35x over seeds; four examples reach only 8-16x in these 500 steps)."""
     torch.manual_seed(0)
     arrays = synthetic_examples(2, points=64)
-    examples = RelationExamples("r", None, arrays["anchor_points"], arrays["function_points"], arrays["poses"], arrays["demo_ids"], {})
+    examples = RelationExamples(
+        "r", None, arrays["anchor_points"], arrays["function_points"], arrays["poses"], arrays["demo_ids"], {}
+    )
     config = tiny_config(lr=1e-2)
     module = PrimitiveModule.from_parts(config, TangentNormalizer.from_poses(examples.poses, config.min_std))
     data = PrimitiveExamples(examples, config.num_points, random=False)
@@ -85,7 +86,9 @@ def test_data_module_uses_split_val_and_category_splits(tmp_path):
 def test_missing_split_and_relation(synthetic_data):
     with pytest.raises(CpmError, match=r"no split 'category:knife'; available: .*category:mug.*instance"):
         PrimitiveDataModule(synthetic_data, "align", "category:knife").setup()
-    with pytest.raises(CpmError, match=r"examples/tilt.npz: no training examples .*it has examples for: align.*cpmlang data generate"):
+    with pytest.raises(
+        CpmError, match=r"examples/tilt.npz: no training examples .*it has examples for: align.*cpmlang data generate"
+    ):
         PrimitiveDataModule(synthetic_data, "tilt", "instance").setup()
 
 
@@ -114,8 +117,15 @@ def test_parse_max_time():
 def test_train_export_and_resume(synthetic_data, tmp_path):
     out, run = tmp_path / "out", tmp_path / "run"
     result = train_primitive(
-        "align", data_dir=synthetic_data, config="tiny", max_steps=6, out_dir=out, run_dir=run,
-        progress=False, threads=1, command="cpmlang train primitive align --config tiny",
+        "align",
+        data_dir=synthetic_data,
+        config="tiny",
+        max_steps=6,
+        out_dir=out,
+        run_dir=run,
+        progress=False,
+        threads=1,
+        command="cpmlang train primitive align --config tiny",
     )
     assert result.steps == 6 and result.best_val_loss is not None
     assert (run / "checkpoints" / "last.ckpt").is_file() and (run / "logs").is_dir()
@@ -123,10 +133,22 @@ def test_train_export_and_resume(synthetic_data, tmp_path):
     loaded = load_primitive(out)
     assert loaded.relation == "align" and loaded.config.name == "tiny"
     card = (out / "README.md").read_text()
-    for text in ("## Split", "- name: instance", "- steps: 6", "## Validation", "best_val_loss", "## Command",
-                 "cpmlang train primitive align --config tiny", "## Git commit", "## Timing", "## Quality"):
+    for text in (
+        "## Split",
+        "- name: instance",
+        "- steps: 6",
+        "## Validation",
+        "best_val_loss",
+        "## Command",
+        "cpmlang train primitive align --config tiny",
+        "## Git commit",
+        "## Timing",
+        "## Quality",
+    ):
         assert text in card, text
-    again = train_primitive("align", data_dir=synthetic_data, max_steps=10, out_dir=out, run_dir=run, resume=True, progress=False, threads=1)
+    again = train_primitive(
+        "align", data_dir=synthetic_data, max_steps=10, out_dir=out, run_dir=run, resume=True, progress=False, threads=1
+    )
     assert again.steps == 10  # continued from step 6, with the run's saved config
     assert load_primitive(out).config.name == "tiny"
 
@@ -138,6 +160,14 @@ def test_resume_without_checkpoint(synthetic_data, tmp_path):
 
 def test_train_leaves_the_thread_count_alone(synthetic_data, tmp_path):
     before = torch.get_num_threads()
-    train_primitive("align", data_dir=synthetic_data, config="tiny", max_steps=1, out_dir=tmp_path / "o",
-                    run_dir=tmp_path / "r", progress=False, threads=2)
+    train_primitive(
+        "align",
+        data_dir=synthetic_data,
+        config="tiny",
+        max_steps=1,
+        out_dir=tmp_path / "o",
+        run_dir=tmp_path / "r",
+        progress=False,
+        threads=2,
+    )
     assert torch.get_num_threads() == before

@@ -9,8 +9,8 @@ import json
 import os
 
 import pytest
-from testkit import edit_json
 import torch
+from testkit import edit_json
 
 import cpmlang.models.io as io
 from cpmlang.models.denoiser import PrimitiveDenoiser
@@ -56,8 +56,11 @@ def test_the_sha256_is_required(primitive):
     data[len(data) // 2] ^= 0x01  # a flipped bit in the tensor data...
     weights.write_bytes(bytes(data))
     _edit(directory, lambda info: info["weights"].pop("sha256"))  # ... and no hash recorded
-    with pytest.raises(WeightsError, match=r"config.json: records no sha256 of model.safetensors.*"
-                                           r"cpmlang train primitive align --resume.*sha256sum"):
+    with pytest.raises(
+        WeightsError,
+        match=r"config.json: records no sha256 of model.safetensors.*"
+        r"cpmlang train primitive align --resume.*sha256sum",
+    ):
         load_primitive(directory)
     for bad in (123, "abc", None):
         _edit(directory, lambda info: info["weights"].__setitem__("sha256", bad))
@@ -68,12 +71,15 @@ def test_the_sha256_is_required(primitive):
         load_primitive(directory)
 
 
-@pytest.mark.parametrize("changes", [
-    {"ff_dim": 65536, "feature_dim": 65536},  # at the limits: a 16 GiB layer if it were built
-    {"pose_hidden_dim": 65536},
-    {"pos_dim": 20000},
-    {"encoder_options": {"widths": [8, 65536]}},
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"ff_dim": 65536, "feature_dim": 65536},  # at the limits: a 16 GiB layer if it were built
+        {"pose_hidden_dim": 65536},
+        {"pos_dim": 20000},
+        {"encoder_options": {"widths": [8, 65536]}},
+    ],
+)
 def test_big_sizes_fail_on_the_header_before_anything_is_built(primitive, never_built_for_real, changes):
     directory = primitive[0]
     _edit(directory, lambda info: info["model"].update(changes))
@@ -81,13 +87,16 @@ def test_big_sizes_fail_on_the_header_before_anything_is_built(primitive, never_
         load_primitive(directory)
 
 
-@pytest.mark.parametrize("key, value, message", [
-    ("num_points", 10**9, r"num_points = 1000000000 is too large \(at most 8192\)"),
-    ("diffusion_steps", 10**9, r"diffusion_steps = 1000000000 is too large"),
-    ("num_layers", 10**6, r"num_layers = 1000000 is too large"),
-    ("ff_dim", 10**12, r"ff_dim = 1000000000000 is too large"),
-    ("encoder_options", {"widths": [8, 10**9]}, r"encoder_options.widths\[1\] = 1000000000 is too large"),
-])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("num_points", 10**9, r"num_points = 1000000000 is too large \(at most 8192\)"),
+        ("diffusion_steps", 10**9, r"diffusion_steps = 1000000000 is too large"),
+        ("num_layers", 10**6, r"num_layers = 1000000 is too large"),
+        ("ff_dim", 10**12, r"ff_dim = 1000000000000 is too large"),
+        ("encoder_options", {"widths": [8, 10**9]}, r"encoder_options.widths\[1\] = 1000000000 is too large"),
+    ],
+)
 def test_sizes_beyond_the_limits_are_refused(primitive, never_built_for_real, key, value, message):
     directory = primitive[0]
     _edit(directory, lambda info: info["model"].__setitem__(key, value))
@@ -95,22 +104,25 @@ def test_sizes_beyond_the_limits_are_refused(primitive, never_built_for_real, ke
         load_primitive(directory)
 
 
-@pytest.mark.parametrize("section, key, value, message", [
-    ("model", "ff_dim", "16", r"config.json: model: ff_dim has the wrong type \(str: '16'\)"),
-    ("model", "ff_dim", [16], r"config.json: model: ff_dim has the wrong type \(list"),
-    ("model", "ff_dim", None, r"config.json: model: ff_dim must not be null"),
-    ("model", "num_points", 32.0, r"config.json: model: num_points has the wrong type \(float"),
-    ("model", "encoder_options", {"widths": [[8]]}, r"config.json: .*encoder_options.widths\[0\] must be a number"),
-    ("model", "encoder_options", "pointnet", r"config.json: model: encoder_options has the wrong type"),
-    ("schedule", "num_steps", "200", r"config.json: schedule: num_steps has the wrong type \(str"),
-    ("schedule", "beta_start", None, r"config.json: schedule: beta_start has the wrong type \(null"),
-    ("schedule", "variance", 3, r"config.json: schedule: variance has the wrong type \(int"),
-    (None, "format_version", "1", r"config.json: format_version must be an integer"),
-    (None, "relation", ["align"], r"config.json: relation must be a string"),
-    (None, "normalizer", [1], r"config.json: normalizer must be an object"),
-    ("normalizer", "min_std", "small", r"config.json: normalizer.min_std must be a list of 6 numbers"),
-    (None, "model", None, r"config.json: missing or invalid 'model' section"),
-])
+@pytest.mark.parametrize(
+    "section, key, value, message",
+    [
+        ("model", "ff_dim", "16", r"config.json: model: ff_dim has the wrong type \(str: '16'\)"),
+        ("model", "ff_dim", [16], r"config.json: model: ff_dim has the wrong type \(list"),
+        ("model", "ff_dim", None, r"config.json: model: ff_dim must not be null"),
+        ("model", "num_points", 32.0, r"config.json: model: num_points has the wrong type \(float"),
+        ("model", "encoder_options", {"widths": [[8]]}, r"config.json: .*encoder_options.widths\[0\] must be a number"),
+        ("model", "encoder_options", "pointnet", r"config.json: model: encoder_options has the wrong type"),
+        ("schedule", "num_steps", "200", r"config.json: schedule: num_steps has the wrong type \(str"),
+        ("schedule", "beta_start", None, r"config.json: schedule: beta_start has the wrong type \(null"),
+        ("schedule", "variance", 3, r"config.json: schedule: variance has the wrong type \(int"),
+        (None, "format_version", "1", r"config.json: format_version must be an integer"),
+        (None, "relation", ["align"], r"config.json: relation must be a string"),
+        (None, "normalizer", [1], r"config.json: normalizer must be an object"),
+        ("normalizer", "min_std", "small", r"config.json: normalizer.min_std must be a list of 6 numbers"),
+        (None, "model", None, r"config.json: missing or invalid 'model' section"),
+    ],
+)
 def test_values_of_the_wrong_type_name_the_file_and_key(primitive, never_built_for_real, section, key, value, message):
     directory = primitive[0]
     _edit(directory, lambda info: (info[section] if section else info).__setitem__(key, value))

@@ -131,7 +131,9 @@ def _rewrite_weights(directory, change):
 def test_missing_and_misshapen_tensors(saved):
     directory = saved[0]
     _rewrite_weights(directory, lambda t: t.pop("denoiser.head.2.weight"))
-    with pytest.raises(WeightsError, match=r"model.safetensors: does not match config.json: missing tensors denoiser.head.2.weight"):
+    with pytest.raises(
+        WeightsError, match=r"model.safetensors: does not match config.json: missing tensors denoiser.head.2.weight"
+    ):
         load_primitive(directory)
     _rewrite_weights(directory, lambda t: t.update({"denoiser.head.2.weight": torch.zeros(7, 3)}))
     with pytest.raises(WeightsError, match=r"wrong shapes: denoiser.head.2.weight \(7, 3\)"):

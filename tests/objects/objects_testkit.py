@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import trimesh
@@ -15,7 +15,7 @@ CONTAINERS = [c for c, info in CATEGORIES.items() if info.kind == "container"]
 TOOLS = [c for c, info in CATEGORIES.items() if info.kind == "tool"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def instance(category: str, seed: int):
     """The (cached) object ``seed`` of ``category``."""
     return generate(category, seed)

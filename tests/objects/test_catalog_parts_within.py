@@ -6,7 +6,9 @@ from cpmlang.objects.catalog import PART_WITHIN
 from cpmlang.sim import make_scene
 
 
-@pytest.mark.parametrize("function, anchor, seed", [("knife", "cup", 0), ("fork", "mug", 1), ("mug", "bowl", 2), ("wine_glass", "pot", 3)])
+@pytest.mark.parametrize(
+    "function, anchor, seed", [("knife", "cup", 0), ("fork", "mug", 1), ("mug", "bowl", 2), ("wine_glass", "pot", 3)]
+)
 def test_nested_parts_lie_within_their_part(function, anchor, seed):
     scene = make_scene(function, anchor, seed)
     checked = 0

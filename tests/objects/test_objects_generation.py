@@ -109,8 +109,10 @@ def _fingerprint(obj) -> str:
 
 def test_deterministic_across_processes():
     """Data workers in other processes must build the very same objects."""
-    code = "from cpmlang.objects import generate; import sys; sys.path.insert(0, sys.argv[1]);" \
+    code = (
+        "from cpmlang.objects import generate; import sys; sys.path.insert(0, sys.argv[1]);"
         "from test_objects_generation import _fingerprint; print(_fingerprint(generate('mug', 3)))"
+    )
     out = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], capture_output=True, text=True)
     assert out.stdout.strip() == _fingerprint(instance("mug", 3)), out.stderr
 

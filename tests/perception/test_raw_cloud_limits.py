@@ -32,14 +32,19 @@ def raw(tmp_path_factory):
     return table_cloud(make_scene("fork", "cup", 0), seed=0)
 
 
-@pytest.mark.parametrize("text", [
-    "ply\nformat ascii 1.0\nend_header\n",  # a header and nothing else
-    PLY_HEADER.format(n=0),  # a header declaring no vertices
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "ply\nformat ascii 1.0\nend_header\n",  # a header and nothing else
+        PLY_HEADER.format(n=0),  # a header declaring no vertices
+    ],
+)
 def test_a_header_only_ply_is_a_clear_error(tmp_path, text, capsys):
     path = tmp_path / "empty.ply"
     path.write_text(text)
-    with pytest.raises(CpmError, match=r"empty.ply: (a .ply file without vertices|expected points of shape \(N, 3\) with N >= 10)"):
+    with pytest.raises(
+        CpmError, match=r"empty.ply: (a .ply file without vertices|expected points of shape \(N, 3\) with N >= 10)"
+    ):
         load_cloud(path)
     assert main(["segment", "--cloud", str(path), "-o", str(tmp_path / "out.npz")]) == 1
     assert "Traceback" not in capsys.readouterr().err
@@ -160,8 +165,13 @@ def test_a_megapixel_cloud_becomes_a_scene_in_bounded_memory(tmp_path, raw):
     big = raw[rng.integers(0, len(raw), 1_000_000)] + rng.normal(0, 0.001, (1_000_000, 3)).astype(np.float32)
     np.savez(tmp_path / "big.npz", points=big)
     env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # no per-thread arenas
-    done = subprocess.run([sys.executable, "-c", BIG_CLOUD, str(tmp_path / "big.npz")], capture_output=True, text=True,
-                          timeout=300, env={**os.environ, **env})
+    done = subprocess.run(
+        [sys.executable, "-c", BIG_CLOUD, str(tmp_path / "big.npz")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, **env},
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     words = done.stdout.split()
     function, anchor, maxrss_kb = int(words[0]), int(words[1]), int(words[-1])

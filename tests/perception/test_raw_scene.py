@@ -34,7 +34,9 @@ def test_split_recovers_function_and_anchor(scene):
 
 def test_hints_choose_the_objects(scene):
     cloud = table_cloud(scene, seed=0)
-    function, anchor = split_scene_cloud(cloud, function_near=scene.anchor.points.mean(0), anchor_near=scene.function.points.mean(0))
+    function, anchor = split_scene_cloud(
+        cloud, function_near=scene.anchor.points.mean(0), anchor_near=scene.function.points.mean(0)
+    )
     assert np.linalg.norm(function.mean(0) - scene.anchor.points.mean(0)) < 0.01
 
 

@@ -2,7 +2,6 @@
 
 import json
 
-import numpy as np
 import pytest
 
 from cpmlang.bench.segmenter import load_group_segmenter, run_segmenter_benchmark
@@ -42,7 +41,10 @@ def test_training_holds_out_categories_and_writes_card_and_metrics(data_dir, tmp
     card = (tmp_path / "seg" / "README.md").read_text()
     assert f"categories held out: {holdout[0]}" in card and "centroid error" in card
     model = load_segmenter(tmp_path / "seg")
-    assert evaluate_segmenter(model, load_clouds(data_dir).select(clouds.categories == holdout[0]), holdout) == result["held_out_categories"]
+    assert (
+        evaluate_segmenter(model, load_clouds(data_dir).select(clouds.categories == holdout[0]), holdout)
+        == result["held_out_categories"]
+    )
 
 
 def test_unknown_holdout_is_a_clear_error(data_dir, tmp_path):
@@ -83,13 +85,17 @@ def test_recipes_are_compared_on_validation_clouds(data_dir, tmp_path):
     from cpmlang.bench.segmenter import compare_on_validation
 
     for name, balance in (("a", True), ("b", False)):
-        train_segmenter(str(data_dir), tmp_path / name, (), max_steps=2, batch_size=4, config=TINY, progress=False, balance=balance)
+        train_segmenter(
+            str(data_dir), tmp_path / name, (), max_steps=2, batch_size=4, config=TINY, progress=False, balance=balance
+        )
     val = tmp_path / "val"
     generate_clouds(2, val, shard_size=2, base_seed=1, progress=False)
     data = compare_on_validation([tmp_path / "a", tmp_path / "b"], str(val), out_dir=tmp_path / "out")
     assert data["clouds"] == 4
     from cpmlang.bench.segmenter import POST_PROCESSING
 
-    assert [row["recipe"]["balance"] for row in data["segmenters"].values()] == [True] * len(POST_PROCESSING) + [False] * len(POST_PROCESSING)
+    assert [row["recipe"]["balance"] for row in data["segmenters"].values()] == [True] * len(POST_PROCESSING) + [False] * len(
+        POST_PROCESSING
+    )
     assert [row["rules"] for row in data["segmenters"].values()][: len(POST_PROCESSING)] == list(POST_PROCESSING.values())
     assert "no test cloud is used" in (tmp_path / "out" / "segmenter-val.md").read_text()

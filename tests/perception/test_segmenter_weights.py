@@ -10,8 +10,8 @@ import json
 import os
 
 import pytest
-from testkit import edit_json
 import torch
+from testkit import edit_json
 
 import cpmlang.perception.segmenter as segmenter
 from cpmlang.errors import CpmError
@@ -63,8 +63,16 @@ def test_export_records_the_sha256_and_loading_checks_it(saved):
         load_segmenter(directory)
 
 
-@pytest.mark.parametrize("changes", [{"global_width": 65536}, {"edge_widths": [8, 65536]}, {"head_widths": [60000, 8]},
-                                     {"part_names": ["rim", "body"]}, {"edge_widths": [8]}])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"global_width": 65536},
+        {"edge_widths": [8, 65536]},
+        {"head_widths": [60000, 8]},
+        {"part_names": ["rim", "body"]},
+        {"edge_widths": [8]},
+    ],
+)
 def test_sizes_that_the_weights_do_not_have_fail_on_the_header(saved, never_built_for_real, changes):
     directory = saved[0]
     _edit(directory, lambda d: d.update(changes))
@@ -72,21 +80,24 @@ def test_sizes_that_the_weights_do_not_have_fail_on_the_header(saved, never_buil
         load_segmenter(directory)
 
 
-@pytest.mark.parametrize("key, value, message", [
-    ("num_points", 10**9, r"num_points = 1000000000 is out of range \(1 to 8192\)"),
-    ("global_width", 10**9, r"global_width = 1000000000 is out of range"),
-    ("neighbours", 0, r"neighbours = 0 is out of range"),
-    ("num_points", "512", r"num_points must be an integer, got str '512'"),
-    ("num_points", None, r"num_points must be an integer, got null"),
-    ("num_points", [512], r"num_points must be an integer, got list"),
-    ("neighbours", True, r"neighbours must be an integer"),
-    ("edge_widths", None, r"edge_widths must be a list of 1 to 64 widths, got null"),
-    ("edge_widths", [64, "64"], r"edge_widths\[1\] must be an integer"),
-    ("head_widths", [], r"head_widths must be a list of 1 to 64 widths"),
-    ("part_names", ["rim", 3], r"part_names must be a list of 1 to 64 distinct names"),
-    ("part_names", ["rim", "rim"], r"part_names must be a list"),
-    ("class_name", "Other", r"class_name is 'Other', expected 'PartSegmenter'"),
-])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("num_points", 10**9, r"num_points = 1000000000 is out of range \(1 to 8192\)"),
+        ("global_width", 10**9, r"global_width = 1000000000 is out of range"),
+        ("neighbours", 0, r"neighbours = 0 is out of range"),
+        ("num_points", "512", r"num_points must be an integer, got str '512'"),
+        ("num_points", None, r"num_points must be an integer, got null"),
+        ("num_points", [512], r"num_points must be an integer, got list"),
+        ("neighbours", True, r"neighbours must be an integer"),
+        ("edge_widths", None, r"edge_widths must be a list of 1 to 64 widths, got null"),
+        ("edge_widths", [64, "64"], r"edge_widths\[1\] must be an integer"),
+        ("head_widths", [], r"head_widths must be a list of 1 to 64 widths"),
+        ("part_names", ["rim", 3], r"part_names must be a list of 1 to 64 distinct names"),
+        ("part_names", ["rim", "rim"], r"part_names must be a list"),
+        ("class_name", "Other", r"class_name is 'Other', expected 'PartSegmenter'"),
+    ],
+)
 def test_bad_values_name_config_json_and_the_key(saved, never_built_for_real, key, value, message):
     directory = saved[0]
     _edit(directory, lambda d: d.__setitem__(key, value))

@@ -9,6 +9,8 @@ import pytest
 
 from cpmlang.bench.robustness import OUTCOMES, all_probes, run_probes
 
+pytestmark = pytest.mark.slow  # every probe is its own process: about 3 minutes; `-m "not slow"` skips it
+
 PROBES = all_probes()
 
 

@@ -36,8 +36,10 @@ def test_make_show_and_eval(tmp_path, capfd):
     good = good_place_poses(scene)
     bad = good.copy()
     bad[:, 0, 3] += 0.2  # beside the cup: the head ends outside it
-    samples = [TrajectorySample(k, p, interpolate(p[0], p[1], np.linspace(0, 1, 6), center=scene.function.centroid))
-               for k, p in enumerate([good, bad])]
+    samples = [
+        TrajectorySample(k, p, interpolate(p[0], p[1], np.linspace(0, 1, 6), center=scene.function.centroid))
+        for k, p in enumerate([good, bad])
+    ]
     save_trajectory(TrajectoryFile("place_tool", samples, scene=str(scene_path)), tmp_path / "traj.json")
 
     args = ["eval", "--scene", str(scene_path), "--traj", str(tmp_path / "traj.json")]
@@ -73,5 +75,7 @@ def test_trajectory_picture_with_rank_and_score(tmp_path, pour_scene):
     draw_trajectory(pour_scene, waypoints, tmp_path / "rank-only.png", num_shown=3, rank=2)
     assert (tmp_path / "ranked.png").stat().st_size > 10_000 and (tmp_path / "rank-only.png").stat().st_size > 10_000
     assert trajectory_title(pour_scene, "pour", 0, 97.2).splitlines() == [
-        "pour, sample rank 0, score 97/100", "F (mug) moving relative to A (bowl)"]
+        "pour, sample rank 0, score 97/100",
+        "F (mug) moving relative to A (bowl)",
+    ]
     assert trajectory_title(pour_scene) == "F (mug) moving relative to A (bowl)"

@@ -56,14 +56,19 @@ def _foreign(vertices, faces, parts: dict[str, np.ndarray]) -> ObjectObservation
     """An observation with only a mesh and labelled points (no category, seed or pose)."""
     rng = np.random.default_rng(0)
     points, masks = [], []
-    for j, (name, face_mask) in enumerate(parts.items()):
+    for j, (_name, face_mask) in enumerate(parts.items()):
         p = sample_faces(vertices, faces[face_mask], 400, rng)
         m = np.zeros((len(p), len(parts)), bool)
         m[:, j] = True
         points.append(p)
         masks.append(m)
-    return ObjectObservation(np.concatenate(points).astype(np.float32), list(parts), np.concatenate(masks),
-                             mesh_vertices=vertices.astype(np.float32), mesh_faces=faces.astype(np.int32))
+    return ObjectObservation(
+        np.concatenate(points).astype(np.float32),
+        list(parts),
+        np.concatenate(masks),
+        mesh_vertices=vertices.astype(np.float32),
+        mesh_faces=faces.astype(np.int32),
+    )
 
 
 def test_placing_into_a_foreign_mug(mug_mesh, place_scene):
@@ -76,8 +81,11 @@ def test_placing_into_a_foreign_mug(mug_mesh, place_scene):
     from cpmlang.objects import generate
 
     obj = generate(fork.category, fork.seed)
-    function = _foreign(transform_points(fork.pose, obj.vertices), np.asarray(obj.faces),
-                        {name: obj.face_parts[name] for name in ("head", "tip", "body")})
+    function = _foreign(
+        transform_points(fork.pose, obj.vertices),
+        np.asarray(obj.faces),
+        {name: obj.face_parts[name] for name in ("head", "tip", "body")},
+    )
     scene = Scene(anchor, function)
     simulator = TaskSimulator(scene)
     assert not simulator.anchor.generated and not simulator.function.generated

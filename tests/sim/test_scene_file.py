@@ -12,7 +12,7 @@ def _observation(n: int, names: list[str], seed: int = 0) -> ObjectObservation:
     rng = np.random.default_rng(seed)
     masks = np.zeros((n, len(names)), bool)
     for j in range(len(names)):
-        masks[j::len(names), j] = True
+        masks[j :: len(names), j] = True
     pose = np.eye(4)
     pose[:3, 3] = [0.1, 0.2, 0.0]
     return ObjectObservation(

@@ -53,7 +53,9 @@ def test_a_header_declaring_terabytes_is_refused_unread(tmp_path):
                 np.lib.format.write_array(member, value)
         # 10^12 float32 points (4 TB) declared; the data is not even there
         archive.writestr("anchor_points.npy", _npy_header((10**12, 3)) + bytes(1000))
-    with pytest.raises(SceneError, match=r"declare \d+ bytes in all \('anchor_points' 12000000000000\), more than the limit of 1073741824"):
+    with pytest.raises(
+        SceneError, match=r"declare \d+ bytes in all \('anchor_points' 12000000000000\), more than the limit of 1073741824"
+    ):
         load_scene(path)
 
 
@@ -92,7 +94,9 @@ def test_scene_show_refuses_the_bomb_with_exit_1(tmp_path, monkeypatch, capsys):
 def test_object_arrays_are_refused_for_keys_of_the_format(tmp_path):
     data = _arrays(tmp_path)
     data["function_part_names"] = np.array(["body", None], dtype=object)
-    with pytest.raises(SceneError, match=r"key 'function_part_names': expected an array of numbers, bools or strings, got dtype object"):
+    with pytest.raises(
+        SceneError, match=r"key 'function_part_names': expected an array of numbers, bools or strings, got dtype object"
+    ):
         load_scene(_write(tmp_path, data))
 
 
@@ -118,9 +122,15 @@ def test_a_truncated_archive_is_unreadable(tmp_path):
 # -- values ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("key,value", [
-    ("anchor_points", 1e30), ("function_points", -2e3), ("anchor_mesh_vertices", 1e30), ("function_pose", 5e3),
-])
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("anchor_points", 1e30),
+        ("function_points", -2e3),
+        ("anchor_mesh_vertices", 1e30),
+        ("function_pose", 5e3),
+    ],
+)
 def test_coordinates_beyond_1_km_are_refused(tmp_path, key, value):
     data = _arrays(tmp_path)
     data["anchor_mesh_vertices"] = np.zeros((3, 3), np.float32) + np.eye(3, dtype=np.float32)
@@ -132,7 +142,9 @@ def test_coordinates_beyond_1_km_are_refused(tmp_path, key, value):
     else:
         target[0, 0] = value
     data[key] = target
-    with pytest.raises(SceneError, match=rf"key '{key}': expected .* within \+-1000 m of the world origin .*, got a coordinate of magnitude"):
+    with pytest.raises(
+        SceneError, match=rf"key '{key}': expected .* within \+-1000 m of the world origin .*, got a coordinate of magnitude"
+    ):
         load_scene(_write(tmp_path, data))
 
 
@@ -145,7 +157,10 @@ def test_999_m_is_still_a_scene(tmp_path):
 def test_all_points_identical_is_an_error(tmp_path):
     data = _arrays(tmp_path)
     data["function_points"] = np.zeros_like(data["function_points"]) + np.float32(0.5)
-    with pytest.raises(SceneError, match=r"key 'function_points': expected points of an object with an extent, got 100 copies of one point \(0.5, 0.5, 0.5\)"):
+    with pytest.raises(
+        SceneError,
+        match=r"key 'function_points': expected points of an object with an extent, got 100 copies of one point \(0.5, 0.5, 0.5\)",
+    ):
         load_scene(_write(tmp_path, data))
 
 
@@ -178,8 +193,12 @@ def test_the_warning_is_one_line_on_stderr(tmp_path):
     data = _arrays(tmp_path)
     data["function_points"], data["function_part_masks"] = data["anchor_points"], data["anchor_part_masks"]
     path = _write(tmp_path, data)
-    done = subprocess.run([sys.executable, "-m", "cpmlang", "scene", "show", str(path), "-o", str(tmp_path / "s.png")],
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "cpmlang", "scene", "show", str(path), "-o", str(tmp_path / "s.png")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stderr.count("warning: ") == 1 and "F and A overlap" in done.stderr and "Traceback" not in done.stderr
 
@@ -193,7 +212,9 @@ def test_an_empty_mesh_is_an_error_where_the_simulator_needs_it(tmp_path, capsys
     scene = Scene(anchor, _observation(100, 0.2, 1))
     save_scene(scene, tmp_path / "scene.npz")
     loaded = load_scene(tmp_path / "scene.npz")  # `cpmlang run` does not need the mesh
-    with pytest.raises(CpmError, match=r"anchor object has an empty mesh \(0 vertices, 0 faces\).*anchor_mesh_vertices and anchor_mesh_faces"):
+    with pytest.raises(
+        CpmError, match=r"anchor object has an empty mesh \(0 vertices, 0 faces\).*anchor_mesh_vertices and anchor_mesh_faces"
+    ):
         object_model(loaded.anchor, "anchor")
     flat = loaded.anchor
     flat.mesh_vertices, flat.mesh_faces = np.zeros((3, 3), np.float32), np.array([[0, 1, 2]], np.int32)

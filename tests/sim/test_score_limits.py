@@ -11,8 +11,7 @@ import pytest
 from cpmlang.cli import main
 from cpmlang.errors import CpmError
 from cpmlang.scene import save_scene
-from cpmlang.sim import TaskSimulator
-from cpmlang.sim import scores
+from cpmlang.sim import TaskSimulator, scores
 from cpmlang.sim.reference_poses import good_place_poses, good_pour_poses
 from cpmlang.trajectory import TrajectoryFile, TrajectorySample, save_trajectory
 

@@ -33,15 +33,20 @@ def _trajectory(samples: int = 2) -> TrajectoryFile:
     out = []
     for k in range(samples):
         poses = np.stack([_pose(0.0, 0.01 * k), _pose(2.0, 0.1)])
-        out.append(TrajectorySample(k, poses, interpolate(poses[0], poses[1], np.linspace(0, 1, 5), center=np.array([0.1, 0, 0]))))
+        out.append(
+            TrajectorySample(k, poses, interpolate(poses[0], poses[1], np.linspace(0, 1, 5), center=np.array([0.1, 0, 0])))
+        )
     constraints = [
         ConstraintRecord("align", "rim", "rim"),
         ConstraintRecord("facing_up", "handle", "body", 0.5, False, "function object has no part 'handle'"),
     ]
-    primitives = [PrimitiveRecord("align", "ab" * 32, "/somewhere/primitives/align"),
-                  PrimitiveRecord("tilt", "0123456789abcdef" * 4, "/somewhere/primitives/tilt")]
-    return TrajectoryFile("pour", out, "skills/pour.cpm", "scene.npz", constraints, {"name": "ddpm", "steps": 200, "seed": 0},
-                          primitives=primitives)
+    primitives = [
+        PrimitiveRecord("align", "ab" * 32, "/somewhere/primitives/align"),
+        PrimitiveRecord("tilt", "0123456789abcdef" * 4, "/somewhere/primitives/tilt"),
+    ]
+    return TrajectoryFile(
+        "pour", out, "skills/pour.cpm", "scene.npz", constraints, {"name": "ddpm", "steps": 200, "seed": 0}, primitives=primitives
+    )
 
 
 def test_round_trip(tmp_path):
@@ -58,7 +63,11 @@ def test_round_trip(tmp_path):
     document = json.loads((tmp_path / "t.json").read_text())
     assert document["format_version"] == 2 and "reason" not in document["constraints"][0]
     assert document["cpmlang_version"] == cpmlang.__version__
-    assert document["primitives"][1] == {"name": "tilt", "sha256": "0123456789abcdef" * 4, "directory": "/somewhere/primitives/tilt"}
+    assert document["primitives"][1] == {
+        "name": "tilt",
+        "sha256": "0123456789abcdef" * 4,
+        "directory": "/somewhere/primitives/tilt",
+    }
     assert [p.name for p in tmp_path.iterdir()] == ["t.json"]
 
 
@@ -101,8 +110,6 @@ def test_document_writer_checks_first(tmp_path):
     with pytest.raises(TrajectoryError, match=r"samples\[0\]\.poses"):
         save_trajectory_document(document, tmp_path / "u.json")
     assert not (tmp_path / "u.json").exists()
-
-
 
 
 BAD = {

@@ -36,8 +36,8 @@ def test_deeply_nested_json_is_a_clear_error(tmp_path, depth):
 
 
 def test_deep_json_through_eval_exits_1_without_traceback(tmp_path, capsys):
-    from cpmlang.sim import make_scene
     from cpmlang.scene import save_scene
+    from cpmlang.sim import make_scene
 
     save_scene(make_scene("fork", "cup", 0), tmp_path / "scene.npz")
     path = tmp_path / "deep.json"
