@@ -33,6 +33,7 @@ import numpy as np
 
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_writer
+from cpmlang.geometry.poses import is_rigid
 
 __all__ = ["ObjectObservation", "Scene", "SceneError", "load_scene", "save_scene", "atomic_writer", "ROLES"]
 
@@ -174,10 +175,7 @@ class _Checker:
             raise self.fail(key, expected, f"dtype {value.dtype}, shape {value.shape}")
         if not np.isfinite(value).all():
             raise self.fail(key, expected, "NaN or inf")
-        rot = value[:3, :3]
-        if not (
-            np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) and np.linalg.det(rot) > 0 and np.allclose(value[3], [0, 0, 0, 1])
-        ):
+        if not is_rigid(value):
             raise self.fail(key, expected, "a matrix that is not a rotation and translation")
         self.bounded(key, value[:3, 3], expected)
         return value.astype(np.float64)

@@ -30,6 +30,7 @@ import numpy as np
 import cpmlang
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_writer
+from cpmlang.geometry.poses import is_rigid
 
 __all__ = [
     "ConstraintRecord",
@@ -46,7 +47,6 @@ FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 _DOC = "docs/formats.md, Trajectory file"
 _SHA256_DIGITS = frozenset("0123456789abcdef")
-_RIGID_TOLERANCE = 1e-4  # JSON round trips and float32 upstream leave ~1e-7; 1e-4 catches real errors
 _ENDPOINT_TOLERANCE = 1e-6
 MAX_TRAJECTORY_BYTES = 64 << 20  # 1000 samples of 20 waypoints, as `cpmlang run` writes them, are ~10 MB
 MAX_BYTES_VARIABLE = "CPMLANG_MAX_TRAJECTORY_BYTES"
@@ -180,10 +180,7 @@ def _poses(where: str, value: Any, path: str, count: int | None) -> np.ndarray:
         raise _fail(where, path, expected, f"shape {array.shape}")
     if not np.isfinite(array).all():
         raise _fail(where, path, expected, "NaN or inf")
-    rot = array[:, :3, :3]
-    orthonormal = np.abs(rot.transpose(0, 2, 1) @ rot - np.eye(3)).max(axis=(1, 2)) < _RIGID_TOLERANCE
-    bottom = np.abs(array[:, 3] - [0, 0, 0, 1]).max(axis=1) < _RIGID_TOLERANCE
-    bad = np.flatnonzero(~(orthonormal & (np.linalg.det(rot) > 0) & bottom))
+    bad = np.flatnonzero(~is_rigid(array))
     if len(bad):
         raise _fail(where, f"{path}[{bad[0]}]", expected, "a matrix that is not a rotation and translation")
     return array

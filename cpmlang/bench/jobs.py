@@ -24,6 +24,7 @@ from cpmlang.bench.cache import _sha
 from cpmlang.bench.experiments import Experiment
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
+from cpmlang.geometry.poses import is_rigid
 
 __all__ = ["draw_cases", "eval_job", "train_job"]
 
@@ -73,9 +74,7 @@ def train_job(spec: dict) -> dict:
 def _valid_poses(poses: np.ndarray, samples: int) -> bool:
     if poses.shape != (samples, 2, 4, 4) or not np.isfinite(poses).all():
         return False
-    R = poses[..., :3, :3]
-    orthonormal = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max() < 1e-4
-    return bool(orthonormal and (np.linalg.det(R) > 0).all() and np.allclose(poses[..., 3, :], [0, 0, 0, 1]))
+    return bool(is_rigid(poses).all())
 
 
 def draw_cases(test_demos: list, task: str, split: str, seed: int, count: int, usable) -> list:
