@@ -46,6 +46,7 @@ from torch import Tensor
 from cpmlang.compose.frames import change_part_frame, part_to_world, pull_back_covector, world_to_part
 from cpmlang.errors import CpmError
 from cpmlang.geometry import se3_exp, se3_log
+from cpmlang.geometry.points import resample_centred
 from cpmlang.models.sampling import DEFAULT_SAMPLER, SamplerSpec, get_sampler, reverse_diffusion
 
 
@@ -307,7 +308,5 @@ def centred_part_points(points: np.ndarray, num_points: int, generator: np.rando
         (num_points, 3) float32 centred points and the (3,) float64 centroid of *all* the
         part's points (the part frame's origin).
     """
-    centroid = points.astype(np.float64).mean(axis=0)
-    replace = len(points) < num_points
-    chosen = points[generator.choice(len(points), num_points, replace=replace)]
-    return torch.from_numpy((chosen - centroid).astype(np.float32)), torch.from_numpy(centroid)
+    centred, centroid = resample_centred(points, num_points, generator)
+    return torch.from_numpy(centred), torch.from_numpy(centroid)
