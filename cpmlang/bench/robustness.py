@@ -989,21 +989,26 @@ def signal_probes() -> list[Probe]:
     return probes
 
 
+def _start(probe: Probe, folder: Path, args: list[str], **options) -> subprocess.Popen:
+    """The probe's command started in ``folder`` with the probe's environment and memory cap, its
+    output piped (``options`` go to :class:`subprocess.Popen`)."""
+    return subprocess.Popen(
+        command(args),
+        cwd=folder,
+        env=_environment(probe, folder),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=_limit_memory,
+        **options,
+    )
+
+
 def _interrupt(number: int):
     """A runner that signals the command once it is working: SIGINT to its whole process group, as
     Ctrl-C in a terminal does (workers included), SIGTERM to the command, as ``kill PID`` does."""
 
     def run(probe: Probe, folder: Path, args: list[str]) -> tuple[int | None, str]:
-        process = subprocess.Popen(
-            command(args),
-            cwd=folder,
-            env=_environment(probe, folder),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            preexec_fn=_limit_memory,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
+        process = _start(probe, folder, args, stdin=subprocess.DEVNULL, start_new_session=True)
         time.sleep(6.0)  # past the imports, into the work
         if number == signal.SIGINT:
             os.killpg(process.pid, number)
@@ -1021,14 +1026,7 @@ def _interrupt(number: int):
 
 
 def _close_pipe(probe: Probe, folder: Path, args: list[str]) -> tuple[int | None, str]:
-    process = subprocess.Popen(
-        command(args),
-        cwd=folder,
-        env=_environment(probe, folder),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        preexec_fn=_limit_memory,
-    )
+    process = _start(probe, folder, args)
     process.stdout.close()
     _, err = process.communicate(timeout=probe.time_limit)
     return process.returncode, _text(err)
@@ -1039,13 +1037,7 @@ def writer_probes() -> list[Probe]:
 
     def together(probe: Probe, folder: Path, commands: list[list[str]]) -> tuple[int, str]:
         """Start every command at once, wait for all: (the worst exit status, all output)."""
-        env = _environment(probe, folder)
-        processes = [
-            subprocess.Popen(
-                command(args), cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_limit_memory
-            )
-            for args in commands
-        ]
+        processes = [_start(probe, folder, args) for args in commands]
         outputs = [_text(b"".join(p.communicate(timeout=probe.time_limit)[::-1])) for p in processes]
         return max(p.returncode for p in processes), "\n".join(outputs)
 
