@@ -80,13 +80,15 @@ def evaluate(scene, trajectories, task: str | None = None) -> list:
             have them).
         trajectories: a :func:`run` result, a loaded trajectory file
             (:func:`cpmlang.trajectory.load_trajectory`), or key poses (K, 2, 4, 4) or (2, 4, 4).
-        task: ``"pour"`` or ``"safe_place"``; default: the skill's name if it is a task, else the
-            task the scene's categories take part in.
+        task: a task's name (``"pour"``, ``"safe_place"``: :func:`cpmlang.tasks.task_names`);
+            default: the task whose skill made the trajectories, else the task the scene's
+            categories take part in (:func:`cpmlang.tasks.task_of`).
 
     Returns:
-        One :class:`~cpmlang.sim.scores.TrialResult` (score 0-100, success, details) per trajectory.
+        One :class:`~cpmlang.sim.trials.TrialResult` (score 0-100, success, details) per trajectory.
     """
-    from cpmlang.sim.scores import TaskSimulator, task_of
+    from cpmlang.sim.trials import TaskSimulator
+    from cpmlang.tasks import get_task, task_of
 
     scene = _scene(scene, require_parts=False)
     skill = None
@@ -96,9 +98,9 @@ def evaluate(scene, trajectories, task: str | None = None) -> list:
         skill, poses = trajectories.skill, np.stack([s.poses for s in trajectories.samples])
     else:
         poses = np.asarray(trajectories, dtype=np.float64)
+    task = get_task(task or task_of(skill, scene))
     simulator = TaskSimulator(scene)
-    task = task or task_of(skill, scene)
-    return [simulator.score(task, p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
+    return [task.score(simulator, p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
 
 
 def _scene(scene, require_parts: bool = True):

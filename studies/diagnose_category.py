@@ -20,13 +20,12 @@ import numpy as np
 import torch
 
 from cpmlang.baselines import build_method
-from cpmlang.baselines.cpm import load_task_skill, skill_supported
 from cpmlang.baselines.data import split_demonstrations
 from cpmlang.bench.jobs import draw_cases
 from cpmlang.compose.pipeline import run_skill
 from cpmlang.lang import load_skill
 from cpmlang.paths import skills_dir
-from cpmlang.sim import score_trajectories
+from cpmlang.tasks import load_task_skill, score_trajectories, skill_supported
 
 category = sys.argv[1] if len(sys.argv) > 1 else "pan"
 torch.set_num_threads(1)

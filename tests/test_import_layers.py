@@ -18,7 +18,8 @@ LAYERS: list[set[str]] = [
     {"objects"},  # procedural part-labelled objects (the part catalogue)
     {"lang", "registry"},  # the .cpm language and the primitive registry check each other
     {"scene", "trajectory"},  # the scene and trajectory files
-    {"sim"},  # PyBullet worlds, rendering, scores
+    {"sim"},  # PyBullet worlds, rendering, trials
+    {"tasks"},  # each task's categories, expert and score (light: imports sim where it runs a trial)
     {"data"},  # demonstrations and training examples
     {"models"},  # primitive diffusion models (read data's example files)
     {"compose"},  # the composed sampler and the run pipeline

@@ -20,27 +20,9 @@ import torch
 
 from cpmlang.baselines.base import PoseModel
 from cpmlang.errors import CpmError
+from cpmlang.tasks import load_task_skill, skill_supported
 
-__all__ = ["CPM", "SinglePrimitive", "load_task_skill", "skill_supported"]
-
-
-def load_task_skill(task: str):
-    """The compiled skill of a task (``skills/<task>.cpm``)."""
-    from cpmlang.lang import load_skill
-    from cpmlang.paths import skills_dir
-
-    return load_skill(skills_dir() / f"{task}.cpm")
-
-
-def skill_supported(graph, scene) -> bool:
-    """Whether a scene has every part the skill requires (its optional ones may be missing)."""
-    from cpmlang.lang import select_constraints
-
-    try:
-        select_constraints(graph, scene.function.part_names, scene.anchor.part_names)
-    except CpmError:
-        return False
-    return True
+__all__ = ["CPM", "SinglePrimitive"]
 
 
 def _trained(directory: Path) -> bool:

@@ -20,7 +20,6 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from cpmlang.baselines.base import PoseModel
-from cpmlang.baselines.cpm import load_task_skill, skill_supported
 from cpmlang.baselines.data import (
     STORED_POINTS,
     CloudDataset,
@@ -41,6 +40,7 @@ from cpmlang.models.config import ModelConfig
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.module import LossModule
 from cpmlang.models.sampling import reverse_diffusion
+from cpmlang.tasks import load_task_skill, skill_supported
 
 __all__ = ["CPM6D", "CPMObjectFrames", "VectorDenoiser", "VectorDiffusionModule"]
 

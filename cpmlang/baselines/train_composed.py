@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from cpmlang.baselines.cpm import CPM, load_task_skill, skill_supported
+from cpmlang.baselines.cpm import CPM
 from cpmlang.baselines.data import (
     STORED_POINTS,
     CloudDataset,
@@ -39,6 +39,7 @@ from cpmlang.models.config import ModelConfig
 from cpmlang.models.denoiser import PrimitiveDenoiser
 from cpmlang.models.module import LossModule
 from cpmlang.models.normalization import TangentNormalizer
+from cpmlang.tasks import load_task_skill, skill_supported
 
 __all__ = ["JointModule", "TrainComposedCPM", "joint_tables"]
 

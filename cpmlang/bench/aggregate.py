@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from cpmlang.bench.cache import Cache, split_digest
-from cpmlang.bench.experiments import TASKS, Experiment, Table, all_experiments
+from cpmlang.bench.experiments import PAPER_TASKS, Experiment, Table, all_experiments
 
 __all__ = ["aggregate", "cell_value", "collect_results", "measured_costs"]
 
@@ -105,6 +105,6 @@ def measured_costs(results: dict[str, dict]) -> tuple[list[float], dict[str, lis
             for s in r["seeds"]
             if s.get("score_seconds_per_trial")
         ]
-        for t in TASKS
+        for t in PAPER_TASKS
     }
     return train_s, trial_s

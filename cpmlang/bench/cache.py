@@ -74,7 +74,7 @@ def file_digest(path: str | Path) -> str:
 def data_fingerprint(data_dir: str | Path, task: str) -> str:
     """Digest of what any method of ``task`` can train on: the task's shards and the examples
     files of its skill's relations."""
-    from cpmlang.baselines.cpm import load_task_skill
+    from cpmlang.tasks import load_task_skill
 
     data_dir = Path(data_dir)
     files = sorted((data_dir / task).glob("shard-*.npz"))

@@ -33,7 +33,7 @@ __all__ = [
     "ABLATIONS",
     "BASELINES",
     "TABLES",
-    "TASKS",
+    "PAPER_TASKS",
     "Experiment",
     "Table",
     "all_experiments",
@@ -75,7 +75,9 @@ class Experiment:
         return Experiment(self.task, self.split, self.training_method)
 
 
-TASKS = ("pour", "safe_place")
+# The paper's tasks, the columns of its tables 1 to 4; the harness reproduces those tables only (a
+# task added to cpmlang.tasks is run by `cpmlang run`, `eval`, `data` and the other benchmarks).
+PAPER_TASKS = ("pour", "safe_place")
 # ``replay`` is not in the paper: a no-learning reference row that shows what the scorer forgives.
 BASELINES = ("replay", "transformer_bc", "taxpose", "pc_ddpm", "part_aware_pc_ddpm", "cpm")
 # ``cpm_object_frames`` is not in the paper: it separates the 6D row's two changes;
@@ -84,7 +86,7 @@ ABLATIONS = ("cpm_6d", "cpm_object_frames", "cpm_train_composed", "cpm_direct_su
 
 
 def _primitives(task: str) -> tuple[str, ...]:
-    from cpmlang.baselines.cpm import load_task_skill
+    from cpmlang.tasks import load_task_skill
 
     return tuple(f"primitive:{r}" for r in load_task_skill(task).relations) + ("cpm",)
 
@@ -157,7 +159,7 @@ def _splits(table: Table, scale: Scale, task: str) -> list[str]:
 def table_experiments(table: Table, scale: Scale) -> list[Experiment]:
     return [
         Experiment(task, split, method)
-        for task in TASKS
+        for task in PAPER_TASKS
         for split in _splits(table, scale, task)
         for method in table.methods(task)
     ]

@@ -96,9 +96,8 @@ def eval_job(spec: dict) -> dict:
     import torch
 
     from cpmlang.baselines import build_method
-    from cpmlang.baselines.cpm import load_task_skill, skill_supported
     from cpmlang.baselines.data import split_demonstrations
-    from cpmlang.sim import score_trajectories
+    from cpmlang.tasks import load_task_skill, score_trajectories, skill_supported
 
     torch.set_num_threads(spec["threads"])
     experiment = Experiment(**spec["experiment"])

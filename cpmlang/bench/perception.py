@@ -42,7 +42,8 @@ def _conditions_rows(task: str, split: str, demos: list, sample: Callable, sampl
     """Score ``sample(scene, index)`` (K poses) on every demonstration under every condition."""
     from cpmlang.errors import CpmError
     from cpmlang.perception.raw_scene import relabel_scene
-    from cpmlang.sim import make_scene, score_trajectory
+    from cpmlang.sim import make_scene
+    from cpmlang.tasks import score_trajectory
 
     rows = []
     for name, noise, dropout, predicted in CONDITIONS:
@@ -119,12 +120,12 @@ def _tables_category_rows(
     data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log
 ) -> list[dict]:
     from cpmlang.baselines import build_method
-    from cpmlang.baselines.cpm import load_task_skill, skill_supported
     from cpmlang.baselines.data import split_demonstrations
     from cpmlang.bench.experiments import Cache, Experiment, draw_cases, get_scale
     from cpmlang.bench.segmenter import load_group_segmenter
     from cpmlang.bench.tables import default_cache
     from cpmlang.errors import CpmError
+    from cpmlang.tasks import load_task_skill, skill_supported
 
     scale = get_scale(scale_name)
     cache = Cache(cache_dir or default_cache(scale.name), scale, data_dir)

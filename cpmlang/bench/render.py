@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from cpmlang.bench.aggregate import cell_value, measured_costs
-from cpmlang.bench.experiments import TABLES, TASKS, Experiment, Table, all_experiments
+from cpmlang.bench.experiments import PAPER_TASKS, TABLES, Experiment, Table, all_experiments
 from cpmlang.bench.paper_numbers import paper_value
 from cpmlang.bench.scales import Scale
 from cpmlang.files import atomic_write_text
@@ -34,7 +34,7 @@ def _label(name: str, task: str) -> str:
     from cpmlang.baselines import build_method
 
     if name.startswith("primitive:"):
-        from cpmlang.baselines.cpm import load_task_skill
+        from cpmlang.tasks import load_task_skill
 
         relation = name.split(":", 1)[1]
         c = next(c for c in load_task_skill(task).constraints if c.relation == relation)
@@ -56,21 +56,21 @@ def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[
         ), _fmt_paper(paper)
 
     if table.setting == "category" and not table.average:  # one column per held-out category
-        columns = [(t, c) for t in TASKS for c in scale.categories[t]]
+        columns = [(t, c) for t in PAPER_TASKS for c in scale.categories[t]]
         lines += ["| Method | " + " | ".join(f"{t}: {c}" for t, c in columns) + " |", "|---|" + "---:|" * len(columns)]
-        for method in table.methods(TASKS[0]):
+        for method in table.methods(PAPER_TASKS[0]):
             row = [f"{ours} (paper {paper})" for ours, paper in (cell(t, method, (c,), c) for t, c in columns)]
-            lines.append(f"| {_label(method, TASKS[0])} | " + " | ".join(row) + " |")
-    elif all(table.methods(t) == table.methods(TASKS[0]) for t in TASKS):  # one column per task
+            lines.append(f"| {_label(method, PAPER_TASKS[0])} | " + " | ".join(row) + " |")
+    elif all(table.methods(t) == table.methods(PAPER_TASKS[0]) for t in PAPER_TASKS):  # one column per task
         lines += [
-            "| Method | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in TASKS) + " |",
-            "|---|" + "---:|---:|" * len(TASKS),
+            "| Method | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in PAPER_TASKS) + " |",
+            "|---|" + "---:|---:|" * len(PAPER_TASKS),
         ]
-        for method in table.methods(TASKS[0]):
-            row = [value for t in TASKS for value in cell(t, method, scale.categories[t])]
-            lines.append(f"| {_label(method, TASKS[0])} | " + " | ".join(row) + " |")
+        for method in table.methods(PAPER_TASKS[0]):
+            row = [value for t in PAPER_TASKS for value in cell(t, method, scale.categories[t])]
+            lines.append(f"| {_label(method, PAPER_TASKS[0])} | " + " | ".join(row) + " |")
     else:  # rows differ per task (table 4): one sub-table per task, as the paper prints it
-        for task in TASKS:
+        for task in PAPER_TASKS:
             lines += [f"| {task} | ours | paper |", "|---|---:|---:|"]
             for method in table.methods(task):
                 lines.append(f"| {_label(method, task)} | " + " | ".join(cell(task, method, scale.categories[task])) + " |")
@@ -85,8 +85,8 @@ def plot_categories(table: Table, results: dict[str, dict], scale: Scale, path: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(1, len(TASKS), figsize=(6 * len(TASKS), 4), squeeze=False)
-    for ax, task in zip(axes[0], TASKS):
+    figure, axes = plt.subplots(1, len(PAPER_TASKS), figsize=(6 * len(PAPER_TASKS), 4), squeeze=False)
+    for ax, task in zip(axes[0], PAPER_TASKS):
         methods, categories = table.methods(task), scale.categories[task]
         width = 0.8 / len(methods)
         for i, method in enumerate(methods):

@@ -35,7 +35,7 @@ from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
 from cpmlang.models.sampling import SAMPLERS, SamplerSpec, get_sampler
 
-TASKS = ("safe_place", "pour")
+TASKS = ("safe_place", "pour")  # the sampler study's protocol: safe placing first, where composition matters most
 BOOTSTRAP = 2000
 
 
@@ -120,9 +120,9 @@ def cases(data_dir: str, task: str, part: str, count: int, split: str = "instanc
     """The (demo, scene) cases of a split's ``part``, as the benchmark draws them (seed 0).
 
     Cached: every variant of a run is scored on the same cases (read, not modified)."""
-    from cpmlang.baselines.cpm import load_task_skill, skill_supported
     from cpmlang.baselines.data import split_demonstrations
     from cpmlang.bench.experiments import draw_cases
+    from cpmlang.tasks import load_task_skill, skill_supported
 
     graph = load_task_skill(task)
     split = split.replace("category-", "category:", 1)
@@ -155,8 +155,7 @@ def score_variant(
     ``primitives`` maps each split (``instance``, ``category-fork``, ...) to the primitives
     evaluated on its cases; ``count`` cases are drawn from each split and pooled.
     """
-    from cpmlang.baselines.cpm import load_task_skill
-    from cpmlang.sim import score_trajectories
+    from cpmlang.tasks import load_task_skill, score_trajectories
 
     graph = load_task_skill(task)
     records = []
@@ -200,7 +199,7 @@ def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: 
     """Median seconds of one run per (task, timing key): one thread, variants interleaved per scene."""
     unique = {timing_key(v): v for v in variants}
     variants = list(unique.values())
-    from cpmlang.baselines.cpm import load_task_skill
+    from cpmlang.tasks import load_task_skill
 
     torch.set_num_threads(1)
     seconds: dict[str, dict[str, list[float]]] = {task: {v.label: [] for v in variants} for task in tasks}

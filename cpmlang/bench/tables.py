@@ -23,8 +23,8 @@ from cpmlang.bench.cache import Cache, split_digest
 from cpmlang.bench.experiments import (
     ABLATIONS,
     BASELINES,
+    PAPER_TASKS,
     TABLES,
-    TASKS,
     Experiment,
     Table,
     all_experiments,
@@ -43,7 +43,7 @@ __all__ = [
     "BASELINES",
     "SCALES",
     "TABLES",
-    "TASKS",
+    "PAPER_TASKS",
     "Table",
     "aggregate",
     "all_experiments",

@@ -2,8 +2,8 @@
 
 Measures ms per generated object (per category), ms per scene (with and without generating
 its objects), s per pour trial and
-ms per placement trial (the hand-computed good trajectories of
-:mod:`cpmlang.sim.reference_poses`, so the physics runs its full course), and writes
+ms per placement trial (the task's expert poses, :meth:`cpmlang.tasks.Task.expert_poses`, so
+the physics runs its full course), and writes
 ``results/world.json`` and ``results/world.md`` with the command and the commit.
 """
 
@@ -18,6 +18,7 @@ import numpy as np
 # (pot, wine glass, pan) are among them, so the numbers are not the easy cases.
 POUR_PAIRS = [("mug", "bowl"), ("wine_glass", "pot"), ("pan", "pot"), ("bowl", "mug")]
 PLACE_PAIRS = [("knife", "mug"), ("scissors", "cup"), ("fork", "cup"), ("flashlight", "mug")]
+PAIRS = {"pour": POUR_PAIRS, "safe_place": PLACE_PAIRS}  # each trial: the task's expert poses for the seed
 
 
 def _timed(function, *args, **kwargs) -> tuple[float, object]:
@@ -37,12 +38,15 @@ def run_world_benchmark(out_dir: str | Path = "results", seeds: int = 3, object_
     from cpmlang.bench.report import write_result
     from cpmlang.objects.timing import benchmark_generation
     from cpmlang.sim import TaskSimulator, make_scene
-    from cpmlang.sim.reference_poses import good_place_poses, good_pour_poses
+    from cpmlang.tasks import get_task
 
     generation = benchmark_generation(object_seeds)
-    scene_s, render_s, pour_s, place_s, pour_scores, place_scores = [], [], [], [], [], []
+    scene_s, render_s = [], []
+    trial_s: dict[str, list[float]] = {task: [] for task in PAIRS}
+    trial_scores: dict[str, list[float]] = {task: [] for task in PAIRS}
     make_scene("mug", "bowl", 10_000)  # warm-up: imports, first connection
-    for task, pairs in (("pour", POUR_PAIRS), ("safe_place", PLACE_PAIRS)):
+    for name, pairs in PAIRS.items():
+        task = get_task(name)
         for function, anchor in pairs:
             for seed in range(seeds):
                 seconds, scene = _timed(make_scene, function, anchor, seed)
@@ -50,19 +54,12 @@ def run_world_benchmark(out_dir: str | Path = "results", seeds: int = 3, object_
                 # Again with the two objects already generated (memoised): rendering alone.
                 render_s.append(_timed(make_scene, function, anchor, seed)[0])
                 simulator = TaskSimulator(scene)
-                rng = np.random.default_rng(seed)
-                if task == "pour":
-                    poses = good_pour_poses(scene, rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(95, 135)))
-                    seconds, result = _timed(simulator.pour, poses)
-                    pour_s.append(seconds)
-                    pour_scores.append(result.score)
-                else:
-                    poses = good_place_poses(
-                        scene, np.radians(rng.uniform(0, 12)), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)
-                    )
-                    seconds, result = _timed(simulator.safe_place, poses)
-                    place_s.append(seconds)
-                    place_scores.append(result.score)
+                poses = task.expert_poses(scene, **task.draw_params(np.random.default_rng(seed)))
+                seconds, result = _timed(task.score, simulator, poses)
+                trial_s[name].append(seconds)
+                trial_scores[name].append(result.score)
+    pour_s, place_s = trial_s["pour"], trial_s["safe_place"]
+    pour_scores, place_scores = trial_scores["pour"], trial_scores["safe_place"]
     data = {
         "ms_per_object": {k: round(v, 2) for k, v in generation.items()},
         "ms_per_scene": round(1000 * float(np.mean(scene_s)), 1),

@@ -18,7 +18,7 @@ from cpmlang.errors import CpmError
 # Order is the order of `cpmlang --help`.
 COMMAND_MODULES = [
     "cpmlang.cli.lang_commands",  # check, fmt, primitives
-    "cpmlang.cli.world_commands",  # objects, scene, eval
+    "cpmlang.cli.world_commands",  # objects, tasks, scene, eval
     "cpmlang.cli.data_commands",  # data generate|stats|show|examples
     "cpmlang.cli.train_commands",  # train primitive
     "cpmlang.cli.run_commands",  # run, demo

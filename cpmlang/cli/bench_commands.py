@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from cpmlang.cli.arguments import non_negative_int, positive_int
 from cpmlang.models.sampling import SAMPLERS
+from cpmlang.tasks import task_names
 
 
 def register(subparsers) -> None:
@@ -33,7 +34,7 @@ def register(subparsers) -> None:
     )
     sampler.add_argument("--time-only", action="store_true", help="run (or read) the timing pass only")
     sampler.add_argument("--cached-only", action="store_true", help="report the finished results only, run nothing new")
-    sampler.add_argument("--tasks", nargs="+", choices=["safe_place", "pour"], default=["safe_place", "pour"])
+    sampler.add_argument("--tasks", nargs="+", choices=task_names(), default=["safe_place", "pour"])
     sampler.add_argument("--cache", default="runs/sampler", help="finished (part, task, variant) results; a rerun resumes")
     sampler.add_argument("--out", default=None)
     sampler.set_defaults(func=_sampler)

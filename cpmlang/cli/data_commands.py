@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from cpmlang.cli.arguments import non_negative_int, positive_int, seed_int
+from cpmlang.tasks import task_names
 
 
 def register(subparsers) -> None:
@@ -12,7 +13,7 @@ def register(subparsers) -> None:
     verbs = data.add_subparsers(dest="data_command", metavar="VERB", required=True)
 
     generate = verbs.add_parser("generate", help="simulate expert candidates, keep the successes, write shards")
-    generate.add_argument("--task", required=True, choices=["pour", "safe_place"])
+    generate.add_argument("--task", required=True, choices=task_names())
     generate.add_argument("--num", type=positive_int, required=True, help="candidates to simulate (rounded up to whole shards)")
     generate.add_argument(
         "--workers",

@@ -181,8 +181,9 @@ def _demo(args) -> int:
     from cpmlang.lang import load_skill
     from cpmlang.paths import skills_dir
     from cpmlang.scene import save_scene
-    from cpmlang.sim import make_scene, score_trajectory
+    from cpmlang.sim import make_scene
     from cpmlang.sim.pictures import draw_trajectory
+    from cpmlang.tasks import score_trajectory
     from cpmlang.trajectory import save_trajectory_document
 
     torch.set_num_threads(1)

@@ -6,12 +6,17 @@ import json
 import sys
 
 from cpmlang.cli.arguments import positive_int, seed_int
+from cpmlang.tasks import task_names
 
 
 def register(subparsers) -> None:
     objects = subparsers.add_parser("objects", help="object categories: kind, parts, and the tasks that use them")
     objects.add_argument("--json", action="store_true", help="print JSON instead of a table")
     objects.set_defaults(func=_objects)
+
+    tasks = subparsers.add_parser("tasks", help="the tasks: their skill files and the categories that play F and A")
+    tasks.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    tasks.set_defaults(func=_tasks)
 
     scene = subparsers.add_parser("scene", help="make or show a scene file (docs/formats.md, Scene file)")
     verbs = scene.add_subparsers(dest="scene_command", metavar="VERB", required=True)
@@ -41,7 +46,7 @@ def register(subparsers) -> None:
     evaluate.add_argument("--traj", required=True, help="trajectory file (.json, docs/formats.md, Trajectory file)")
     evaluate.add_argument(
         "--task",
-        choices=["pour", "safe_place"],
+        choices=task_names(),
         default=None,
         help="default: the trajectory's skill if it is a task, else the one the scene's categories take part in",
     )
@@ -71,9 +76,34 @@ def _metres(text: str) -> float:
     return value
 
 
+def _tasks(args) -> int:
+    from cpmlang.tasks import all_tasks
+
+    tasks = all_tasks()
+    if args.json:
+        data = {
+            t.name: {
+                "description": t.description,
+                "skill": t.skill,
+                "function_categories": list(t.function_categories),
+                "anchor_categories": list(t.anchor_categories),
+            }
+            for t in tasks
+        }
+        print(json.dumps(data, indent=1))
+        return 0
+    for t in tasks:
+        print(f"{t.name}: {t.description} (skills/{t.skill})")
+        print(f"  F: {', '.join(t.function_categories)}")
+        print(f"  A: {', '.join(t.anchor_categories)}")
+    return 0
+
+
 def _objects(args) -> int:
     from cpmlang.objects.catalog import CATEGORIES
+    from cpmlang.tasks import roles
 
+    played = {name: roles(name) for name in CATEGORIES}
     if args.json:
         print(
             json.dumps(
@@ -81,8 +111,8 @@ def _objects(args) -> int:
                     name: {
                         "kind": c.kind,
                         "parts": list(c.parts),
-                        "function_in": list(c.function_in),
-                        "anchor_in": list(c.anchor_in),
+                        "function_in": list(played[name][0]),
+                        "anchor_in": list(played[name][1]),
                     }
                     for name, c in CATEGORIES.items()
                 },
@@ -92,7 +122,7 @@ def _objects(args) -> int:
         return 0
     rows = [("category", "kind", "parts", "function object in", "anchor in")]
     rows += [
-        (c.name, c.kind, ", ".join(c.parts), ", ".join(c.function_in) or "-", ", ".join(c.anchor_in) or "-")
+        (c.name, c.kind, ", ".join(c.parts), ", ".join(played[c.name][0]) or "-", ", ".join(played[c.name][1]) or "-")
         for c in CATEGORIES.values()
     ]
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
@@ -140,9 +170,9 @@ def _eval(args) -> int:
     scene = load_scene(args.scene, require_parts=False)  # both files checked before the simulator loads
     trajectory = load_trajectory(args.traj)
     from cpmlang.sim import TaskSimulator
-    from cpmlang.sim.scores import task_of
+    from cpmlang.tasks import get_task, task_of
 
-    task = args.task or task_of(trajectory.skill, scene)
+    task = get_task(args.task or task_of(trajectory.skill, scene))
     simulator = TaskSimulator(scene, max_travel=args.max_travel)
     for sample in trajectory.samples:  # every sample's poses before the first simulation
         try:
@@ -151,11 +181,11 @@ def _eval(args) -> int:
             raise CpmError(f"{args.traj}: samples[{sample.rank}]: {error.render()}") from None
     rows = []
     for sample in trajectory.samples:
-        result = simulator.score(task, sample.poses)
+        result = task.score(simulator, sample.poses)
         rows.append({"rank": sample.rank, "score": round(result.score, 2), "success": result.success, "details": result.details})
         if not args.json:
             print(
-                f"rank {sample.rank}: score {result.score:5.1f}  {'success' if result.success else 'failure'}  {_summary(task, result.details)}"
+                f"rank {sample.rank}: score {result.score:5.1f}  {'success' if result.success else 'failure'}  {task.summary(result.details)}"
             )
             sys.stdout.flush()
     mean = sum(r["score"] for r in rows) / len(rows)
@@ -166,7 +196,7 @@ def _eval(args) -> int:
                 {
                     "scene": args.scene,
                     "trajectory": args.traj,
-                    "task": task,
+                    "task": task.name,
                     "samples": rows,
                     "mean_score": round(mean, 2),
                     "success_rate": rate,
@@ -175,14 +205,5 @@ def _eval(args) -> int:
             )
         )
     else:
-        print(f"{task}: mean score {mean:.1f}, success {100 * rate:.0f}% over {len(rows)} samples")
+        print(f"{task.name}: mean score {mean:.1f}, success {100 * rate:.0f}% over {len(rows)} samples")
     return 0
-
-
-def _summary(task: str, details: dict) -> str:
-    if details.get("interpenetration"):
-        return "(F and A interpenetrate)"
-    if task == "pour":
-        return f"({details['transferred']}/{details['particles']} particles into A)"
-    inside = "head inside A" if details["head_inside"] else "head NOT inside A"
-    return f"({100 * details['executed']:.0f}% executed, {inside})"

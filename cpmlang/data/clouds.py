@@ -31,7 +31,8 @@ from cpmlang.data.shards import read_manifest, write_manifest
 from cpmlang.data.splits import instance_part
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_save_npz
-from cpmlang.objects.catalog import PART_NAMES, TASKS, anchor_categories, function_categories
+from cpmlang.objects.catalog import PART_NAMES
+from cpmlang.tasks import all_tasks
 
 DEFAULT_SHARD_SIZE = 50
 SEED_OFFSET = 10**9  # scene seeds of the cloud dataset: far from the demonstrations' (< 10^7)
@@ -57,8 +58,9 @@ class ViewPlan:
 def plan_view(index: int, base_seed: int = 0) -> ViewPlan:
     """The scene ``index`` of a cloud dataset with ``base_seed`` (deterministic)."""
     rng = np.random.default_rng([base_seed, index, 7919])
-    task = TASKS[int(rng.integers(len(TASKS)))]
-    functions, anchors = function_categories(task), anchor_categories(task)
+    tasks = all_tasks()
+    spec = tasks[int(rng.integers(len(tasks)))]
+    task, functions, anchors = spec.name, spec.function_categories, spec.anchor_categories
     noise = 0.0 if rng.random() < 0.3 else float(rng.uniform(0.0005, MAX_NOISE))
     return ViewPlan(
         index=index,

@@ -25,6 +25,7 @@ from cpmlang.data.experts import expert_poses, plan_case
 from cpmlang.data.shards import Demonstration, read_manifest, read_shard, write_manifest, write_shard
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_save_npz
+from cpmlang.tasks import get_task
 
 DEFAULT_SHARD_SIZE = 20
 
@@ -37,7 +38,8 @@ def simulate_shard(task: str, shard: int, shard_size: int, base_seed: int, task_
     """Simulate one shard's candidates and write the shard; returns (shard, simulated, kept)."""
     import torch
 
-    from cpmlang.sim import make_scene, score_trajectory
+    from cpmlang.sim import make_scene
+    from cpmlang.tasks import score_trajectory
 
     torch.set_num_threads(1)
     start = time.perf_counter()
@@ -89,8 +91,7 @@ def generate_dataset(
 
     from cpmlang.parallel import make_executor
 
-    if task not in ("pour", "safe_place"):
-        raise CpmError(f"unknown task '{task}': expected pour or safe_place")
+    get_task(task)  # an unknown task's clear error before any work
     executor = make_executor(backend, workers, ray_address=ray_address, start_method="fork", max_tasks_per_child=20)
     task_dir = Path(out_dir) / task
     task_dir.mkdir(parents=True, exist_ok=True)

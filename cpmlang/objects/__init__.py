@@ -3,8 +3,8 @@
 ``generate(category, seed)`` gives one instance in its canonical frame (see
 :class:`PartLabelledObject`); ``sample_points`` samples its whole surface with part labels.
 
-Importing this package is light: the catalogue (:data:`CATEGORIES`, :data:`PART_NAMES`,
-:data:`TASKS`) is plain data, so ``cpmlang check`` learns the part names without loading the
+Importing this package is light: the catalogue (:data:`CATEGORIES`, :data:`PART_NAMES`) is
+plain data, so ``cpmlang check`` learns the part names without loading the
 mesh code (manifold3d). The other names are loaded on first use (:pep:`562`); loading them
 imports the generator modules, which register their categories.
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from cpmlang.objects.catalog import CATEGORIES, PART_NAMES, TASKS
+from cpmlang.objects.catalog import CATEGORIES, PART_NAMES
 
 if TYPE_CHECKING:
     from cpmlang.objects.base import CONTAINER_INFO, TOOL_INFO, PartLabelledObject
@@ -36,7 +36,6 @@ __all__ = [
     "CONTAINER_INFO",
     "GENERATORS",
     "PART_NAMES",
-    "TASKS",
     "TOOL_INFO",
     "PartLabelledObject",
     "generate",

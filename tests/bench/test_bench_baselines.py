@@ -13,20 +13,9 @@ from cpmlang.errors import CpmError
 
 pytestmark = pytest.mark.slow  # trains every baseline method for real; `-m "not slow"` skips it
 
-METHODS = [
-    "cpm",
-    "primitive:align",
-    "primitive:touch",
-    "cpm_6d",
-    "cpm_object_frames",
-    "cpm_train_composed",
-    "cpm_direct_sum",
-    "pc_ddpm",
-    "part_aware_pc_ddpm",
-    "transformer_bc",
-    "taxpose",
-    "replay",
-]
+# Every registered method, so a new one is tested without editing this file; the parametrised
+# `primitive` once per task (align is a pour relation, touch a safe_place one).
+METHODS = [m for name in method_names() for m in (["primitive:align", "primitive:touch"] if name == "primitive" else [name])]
 
 
 def _task(name: str) -> str:

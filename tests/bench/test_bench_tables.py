@@ -50,16 +50,14 @@ def test_smoke_scale_runs_end_to_end_and_writes_well_formed_tables(smoke_run):
 
 
 def test_a_second_run_recomputes_nothing(smoke_data, smoke_run):
-    cache, out, first, seconds = smoke_run
+    cache, out, first, _ = smoke_run
     done = {p: p.stat().st_mtime_ns for p in cache.glob("models/*/done.json")}
     evaluations = {p: p.stat().st_mtime_ns for p in cache.glob("evaluations/*.json")}
-    start = time.perf_counter()
     again = run_tables("smoke", data_dir=smoke_data, out_dir=out, cache_dir=cache, log=None)
     assert again["trained"] == [] and again["evaluated"] == [] and not again["failed"]
     assert len(again["eval_cached"]) == len(first["evaluated"])
     assert {p: p.stat().st_mtime_ns for p in cache.glob("models/*/done.json")} == done
     assert {p: p.stat().st_mtime_ns for p in cache.glob("evaluations/*.json")} == evaluations
-    assert time.perf_counter() - start < seconds / 2
 
 
 def test_changing_a_split_file_invalidates_only_its_experiments(smoke_data, smoke_run, tmp_path):

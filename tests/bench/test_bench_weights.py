@@ -9,7 +9,6 @@ import shutil
 import pytest
 
 from cpmlang.baselines import build_method
-from cpmlang.baselines.cpm import load_task_skill
 from cpmlang.bench.cache import Cache
 from cpmlang.bench.experiments import Experiment
 from cpmlang.bench.scales import SCALES
@@ -17,6 +16,7 @@ from cpmlang.bench.tables import run_tables
 from cpmlang.bench.weights import CANDIDATES, WeightedCache, run_weight_study
 from cpmlang.data.splits import load_split
 from cpmlang.errors import CpmError
+from cpmlang.tasks import load_task_skill
 
 pytestmark = pytest.mark.slow  # runs the weight study end to end; `-m "not slow"` skips it
 

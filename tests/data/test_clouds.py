@@ -6,7 +6,8 @@ import pytest
 from cpmlang.data.clouds import SEED_OFFSET, generate_clouds, load_clouds, plan_view
 from cpmlang.data.splits import instance_part
 from cpmlang.errors import CpmError
-from cpmlang.objects.catalog import CATEGORIES, PART_NAMES, anchor_categories, function_categories
+from cpmlang.objects.catalog import CATEGORIES, PART_NAMES
+from cpmlang.tasks import get_task
 
 
 def test_plans_are_deterministic_and_cover_both_tasks():
@@ -14,8 +15,8 @@ def test_plans_are_deterministic_and_cover_both_tasks():
     assert plans == [plan_view(i) for i in range(200)]
     assert {p.task for p in plans} == {"pour", "safe_place"}
     for plan in plans:
-        assert plan.function_category in function_categories(plan.task)
-        assert plan.anchor_category in anchor_categories(plan.task)
+        assert plan.function_category in get_task(plan.task).function_categories
+        assert plan.anchor_category in get_task(plan.task).anchor_categories
         assert plan.scene_seed >= SEED_OFFSET and plan.num_cameras in (1, 2, 3)
         assert 0 <= plan.noise <= 0.004 and 0 <= plan.dropout <= 0.3
     assert plan_view(0, base_seed=1) != plan_view(0)

@@ -56,7 +56,7 @@ def test_killed_run_resumes_to_the_same_dataset(tiny_dataset, tmp_path):
 
 def test_stored_poses_reproduce_the_demonstration(tiny_dataset):
     """Applying a kept demonstration's end pose to F's stored cloud puts its head inside A."""
-    from cpmlang.sim import score_trajectory
+    from cpmlang.tasks import score_trajectory
 
     demos = [d for d in load_demonstrations(tiny_dataset) if d.task == "safe_place"]
     assert demos, "no safe_place demonstration kept"

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import bisect
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
 from cpmlang.cli import main
+from cpmlang.lang import errors as lang_errors
+from cpmlang.lang import trivia
 from cpmlang.lang.errors import SkillCheckError, SkillErrors, SkillFileError, raise_if_any
 from cpmlang.lang.loader import MAX_SKILL_BYTES, read_source
 from cpmlang.lang.syntax import Span
@@ -59,21 +61,23 @@ def test_rendering_20k_errors_is_linear():
     source = _skill(20_000, "align(rim(F), rim(A))")
     spans = [Span("big.cpm", line, 5, line, 26) for line in range(2, 20_002)]  # each constraint's line
     errors = [SkillCheckError("duplicate constraint", span, source=source) for span in spans]
-    started = time.perf_counter()
+    lang_errors._lines.cache_clear()
     with pytest.raises(SkillErrors) as error:
         raise_if_any(errors)
     text = error.value.render()
-    # Splitting the 500 kB source for each of the 3 x 20 000 renderings took minutes.
-    assert time.perf_counter() - started < 5
+    # Splitting the 500 kB source for each of the 3 x 20 000 renderings took minutes: it is split once.
+    assert lang_errors._lines.cache_info().misses == 1
     assert text.endswith("\n\n20000 errors") and text.count("align(rim(F), rim(A))") == 20_000
 
 
 def test_check_of_many_errors_exits_1(tmp_path, capsys):
     path = tmp_path / "dup.cpm"
     path.write_text(_skill(2_000, "alignn(rim(F), rim(A))"))
-    started = time.perf_counter()
+    lang_errors._lines.cache_clear()
+    lang_errors._did_you_mean.cache_clear()
     assert main(["check", str(path)]) == 1
-    assert time.perf_counter() - started < 20
+    # One split of the file, one suggestion computed for the 2000 identical slips.
+    assert lang_errors._lines.cache_info().misses <= 1 and lang_errors._did_you_mean.cache_info().misses <= 2
     err = capsys.readouterr().err
     assert "2000 errors" in err and err.count("did you mean 'align'?") == 2000 and "Traceback" not in err
 
@@ -83,22 +87,29 @@ def test_check_of_many_errors_exits_1(tmp_path, capsys):
 def test_check_of_20k_constraints_with_errors(tmp_path, capsys, line):
     path = tmp_path / "big.cpm"
     path.write_text(_skill(20_000, line))
-    started = time.perf_counter()
+    lang_errors._lines.cache_clear()
     assert main(["check", str(path)]) == 1
-    # Most of this is parsing (lark, ~5 s here); the error reports themselves take ~0.5 s.
-    assert time.perf_counter() - started < 60
+    assert lang_errors._lines.cache_info().misses <= 1  # the 20 000 reports share one split of the file
     assert "Traceback" not in capsys.readouterr().err
 
 
 @pytest.mark.slow
-def test_formatting_a_20k_line_commented_skill_is_linear():
+def test_formatting_a_20k_line_commented_skill_is_linear(monkeypatch):
     """Comments are attached by bisection; comparing each with every statement took minutes."""
     from cpmlang.lang import format_skill, parse
 
     body = "".join(f"    # note {i}\n    align(rim(F), rim(A)) weight {i + 1}.0  # trailing {i}\n" for i in range(10_000))
     source = "# a skill\nskill big(F, A) {\n" + body + "}\n# the end\n"
-    started = time.perf_counter()
+    searches = 0
+
+    def counted_bisect(*args, **kwargs):
+        nonlocal searches
+        searches += 1
+        return bisect.bisect_right(*args, **kwargs)
+
+    monkeypatch.setattr(trivia, "bisect_right", counted_bisect)
     formatted = format_skill(parse(source))
-    # Lark's parse is most of it (~5 s here); the quadratic attachment took 2 minutes.
-    assert time.perf_counter() - started < 30
+    # The quadratic attachment compared every comment with every statement (2 minutes); now each
+    # of the 20 002 comments finds its place by two bisections.
+    assert searches <= 2 * 20_002
     assert formatted == source

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -125,7 +124,6 @@ def test_ddp_two_processes_train_one_primitive(synthetic_data, tmp_path):
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     env.setdefault("GLOO_SOCKET_IFNAME", "lo")  # loopback: sandboxes may have no other interface
-    start = time.perf_counter()
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert done.stdout.count("exported") == 1  # rank 0 only
@@ -133,7 +131,6 @@ def test_ddp_two_processes_train_one_primitive(synthetic_data, tmp_path):
     card = (out / "README.md").read_text()
     assert "- devices: 2" in card and "- strategy: ddp" in card and "- steps: 5" in card
     assert loaded.config.name == "tiny"
-    assert time.perf_counter() - start < 240
 
 
 def test_default_output_and_config_come_from_the_registry(synthetic_data, tmp_path, monkeypatch):

@@ -15,6 +15,7 @@ from objects_testkit import CONTAINERS, TOOLS, inside_on_line, instance, instanc
 from cpmlang.errors import CpmError
 from cpmlang.objects import CATEGORIES, CONTAINER_INFO, GENERATORS, TOOL_INFO, generate, sample_points
 from cpmlang.objects.timing import benchmark_generation
+from cpmlang.tasks import get_task
 
 ALL = list(CATEGORIES)
 
@@ -183,7 +184,7 @@ def test_info_frustum_is_free(category):
             assert not inside_on_line(obj, rho * np.cos(a), rho * np.sin(a), np.array([i["rim_height"]])).any()
 
 
-@pytest.mark.parametrize("category", [c for c in CONTAINERS if "pour" in CATEGORIES[c].function_in])
+@pytest.mark.parametrize("category", [c for c in CONTAINERS if c in get_task("pour").function_categories])
 def test_poured_containers_hold_sixty_spheres(category):
     """The info frustum (inside the cavity) holds 60 spheres of 6 mm radius, loosely packed."""
     radius, packing = 0.006, 0.45

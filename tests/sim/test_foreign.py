@@ -17,6 +17,7 @@ from cpmlang.sim.bodies import sample_faces, transform_points
 from cpmlang.sim.cavity import Cavity
 from cpmlang.sim.convex import cache_dir, decompose
 from cpmlang.sim.reference_poses import good_place_poses
+from cpmlang.tasks import get_task
 
 
 @pytest.fixture(scope="module")
@@ -89,5 +90,5 @@ def test_placing_into_a_foreign_mug(mug_mesh, place_scene):
     scene = Scene(anchor, function)
     simulator = TaskSimulator(scene)
     assert not simulator.anchor.generated and not simulator.function.generated
-    result = simulator.safe_place(good_place_poses(scene, lean=np.radians(5), lean_direction=0.3, yaw=1.0))
+    result = get_task("safe_place").score(simulator, good_place_poses(scene, lean=np.radians(5), lean_direction=0.3, yaw=1.0))
     assert result.success and result.score >= 80

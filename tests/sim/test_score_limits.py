@@ -3,7 +3,7 @@ before any simulation, the collision checks are capped, and the caps leave real 
 
 from __future__ import annotations
 
-import time
+import contextlib
 
 import numpy as np
 import pytest
@@ -11,8 +11,9 @@ import pytest
 from cpmlang.cli import main
 from cpmlang.errors import CpmError
 from cpmlang.scene import save_scene
-from cpmlang.sim import TaskSimulator, scores
+from cpmlang.sim import TaskSimulator, bullet, trials
 from cpmlang.sim.reference_poses import good_place_poses, good_pour_poses
+from cpmlang.tasks import get_task, pour, safe_place
 from cpmlang.trajectory import TrajectoryFile, TrajectorySample, save_trajectory
 
 
@@ -28,19 +29,17 @@ def _moved(poses: np.ndarray, metres: float) -> np.ndarray:
 
 
 def test_the_default_limit_follows_the_scene(place_scene, place_sim):
-    extent = scores._extent(place_scene)
+    extent = trials._extent(place_scene)
     assert 0.05 < extent < 0.4  # a table-top scene ...
-    assert place_sim.max_travel == scores.max_travel_of(place_scene) == max(2.0, 5 * extent) == 2.0  # ... gets 2 m
+    assert place_sim.max_travel == trials.max_travel_of(place_scene) == max(2.0, 5 * extent) == 2.0  # ... gets 2 m
 
 
 @pytest.mark.parametrize("metres", [100.0, 1e6, 1e9, 1e300])
 def test_far_key_poses_are_refused_before_any_simulation(place_sim, place_scene, metres, monkeypatch):
-    monkeypatch.setattr(scores, "session", lambda: pytest.fail("simulated a refused trajectory"))
-    started = time.perf_counter()
+    monkeypatch.setattr(bullet, "session", lambda: pytest.fail("simulated a refused trajectory"))
     with pytest.raises(CpmError, match=r"the end key pose moves F's centroid .* m; the limit is 2 m") as error:
-        place_sim.score("safe_place", _moved(good_place_poses(place_scene), metres))
+        get_task("safe_place").score(place_sim, _moved(good_place_poses(place_scene), metres))
     assert "max_travel" in str(error.value) and "--max-travel" in str(error.value)
-    assert time.perf_counter() - started < 1.0
 
 
 def test_an_explicit_limit_and_bad_limits(place_scene):
@@ -56,22 +55,44 @@ def test_an_explicit_limit_and_bad_limits(place_scene):
 def test_the_collision_checks_are_capped(place_scene):
     start, end = _moved(good_place_poses(place_scene), 1e6)
     centre = place_scene.function.centroid
-    fractions = scores._path_fractions(start, end, centre, scores.SWEEP_STEP, scores.SWEEP_ANGLE)
-    assert len(fractions) == scores.MAX_COLLISION_CHECKS + 1 and fractions[0] == 0 and fractions[-1] == 1
+    fractions = trials.path_fractions(start, end, centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)
+    assert len(fractions) == trials.MAX_COLLISION_CHECKS + 1 and fractions[0] == 0 and fractions[-1] == 1
     # a path within the default limit keeps its 2 mm steps: 4 m (start and end 2 m either side) is 2000
     start, end = np.eye(4), np.eye(4)
     start[0, 3], end[0, 3] = -2.0, 2.0
-    assert len(scores._path_fractions(start, end, centre, scores.SWEEP_STEP, scores.SWEEP_ANGLE)) == 2001
+    assert len(trials.path_fractions(start, end, centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)) == 2001
 
 
-def test_an_overridden_far_trajectory_is_scored_in_bounded_time(place_scene, pour_scene):
-    started = time.perf_counter()
-    result = TaskSimulator(place_scene, max_travel=1e7).score("safe_place", _moved(good_place_poses(place_scene), 1e6))
+def test_an_overridden_far_trajectory_is_scored_with_bounded_work(place_scene, pour_scene, monkeypatch):
+    """Counted, not timed: the collision checks of a path and the physics steps of a pour are capped."""
+    counts = {"stepSimulation": 0, "interpenetrate": 0}
+    real_session = bullet.session
+
+    @contextlib.contextmanager
+    def counting_session():
+        with real_session() as sim:
+            for name in counts:
+                method = getattr(sim, name)
+
+                def counted(*args, _name=name, _method=method, **kwargs):
+                    counts[_name] += 1
+                    return _method(*args, **kwargs)
+
+                setattr(sim, name, counted)
+            yield sim
+
+    monkeypatch.setattr(bullet, "session", counting_session)
+    result = get_task("safe_place").score(TaskSimulator(place_scene, max_travel=1e7), _moved(good_place_poses(place_scene), 1e6))
     assert result.score == 0 and not result.success  # the head ends a thousand km from the cup
-    pour = good_pour_poses(pour_scene, side_angle=2.0, tilt=np.radians(120))
-    result = TaskSimulator(pour_scene, max_travel=1e4).score("pour", _moved(pour, 1e3))  # motion capped at 40 s
+    bisection = 6
+    assert counts["interpenetrate"] <= 1 + trials.MAX_COLLISION_CHECKS + 1 + bisection
+    counts["interpenetrate"] = 0
+    poses = good_pour_poses(pour_scene, side_angle=2.0, tilt=np.radians(120))
+    result = get_task("pour").score(TaskSimulator(pour_scene, max_travel=1e4), _moved(poses, 1e3))
     assert result.score == 0 and result.details["transferred"] == 0
-    assert time.perf_counter() - started < 60
+    assert counts["interpenetrate"] <= trials.MAX_COLLISION_CHECKS + 1 + bisection
+    most_steps = (pour.SETTLE_S + pour.MAX_MOTION_S + pour.HOLD_S[1]) / pour.TIMESTEP + 2  # motion capped at 40 s
+    assert 0.9 * pour.MAX_MOTION_S / pour.TIMESTEP < counts["stepSimulation"] <= most_steps
 
 
 def _trajectory(tmp_path, scene, poses_list) -> str:

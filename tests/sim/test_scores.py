@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 
 from cpmlang.errors import CpmError
-from cpmlang.sim import TaskSimulator, make_scene, score_trajectory
+from cpmlang.sim import TaskSimulator, make_scene
 from cpmlang.sim.reference_poses import good_place_poses, good_pour_poses
+from cpmlang.tasks import get_task, score_trajectory
+
+POUR, SAFE_PLACE = get_task("pour"), get_task("safe_place")
 
 IDENTITY = np.stack([np.eye(4), np.eye(4)])
 
@@ -32,7 +35,7 @@ def _translated(poses: np.ndarray, offset) -> np.ndarray:
 
 
 def test_good_pour_transfers_the_particles(pour_sim, pour_scene):
-    result = pour_sim.pour(good_pour_poses(pour_scene, side_angle=2.0, tilt=np.radians(120)))
+    result = POUR.score(pour_sim, good_pour_poses(pour_scene, side_angle=2.0, tilt=np.radians(120)))
     assert result.score >= 80 and result.success is True
     assert result.details["interpenetration"] is False and result.details["particles"] >= 50
     json.dumps(result.details)  # plain Python values, ready for `cpmlang eval --json`
@@ -54,19 +57,19 @@ def test_reference_pour_geometry(pour_sim, pour_scene, side, tilt):
 
 
 def test_upright_function_object_pours_nothing(pour_sim):
-    result = pour_sim.pour(IDENTITY)
+    result = POUR.score(pour_sim, IDENTITY)
     assert result.score == 0 and not result.success and not result.details["interpenetration"]
 
 
 def test_pouring_far_from_the_anchor_scores_0(pour_sim, pour_scene):
     far = good_pour_poses(pour_scene, side_angle=0.5, tilt=np.radians(120))
-    assert pour_sim.pour(_translated(far, [0.4, 0.4, 0.0])).score == 0
+    assert POUR.score(pour_sim, _translated(far, [0.4, 0.4, 0.0])).score == 0
 
 
 def test_pouring_through_the_anchor_scores_0(pour_sim, pour_scene):
     end = np.eye(4)
     end[:3, 3] = pour_scene.anchor.centroid - pour_scene.function.centroid  # F's centre into A's
-    result = pour_sim.pour(np.stack([np.eye(4), end]))
+    result = POUR.score(pour_sim, np.stack([np.eye(4), end]))
     assert result.score == 0 and result.details["interpenetration"] is True
 
 
@@ -79,7 +82,7 @@ def test_scores_are_deterministic(pour_scene):
 
 @pytest.mark.parametrize("lean,yaw", [(0.0, 0.0), (np.radians(10), 2.0)])
 def test_head_down_placement_succeeds(place_sim, place_scene, lean, yaw):
-    result = place_sim.safe_place(good_place_poses(place_scene, lean=lean, lean_direction=1.0, yaw=yaw))
+    result = SAFE_PLACE.score(place_sim, good_place_poses(place_scene, lean=lean, lean_direction=1.0, yaw=yaw))
     assert result.score >= 80 and result.success and result.details["head_inside"]
 
 
@@ -87,7 +90,7 @@ def test_placement_through_the_wall_scores_0(place_sim, place_scene):
     poses = good_place_poses(place_scene)
     cavity = place_sim.anchor.cavity
     through = _translated(poses, [float(cavity.radius_at(cavity.rim_height)) + 0.005, 0, 0])  # tip ends in the wall
-    result = place_sim.safe_place(through)
+    result = SAFE_PLACE.score(place_sim, through)
     assert result.score == 0 and not result.success and 0 < result.details["executed"] < 1
 
 
@@ -103,7 +106,7 @@ def test_head_up_placement_scores_0(place_sim, place_scene):
         turn[:3, 3] = c[:3] - flip[:3, :3] @ c[:3]
         flipped.append(turn @ pose)
     flipped = _translated(np.array(flipped), [0, 0, 0.12])  # lifted so it cannot touch A
-    result = place_sim.safe_place(flipped)
+    result = SAFE_PLACE.score(place_sim, flipped)
     assert result.score == 0 and not result.details["head_inside"]
 
 
@@ -111,12 +114,12 @@ def test_start_inside_the_anchor_scores_0(place_sim, place_scene):
     poses = good_place_poses(place_scene)
     start_in_wall = np.stack([poses[1], poses[1]])
     start_in_wall[:, :3, 3] += [float(place_sim.anchor.cavity.radius_at(0.05)) + 0.003, 0, 0]
-    result = place_sim.safe_place(start_in_wall)
+    result = SAFE_PLACE.score(place_sim, start_in_wall)
     assert result.score == 0 and result.details["interpenetration"] is True
 
 
 def test_bad_input_is_a_user_error(place_sim):
     with pytest.raises(CpmError, match="2 key poses"):
-        place_sim.safe_place(np.eye(4))
+        SAFE_PLACE.score(place_sim, np.eye(4))
     with pytest.raises(CpmError, match="unknown task"):
-        place_sim.score("juggle", IDENTITY)
+        score_trajectory(place_sim.scene, "juggle", IDENTITY)

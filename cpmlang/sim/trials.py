@@ -1,0 +1,191 @@
+"""Trials of F moving in a scene, simulated in PyBullet: the machinery every task's score uses.
+
+A task (:mod:`cpmlang.tasks`) scores a trajectory, the two key poses ``(start, end)``
+(docs/formats.md, Conventions: ``x_target = T @ x_scene``), by running a trial in a
+:class:`TaskSimulator`: F is moved along the path interpolated by
+:func:`cpmlang.geometry.interpolate` about F's observed centroid, with exact collision geometry
+(the generator's convex pieces or a cached V-HACD decomposition) and margin 0; interpenetration
+is a penetration deeper than :data:`~cpmlang.sim.bullet.PENETRATION_TOLERANCE`. The simulator
+offers what a score needs: both objects as PyBullet bodies (:meth:`TaskSimulator.bodies`), F's
+body pose for a trajectory transform, the waypoints of a path, and the first contact along it.
+Each task's own physics and rule (pour's particles, safe_place's sweep) live in its task module.
+
+Success: score >= :data:`SUCCESS_SCORE` and no interpenetration (a task may add conditions).
+
+Bounded work (docs/formats.md, Task scores, "Limits"). The work of a trial grows with F's
+travel, so before any simulation each key pose is checked: the distance it moves F's observed
+centroid must be at most the scene's travel limit, ``max(MAX_TRAVEL_FLOOR,
+MAX_TRAVEL_PER_EXTENT x extent)`` where ``extent`` is the diagonal of the axis-aligned box around
+both objects' observed points (:func:`max_travel_of`); a pose beyond it (a typo'd 1e6 m) is a
+:class:`~cpmlang.errors.CpmError`. ``TaskSimulator(scene, max_travel=METRES)`` (``cpmlang eval
+--max-travel METRES``) sets another limit. Whatever the limit, a path gets at most
+:data:`MAX_COLLISION_CHECKS` collision checks (beyond that the checks are spread evenly, farther
+apart than a task asks for); within the default limit of a table-top scene the cap is not
+reached, so such scores are unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cpmlang.errors import CpmError
+from cpmlang.geometry.poses import pose_from
+from cpmlang.geometry.se3 import interpolate
+from cpmlang.scene import Scene
+from cpmlang.sim.bodies import ObjectModel, object_model, transform_points
+from cpmlang.sim.bullet import Compound
+
+__all__ = [
+    "TrialResult",
+    "TaskSimulator",
+    "max_travel_of",
+    "path_fractions",
+    "SUCCESS_SCORE",
+    "RADIAL_SLACK",
+    "MAX_TRAVEL_FLOOR",
+    "MAX_TRAVEL_PER_EXTENT",
+    "MAX_COLLISION_CHECKS",
+]
+
+SUCCESS_SCORE = 70.0
+RADIAL_SLACK = 0.002  # a cavity's info frustum is conservative; allow round-off at the wall
+
+# Limits on a trial's work (module docstring, "Bounded work").
+MAX_TRAVEL_FLOOR = 2.0  # m: the default travel limit is never below this ...
+MAX_TRAVEL_PER_EXTENT = 5.0  # ... nor below this multiple of the scene's extent
+# Collision checks per path. The default limit of a table-top scene (extent < 0.4 m) is 2 m, so
+# a path between two key poses is at most 4 m: 2000 checks of 2 mm; rotation needs at most 180.
+MAX_COLLISION_CHECKS = 4096
+
+
+@dataclass
+class TrialResult:
+    """One simulated trial: score in [0, 100], success, and what happened."""
+
+    score: float
+    success: bool
+    details: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        # Plain Python types, so that results go straight into JSON.
+        self.score, self.success = float(self.score), bool(self.success)
+
+
+def _check_poses(poses) -> np.ndarray:
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.shape != (2, 4, 4) or not np.isfinite(poses).all():
+        raise CpmError(f"a trajectory is 2 key poses (2, 4, 4) with finite values, got shape {poses.shape}")
+    return poses
+
+
+def max_travel_of(scene: Scene) -> float:
+    """The default travel limit (m) of ``scene``: ``max(MAX_TRAVEL_FLOOR, MAX_TRAVEL_PER_EXTENT x
+    extent)``, ``extent`` the diagonal of the axis-aligned box around both objects' observed points."""
+    return max(MAX_TRAVEL_FLOOR, MAX_TRAVEL_PER_EXTENT * _extent(scene))
+
+
+def _extent(scene: Scene) -> float:
+    """Diagonal (m) of the axis-aligned box around both objects' observed points."""
+    points = np.concatenate([scene.anchor.points, scene.function.points]).astype(np.float64)
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+def path_fractions(start: np.ndarray, end: np.ndarray, centre: np.ndarray, step: float, angle_step: float) -> np.ndarray:
+    """Fractions in [0, 1] so that no step moves the centre more than ``step`` or turns more
+    than ``angle_step``, with at most :data:`MAX_COLLISION_CHECKS` steps."""
+    travel = np.linalg.norm(transform_points(end, centre[None])[0] - transform_points(start, centre[None])[0])
+    angle = Rotation.from_matrix(end[:3, :3] @ start[:3, :3].T).magnitude()
+    steps = max(travel / step, angle / angle_step, 1)
+    count = int(np.ceil(steps)) if steps <= MAX_COLLISION_CHECKS else MAX_COLLISION_CHECKS
+    return np.linspace(0.0, 1.0, count + 1)
+
+
+class TaskSimulator:
+    """The trials of F in one scene, for any task's score; the object models are built once.
+
+    A task scores with it (:meth:`cpmlang.tasks.Task.score`, or :func:`cpmlang.tasks.score_trajectories`
+    for many trajectories of one scene).
+
+    Each trial runs in a fresh PyBullet connection, so a score depends only on the scene and
+    the poses, never on earlier trials.
+
+    Args:
+        scene: the scene.
+        max_travel: the farthest (m) a key pose may move F's observed centroid; default
+            :func:`max_travel_of` the scene (``max(2 m, 5 x its extent)``). Poses beyond it are
+            refused before any simulation (module docstring, "Bounded work").
+    """
+
+    def __init__(self, scene: Scene, max_travel: float | None = None):
+        if max_travel is not None:
+            try:
+                limit = float(max_travel)
+            except (TypeError, ValueError):
+                limit = float("nan")
+            if not (np.isfinite(limit) and limit > 0):
+                raise CpmError(f"max_travel: expected a positive number of metres, got {max_travel!r}")
+        self.scene = scene
+        self.max_travel = limit if max_travel is not None else max_travel_of(scene)
+        self._default_travel = max_travel is None
+        self.anchor: ObjectModel = object_model(scene.anchor, "anchor")
+        self.function: ObjectModel = object_model(scene.function, "function")
+        # F's body frame sits at its observed centroid, the point the trajectory turns about.
+        self.centre = scene.function.centroid
+        self._anchor_shape = Compound(self.anchor.pieces)
+        self._function_shape = Compound([p - self.centre for p in self.function.pieces])
+
+    def check_poses(self, poses) -> np.ndarray:
+        """Key poses (2, 4, 4) float64, checked: finite, and neither moves F's observed centroid
+        farther than :attr:`max_travel`; a :class:`CpmError` saying which and by how much."""
+        poses = _check_poses(poses)
+        centre = self.centre[None]
+        with np.errstate(over="ignore", invalid="ignore"):
+            for name, pose in zip(("start", "end"), poses):
+                moved = float(np.linalg.norm(transform_points(pose, centre)[0] - self.centre))
+                if not moved <= self.max_travel:
+                    rule = (
+                        f"max({MAX_TRAVEL_FLOOR:g} m, {MAX_TRAVEL_PER_EXTENT:g} x the scene's extent {_extent(self.scene):.3g} m)"
+                        if self._default_travel
+                        else "as set"
+                    )
+                    raise CpmError(
+                        f"the {name} key pose moves F's centroid {moved:.4g} m; the limit is {self.max_travel:.4g} m "
+                        f"({rule}; docs/formats.md, Task scores): check the trajectory's units, or allow more "
+                        f"with max_travel=METRES (cpmlang eval --max-travel METRES)"
+                    )
+        return poses
+
+    def bodies(self, sim, function_mass: float) -> tuple[int, int]:
+        """A and F as bodies of the PyBullet session ``sim`` (A static, F of ``function_mass``
+        kg, 0 for kinematic); returns their ids (anchor, function)."""
+        anchor = sim.convex_body(self._anchor_shape)
+        function = sim.convex_body(self._function_shape, mass=function_mass)
+        return anchor, function
+
+    def body_pose(self, transform: np.ndarray) -> np.ndarray:
+        """Pose of F's body for the trajectory transform ``transform``."""
+        return transform @ pose_from(np.eye(3), self.centre)
+
+    def waypoints(self, poses: np.ndarray, fractions: np.ndarray) -> np.ndarray:
+        """Trajectory transforms (len(fractions), 4, 4) at ``fractions`` of the path from
+        ``poses[0]`` to ``poses[1]``, turning about F's observed centroid."""
+        return interpolate(poses[0], poses[1], fractions, center=self.centre)
+
+    def first_contact(self, sim, anchor: int, function: int, poses: np.ndarray, step: float, angle: float):
+        """The last collision-free fraction of the path before F first interpenetrates A, checked
+        every ``step`` m of F's centroid or ``angle`` rad (at most :data:`MAX_COLLISION_CHECKS`
+        checks) and refined by bisection to 1/64 of a step; None if it never does."""
+        fractions = path_fractions(poses[0], poses[1], self.centre, step, angle)
+        for previous, fraction, waypoint in zip(np.r_[0.0, fractions[:-1]], fractions, self.waypoints(poses, fractions)):
+            sim.set_pose(function, self.body_pose(waypoint))
+            if sim.interpenetrate(anchor, function):
+                low, high = float(previous), float(fraction)
+                for _ in range(6):  # ~1/64 of a step
+                    middle = 0.5 * (low + high)
+                    sim.set_pose(function, self.body_pose(self.waypoints(poses, np.array([middle]))[0]))
+                    low, high = (low, middle) if sim.interpenetrate(anchor, function) else (middle, high)
+                return low if fraction > 0 else 0.0
+        return None
