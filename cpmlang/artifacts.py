@@ -27,6 +27,10 @@ Where ``config.json`` keeps the class name and the sha256 is the :class:`Artifac
 primitives and baselines write ``_class_name`` and ``weights.sha256``, the segmenter
 ``class_name`` and a top-level ``sha256``, as the files already on disk do. A ``config.json``
 without ``format_version`` (every file written before it existed) reads as version 1.
+
+Length (~300 lines, over the project's ~300): the one artifact format (write, read, checks of
+sha256, header shapes and config values, each with its message) shared by primitives, baselines
+and the segmenter.
 """
 
 from __future__ import annotations

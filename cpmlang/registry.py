@@ -32,6 +32,10 @@ has a name wins, so a user's retrained primitive shadows the shipped one:
 
 An explicit ``root`` replaces 1, 2 and 4. Each spec records where it came from
 (:attr:`PrimitiveSpec.origin`); :attr:`Registry.shadowed` keeps the ones an earlier folder hid.
+
+Length (~450 lines, over the project's ~300): the registry's three sources (folders, the user's
+folder, entry points) and spec.yaml's reader, whose every error names the file, key and line;
+splitting the reader from the search path would separate each message from the rule it explains.
 """
 
 from __future__ import annotations

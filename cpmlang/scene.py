@@ -18,6 +18,10 @@ Coordinates beyond :data:`MAX_COORDINATE` (1 km) and an object whose points all 
 errors; an object of fewer than :data:`FEW_POINTS` points, and F's points lying on A's, are
 warnings, logged once each (logger ``cpmlang.scene``; without logging configured, a line on
 stderr).
+
+Length (~430 lines, over the project's ~300): one file format (docs/formats.md, Scene file): its
+dataclasses, the per-key checks and their messages, the size limits read from headers, the reader
+and the writer; one format, one module.
 """
 
 from __future__ import annotations

@@ -13,6 +13,9 @@ Limits (docs/formats.md, Trajectory file): :func:`load_trajectory` reads only re
 at most :data:`MAX_TRAJECTORY_BYTES` (64 MiB; ``max_bytes=N`` or ``$CPMLANG_MAX_TRAJECTORY_BYTES``
 sets another limit), checked before the JSON is parsed, and refuses JSON nested deeper than
 :data:`MAX_JSON_DEPTH` levels (the format needs 5).
+
+Length (~340 lines, over the project's ~300): one file format (docs/formats.md, Trajectory file):
+its dataclasses, version-1 reading, the per-key checks and the writer.
 """
 
 from __future__ import annotations

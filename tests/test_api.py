@@ -12,6 +12,7 @@ import cpmlang
 from cpmlang.errors import CpmError
 
 
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_the_readme_example_runs_on_the_shipped_primitives(tmp_path):
     scene = cpmlang.make_scene("mug", "bowl", seed=0)
     result = cpmlang.run("pour", scene, samples=2, seed=0)

@@ -99,3 +99,17 @@ def test_the_walker_sees_function_level_imports(tmp_path):
     sample = tmp_path / "m.py"
     sample.write_text("def f():\n    from cpmlang.cli import main\n    import cpmlang.bench.report\n")
     assert [m for m, _ in _imports(sample)] == ["cpmlang.cli", "cpmlang.bench.report"]
+
+
+def test_long_modules_say_why():
+    """A module over ~300 lines states at its top why it is one module (a "Length" note)."""
+    import ast
+
+    silent = []
+    for _name, path in _modules():
+        text = path.read_text()
+        if len(text.splitlines()) > 320:
+            doc = ast.get_docstring(ast.parse(text)) or ""
+            if "Length (" not in doc:
+                silent.append(f"{path.relative_to(PACKAGE.parent)} ({len(text.splitlines())} lines)")
+    assert silent == [], "split these modules or say why at their top: " + ", ".join(silent)

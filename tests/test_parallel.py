@@ -116,6 +116,7 @@ def ray_instance():
     ray.shutdown()
 
 
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_ray_backend_runs_every_job_and_reraises_errors_as_local(ray_instance):
     for workers in (None, 1):
         executor = make_executor("ray", workers)
@@ -130,6 +131,7 @@ def test_ray_backend_runs_every_job_and_reraises_errors_as_local(ray_instance):
     assert sorted(seen) == [2.0, 3.0]
 
 
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_ray_tasks_run_in_the_drivers_folder_and_environment(ray_instance, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("CPMLANG_PARALLEL_TEST", "from-the-driver")
@@ -138,6 +140,7 @@ def test_ray_tasks_run_in_the_drivers_folder_and_environment(ray_instance, tmp_p
     assert list(executor.map_unordered(os.getenv, ["CPMLANG_PARALLEL_TEST"])) == ["from-the-driver"]
 
 
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_ray_and_local_generate_the_same_shards_and_resume_alike(ray_instance, tmp_path):
     from cpmlang.data.generate import dataset_statistics, generate_dataset
 

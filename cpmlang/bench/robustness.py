@@ -16,6 +16,12 @@ The probe classes are those of the reliability issue: skill files, scene files, 
 weights, raw clouds, command-line arguments, signals and concurrent writers. ``cpmlang bench
 robustness`` runs them all and writes ``results/robustness.md``; ``tests/robustness`` runs the
 same probes and fails on any outcome that is not the expected one.
+
+Length (~1160 lines, over the project's ~300): the probe catalogue: 237 probes in groups (skills,
+scenes, trajectories, weights, clouds, signals, writers), each group a function beside the input
+builders only it uses, and the runner that starts each probe in its own process. It is one table
+of what cpmlang promises on bad input; split by group, that table would be scattered over files
+that share the runner and builders.
 """
 
 from __future__ import annotations

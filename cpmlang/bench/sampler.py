@@ -18,6 +18,10 @@ Protocol (fixed before the run; the report prints it at its top):
 
 Each (part, task, variant) result is written to ``--cache`` as soon as it is done, so a killed
 run resumes where it stopped.
+
+Length (~480 lines, over the project's ~300): one experiment's whole protocol: the variants, the
+cases, scoring, timing, the intervals and the rule that picks the default, and its report; a
+reader checks the protocol in one place.
 """
 
 from __future__ import annotations

@@ -73,6 +73,37 @@ def _median_centroid_error(table: dict, parts=TOOL_PARTS) -> float | None:
     return float(np.median(values)) if values else None
 
 
+def part_iou(table: dict) -> dict[str, float]:
+    """Mean IoU of each part over the categories of an evaluation table that define it."""
+    values: dict[str, list[float]] = {}
+    for by_part in table.values():
+        for part, entry in by_part.items():
+            if entry["iou"] is not None:
+                values.setdefault(part, []).append(entry["iou"])
+    return {part: float(np.mean(v)) for part, v in sorted(values.items())}
+
+
+def held_out_summary(model, clouds, categories: tuple[str, ...], **rules) -> dict:
+    """A segmenter on the clouds of ``categories`` (which it must never have seen): the
+    :func:`~cpmlang.perception.training.evaluate_segmenter` table and its summary as the
+    benchmark reports it (mean IoU, mean IoU per part, tools' head and tip centroid error)."""
+    from cpmlang.objects.catalog import CATEGORIES
+    from cpmlang.perception.training import evaluate_segmenter, mean_iou
+
+    chosen = clouds.select(np.isin(clouds.categories, list(categories)))
+    table = evaluate_segmenter(model, chosen, tuple(categories), **rules)
+    tools = {c: t for c, t in table.items() if CATEGORIES[c].kind == "tool"}
+    return {
+        "clouds": len(chosen),
+        "mean_iou": mean_iou(table),
+        "mean_iou_tools": mean_iou(tools),
+        "part_iou": part_iou(table),
+        "tool_part_iou": part_iou(tools),
+        "tool_head_tip_centroid_error_cm": _median_centroid_error(tools),
+        "table": table,
+    }
+
+
 def run_segmenter_benchmark(
     data_dir: str = "data",
     cache: str | Path = DEFAULT_CACHE,

@@ -1,4 +1,8 @@
-"""``cpmlang bench``: benchmarks whose results are committed under ``results/``."""
+"""``cpmlang bench``: benchmarks whose results are committed under ``results/``.
+
+Length (~310 lines, over the project's ~300): the arguments of every `cpmlang bench` verb (ten);
+each verb's parser is a few lines, and the verbs call into cpmlang.bench.
+"""
 
 from __future__ import annotations
 

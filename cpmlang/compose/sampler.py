@@ -33,6 +33,9 @@ samples and every constraint that shares a primitive go through one forward pass
 pull-back is closed-form, and the few-step samplers of :mod:`cpmlang.models.sampling` are
 available. ``naive=True`` reproduces the paper-style loop (re-encoding the clouds at every
 step, one sample and one constraint per forward pass, the autograd pull-back) for the benchmark.
+
+Length (~310 lines, over the project's ~300): the composed reverse diffusion loop with its pull-
+back into each constraint's part frames; the loop and its per-step pieces are read together.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cpmlang.data.shards import read_manifest, write_manifest
+from cpmlang.data.shards import start_or_resume
 from cpmlang.data.splits import instance_part
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_save_npz
@@ -187,18 +187,8 @@ def generate_clouds(
         raise CpmError(f"--num must be at least 1, got {num}")
     cloud_dir = Path(out_dir) / "clouds"
     cloud_dir.mkdir(parents=True, exist_ok=True)
-    manifest_file = cloud_dir / "manifest.json"
     manifest = {"kind": "segmenter clouds", "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}
-    if manifest_file.exists():
-        existing = read_manifest(manifest_file)
-        for key in ("shard_size", "base_seed"):
-            if existing.get(key) != manifest[key]:
-                raise CpmError(
-                    f"{manifest_file}: existing clouds have {key}={existing.get(key)}, this run asks for "
-                    f"{manifest[key]}; use another --out or the same settings"
-                )
-    else:
-        write_manifest(manifest_file, manifest)
+    start_or_resume(cloud_dir, manifest, "cloud dataset")
     num_shards = -(-num // shard_size)
     pending = [s for s in range(num_shards) if not (cloud_dir / f"shard-{s:05d}.npz").exists()]
     jobs = [(s, shard_size, base_seed, str(cloud_dir)) for s in pending]

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from cpmlang.data.experts import expert_poses, plan_case
-from cpmlang.data.shards import Demonstration, read_manifest, read_shard, write_manifest, write_shard
+from cpmlang.data.shards import Demonstration, read_manifest, read_shard, start_or_resume, write_shard
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_save_npz
 from cpmlang.tasks import get_task
@@ -95,18 +95,7 @@ def generate_dataset(
     executor = make_executor(backend, workers, ray_address=ray_address, start_method="fork", max_tasks_per_child=20)
     task_dir = Path(out_dir) / task
     task_dir.mkdir(parents=True, exist_ok=True)
-    manifest_file = task_dir / "manifest.json"
-    manifest = {"task": task, "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}
-    if manifest_file.exists():
-        existing = read_manifest(manifest_file)
-        for key in ("shard_size", "base_seed"):
-            if existing.get(key) != manifest[key]:
-                raise CpmError(
-                    f"{manifest_file}: existing dataset has {key}={existing.get(key)}, this run asks for "
-                    f"{manifest[key]}; use another --out or the same settings"
-                )
-    else:
-        write_manifest(manifest_file, manifest)
+    start_or_resume(task_dir, {"task": task, "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}, "dataset")
     num_shards = -(-num // shard_size)
     pending = [s for s in range(num_shards) if not shard_path(task_dir, s).exists()]
     jobs = [(task, s, shard_size, base_seed, str(task_dir.resolve())) for s in pending]

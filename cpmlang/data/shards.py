@@ -185,3 +185,24 @@ def read_manifest(path: str | Path, required: tuple[str, ...] = ("shard_size", "
         if isinstance(value, bool) or not isinstance(value, int):
             raise CpmError(f"{path}: corrupt dataset manifest, {key} is {value!r}, expected an integer; {fix}")
     return data
+
+
+def start_or_resume(folder: Path, manifest: dict, what: str) -> None:
+    """Write ``folder/manifest.json`` for a new sharded dataset, or check that the one there was
+    made with the same ``shard_size`` and ``base_seed`` (so resuming adds matching shards).
+
+    Raises:
+        CpmError: the existing manifest records other settings, naming the file, the key and both
+            values; ``what`` names the dataset in the message ("dataset", "cloud dataset").
+    """
+    manifest_file = folder / "manifest.json"
+    if not manifest_file.exists():
+        write_manifest(manifest_file, manifest)
+        return
+    existing = read_manifest(manifest_file)
+    for key in ("shard_size", "base_seed"):
+        if existing.get(key) != manifest[key]:
+            raise CpmError(
+                f"{manifest_file}: the existing {what} was made with {key}={existing.get(key)}, this run asks for "
+                f"{manifest[key]}; use another --out or the same settings"
+            )

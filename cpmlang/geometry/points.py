@@ -8,12 +8,21 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["centred", "resample_centred", "resample_indices", "sample_surface", "triangle_areas"]
+__all__ = ["centred", "resample_centred", "resample_covering", "resample_indices", "sample_surface", "triangle_areas"]
 
 
 def resample_indices(size: int, count: int, rng: np.random.Generator) -> np.ndarray:
     """``count`` indices into ``size`` points: without replacement when there are enough."""
     return rng.choice(size, count, replace=size < count)
+
+
+def resample_covering(size: int, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` indices into ``size`` points that keep every point when there are too few: the
+    same draw as :func:`resample_indices` when ``size >= count``, else all ``size`` points and
+    ``count - size`` random repeats (a segmenter must label every point, so none may be lost)."""
+    if size >= count:
+        return rng.choice(size, count, replace=False)
+    return np.concatenate([np.arange(size), rng.choice(size, count - size, replace=True)])
 
 
 def centred(points: np.ndarray, origin: np.ndarray) -> np.ndarray:

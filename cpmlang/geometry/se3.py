@@ -13,6 +13,10 @@ candidate components), which stays accurate at a rotation of pi where ``acos((tr
 loses all precision; small-angle terms use Taylor series below a threshold.
 
 All functions accept leading batch dimensions ``*B``.
+
+Length (~330 lines, over the project's ~300): the one SE(3) implementation (exp, log, Jacobians,
+interpolation) with the series expansions near 0 and pi that keep it exact in float64; the tests
+mirror it function by function.
 """
 
 from __future__ import annotations

@@ -21,6 +21,10 @@ the tokens to that width.
 Configs load from presets, YAML or JSON files, or dicts; unknown keys and wrongly typed values
 are errors naming the key, and so are sizes beyond :data:`LIMITS` (a ``config.json`` saying
 ``ff_dim: 1000000000`` must fail with a message, not allocate gigabytes).
+
+Length (~450 lines, over the project's ~300): the model configuration: one dataclass whose every
+field is type-checked and bounded with a message naming the key, and the named presets; most of
+the length is the fields' documentation.
 """
 
 from __future__ import annotations

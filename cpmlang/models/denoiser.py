@@ -14,6 +14,9 @@ outputs the noise ``eps`` (N, 6). ``z_n`` is the noisy pose in the normaliser's 
 The composed sampler encodes each part cloud once per scene and then denoises many times, so
 the two halves are separate methods: :meth:`PrimitiveDenoiser.encode_points` and
 :meth:`PrimitiveDenoiser.denoise`; :meth:`PrimitiveDenoiser.forward` does both.
+
+Length (~300 lines, over the project's ~300): the primitive's network (encoders, tokens,
+transformer, heads) as in the paper's appendix, which it follows token by token.
 """
 
 from __future__ import annotations

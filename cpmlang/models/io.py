@@ -30,6 +30,9 @@ Loading trusts nothing in ``config.json``: every value's type is checked (an err
 and the key), the sha256 is required, sizes are bounded (:data:`~cpmlang.models.config.LIMITS`)
 and the network's tensor shapes are compared with those the safetensors header declares before
 the network is built, so a config claiming ``ff_dim: 1000000000`` fails without allocating.
+
+Length (~390 lines, over the project's ~300): one artifact kind end to end (export, load, checks,
+the card); the shared format lives in cpmlang.artifacts, what is left is the primitive's own.
 """
 
 from __future__ import annotations

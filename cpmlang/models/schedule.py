@@ -17,6 +17,9 @@ Two notes on the paper's formulas (sec. 3.2, 3.3):
       it cites Ho et al. (2020), whose forward process (and the sampler update the paper gives)
       uses the cumulative ``alpha_bar_t``. :meth:`NoiseSchedule.add_noise` implements Ho et al.
     * Its sampler update writes ``1 / alpha_t``; Ho et al.'s (and ours) is ``1 / sqrt(alpha_t)``.
+
+Length (~320 lines, over the project's ~300): the one noise schedule and every sampler's step rule
+on it (DDPM, DDIM on respaced timesteps, DPM-Solver++ 2M); the samplers share its arrays.
 """
 
 from __future__ import annotations

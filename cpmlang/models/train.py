@@ -16,6 +16,10 @@ Distributed training: ``devices=2, strategy="ddp"`` runs two processes (gloo on 
 ``ddp`` re-launches the current command (``sys.argv``) for the other ranks, so this function must
 be reached the same way in every process: call it from a script or the ``cpmlang`` command, not
 from an interactive session (use ``ddp_spawn`` there).
+
+Length (~550 lines, over the project's ~300): `train_primitive` is one function on purpose (data,
+resume, trainer, export, card: their order is the contract of a resumable run), and the Lightning
+callbacks, the safe checkpoint loading and the output resolution beside it are used by it alone.
 """
 
 from __future__ import annotations

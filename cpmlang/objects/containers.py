@@ -4,6 +4,9 @@ Each draws a cavity shape (:class:`~cpmlang.objects.vessel.Cavity`), a base and,
 pans, a handle, over realistic ranges (metres). The handles' ends are buried in the middle of
 the wall, never reaching the cavity, so the union stays a clean solid and the cavity stays
 free for the particles a poured container holds.
+
+Length (~330 lines, over the project's ~300): one generator per container category (six), sharing
+the vessel profile helpers.
 """
 
 from __future__ import annotations

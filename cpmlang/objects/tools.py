@@ -5,6 +5,9 @@ rectangles, round or fluted sections, blade wedges, spoon-bowl crescents) and a 
 rings and discs; :func:`cpmlang.objects.assemble.tool` unites them and puts them in the
 canonical frame (lying on z = 0, centred on x and y). Stations are a few millimetres apart near
 the head so that the ``tip`` band (the last 1.5 cm) is resolved.
+
+Length (~470 lines, over the project's ~300): one generator per tool category (nine), each a short
+recipe of cross-sections; they share the loft helpers at the top.
 """
 
 from __future__ import annotations

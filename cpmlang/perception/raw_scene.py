@@ -33,6 +33,9 @@ a regular file, a file over :data:`MAX_CLOUD_BYTES` (1 GiB; ``$CPMLANG_MAX_CLOUD
 overrides), points that are not numbers, fewer than 10, NaN or inf, or beyond
 :data:`~cpmlang.scene.MAX_COORDINATE` metres. Memory stays bounded for large clouds: a
 1-megapixel cloud of a table scene needs well under 2 GB.
+
+Length (~380 lines, over the project's ~300): the raw-cloud pipeline's steps in order (voxels,
+outliers, plane, clusters, touching objects, roles), each short; the order is the method.
 """
 
 from __future__ import annotations

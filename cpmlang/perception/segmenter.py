@@ -27,6 +27,22 @@ Input frame: each object's cloud centred on its centroid, axes parallel to the w
 object frame of the scene file's conventions), so the network sees metric sizes and which way
 is up.
 
+Options for categories the segmenter never saw (issue 14; all off by default, so a
+``config.json`` without them, every one written before they existed, builds the same network
+and gives the same outputs):
+
+* ``frame = "pca"``: the cloud is turned about the vertical so that its principal horizontal
+  axis (PCA of x, y) is x (:func:`canonical_frame`); yaw is gone, up stays up. The sign of the
+  axis is arbitrary, so training flips x and y at random and which end is a tool's head must
+  come from the geometry.
+* ``point_features``: per-point inputs concatenated to xyz (:data:`POINT_FEATURES`): how far
+  along the principal horizontal axis a point lies, as a fraction of the object's half-length
+  (``axial``, unsigned), its height above the object's lowest point, in metres and as a fraction
+  of the object's height (``height``), and the linearity, planarity and scattering of its
+  k nearest neighbours (``shape``, local PCA); they are the same on any category's scale.
+* ``global_dropout``: dropout on the max-pooled global feature during training, so the
+  per-point head cannot lean on the whole-object (category) description alone.
+
 Weights are shared as ``weights/segmenter/`` (``model.safetensors``, ``config.json``,
 ``README.md``); loading uses no pickle. ``config.json`` records the sha256 of
 ``model.safetensors`` and loading requires and checks it; every value of ``config.json`` is
@@ -36,6 +52,10 @@ trained network; a ``config.json`` written before ``format_version`` existed rea
 An export replaces the previous one as a primitive's does: every file is written and flushed first, then all are renamed with
 ``config.json`` last, so a killed export leaves the old segmenter whole, and a kill between two
 renames leaves a pair whose sha256 check fails instead of a silently mixed one.
+
+Length (~400 lines, over the project's ~300): a quarter is this docstring; the rest is one
+artifact's config (validated key by key), network, inference rules and I/O, which change
+together; the building blocks are in :mod:`cpmlang.perception.point_layers`.
 """
 
 from __future__ import annotations
@@ -49,13 +69,23 @@ from torch import Tensor, nn
 
 from cpmlang.artifacts import CONFIG_NAME, WEIGHTS_NAME, ArtifactKind, read_artifact, write_artifact
 from cpmlang.errors import CpmError
+from cpmlang.geometry.points import centred, resample_covering
 from cpmlang.objects.catalog import PART_NAMES, PART_WITHIN
 from cpmlang.paths import shipped_weights_dir
+from cpmlang.perception.point_layers import (
+    POINT_FEATURES,
+    EdgeConv,
+    canonical_frame,
+    mlp,
+    neighbour_graph,
+    point_features,
+)
 
 DEFAULT_DIRECTORY = shipped_weights_dir() / "segmenter"
 THRESHOLD = 0.5
 SINGLE_REGION_PARTS: tuple[str, ...] = ("tip", "head")  # parts that are one connected region on every tool
 REGION_RADIUS = 0.015  # metres: points closer than this are one region
+FRAMES = ("centroid", "pca")  # the network's input frame (SegmenterConfig.frame)
 CONFIG_KEYS = ("class_name", "library", "sha256", "format_version")  # config.json's keys besides the network's sizes
 # Bounds of the sizes a config may ask for: far above any useful segmenter, low enough that
 # building and running one fits in memory (segmenting computes num_points^2 distances).
@@ -97,6 +127,14 @@ class SegmenterConfig:
     global_width: int = 256
     head_widths: tuple[int, ...] = (128, 64)
     part_names: tuple[str, ...] = PART_NAMES
+    frame: str = "centroid"
+    point_features: tuple[str, ...] = ()
+    global_dropout: float = 0.0
+
+    @property
+    def input_width(self) -> int:
+        """Channels per input point: xyz and the :data:`POINT_FEATURES` chosen."""
+        return 3 + sum(POINT_FEATURES[name] for name in self.point_features)
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "config") -> SegmenterConfig:
@@ -137,6 +175,25 @@ class SegmenterConfig:
                         f"{source}: part_names must be a list of 1 to {LIMITS['parts']} distinct names, got {_shown(value)}"
                     )
                 values[key] = tuple(value)
+            elif key == "frame":
+                if value not in FRAMES:
+                    raise CpmError(f"{source}: frame must be one of {', '.join(FRAMES)}, got {_shown(value)}")
+                values[key] = value
+            elif key == "point_features":
+                if (
+                    not isinstance(value, list)
+                    or not all(isinstance(v, str) and v in POINT_FEATURES for v in value)
+                    or len(set(value)) != len(value)
+                ):
+                    raise CpmError(
+                        f"{source}: point_features must be a list of distinct names of {', '.join(POINT_FEATURES)}, "
+                        f"got {_shown(value)}"
+                    )
+                values[key] = tuple(value)
+            elif key == "global_dropout":
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
+                    raise CpmError(f"{source}: global_dropout must be a number in [0, 1), got {_shown(value)}")
+                values[key] = float(value)
         return cls(**values)
 
 
@@ -154,49 +211,6 @@ def _size(value, source: str, key: str, limit: int) -> int:
     return value
 
 
-def _mlp(widths: list[int]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for a, b in zip(widths[:-1], widths[1:]):
-        layers += [nn.Linear(a, b), nn.LayerNorm(b), nn.GELU()]
-    return nn.Sequential(*layers)
-
-
-def neighbour_graph(points: Tensor, k: int, dilation: int = 1) -> Tensor:
-    """Indices (B, N, k) of every point's k nearest points (itself first), every ``dilation``-th."""
-    distances = torch.cdist(points, points)
-    return distances.topk(k * dilation, dim=-1, largest=False).indices[..., ::dilation]
-
-
-def gather_neighbours(features: Tensor, index: Tensor) -> Tensor:
-    """Features (B, N, C) of the neighbours ``index`` (B, N, k): (B, N, k, C)."""
-    batch, count, k = index.shape
-    flat = index.reshape(batch, count * k, 1).expand(-1, -1, features.shape[-1])
-    return torch.gather(features, 1, flat).reshape(batch, count, k, features.shape[-1])
-
-
-class EdgeConv(nn.Module):
-    """An edge convolution whose per-edge part is linear, so the max over edges is cheap.
-
-    out_i = MLP(GELU(LayerNorm(A x_i + max_j B (x_j - x_i)))) over the neighbours j of point i.
-    With a linear edge function the max over neighbours commutes with everything per point:
-    max_j B (x_j - x_i) = max_j B x_j - B x_i, so only a gather and a max run per edge. On the
-    first layer (x = xyz) max_j B x_j is the neighbourhood's extent along each of B's rows,
-    which is what tells a fork's flat, wide head from its narrow handle.
-    """
-
-    def __init__(self, in_width: int, out_width: int):
-        super().__init__()
-        self.centre = nn.Linear(in_width, out_width)
-        self.offset = nn.Linear(in_width, out_width, bias=False)
-        self.norm = nn.LayerNorm(out_width)
-        self.point = _mlp([out_width, out_width])
-
-    def forward(self, features: Tensor, index: Tensor) -> Tensor:
-        offset = self.offset(features)
-        extent = gather_neighbours(offset, index).max(dim=2).values - offset
-        return self.point(nn.functional.gelu(self.norm(self.centre(features) + extent)))
-
-
 class PartSegmenter(nn.Module):
     """Per-point part logits (B, N, P) from object-frame clouds (B, N, 3)."""
 
@@ -204,17 +218,36 @@ class PartSegmenter(nn.Module):
         super().__init__()
         self.config = config or SegmenterConfig()
         c = self.config
-        widths = [3, *c.edge_widths]
+        widths = [c.input_width, *c.edge_widths]
         self.edges = nn.ModuleList(EdgeConv(a, b) for a, b in zip(widths[:-1], widths[1:]))
         local_width = sum(c.edge_widths)
-        self.global_mlp = _mlp([local_width, c.global_width])
+        self.global_mlp = mlp([local_width, c.global_width])
+        # No parameters: a config without global_dropout has the same state dict as before.
+        self.global_dropout = nn.Dropout(c.global_dropout) if c.global_dropout > 0 else nn.Identity()
         self.head = nn.Sequential(
-            _mlp([3 + local_width + c.global_width, *c.head_widths]), nn.Linear(c.head_widths[-1], len(c.part_names))
+            mlp([c.input_width + local_width + c.global_width, *c.head_widths]), nn.Linear(c.head_widths[-1], len(c.part_names))
         )
 
-    def forward(self, points: Tensor, graphs: tuple[Tensor, Tensor] | None = None) -> Tensor:
+    def inputs(self, points: Tensor, near: Tensor, flips: Tensor | None = None) -> Tensor:
+        """The network's per-point input (B, N, input_width) from object-frame clouds (B, N, 3):
+        xyz in the config's frame, then its point features. In training mode a ``pca`` frame
+        flips x and y at random unless ``flips`` (B, 2) is given."""
+        c = self.config
+        if c.frame == "centroid" and not c.point_features:
+            return points
+        with torch.no_grad():
+            if c.frame == "pca":
+                if flips is None and self.training:
+                    flips = torch.randint(0, 2, (points.shape[0], 2), device=points.device) * 2 - 1
+                points = canonical_frame(points, flips)
+            if c.point_features:
+                points = torch.cat([points, point_features(points, c.point_features, near)], dim=-1)
+        return points
+
+    def forward(self, points: Tensor, graphs: tuple[Tensor, Tensor] | None = None, flips: Tensor | None = None) -> Tensor:
         """Logits (B, N, P); ``graphs`` are the near and dilated neighbour indices (B, N, k) when
-        precomputed (training computes them once per cloud), else they are built here."""
+        precomputed (training computes them once per cloud), else they are built here;
+        ``flips``: see :meth:`inputs`."""
         if graphs is None:
             with torch.no_grad():
                 k = min(self.config.neighbours, points.shape[1])
@@ -222,26 +255,15 @@ class PartSegmenter(nn.Module):
                 wide = neighbour_graph(points, k, dilation=2) if 2 * k <= points.shape[1] else near
         else:
             near, wide = graphs
+        points = self.inputs(points, near, flips)
         features, local = points, []
         for depth, layer in enumerate(self.edges):
             features = layer(features, near if depth == 0 else wide)
             local.append(features)
         local = torch.cat(local, dim=-1)
-        global_feature = self.global_mlp(local).max(dim=1).values
+        global_feature = self.global_dropout(self.global_mlp(local).max(dim=1).values)
         joined = torch.cat([points, local, global_feature[:, None].expand(-1, points.shape[1], -1)], dim=-1)
         return self.head(joined)
-
-
-def object_frame(points: np.ndarray) -> np.ndarray:
-    """Centre a cloud (N, 3) on its centroid (the network's input frame)."""
-    return (points - points.mean(axis=0)).astype(np.float32)
-
-
-def fixed_size(count: int, size: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of ``size`` points out of ``count``: a random subset, or all of them and repeats."""
-    if count >= size:
-        return rng.choice(count, size, replace=False)
-    return np.concatenate([np.arange(count), rng.choice(count, size - count, replace=True)])
 
 
 @dataclass
@@ -299,8 +321,8 @@ def segment_object(
 
     model.eval()
     points = np.asarray(points, np.float64)
-    chosen = fixed_size(len(points), model.config.num_points, np.random.default_rng(seed))
-    frame = object_frame(points)
+    chosen = resample_covering(len(points), model.config.num_points, np.random.default_rng(seed))
+    frame = centred(points, points.mean(axis=0))
     logits = model(torch.from_numpy(frame[chosen])[None])[0]
     sampled = torch.sigmoid(logits).numpy()
     # Every point takes the prediction of its nearest segmented point.

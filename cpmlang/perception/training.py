@@ -12,6 +12,10 @@ Which clouds train and which measure:
 So a novel-category number is free of leakage only when it comes from a segmenter that held
 that category out; :data:`HOLDOUT_GROUPS` are the groups the benchmark trains for that
 (``cpmlang bench segmenter``). The shipped segmenter holds out nothing and its card says so.
+
+Length (~400 lines, over the project's ~300): one training recipe end to end (arrays, the
+Lightning module and its augmentations, evaluation, the card); a change to the recipe touches
+all of them, and the card must describe exactly what this file trained.
 """
 
 from __future__ import annotations
@@ -24,13 +28,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cpmlang.geometry.points import centred, resample_covering
 from cpmlang.objects.catalog import CATEGORIES, PART_NAMES
+from cpmlang.perception.point_layers import neighbour_graph
 from cpmlang.perception.segmenter import (
     PartSegmenter,
     SegmenterConfig,
-    fixed_size,
-    neighbour_graph,
-    object_frame,
     save_segmenter,
     segment_object,
 )
@@ -67,8 +70,8 @@ def training_arrays(clouds, num_points: int, neighbours: int, seed: int = 0):
     points, masks = [], []
     for c in range(len(clouds)):
         cloud, mask = clouds.cloud(c)
-        chosen = fixed_size(len(cloud), num_points, rng)
-        points.append(object_frame(cloud[chosen]))
+        chosen = resample_covering(len(cloud), num_points, rng)
+        points.append(centred(cloud[chosen], cloud[chosen].mean(axis=0)))
         masks.append(mask[chosen])
     points = torch.from_numpy(np.stack(points))
     near, wide = [], []
@@ -162,6 +165,7 @@ def train_segmenter(
     progress: bool = True,
     evaluate: bool = True,
     balance: bool = True,
+    anisotropic_scale: tuple[float, float] | None = None,
 ) -> dict:
     """Train, evaluate and export the segmenter; returns the card's numbers.
 
@@ -172,6 +176,10 @@ def train_segmenter(
             (the card reports when it stopped the run).
         balance: draw every category equally often (chosen on validation clouds over uniform
             drawing, ``results/segmenter-val.md``).
+        anisotropic_scale: ``(low, high)``: stretch each training cloud's x, y and z by factors
+            drawn independently from [low, high] (after the random yaw), so training sees
+            proportions no training category has; None (the default): the uniform scale only.
+            Recorded in ``metrics.json`` and the card (it changes training, not the network).
     """
     import lightning as L
 
@@ -184,6 +192,11 @@ def train_segmenter(
     if unknown:
         raise CpmError(f"--holdout: unknown category '{unknown[0]}'; known: {', '.join(CATEGORIES)}")
     config = config or SegmenterConfig()
+    if anisotropic_scale is not None:
+        low, high = (float(v) for v in anisotropic_scale)
+        if not 0.0 < low <= high:
+            raise CpmError(f"anisotropic_scale must be (low, high) with 0 < low <= high, got {anisotropic_scale}")
+        anisotropic_scale = (low, high)
     L.seed_everything(seed, verbose=False)
     clouds = load_clouds(data_dir)
     held = np.isin(clouds.categories, list(holdout))
@@ -204,7 +217,7 @@ def train_segmenter(
         loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, sampler=sampler, drop_last=len(dataset) > batch_size)
     else:
         loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=len(dataset) > batch_size)
-    model = SegmenterModule(config, part_pos_weight(arrays[1].numpy()))
+    model = SegmenterModule(config, part_pos_weight(arrays[1].numpy()), anisotropic_scale)
     trainer = build_trainer(
         max_steps=max_steps,
         max_time={"minutes": max_time_minutes} if max_time_minutes else None,
@@ -224,6 +237,7 @@ def train_segmenter(
         "seconds": seconds,
         "holdout": list(holdout),
         "balance": balance,
+        "anisotropic_scale": list(anisotropic_scale) if anisotropic_scale else None,
         "loss_curve": model.loss_curve,
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in config.__dict__.items()},
     }
@@ -263,6 +277,9 @@ def _card(result: dict, data_dir: str) -> str:
         f"{result['seconds'] / 60:.1f} min{cap}.",
         "",
     ]
+    options = _recipe_options(result)
+    if options:
+        lines += ["Recipe options (issue 14): " + "; ".join(options) + ".", ""]
     if result.get("loss_curve"):
         shown = [(step, loss) for step, loss in result["loss_curve"] if step % 500 == 0 or step == result["loss_curve"][-1][0]]
         lines += ["Training loss (mean over 100 steps): " + ", ".join(f"{loss:.4f} at {step}" for step, loss in shown) + ".", ""]
@@ -298,6 +315,21 @@ def _card(result: dict, data_dir: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _recipe_options(result: dict) -> list[str]:
+    """The non-default recipe options of a training ``result``, in words (empty for the default)."""
+    config, options = result.get("config", {}), []
+    if config.get("frame", "centroid") != "centroid":
+        options.append(f"input frame {config['frame']} (principal horizontal axis as x, random sign flips in training)")
+    if config.get("point_features"):
+        options.append("point features " + ", ".join(config["point_features"]))
+    if config.get("global_dropout"):
+        options.append(f"dropout {config['global_dropout']} on the global feature")
+    if result.get("anisotropic_scale"):
+        low, high = result["anisotropic_scale"]
+        options.append(f"anisotropic scale {low}-{high} per axis")
+    return options
+
+
 def _lightning_module():
     import lightning as L
 
@@ -309,12 +341,20 @@ def _lightning_module():
           as "never";
         * augmentations on top of the rendered ones (partial views, depth noise, dropout): a
           random yaw about the vertical (objects stand or lie at any yaw; up stays up, as in the
-          input frame), a uniform scale of 0.85-1.15 and 1 mm of jitter.
+          input frame), a uniform scale of 0.85-1.15 and 1 mm of jitter; with
+          ``anisotropic_scale`` (low, high) also a stretch of x, y and z by independent factors
+          in [low, high], after which the neighbour graphs are rebuilt (a stretch changes them).
         """
 
-        def __init__(self, config: SegmenterConfig, pos_weight: torch.Tensor | None = None):
+        def __init__(
+            self,
+            config: SegmenterConfig,
+            pos_weight: torch.Tensor | None = None,
+            anisotropic_scale: tuple[float, float] | None = None,
+        ):
             super().__init__()
             self.network = PartSegmenter(config)
+            self.anisotropic_scale = anisotropic_scale
             self.loss_curve: list[tuple[int, float]] = []  # (step, mean loss of the last 100 steps)
             self._recent: list[float] = []
             self.register_buffer("pos_weight", pos_weight if pos_weight is not None else torch.ones(len(config.part_names)))
@@ -326,8 +366,13 @@ def _lightning_module():
             x, y = points[..., 0], points[..., 1]
             points = torch.stack([cos * x - sin * y, sin * x + cos * y, points[..., 2]], dim=-1)
             scale = 0.85 + 0.3 * torch.rand(points.shape[0], 1, 1, device=points.device)
+            graphs = (near, wide)
+            if self.anisotropic_scale is not None:
+                low, high = self.anisotropic_scale
+                points = points * (low + (high - low) * torch.rand(points.shape[0], 1, 3, device=points.device))
+                graphs = None  # rebuilt on the stretched cloud
             points = points * scale + 0.001 * torch.randn_like(points)
-            logits = self.network(points, (near, wide))
+            logits = self.network(points, graphs)
             loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, masks, pos_weight=self.pos_weight)
             self.log("train_loss", loss, prog_bar=True)
             self._recent.append(float(loss.detach()))
@@ -345,9 +390,11 @@ def _lightning_module():
     return _SegmenterModule
 
 
-def SegmenterModule(config: SegmenterConfig, pos_weight: torch.Tensor | None = None):  # noqa: N802 - a factory that reads like the class
+def SegmenterModule(  # noqa: N802 - a factory that reads like the class
+    config: SegmenterConfig, pos_weight: torch.Tensor | None = None, anisotropic_scale: tuple[float, float] | None = None
+):
     """The Lightning module (built lazily so importing this file does not import Lightning)."""
-    return _lightning_module()(config, pos_weight)
+    return _lightning_module()(config, pos_weight, anisotropic_scale)
 
 
 def part_pos_weight(masks: np.ndarray, cap: float = 10.0) -> torch.Tensor:

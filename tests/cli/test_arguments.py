@@ -1,10 +1,15 @@
 """The command line's edge, as a user meets it: bad values are usage errors, never tracebacks.
 
-Each case runs ``python -m cpmlang`` in a subprocess and asserts the exit code and the message.
+Each case runs the command line's ``main`` in this process (what ``python -m cpmlang`` calls),
+with its own stdout, stderr and working folder, and asserts the exit code and the message; an
+uncaught exception fails the test. The entry point itself (``python -m cpmlang``: its exit
+status and a closed pipe) is checked in a real subprocess.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -20,9 +25,30 @@ POUR = str(REPO / "skills" / "pour.cpm")
 
 
 def cpmlang(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    done = subprocess.run([sys.executable, "-m", "cpmlang", *args], capture_output=True, text=True, cwd=cwd, timeout=120)
-    assert "Traceback" not in done.stdout + done.stderr, done.stderr
-    return done
+    """``cpmlang ARGS`` in this process: its exit status, stdout and stderr."""
+    import torch
+
+    from cpmlang.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    folder, threads = os.getcwd(), torch.get_num_threads()  # --threads must not leak into later tests
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = main(list(args))
+            except SystemExit as exit:  # argparse's usage errors and --version
+                status = exit.code if isinstance(exit.code, int) else int(exit.code is not None)
+    finally:
+        os.chdir(folder)
+        torch.set_num_threads(threads)
+    return subprocess.CompletedProcess(args, status, out.getvalue(), err.getvalue())
+
+
+def test_python_m_cpmlang_is_the_command_line():
+    done = subprocess.run([sys.executable, "-m", "cpmlang", "rn"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "did you mean 'run'?" in done.stderr and "Traceback" not in done.stderr
 
 
 @pytest.fixture(scope="module")
@@ -113,3 +139,25 @@ def test_written_files_respect_the_umask(tmp_path):
     finally:
         os.umask(previous)
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o640
+
+
+@pytest.mark.slow  # subprocesses; CI runs it, `-m "not slow"` skips it
+@pytest.mark.parametrize("delay", [0.05, 0.2, 0.4, 0.8])
+def test_ctrl_c_while_starting_is_quiet(delay):
+    """Ctrl-C while the package and the command modules load (a loaded machine makes that
+    seconds long) ends as Ctrl-C during the work does: status 130, no traceback."""
+    import signal
+    import time
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cpmlang", "check", str(REPO / "skills")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    time.sleep(delay)
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert b"Traceback" not in err
+    # 0: it had finished; -SIGINT: the signal came while the interpreter was exiting, quietly
+    assert process.returncode in (0, 130, -signal.SIGINT), err

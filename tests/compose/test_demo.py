@@ -8,6 +8,7 @@ from cpmlang.cli import main
 from cpmlang.registry import Registry
 
 
+@pytest.mark.slow  # a subprocess or end to end; CI runs it, `-m "not slow"` skips it
 def test_demo_runs_and_scores(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("CPMLANG_PRIMITIVES", raising=False)
     registry = Registry.discover()

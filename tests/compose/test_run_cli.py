@@ -313,6 +313,7 @@ def test_save_scene_round_trips_the_segmented_scene(capsys, monkeypatch, registr
     assert seen.function.part_masks.shape == (len(seen.function.points), len(seen.function.part_names))
 
 
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_a_raw_table_cloud_made_from_a_scene_runs_and_scores(capsys, monkeypatch, registry, tmp_path):
     """`scene make --raw` -> `run --cloud --save-scene` -> `eval` against the original scene."""
     segmenter = _segmenter_without(tmp_path, "tip")

@@ -190,6 +190,7 @@ def test_every_named_sampler_is_deterministic_and_rigid(primitives, name):
     )
 
 
+@pytest.mark.slow  # over 2 s; CI runs it, `-m "not slow"` skips it
 def test_naive_loop_draws_the_same_samples(primitives):
     """The paper-style loop (autograd pull-back, re-encoding, unbatched) and the fast one agree."""
     terms = [_term(primitives[0], seed=3), _term(primitives[1], seed=4, weight=0.6)]

@@ -5,12 +5,19 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
 from cpmlang.objects import CATEGORIES, generate
 
 SEEDS = range(20)
+# The per-instance checks run on every seed of SEEDS in two groups; the second only with the
+# slow tests, so `-m "not slow"` still checks 8 instances of every category.
+SEED_GROUPS = [
+    pytest.param(range(8), id="seeds0-7"),
+    pytest.param(range(8, 20), id="seeds8-19", marks=pytest.mark.slow),
+]
 CONTAINERS = [c for c, info in CATEGORIES.items() if info.kind == "container"]
 TOOLS = [c for c, info in CATEGORIES.items() if info.kind == "tool"]
 

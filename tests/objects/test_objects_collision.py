@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from objects_testkit import CONTAINERS, cavity_points, hull_planes, instances, outside_distance
+from objects_testkit import CONTAINERS, SEED_GROUPS, cavity_points, hull_planes, instances, outside_distance
 from scipy.spatial import ConvexHull
 
 from cpmlang.objects import CATEGORIES, sample_points
@@ -14,8 +14,9 @@ CHECKED = range(3)  # seeds per category for the (slower) point-in-piece checks
 
 
 @pytest.mark.parametrize("category", ALL)
-def test_pieces_are_convex_solids(category):
-    for obj in instances(category):
+@pytest.mark.parametrize("seeds", SEED_GROUPS)
+def test_pieces_are_convex_solids(category, seeds):
+    for obj in instances(category, seeds):
         assert obj.convex_pieces
         for piece in obj.convex_pieces:
             assert piece.ndim == 2 and piece.shape[1] == 3 and len(piece) >= 4

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from objects_testkit import CONTAINERS, TOOLS, inside_on_line, instance, instances, vertical_hits
+from objects_testkit import CONTAINERS, SEED_GROUPS, TOOLS, inside_on_line, instance, instances, vertical_hits
 
 from cpmlang.errors import CpmError
 from cpmlang.objects import CATEGORIES, CONTAINER_INFO, GENERATORS, TOOL_INFO, generate, sample_points
@@ -59,9 +59,10 @@ def test_unknown_category_suggests_close_names():
 
 
 @pytest.mark.parametrize("category", ALL)
-def test_watertight_labelled_meshes(category):
+@pytest.mark.parametrize("seeds", SEED_GROUPS)
+def test_watertight_labelled_meshes(category, seeds):
     parts = CATEGORIES[category].parts
-    for obj in instances(category):
+    for obj in instances(category, seeds):
         assert obj.category == category
         assert obj.vertices.dtype == np.float64 and obj.faces.dtype == np.int64
         assert np.isfinite(obj.vertices).all()
@@ -83,8 +84,9 @@ def test_info_keys(category):
 
 
 @pytest.mark.parametrize("category", ALL)
-def test_sizes_are_realistic(category):
-    for obj in instances(category):
+@pytest.mark.parametrize("seeds", SEED_GROUPS)
+def test_sizes_are_realistic(category, seeds):
+    for obj in instances(category, seeds):
         for quantity, low, high in SIZES[category]:
             assert low <= _size(obj, quantity) <= high, (category, obj.seed, quantity, _size(obj, quantity))
 
@@ -108,6 +110,7 @@ def _fingerprint(obj) -> str:
     return digest.hexdigest()
 
 
+@pytest.mark.slow  # a subprocess or end to end; CI runs it, `-m "not slow"` skips it
 def test_deterministic_across_processes():
     """Data workers in other processes must build the very same objects."""
     code = (
@@ -119,8 +122,9 @@ def test_deterministic_across_processes():
 
 
 @pytest.mark.parametrize("category", ALL)
-def test_seeds_give_different_shapes_not_rescalings(category):
-    objs = instances(category)
+@pytest.mark.parametrize("seeds", SEED_GROUPS)
+def test_seeds_give_different_shapes_not_rescalings(category, seeds):
+    objs = instances(category, seeds)
     extent = np.array([np.ptp(o.vertices, axis=0) for o in objs])
     volume = np.array([trimesh.Trimesh(o.vertices, o.faces, process=False).volume for o in objs])
     assert len(np.unique(volume.round(9))) == len(objs)
@@ -136,8 +140,9 @@ def test_seeds_give_different_shapes_not_rescalings(category):
 
 
 @pytest.mark.parametrize("category", CONTAINERS)
-def test_container_frame(category):
-    for obj in instances(category):
+@pytest.mark.parametrize("seeds", SEED_GROUPS)
+def test_container_frame(category, seeds):
+    for obj in instances(category, seeds):
         v, info = obj.vertices, obj.info
         assert abs(v[:, 2].min()) < 1e-9
         body = v[np.unique(obj.faces[obj.face_parts["body"]])]
@@ -185,10 +190,11 @@ def test_info_frustum_is_free(category):
 
 
 @pytest.mark.parametrize("category", [c for c in CONTAINERS if c in get_task("pour").function_categories])
-def test_poured_containers_hold_sixty_spheres(category):
+@pytest.mark.parametrize("seeds", SEED_GROUPS)
+def test_poured_containers_hold_sixty_spheres(category, seeds):
     """The info frustum (inside the cavity) holds 60 spheres of 6 mm radius, loosely packed."""
     radius, packing = 0.006, 0.45
-    for obj in instances(category):
+    for obj in instances(category, seeds):
         i = obj.info
         a, b, h = i["inner_radius_bottom"], i["inner_radius_top"], i["rim_height"] - i["floor_height"]
         frustum = np.pi * h / 3 * (a * a + a * b + b * b)
@@ -197,8 +203,9 @@ def test_poured_containers_hold_sixty_spheres(category):
 
 
 @pytest.mark.parametrize("category", TOOLS)
-def test_tool_frame(category):
-    for obj in instances(category):
+@pytest.mark.parametrize("seeds", SEED_GROUPS)
+def test_tool_frame(category, seeds):
+    for obj in instances(category, seeds):
         v, info = obj.vertices, obj.info
         assert abs(v[:, 2].min()) < 1e-9
         assert np.isclose(v[:, 0].max(), info["tip_x"]) and np.isclose(v[:, 0].min(), info["back_x"])

@@ -159,6 +159,7 @@ BIG_CLOUD = textwrap.dedent("""
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_AS and ru_maxrss in kB are Linux's")
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_a_megapixel_cloud_becomes_a_scene_in_bounded_memory(tmp_path, raw):
     # A 1-megapixel cloud: the raw cloud `cpmlang scene make --raw` writes, upsampled with 1 mm jitter.
     rng = np.random.default_rng(0)

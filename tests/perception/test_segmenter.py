@@ -9,15 +9,14 @@ import torch
 
 from cpmlang.data.clouds import _full_masks
 from cpmlang.errors import CpmError
+from cpmlang.geometry.points import centred, resample_covering
 from cpmlang.objects.catalog import PART_NAMES
+from cpmlang.perception.point_layers import neighbour_graph
 from cpmlang.perception.segmenter import (
     DEFAULT_DIRECTORY,
     PartSegmenter,
     SegmenterConfig,
-    fixed_size,
     load_segmenter,
-    neighbour_graph,
-    object_frame,
     predict_masks,
     save_segmenter,
     segment_object,
@@ -34,8 +33,8 @@ def clouds():
     for function, anchor, seed in (("mug", "bowl", 0), ("knife", "cup", 1)):
         scene = make_scene(function, anchor, seed)
         for observation in (scene.function, scene.anchor):
-            chosen = fixed_size(len(observation.points), TINY.num_points, rng)
-            points.append(object_frame(observation.points[chosen]))
+            chosen = resample_covering(len(observation.points), TINY.num_points, rng)
+            points.append(centred(observation.points[chosen], observation.points[chosen].mean(axis=0)))
             masks.append(_full_masks(observation)[chosen].astype(np.float32))
     return torch.from_numpy(np.stack(points)), torch.from_numpy(np.stack(masks))
 

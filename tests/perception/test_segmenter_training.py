@@ -14,11 +14,9 @@ from cpmlang.perception.training import HOLDOUT_GROUPS, evaluate_segmenter, hold
 TINY = SegmenterConfig(num_points=128, neighbours=8, edge_widths=(16, 16), global_width=32, head_widths=(32,))
 
 
-@pytest.fixture(scope="module")
-def data_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("segmenter-data")
-    generate_clouds(16, out, shard_size=8, progress=False)
-    return out
+@pytest.fixture
+def data_dir(cloud_data_dir):
+    return cloud_data_dir
 
 
 def test_training_holds_out_categories_and_writes_card_and_metrics(data_dir, tmp_path):

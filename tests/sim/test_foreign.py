@@ -32,6 +32,7 @@ def _inside_any(pieces, points) -> np.ndarray:
     return np.any([Delaunay(p).find_simplex(points) >= 0 for p in pieces], axis=0)
 
 
+@pytest.mark.slow  # a subprocess or end to end; CI runs it, `-m "not slow"` skips it
 def test_decomposition_keeps_the_cavity_and_is_cached(mug_mesh):
     pieces = decompose(*mug_mesh)
     assert len(pieces) > 4
@@ -72,6 +73,7 @@ def _foreign(vertices, faces, parts: dict[str, np.ndarray]) -> ObjectObservation
     )
 
 
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_placing_into_a_foreign_mug(mug_mesh, place_scene):
     # The foreign mug stands where the scene's cup stood; the fork becomes foreign too.
     where = np.eye(4)

@@ -189,6 +189,7 @@ def test_few_points_and_overlapping_objects_are_warnings_logged_once(tmp_path, c
     assert not caplog.records
 
 
+@pytest.mark.slow  # a subprocess or end to end; CI runs it, `-m "not slow"` skips it
 def test_the_warning_is_one_line_on_stderr(tmp_path):
     data = _arrays(tmp_path)
     data["function_points"], data["function_part_masks"] = data["anchor_points"], data["anchor_part_masks"]

@@ -63,6 +63,7 @@ def test_the_collision_checks_are_capped(place_scene):
     assert len(trials.path_fractions(start, end, centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)) == 2001
 
 
+@pytest.mark.slow  # over 2 s; CI runs it, `-m "not slow"` skips it
 def test_an_overridden_far_trajectory_is_scored_with_bounded_work(place_scene, pour_scene, monkeypatch):
     """Counted, not timed: the collision checks of a path and the physics steps of a pour are capped."""
     counts = {"stepSimulation": 0, "interpenetrate": 0}

@@ -73,6 +73,7 @@ def test_pouring_through_the_anchor_scores_0(pour_sim, pour_scene):
     assert result.score == 0 and result.details["interpenetration"] is True
 
 
+@pytest.mark.slow  # over 2 s; CI runs it, `-m "not slow"` skips it
 def test_scores_are_deterministic(pour_scene):
     poses = good_pour_poses(pour_scene, side_angle=4.0, tilt=np.radians(105))
     first = score_trajectory(pour_scene, "pour", poses)

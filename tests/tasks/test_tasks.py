@@ -125,6 +125,7 @@ def hover_task(tmp_path, monkeypatch):
     monkeypatch.setattr(tasks, "_TASKS", None)
 
 
+@pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_a_new_task_is_one_module(hover_task, tmp_path, capsys):
     assert task_names() == ("hover", "pour", "safe_place")
     assert roles("cup") == ((), ("hover", "safe_place"))
