@@ -17,6 +17,13 @@ def register(subparsers) -> None:
 
     world = verbs.add_parser("world", help="ms per object, per render; s per pour trial; ms per place trial")
     world.add_argument("--out", default=None, help="results folder (default results/)")
+    world.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="instead: the expert's trajectories with the end pose moved 1-4 cm or turned 10-40 degrees (results/world-sensitivity.md)",
+    )
+    world.add_argument("--seeds", type=positive_int, default=2, help="with --sensitivity: scene seeds per pair (default 2)")
+    world.add_argument("--cache", default=None, help="with --sensitivity: per-case results, so a killed run resumes")
     world.set_defaults(func=_world)
 
     sampler = verbs.add_parser(
@@ -218,6 +225,11 @@ def _robustness(args) -> int:
 
 
 def _world(args) -> int:
+    if args.sensitivity:
+        from cpmlang.bench.sensitivity import run_sensitivity
+
+        run_sensitivity(args.out, args.seeds, args.cache)
+        return 0
     from cpmlang.bench.world import run_world_benchmark
 
     run_world_benchmark(args.out or "results")

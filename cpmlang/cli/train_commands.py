@@ -81,6 +81,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     seg.add_argument("--seed", type=seed_int, default=0)
     seg.add_argument("--no-balance", action="store_true", help="draw clouds uniformly instead of every category equally often")
     seg.add_argument("--threads", type=positive_int, default=None)
+    recipe = seg.add_argument_group("recipe options for unseen categories (results/segmenter-val-heldout.md; all off by default)")
+    recipe.add_argument(
+        "--frame",
+        choices=("centroid", "pca"),
+        default="centroid",
+        help="input frame: world axes, or the principal horizontal axis as x",
+    )
+    recipe.add_argument(
+        "--point-features", nargs="+", default=[], metavar="NAME", help="per-point inputs beside xyz: axial, height, shape"
+    )
+    recipe.add_argument(
+        "--global-dropout", type=float, default=0.0, metavar="P", help="dropout on the global feature in training"
+    )
+    recipe.add_argument(
+        "--anisotropic-scale",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LOW", "HIGH"),
+        help="stretch x, y, z by factors in [LOW, HIGH]",
+    )
     seg.add_argument("--out", default=None, metavar="DIR", help="export directory (default weights/segmenter)")
     seg.add_argument("--force", action="store_true", help="allow replacing the shipped weights/segmenter")
     seg.add_argument("--no-progress", action="store_true")
@@ -92,7 +113,7 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
     import torch
 
     from cpmlang.errors import CpmError
-    from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
+    from cpmlang.perception.segmenter import DEFAULT_DIRECTORY, SegmenterConfig
     from cpmlang.perception.training import train_segmenter
     from cpmlang.training import quiet_lightning
 
@@ -105,6 +126,8 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     quiet_lightning()
     holdout = tuple(c for c in args.holdout.split(",") if c)
+    options = {"frame": args.frame, "point_features": list(args.point_features), "global_dropout": args.global_dropout}
+    config = SegmenterConfig.from_dict(options, "the recipe options (--frame, --point-features, --global-dropout)")
     result = train_segmenter(
         args.data,
         out,
@@ -114,6 +137,8 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=not args.no_progress,
         balance=not args.no_balance,
+        config=config,
+        anisotropic_scale=args.anisotropic_scale,
     )
 
     def fmt(value):

@@ -216,3 +216,32 @@ def test_each_option_trains_a_few_steps_and_is_recorded(data_dir, tmp_path):
     assert load_segmenter(tmp_path / "seg").config == tiny(**OPTIONS)
     with pytest.raises(CpmError, match="anisotropic_scale"):
         train_segmenter(str(data_dir), tmp_path / "bad", max_steps=1, config=TINY, progress=False, anisotropic_scale=(1.4, 0.7))
+
+
+def test_train_segmenter_cli_takes_the_recipe_options(data_dir, tmp_path, capsys):
+    from cpmlang.cli import main
+
+    out = tmp_path / "seg"
+    args = ["train", "segmenter", "--data", str(data_dir), "--max-steps", "1", "--out", str(out), "--no-progress"]
+    options = [
+        "--frame",
+        "pca",
+        "--point-features",
+        "axial",
+        "shape",
+        "--global-dropout",
+        "0.25",
+        "--anisotropic-scale",
+        "0.8",
+        "1.2",
+    ]
+    assert main([*args, *options]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["frame"] == "pca" and config["point_features"] == ["axial", "shape"] and config["global_dropout"] == 0.25
+    assert json.loads((out / "metrics.json").read_text())["anisotropic_scale"] == [0.8, 1.2]
+    assert "anisotropic scale 0.8-1.2 per axis" in (out / "README.md").read_text()
+    capsys.readouterr()
+    assert main([*args, "--point-features", "curvature"]) == 1
+    assert "point_features must be a list of distinct names of axial, height, shape" in capsys.readouterr().err
+    assert main([*args, "--anisotropic-scale", "1.2", "0.8"]) == 1
+    assert "anisotropic_scale must be (low, high) with 0 < low <= high" in capsys.readouterr().err
