@@ -151,7 +151,7 @@ def verdict(value, base, band, higher_is_better=True) -> str:
 
 
 def report(names: list[str], trained: dict, rows: dict, args) -> None:
-    from cpmlang.bench.report import write_result
+    from cpmlang.bench.report import protocol_bullets, write_result
 
     def fmt(value, pattern="{:.3f}"):
         return pattern.format(value) if value is not None else "n/a"
@@ -162,14 +162,7 @@ def report(names: list[str], trained: dict, rows: dict, args) -> None:
         "",
         "Protocol (fixed before the run; `studies/segmenter_heldout_val.py`'s docstring):",
         "",
-        *[
-            "- " + " ".join(item.removeprefix("* ").split())
-            for item in __doc__.split("Protocol (fixed before any recipe was trained or measured):")[1]
-            .split("Recipes")[0]
-            .replace("``", "`")
-            .strip()
-            .split("\n* ")
-        ],
+        *protocol_bullets(__doc__, "Protocol (fixed before any recipe was trained or measured):", "Recipes"),
         "",
         f"Validation group (held out of every training here): {', '.join(VALIDATION_GROUP)}. "
         "Only validation numbers: nothing here measures the test groups, so nothing here says whether "

@@ -9,7 +9,7 @@ from cpmlang.files import atomic_write_text
 from cpmlang.paths import results_dir
 from cpmlang.provenance import provenance
 
-__all__ = ["provenance", "write_result"]  # provenance: re-exported for the benchmark modules
+__all__ = ["protocol_bullets", "provenance", "write_result"]  # provenance: re-exported for the benchmark modules
 
 
 def write_result(
@@ -24,3 +24,15 @@ def write_result(
     footer = f"\n\nProduced by `{meta['command']}` at commit `{meta['commit']}` on {meta['machine']}, {meta['date']}.\n"
     atomic_write_text(md_path, markdown.rstrip() + footer)
     return json_path, md_path
+
+
+def protocol_bullets(docstring: str, start: str, end: str | None = None) -> list[str]:
+    """The ``* `` bullets of ``docstring`` between the line ``start`` and ``end`` (or its end) as
+    markdown list items, one line each, with reST's double backquotes and roles made markdown."""
+    text = docstring.split(start, 1)[1]
+    if end is not None:
+        text = text.split(end, 1)[0]
+    for role in (":data:", ":func:", ":meth:", ":class:", ":mod:"):
+        text = text.replace(role, "")
+    items = text.replace("``", "`").strip().split("\n* ")
+    return ["- " + " ".join(item.removeprefix("* ").split()) for item in items]

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpmlang.bench.report import protocol_bullets
 from cpmlang.paths import shipped_weights_dir
 from cpmlang.perception.training import HOLDOUT_GROUPS
 
@@ -183,12 +184,6 @@ def run_segmenter_benchmark(
     return data
 
 
-def _protocol_markdown() -> list[str]:
-    """The module docstring's protocol bullets as markdown lines."""
-    text = __doc__.split("Protocol (fixed before the run):", 1)[1].strip().replace("``", "`").replace(":data:", "")
-    return ["- " + " ".join(item.split()) for item in text.split("* ")[1:]]
-
-
 def _markdown(data: dict) -> str:
     def fmt(value, pattern="{:.3f}"):
         return pattern.format(value) if value is not None else "n/a"
@@ -199,7 +194,7 @@ def _markdown(data: dict) -> str:
         "",
         "Protocol (fixed before the run):",
         "",
-        *_protocol_markdown(),
+        *protocol_bullets(__doc__, "Protocol (fixed before the run):"),
         "",
         "| measure | value | target |",
         "|---|---:|---:|",

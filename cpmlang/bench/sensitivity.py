@@ -7,7 +7,7 @@ simulated and scored by the task's own scorer.
 
 Protocol (fixed before the run):
 
-* **cases**: for each task, every (function, anchor) pair of :data:`GROUPS` and scene seeds
+* **cases**: for each task, every (function, anchor) pair of ``GROUPS`` and scene seeds
   ``0 .. seeds-1``; the expert's poses for the case: ``Task.expert_poses`` with
   ``Task.draw_params`` of ``default_rng([seed, attempt])`` for attempts 0 to 4, the first that
   succeeds (as the data generator keeps successes only; a case with none is left out and
@@ -26,6 +26,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+from cpmlang.bench.report import protocol_bullets
 
 SHIFTS_CM = (1.0, 2.0, 4.0)
 EXPERT_ATTEMPTS = 5  # expert draws per case until one succeeds
@@ -156,13 +158,12 @@ def run_sensitivity(out_dir: str | Path | None = None, seeds: int = 2, cache: st
 
 
 def _markdown(data: dict) -> str:
-    protocol = __doc__.split("Protocol (fixed before the run):", 1)[1].strip().replace("``", "`")
     lines = [
         "# World sensitivity: the score of the expert's trajectory with its end pose off",
         "",
         "Protocol (fixed before the run):",
         "",
-        *["- " + " ".join(item.removeprefix("* ").split()) for item in protocol.split("\n* ")],
+        *protocol_bullets(__doc__, "Protocol (fixed before the run):"),
         "",
         "| task / anchors | cases | end pose | mean score [95% CI] | success | drop from the expert's [95% CI] |",
         "|---|---:|---|---|---:|---|",

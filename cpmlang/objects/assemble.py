@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from cpmlang.objects.base import PartLabelledObject
-from cpmlang.objects.catalog import CATEGORIES
+from cpmlang.objects.catalog import CATEGORIES, TIP_BAND
 from cpmlang.objects.geometry import HANDLE, HEAD, Solid, unite
 
 RIM_BAND = 0.01  # a container's rim: faces whose centroid is within this of the rim height
 BOTTOM_BAND = 0.005  # its bottom: faces whose centroid is at most this above the floor
-TIP_BAND = 0.015  # a tool's tip: head faces whose centroid is within this of the tip
 
 
 def _object(category: str, seed: int, vertices, faces, masks: dict, pieces, info) -> PartLabelledObject:

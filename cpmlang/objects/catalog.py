@@ -51,3 +51,6 @@ PART_NAMES: tuple[str, ...] = ("rim", "body", "handle", "bottom", "head", "tip")
 # Parts that lie within another part on every object that has both: a tool's tip is the end of
 # its head, a container's rim and bottom are part of its body (the generators label them so).
 PART_WITHIN: dict[str, str] = {"tip": "head", "rim": "body", "bottom": "body"}
+# A tool's tip: the head within this many metres of the tool's far end along its length (the
+# generators label it so; the segmenter derives its tip from its head the same way).
+TIP_BAND = 0.015

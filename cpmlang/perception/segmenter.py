@@ -70,7 +70,7 @@ from torch import Tensor, nn
 from cpmlang.artifacts import CONFIG_NAME, WEIGHTS_NAME, ArtifactKind, read_artifact, write_artifact
 from cpmlang.errors import CpmError
 from cpmlang.geometry.points import centred, resample_covering
-from cpmlang.objects.catalog import PART_NAMES, PART_WITHIN
+from cpmlang.objects.catalog import PART_NAMES, PART_WITHIN, TIP_BAND
 from cpmlang.paths import shipped_weights_dir
 from cpmlang.perception.point_layers import (
     POINT_FEATURES,
@@ -300,6 +300,21 @@ def keep_strongest_region(
     return kept
 
 
+def tip_of_head(points: np.ndarray, head: np.ndarray, band: float) -> np.ndarray:
+    """The tip (N,) bool of a tool's cloud (N, 3) given its ``head`` mask: the head points within
+    ``band`` metres of the head's far end along the cloud's principal axis, the axis pointing
+    from the cloud's centroid towards the head (the objects' own definition of a tip,
+    :data:`cpmlang.objects.catalog.TIP_BAND`, applied to the predicted head)."""
+    if head.sum() < 2:
+        return head.copy()
+    centred_points = points - points.mean(axis=0)
+    axis = np.linalg.svd(centred_points, full_matrices=False)[2][0]
+    along = centred_points @ axis
+    if along[head].mean() < 0:
+        along = -along
+    return head & (along >= along[head].max() - band)
+
+
 @torch.no_grad()
 def segment_object(
     model: PartSegmenter,
@@ -308,6 +323,7 @@ def segment_object(
     seed: int = 0,
     nested: bool = True,
     single_region: tuple[str, ...] = SINGLE_REGION_PARTS,
+    tip_band: float | None = TIP_BAND,
 ) -> PartPrediction:
     """Segment one object's cloud (N, 3) of any size (deterministic for a seed).
 
@@ -315,7 +331,10 @@ def segment_object(
     if it also has the enclosing part (a tip point must be a head point), which removes a
     stray "tip" at a tool's handle end; each part of ``single_region`` keeps only its strongest
     connected region (:func:`keep_strongest_region`): a tool has one head and one tip. Both rules were chosen
-    on validation clouds (``results/segmenter-val.md``).
+    on validation clouds (``results/segmenter-val.md``). With ``tip_band`` (metres; the default,
+    chosen on validation clouds in ``results/segmenter-tip-rule.md``) the tip is not the network's
+    but derived from the head as the objects define it (:func:`tip_of_head`), where the network
+    found a tip at all; ``tip_band=None`` keeps the network's tip.
     """
     from scipy.spatial import cKDTree
 
@@ -338,6 +357,9 @@ def segment_object(
         for part, within in PART_WITHIN.items():
             if part in names_index and within in names_index:
                 above[:, names_index[part]] &= above[:, names_index[within]]
+    if tip_band is not None and "tip" in names_index and "head" in names_index:
+        head, tip = names_index["head"], names_index["tip"]
+        above[:, tip] = tip_of_head(points, above[:, head], tip_band) if above[:, tip].any() else False
     names = [name for j, name in enumerate(model.config.part_names) if above[:, j].any()]
     keep = [model.config.part_names.index(name) for name in names]
     masks = above[:, keep]

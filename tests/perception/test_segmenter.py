@@ -140,3 +140,44 @@ def test_a_part_keeps_its_strongest_connected_region():
     kept = keep_strongest_region(mask, points, confidence)
     np.testing.assert_array_equal(kept, np.r_[np.zeros(30, bool), np.ones(20, bool), np.zeros(50, bool)])
     assert keep_strongest_region(np.zeros(100, bool), points, confidence).sum() == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_tip_is_the_far_end_of_the_head_whichever_way_the_tool_lies(seed):
+    from scipy.spatial.transform import Rotation
+
+    from cpmlang.perception.segmenter import tip_of_head
+
+    rng = np.random.default_rng(seed)
+    along = rng.uniform(-0.1, 0.1, 2000)
+    local = np.column_stack([along, rng.uniform(-0.01, 0.01, 2000), rng.uniform(0, 0.004, 2000)])
+    head_at_plus = rng.random() < 0.5
+    head = along > 0.04 if head_at_plus else along < -0.04
+    points = local @ Rotation.random(random_state=seed).as_matrix().T + rng.normal(size=3)
+    tip = tip_of_head(points, head, 0.015)
+    far = along.max() if head_at_plus else -along.min()
+    expected = head & ((along if head_at_plus else -along) >= far - 0.015)
+    # The cloud's principal axis is the tool's length up to sampling noise: a few boundary points may differ.
+    assert expected.sum() > 50 and (tip != expected).sum() <= 0.05 * expected.sum() and not (tip & ~head).any()
+    assert np.array_equal(tip_of_head(points, np.zeros(2000, bool), 0.015), np.zeros(2000, bool))
+
+
+def test_segment_object_derives_the_tip_only_where_the_network_found_one():
+    torch.manual_seed(0)
+    model = PartSegmenter(TINY)
+    points = np.random.default_rng(0).normal(size=(300, 3)) * [0.08, 0.01, 0.003]
+    head, tip = model.config.part_names.index("head"), model.config.part_names.index("tip")
+    with torch.no_grad():
+        for layer in model.head[-1:]:
+            layer.weight.zero_()
+            layer.bias.fill_(-5.0)
+            layer.bias[head] = 5.0  # every point head
+    derived = segment_object(model, points)
+    assert "tip" not in derived.part_names  # no tip predicted: none derived
+    with torch.no_grad():
+        model.head[-1].bias[tip] = 5.0  # every point tip as well
+    network = segment_object(model, points, tip_band=None, single_region=())
+    derived = segment_object(model, points, single_region=())
+    assert network.masks[:, network.part_names.index("tip")].all()
+    derived_tip = derived.masks[:, derived.part_names.index("tip")]
+    assert 0 < derived_tip.sum() < 0.3 * len(points)  # only the far end of the head
