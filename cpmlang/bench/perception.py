@@ -80,6 +80,11 @@ def _conditions_rows(task: str, split: str, demos: list, sample: Callable, sampl
     return rows
 
 
+def _only(cases: dict, tasks: tuple[str, ...] | None) -> dict:
+    """``cases`` (task -> count) restricted to ``tasks`` (None: all)."""
+    return cases if tasks is None else {task: count for task, count in cases.items() if task in tasks}
+
+
 def _instance_rows(data_dir: str, cases: dict, samples: int, split: str, segmenter) -> list[dict]:
     from cpmlang.bench.sampler import cases as draw
     from cpmlang.compose.pipeline import load_primitives, run_skill
@@ -108,6 +113,8 @@ def _shipped_category_rows(data_dir: str, cases: dict, samples: int, segmenter_c
 
     rows = []
     for task, categories in get_scale("cpu").categories.items():
+        if task not in cases:
+            continue
         for category in categories:
             segmenter = load_group_segmenter(category, segmenter_cache)
             if log:
@@ -117,7 +124,7 @@ def _shipped_category_rows(data_dir: str, cases: dict, samples: int, segmenter_c
 
 
 def _tables_category_rows(
-    data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log
+    data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log, tasks=None
 ) -> list[dict]:
     from cpmlang.baselines import build_method
     from cpmlang.baselines.data import split_demonstrations
@@ -132,6 +139,8 @@ def _tables_category_rows(
     seed = scale.seeds[0]
     rows = []
     for task, categories in scale.categories.items():
+        if tasks is not None and task not in tasks:
+            continue
         count = (cases or scale.cases)[task]
         graph = load_task_skill(task)
         for category in categories:
@@ -178,6 +187,7 @@ def run_perception_benchmark(
     primitives: str = "shipped",
     segmenter_cache: str | Path | None = None,
     log: Callable[[str], None] | None = None,
+    tasks: tuple[str, ...] | None = None,
 ) -> dict:
     """Measure CPM under the four perception conditions and write ``results/perception[-category]``.
 
@@ -191,6 +201,8 @@ def run_perception_benchmark(
         primitives: with ``category``: ``shipped`` or ``tables`` (module docstring).
         scale, cache_dir: the ``bench tables`` run whose novel-category CPMs ``tables`` uses.
         segmenter_cache: the held-out-group segmenters (default ``weights/segmenter-held-out``).
+        tasks: only these tasks (default both); the result's name then ends in ``-<task>``, so
+            a partial run never replaces the full report.
     """
     from cpmlang.bench.report import write_result
     from cpmlang.bench.sampler import bootstrap_interval
@@ -202,7 +214,7 @@ def run_perception_benchmark(
     torch.set_num_threads(1)
     segmenter_cache = segmenter_cache or DEFAULT_CACHE
     if setting == "instance":
-        rows = _instance_rows(data_dir, cases or {"pour": 10, "safe_place": 20}, samples, split, load_segmenter())
+        rows = _instance_rows(data_dir, _only(cases or {"pour": 10, "safe_place": 20}, tasks), samples, split, load_segmenter())
         name, command = "perception", f"cpmlang bench perception --data {data_dir}"
         intro = (
             "CPM (the shipped primitives) on held-out scenes (novel instances: the sampler benchmark's seed-0 test cases), "
@@ -214,14 +226,16 @@ def run_perception_benchmark(
         if primitives not in PRIMITIVE_SOURCES:
             raise CpmError(f"unknown --primitives {primitives!r}; expected one of {', '.join(PRIMITIVE_SOURCES)}")
         if primitives == "shipped":
-            rows = _shipped_category_rows(data_dir, cases or {"pour": 10, "safe_place": 10}, samples, segmenter_cache, log)
+            rows = _shipped_category_rows(
+                data_dir, _only(cases or {"pour": 10, "safe_place": 10}, tasks), samples, segmenter_cache, log
+            )
             who = (
                 "the shipped primitives (trained on the instance split: they saw other instances of the category, so the "
                 "absolute scores are not novel-category scores; the gap between true and predicted masks is what this "
                 "measures)"
             )
         else:
-            rows = _tables_category_rows(data_dir, scale, cache_dir, cases, samples, segmenter_cache, log)
+            rows = _tables_category_rows(data_dir, scale, cache_dir, cases, samples, segmenter_cache, log, tasks)
             who = f"the CPM that `cpmlang bench tables --scale {scale}` trained without the category"
         name = "perception-category"
         command = f"cpmlang bench perception --setting category --primitives {primitives} --data {data_dir}"
@@ -233,6 +247,9 @@ def run_perception_benchmark(
         )
     else:
         raise CpmError(f"unknown perception setting {setting!r}; expected 'instance' or 'category'")
+    if tasks is not None and set(tasks) != {"pour", "safe_place"}:
+        name += "-" + "-".join(tasks)
+        command += " --tasks " + " ".join(tasks)
     by_split = setting == "category"
     header = (
         "| task | held-out category | segmenter | condition | cases | task score | success | failed runs |"

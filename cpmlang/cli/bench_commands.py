@@ -79,6 +79,13 @@ def register(subparsers) -> None:
         "--pour-cases", type=positive_int, default=None, help="default: 10 (per category with --setting category)"
     )
     perception.add_argument("--place-cases", type=positive_int, default=None, help="default: 20 (instance) or 10 per category")
+    perception.add_argument(
+        "--tasks",
+        nargs="+",
+        choices=["pour", "safe_place"],
+        default=None,
+        help="only these tasks (default both); the result is then named perception[-category]-<task>",
+    )
     perception.add_argument("--out", default=None)
     perception.set_defaults(func=_perception)
 
@@ -321,4 +328,5 @@ def _perception(args) -> int:
         out_dir=args.out,
         cache_dir=args.cache,
         segmenter_cache=args.segmenters,
+        tasks=tuple(args.tasks) if args.tasks else None,
     )

@@ -107,3 +107,12 @@ def test_instance_setting_runs_the_shipped_models_on_the_sampler_benchmarks_case
     assert set(data["gaps"]) == {f"{t}: {c[0]}" for t in ("pour", "safe_place") for c in CONDITIONS if c[3]}
     report = (tmp_path / "perception.md").read_text()
     assert "predicted - true" in report and "shipped segmenter" in report
+
+
+def test_one_task_only_runs_that_task_and_leaves_the_full_report_alone(smoke_data, tmp_path):
+    data = run_perception_benchmark(
+        str(smoke_data), {"pour": 1, "safe_place": 1}, samples=2, out_dir=tmp_path, tasks=("safe_place",)
+    )
+    assert {r["task"] for r in data["rows"]} == {"safe_place"}
+    assert (tmp_path / "perception-safe_place.md").exists() and not (tmp_path / "perception.md").exists()
+    assert "--tasks safe_place" in (tmp_path / "perception-safe_place.md").read_text()
