@@ -1,9 +1,14 @@
+import signal
 import sys
 
-try:
-    from cpmlang.cli import main
-except KeyboardInterrupt:  # Ctrl-C while the package loads: no traceback, the usual status
+# Ctrl-C while the package loads is held until it has loaded (cpmlang.cli.deferred_interrupt
+# says why), then ends the command quietly with the usual status.
+_pressed: list[int] = []
+signal.signal(signal.SIGINT, lambda signum, frame: _pressed.append(signum))
+from cpmlang.cli import main  # noqa: E402 - after the handler on purpose
+
+signal.signal(signal.SIGINT, signal.default_int_handler)
+if _pressed:
     print("interrupted", file=sys.stderr)
     sys.exit(130)
-
 sys.exit(main())

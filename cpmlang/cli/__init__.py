@@ -7,10 +7,12 @@ inside the command functions, so ``cpmlang check`` never loads a simulator or a 
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import signal
 import sys
+import threading
 
 from cpmlang.cli.arguments import CpmArgumentParser
 from cpmlang.errors import CpmError
@@ -68,14 +70,30 @@ def _install_sigterm_handler() -> None:
     signal.signal(signal.SIGTERM, on_sigterm)
 
 
+@contextlib.contextmanager
+def deferred_interrupt():
+    """Hold Ctrl-C while modules load, and say afterwards whether it came (the yielded list is
+    non-empty). A KeyboardInterrupt raised inside a third-party import can surface as another
+    error with a traceback (numpy's ImportError, lark's RuntimeError), so none is raised there.
+    Off the main thread (where signals cannot be handled) it holds nothing."""
+    pressed: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield pressed
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pressed.append(signum))
+    try:
+        yield pressed
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit status (0 ok, 1 user error, 2 usage error, 130 interrupted,
     143 terminated, 141 closed pipe)."""
-    try:
+    with deferred_interrupt() as pressed:
         parser = build_parser()
         args = parser.parse_args(argv)
-    except KeyboardInterrupt:  # Ctrl-C while the command modules load: as quiet as during the work
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if pressed:  # Ctrl-C while the command modules loaded: as quiet as during the work
         print("interrupted", file=sys.stderr)
         return 130
     if not getattr(args, "func", None):

@@ -142,10 +142,11 @@ def test_written_files_respect_the_umask(tmp_path):
 
 
 @pytest.mark.slow  # subprocesses; CI runs it, `-m "not slow"` skips it
-@pytest.mark.parametrize("delay", [0.05, 0.2, 0.4, 0.8])
+@pytest.mark.parametrize("delay", [0.15, 0.25, 0.4, 0.6])  # past the interpreter's own start-up
 def test_ctrl_c_while_starting_is_quiet(delay):
     """Ctrl-C while the package and the command modules load (a loaded machine makes that
-    seconds long) ends as Ctrl-C during the work does: status 130, no traceback."""
+    seconds long) ends as Ctrl-C during the work does: status 130, no traceback. (Before the
+    first line of ``cpmlang/__main__.py`` runs, Python's own start-up may still print one.)"""
     import signal
     import time
 

@@ -125,7 +125,16 @@ def _components(points, radius):
     return connected_components(graph, directed=False)[1]
 
 
-@pytest.mark.parametrize("count,radius", [(1, 0.1), (2, 0.5), (300, 0.1), (5000, 0.04), (5000, 0.08)])
+@pytest.mark.parametrize(
+    "count,radius",
+    [
+        (1, 0.1),
+        (2, 0.5),
+        (300, 0.1),
+        pytest.param(5000, 0.04, marks=pytest.mark.slow),  # over a second each
+        pytest.param(5000, 0.08, marks=pytest.mark.slow),
+    ],
+)
 def test_chunked_regions_are_the_regions(count, radius):
     points = np.random.default_rng(count).uniform(0, 1, (count, 3))
     expected = _components(points, radius)
@@ -133,6 +142,7 @@ def test_chunked_regions_are_the_regions(count, radius):
         np.testing.assert_array_equal(radius_components(points, radius, chunk=chunk), expected)
 
 
+@pytest.mark.slow  # a dense cloud, over a second; CI runs it, `-m "not slow"` skips it
 def test_regions_of_a_dense_cloud_take_bounded_memory():
     # 64 000 points 1 apart, radius 3.5: ~5.7 million pairs, whose list alone is 91 MB (207 MB
     # peak for all of them at once); in chunks of 4096 points the peak stays well below.

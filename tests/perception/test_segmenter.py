@@ -44,8 +44,9 @@ def test_segmenter_overfits_a_tiny_set(clouds):
     points, masks = clouds
     model = PartSegmenter(TINY)
     optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    graphs = (neighbour_graph(points, TINY.neighbours), neighbour_graph(points, TINY.neighbours, dilation=2))  # as training does
     for _ in range(200):
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(model(points), masks)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(model(points, graphs), masks)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
