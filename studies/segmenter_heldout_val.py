@@ -126,10 +126,12 @@ def measure(name: str, args, val_clouds, train_clouds) -> dict:
     if cache.exists():
         return json.loads(cache.read_text())
     model = load_segmenter(folder)
-    primary = held_out_summary(model, val_clouds, VALIDATION_GROUP)
-    secondary = held_out_summary(model, train_clouds, VALIDATION_GROUP)
+    # The network's own tip, as when the recipes were chosen (before the tip rule of
+    # studies/segmenter_tip_rule.py became segment_object's default), so a rerun reproduces them.
+    primary = held_out_summary(model, val_clouds, VALIDATION_GROUP, tip_band=None)
+    secondary = held_out_summary(model, train_clouds, VALIDATION_GROUP, tip_band=None)
     guard_clouds = val_clouds.select(np.isin(val_clouds.categories, list(GUARD_CATEGORIES)))
-    guard = evaluate_segmenter(model, guard_clouds, GUARD_CATEGORIES)
+    guard = evaluate_segmenter(model, guard_clouds, GUARD_CATEGORIES, tip_band=None)
     row = {
         "primary": primary,
         "secondary": secondary,

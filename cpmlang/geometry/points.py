@@ -21,7 +21,7 @@ def resample_covering(size: int, count: int, rng: np.random.Generator) -> np.nda
     same draw as :func:`resample_indices` when ``size >= count``, else all ``size`` points and
     ``count - size`` random repeats (a segmenter must label every point, so none may be lost)."""
     if size >= count:
-        return rng.choice(size, count, replace=False)
+        return resample_indices(size, count, rng)
     return np.concatenate([np.arange(size), rng.choice(size, count - size, replace=True)])
 
 

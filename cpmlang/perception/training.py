@@ -71,7 +71,8 @@ def training_arrays(clouds, num_points: int, neighbours: int, seed: int = 0):
     for c in range(len(clouds)):
         cloud, mask = clouds.cloud(c)
         chosen = resample_covering(len(cloud), num_points, rng)
-        points.append(centred(cloud[chosen], cloud[chosen].mean(axis=0)))
+        subset = cloud[chosen]
+        points.append(centred(subset, subset.mean(axis=0)))
         masks.append(mask[chosen])
     points = torch.from_numpy(np.stack(points))
     near, wide = [], []
