@@ -49,6 +49,7 @@ _BUILTIN: dict[str, str] = {
     "transformer_bc": "cpmlang.baselines.transformer_bc:TransformerBC",
     "taxpose": "cpmlang.baselines.taxpose:TaxPose",
     "replay": "cpmlang.baselines.replay:Replay",
+    "average_pose": "cpmlang.baselines.average_pose:AveragePose",
 }
 _REGISTERED: dict[str, type[PoseModel]] = {}
 

@@ -46,7 +46,7 @@ class Replay(PoseModel):
         self.read_info(artifacts)
         path = Path(artifacts) / POSES_FILE
         if not path.is_file():
-            raise CpmError(f"{path}: missing; train the replay method first")
+            raise CpmError(f"{path}: missing; train the {self.name} method first")
         self.poses = np.load(path, allow_pickle=False)
         return self
 

@@ -45,6 +45,7 @@ class Scale:
     generate: dict[str, int] | None = None
     model_overrides: dict[str, Any] = field(default_factory=dict)
     cost: str = ""
+    gates: bool = True  # run the world's gates (cpmlang.bench.gates) before any table
 
     def config(self):
         """The ModelConfig every network of this scale uses."""
@@ -73,6 +74,7 @@ SCALES: dict[str, Scale] = {
         sampler_steps=4,
         categories={"pour": ("mug",), "safe_place": ("fork",)},
         generate={"pour": 12, "safe_place": 18},
+        gates=False,  # a dozen demonstrations cannot carry the gates' means
         cost="about 2 minutes on 2 loaded cores: ~30 s to simulate 30 candidates, 24 tiny trainings "
         "(~1 s each), 30 experiments x 2-4 cases x 2 samples (pour trials ~1 s each dominate)",
     ),

@@ -170,6 +170,11 @@ def run_tables(
         summary["to_evaluate"] = [f"{e.name}@{s}" for e, s in to_evaluate]
         return summary
 
+    if scale.gates and any(e.task == "pour" for e in selected):
+        from cpmlang.bench.gates import check_gates
+
+        log("world gates (results/gates.md) before any table ...")
+        check_gates(data_dir, out.parent if out_dir is None else out, workers=workers)
     log(
         f"{scale.name}: {len(selected)} experiments; {len(to_train)} trainings and {len(to_evaluate)} evaluations to run, the rest cached ({cache_root})"
     )

@@ -110,6 +110,17 @@ def register(subparsers) -> None:
     segmenter.add_argument("--out", default=None)
     segmenter.set_defaults(func=_segmenter)
 
+    gates = verbs.add_parser(
+        "gates",
+        help="the world's gates: replay, the average pose and the expert on the novel-category pour splits (results/gates.md)",
+    )
+    gates.add_argument("--data", default="data")
+    gates.add_argument("--cases", type=positive_int, default=20, help="test cases a split (default 20)")
+    gates.add_argument("--samples", type=positive_int, default=5, help="replay's trajectories a case (default 5)")
+    gates.add_argument("--workers", type=positive_int, default=1)
+    gates.add_argument("--out", default=None, help="results folder (default results/)")
+    gates.set_defaults(func=_gates)
+
     data = verbs.add_parser("data", help="demonstrations simulated and kept per category, kept per minute")
     data.add_argument("--data", default="data")
     data.add_argument("--out", default=None)
@@ -307,6 +318,19 @@ def _segmenter(args) -> int:
     from cpmlang.bench.commands import segmenter_command
 
     return segmenter_command(args.data, args.cache, args.max_steps, args.out, args.compare, args.val)
+
+
+def _gates(args) -> int:
+    from cpmlang.bench.gates import run_gates
+
+    data = run_gates(args.data, args.out, cases=args.cases, samples=args.samples, workers=args.workers)
+    for split, row in data["splits"].items():
+        if row["cases"]:
+            print(
+                f"{split}: replay {row['replay']:.1f}, average pose {row['average_pose']:.1f}, expert {row['expert']:.1f} ({row['cases']} cases)"
+            )
+    print("all gates hold" if data["passed"] else "gates failed: " + "; ".join(data["failures"]))
+    return 0 if data["passed"] else 1
 
 
 def _data(args) -> int:

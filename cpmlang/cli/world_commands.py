@@ -12,6 +12,14 @@ from cpmlang.tasks import task_names
 def register(subparsers) -> None:
     objects = subparsers.add_parser("objects", help="object categories: kind, parts, and the tasks that use them")
     objects.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    objects.add_argument(
+        "--sizes",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="also measure each category's size range over instances 0..N-1 (containers: width and height, "
+        "opening radius; tools: length), in cm",
+    )
     objects.set_defaults(func=_objects)
 
     tasks = subparsers.add_parser("tasks", help="the tasks: their skill files and the categories that play F and A")
@@ -104,6 +112,7 @@ def _objects(args) -> int:
     from cpmlang.tasks import roles
 
     played = {name: roles(name) for name in CATEGORIES}
+    sizes = _size_ranges(args.sizes) if args.sizes else None
     if args.json:
         print(
             json.dumps(
@@ -113,6 +122,7 @@ def _objects(args) -> int:
                         "parts": list(c.parts),
                         "function_in": list(played[name][0]),
                         "anchor_in": list(played[name][1]),
+                        **({"sizes_cm": sizes[name]} if sizes else {}),
                     }
                     for name, c in CATEGORIES.items()
                 },
@@ -125,12 +135,40 @@ def _objects(args) -> int:
         (c.name, c.kind, ", ".join(c.parts), ", ".join(played[c.name][0]) or "-", ", ".join(played[c.name][1]) or "-")
         for c in CATEGORIES.values()
     ]
+    if sizes:
+        rows[0] += (f"sizes over {args.sizes} instances (cm)",)
+        for k, name in enumerate(CATEGORIES, start=1):
+            rows[k] += (", ".join(f"{key} {low:g}-{high:g}" for key, (low, high) in sizes[name].items()),)
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for k, row in enumerate(rows):
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
         if k == 0:
             print("  ".join("-" * w for w in widths))
     return 0
+
+
+def _size_ranges(count: int) -> dict[str, dict[str, tuple[float, float]]]:
+    """Per category, the (min, max) in cm over instances 0..count-1 of its generator's sizes:
+    containers' width (outer diameter), height (to the rim) and opening (inner rim radius);
+    tools' length."""
+    from cpmlang.objects import generate
+    from cpmlang.objects.catalog import CATEGORIES
+
+    ranges = {}
+    for name, info in CATEGORIES.items():
+        keys = ("width", "height", "opening") if info.kind == "container" else ("length",)
+        values: dict[str, list[float]] = {key: [] for key in keys}
+        for seed in range(count):
+            i = generate(name, seed).info
+            measured = (
+                {"width": 2 * i["max_radius"], "height": i["rim_height"], "opening": i["inner_radius_top"]}
+                if info.kind == "container"
+                else {"length": i["length"]}
+            )
+            for key in keys:
+                values[key].append(100 * measured[key])
+        ranges[name] = {key: (round(min(v), 1), round(max(v), 1)) for key, v in values.items()}
+    return ranges
 
 
 def _scene_make(args) -> int:

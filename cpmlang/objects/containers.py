@@ -88,7 +88,7 @@ def long_handle(vessel: Vessel, rng: np.random.Generator, z_attach: float) -> tu
 
     Returns the handle solid and the solids to cut from it.
     """
-    length = rng.uniform(0.13, 0.22)
+    length = rng.uniform(0.10, 0.25)
     a0 = np.radians(rng.uniform(0, 12))
     a1 = a0 + np.radians(rng.uniform(0, 15))
     u = np.linspace(0, 1, max(30, int(length / 0.005)))
@@ -145,8 +145,8 @@ def _straight_cavity(rng, r_top, r_bottom, fillet, depth, sharpness=(3.0, 10.0),
 
 @register("mug")
 def mug(rng: np.random.Generator, seed: int) -> PartLabelledObject:
-    """A mug: 7-10 cm across, 8-12 cm tall; straight, flared, narrowing or barrel-shaped."""
-    height, r_max = rng.uniform(0.08, 0.12), rng.uniform(0.035, 0.05)
+    """A mug: 6-11 cm across, 7-13 cm tall; straight, flared, narrowing or barrel-shaped."""
+    height, r_max = rng.uniform(0.07, 0.13), rng.uniform(0.03, 0.055)
     wall, floor = rng.uniform(0.003, 0.006), rng.uniform(0.005, 0.011)
     # Per style, the ranges of (bottom radius / top radius) and of the mid-height bulge.
     styles = {
@@ -185,8 +185,8 @@ def mug(rng: np.random.Generator, seed: int) -> PartLabelledObject:
 
 @register("cup")
 def cup(rng: np.random.Generator, seed: int) -> PartLabelledObject:
-    """A tool holder: a tall narrow cylinder-like cup, 7-10 cm across, 10-15 cm tall."""
-    height, r_max = rng.uniform(0.10, 0.15), rng.uniform(0.035, 0.05)
+    """A cup or tool holder: a tall narrow cylinder-like cup, 6-10 cm across, 9-15 cm tall."""
+    height, r_max = rng.uniform(0.09, 0.15), rng.uniform(0.03, 0.05)
     wall, floor = rng.uniform(0.0025, 0.005), rng.uniform(0.005, 0.012)
     ratio = rng.uniform(0.82, 1.03)
     bulge = rng.uniform(0, 0.003) if rng.random() < 0.3 else 0.0
@@ -213,8 +213,8 @@ def cup(rng: np.random.Generator, seed: int) -> PartLabelledObject:
 
 @register("pot")
 def pot(rng: np.random.Generator, seed: int) -> PartLabelledObject:
-    """A wide deep cooking pot, 18-26 cm across and 10-16 cm tall (a pouring target)."""
-    height, r_max = rng.uniform(0.10, 0.16), rng.uniform(0.09, 0.13)
+    """A wide deep cooking pot, 16-28 cm across and 9-16 cm tall (a pouring target)."""
+    height, r_max = rng.uniform(0.09, 0.16), rng.uniform(0.08, 0.14)
     wall, floor = rng.uniform(0.002, 0.004), rng.uniform(0.004, 0.008)
     bulge = rng.uniform(0.002, 0.008) if rng.random() < 0.4 else 0.0
     lip = "round" if rng.random() < 0.6 else "flat"
@@ -242,8 +242,8 @@ def pot(rng: np.random.Generator, seed: int) -> PartLabelledObject:
 
 @register("pan")
 def pan(rng: np.random.Generator, seed: int) -> PartLabelledObject:
-    """A frying/sauce pan, 18-28 cm across, 3-6.5 cm deep, with a long handle along +x."""
-    height, r_max = rng.uniform(0.03, 0.065), rng.uniform(0.09, 0.14)
+    """A frying/sauce pan, 16-30 cm across, 3-8 cm deep, with a long handle along +x."""
+    height, r_max = rng.uniform(0.03, 0.08), rng.uniform(0.08, 0.15)
     wall, floor = rng.uniform(0.0025, 0.0045), rng.uniform(0.003, 0.006)
     lip = "round" if rng.random() < 0.6 else "flat"
     depth = height - floor - _lip_allowance(lip, wall)
@@ -266,8 +266,8 @@ def pan(rng: np.random.Generator, seed: int) -> PartLabelledObject:
 
 @register("bowl")
 def bowl(rng: np.random.Generator, seed: int) -> PartLabelledObject:
-    """A bowl, 12-20 cm across and 5-9 cm tall, rounded to conical, flat-based or on a foot."""
-    height, r_max = rng.uniform(0.05, 0.09), rng.uniform(0.06, 0.10)
+    """A bowl, 11-22 cm across and 4-10 cm tall, rounded to conical, flat-based or on a foot."""
+    height, r_max = rng.uniform(0.04, 0.10), rng.uniform(0.055, 0.11)
     wall, floor = rng.uniform(0.003, 0.006), rng.uniform(0.004, 0.008)
     lip = "round" if rng.random() < 0.7 else "flat"
     bulge = rng.uniform(0, 0.004)
@@ -294,9 +294,10 @@ def bowl(rng: np.random.Generator, seed: int) -> PartLabelledObject:
 
 @register("wine_glass")
 def wine_glass(rng: np.random.Generator, seed: int) -> PartLabelledObject:
-    """A wine glass: a round, tulip or conical bowl on a stem and foot."""
-    r_floor, r_top = rng.uniform(0.013, 0.02), rng.uniform(0.03, 0.045)
-    depth = rng.uniform(0.065, 0.10)
+    """A wine glass: a round, tulip or conical bowl (5.6-10 cm across at the rim, 6-11 cm deep) on a
+    3-12 cm stem and a foot."""
+    r_floor, r_top = rng.uniform(0.012, 0.022), rng.uniform(0.028, 0.05)
+    depth = rng.uniform(0.06, 0.11)
     wall, floor = rng.uniform(0.0015, 0.003), rng.uniform(0.004, 0.01)
     style = rng.choice(["round", "tulip", "cone"], p=[0.45, 0.35, 0.2])
     span = r_top - r_floor
@@ -313,7 +314,7 @@ def wine_glass(rng: np.random.Generator, seed: int) -> PartLabelledObject:
     stem_r = rng.uniform(0.003, 0.006)
     fillet = rng.uniform(0.003, min(0.007, r_floor - stem_r - 0.002))
     foot_t = rng.uniform(0.003, 0.006)
-    stem_top = foot_t + rng.uniform(0.04, 0.10)
+    stem_top = foot_t + rng.uniform(0.03, 0.12)
     knob = rng.uniform(0.002, 0.005) if rng.random() < 0.3 else 0.0
     outline, pieces = stem_base(rng.uniform(0.028, 0.045), foot_t, stem_r, stem_top, fillet, knob)
     cav = Cavity(

@@ -4,14 +4,15 @@ Both constructors read the objects' geometry (the regenerated instances, or for 
 objects their measured cavity and observed parts) and return world-frame key poses (2, 4, 4)
 as in docs/formats.md, Conventions, parametrised by the task's natural spread:
 
-* :func:`good_pour_poses`: pour from any side of A at any tilt. F starts upright beside and
-  above A, and ends tilted by ``tilt`` about the horizontal axis
+* :func:`good_pour_poses`: pour from any side of A at any tilt. F starts upright above (or
+  beside and above) where it ends, and ends tilted by ``tilt`` about the horizontal axis
   that turns its opening towards A, its rim over A's opening and its lowest point
   ``clearance`` above A's top. The handle
   (where F has one) starts pointing away from A, so the tilt carries it over the top.
 * :func:`good_place_poses`: a tool head-down into A, leaning by ``lean`` towards
-  ``lean_direction``, turned by ``yaw`` about the vertical; the tip ends ``tip_gap`` above A's
-  floor, and the start is the same pose lifted until the tip clears A's rim.
+  ``lean_direction``, turned by ``yaw`` about the vertical, its head ``offset`` from A's axis;
+  the tip ends ``tip_gap`` above A's floor, and the start is the same pose lifted until the tip
+  is ``start_height`` above A's rim.
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ def good_pour_poses(
     offset: float = 0.3,
     aim: float = 0.0,
     clearance: float = 0.015,
+    lateral: float = 0.0,
+    start_shift: float = 0.0,
+    start_bearing: float = 0.0,
+    start_rise: float = 0.0,
 ) -> np.ndarray:
     """Key poses (2, 4, 4) of a pour from F into A.
 
@@ -65,12 +70,18 @@ def good_pour_poses(
         scene: a scene whose F and A are containers.
         side_angle: bearing (rad, world frame) of F as seen from A's axis.
         tilt: final tilt of F's axis from vertical (rad), e.g. 95 to 135 degrees.
-        offset: F's aim point ends this fraction of A's opening radius from A's axis, on F's
-            side.
+        offset: F's aim point ends this fraction of A's opening radius from A's axis towards
+            F's side (negative: towards the far side).
+        lateral: and this fraction of A's opening radius across (to the left seen from F).
         aim: F's aim point, from its rim centre (0) to its lip (1, the rim point facing A,
             the lowest point of the rim once tilted). Aiming the rim centre scored best in a
             sweep over F and A categories (fast tilts throw particles out of the whole opening).
         clearance: F's lowest point stays this far (m) above A's highest point throughout.
+        start_shift: F starts this far (m, horizontally) from right above where its centroid
+            ends ...
+        start_bearing: ... in this direction (rad from the outward bearing ``side_angle``,
+            positive anticlockwise) ...
+        start_rise: ... and this much (m) higher than its lowest point's clearance needs.
     """
     anchor, function = object_model(scene.anchor, "anchor"), object_model(scene.function, "function")
     if anchor.cavity is None or function.cavity is None:
@@ -92,17 +103,20 @@ def good_pour_poses(
     axis = anchor.cavity.pose[:3, 3]
     opening = float(anchor.cavity.radius_at(anchor.cavity.rim_height))
     top = float(anchor.vertices[:, 2].max())
-    aim_target = axis[:2] + offset * opening * outward[:2]
+    across = np.array([-outward[1], outward[0]])
+    aim_target = axis[:2] + opening * (offset * outward[:2] + lateral * across)
     end_xy = aim_target - (end_rotation @ aim_point)[:2]
     end_z = top + clearance - (canonical @ end_rotation.T)[:, 2].min()
     end = _to_trajectory(pose_from(end_rotation, [*end_xy, end_z]), frame)
 
-    # Start: upright, same yaw, F's centroid over where it ends, bottom `clearance` above A's top.
+    # Start: upright, same yaw, F's centroid `start_shift` from over where it ends, bottom
+    # `clearance + start_rise` above A's top.
     centre = scene.function.centroid
     end_centre = transform_points(end, centre[None])[0]
     start_canonical_centre = transform_points(np.linalg.inv(frame), centre[None])[0]
-    start_xy = end_centre[:2] - (yaw @ start_canonical_centre)[:2]
-    start_z = top + clearance - canonical[:, 2].min()
+    shift = start_shift * np.array([np.cos(side_angle + start_bearing), np.sin(side_angle + start_bearing)])
+    start_xy = end_centre[:2] + shift - (yaw @ start_canonical_centre)[:2]
+    start_z = top + clearance + start_rise - canonical[:, 2].min()
     start = _to_trajectory(pose_from(yaw, [*start_xy, start_z]), frame)
 
     # The path turns F about its centroid; lift both poses if any waypoint dips below the
@@ -123,6 +137,8 @@ def good_place_poses(
     *,
     tip_gap: float = 0.005,
     start_height: float = 0.03,
+    offset: float = 0.0,
+    offset_direction: float = 0.0,
 ) -> np.ndarray:
     """Key poses (2, 4, 4) of placing the tool F head-down into the container A.
 
@@ -133,6 +149,8 @@ def good_place_poses(
         yaw: turn of the tool about its own (vertical) length axis (rad).
         tip_gap: the tip's final height (m) above A's floor.
         start_height: at the start the tip is this far (m) above A's rim.
+        offset: the head's footprint ends this fraction of A's floor radius from A's axis ...
+        offset_direction: ... in this direction (rad, world frame).
     """
     anchor, function = object_model(scene.anchor, "anchor"), object_model(scene.function, "function")
     cavity = anchor.cavity
@@ -152,7 +170,8 @@ def good_place_poses(
     # Centre the head's footprint on A's axis, at A's floor height.
     floor = cavity.world(np.array([[0.0, 0.0, cavity.floor_height]]))[0]
     footprint = 0.5 * (head_points[:, :2].min(axis=0) + head_points[:, :2].max(axis=0))
-    translation = [*(floor[:2] - footprint), floor[2] + tip_gap - vertices[:, 2].min()]
+    shift = offset * float(cavity.radius_at(cavity.floor_height)) * np.array([np.cos(offset_direction), np.sin(offset_direction)])
+    translation = [*(floor[:2] + shift - footprint), floor[2] + tip_gap - vertices[:, 2].min()]
     end = _to_trajectory(pose_from(rotation, translation), frame)
     start = end.copy()
     start[2, 3] += cavity.rim_height - cavity.floor_height + start_height

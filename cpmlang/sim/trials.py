@@ -136,6 +136,9 @@ class TaskSimulator:
         self.centre = scene.function.centroid
         self._anchor_shape = Compound(self.anchor.pieces)
         self._function_shape = Compound([p - self.centre for p in self.function.pieces])
+        # What a task may compute once per scene and reuse in every trial (e.g. pour's settled
+        # particles); a trial's result must not depend on which trials ran before it.
+        self.cache: dict = {}
 
     def check_poses(self, poses) -> np.ndarray:
         """Key poses (2, 4, 4) float64, checked: finite, and neither moves F's observed centroid
@@ -162,8 +165,11 @@ class TaskSimulator:
         """A and F as bodies of the PyBullet session ``sim`` (A static, F of ``function_mass``
         kg, 0 for kinematic); returns their ids (anchor, function)."""
         anchor = sim.convex_body(self._anchor_shape)
-        function = sim.convex_body(self._function_shape, mass=function_mass)
-        return anchor, function
+        return anchor, self.function_body(sim, function_mass)
+
+    def function_body(self, sim, mass: float, pose: np.ndarray | None = None) -> int:
+        """F alone as a body of ``sim`` (``mass`` kg, 0 for static) at the body pose ``pose``."""
+        return sim.convex_body(self._function_shape, mass=mass, pose=pose)
 
     def body_pose(self, transform: np.ndarray) -> np.ndarray:
         """Pose of F's body for the trajectory transform ``transform``."""

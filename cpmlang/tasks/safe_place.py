@@ -1,7 +1,10 @@
 """Placing a sharp tool F head-down into a holder A, for safety (paper, section 4; skills/safe_place.cpm).
 
-Expert: head down into A, a lean of up to 12 degrees in a random direction, any yaw, the tip
-ending near A's bottom (:func:`cpmlang.sim.reference_poses.good_place_poses`).
+Expert (it samples the task, not the answer): head down into A, a lean of up to 40 degrees in
+a random direction, any yaw, the head's footprint up to A's floor radius off A's axis,
+the tip ending 0.3-3 cm above A's floor and starting 1-8 cm above its rim
+(:func:`cpmlang.sim.reference_poses.good_place_poses`). Leaning tools and off-centre heads hit
+A's wall and rim: only the successes are kept.
 
 Score (docs/formats.md, Task scores): interpenetration at the start pose scores 0. F is swept
 kinematically from start towards end in steps of at most :data:`SWEEP_STEP` m /
@@ -39,9 +42,13 @@ class SafePlace(Task):
 
     def draw_params(self, rng: np.random.Generator) -> dict[str, float]:
         return {
-            "lean": float(np.radians(rng.uniform(0, 12))),
+            "lean": float(np.radians(rng.uniform(0, 40))),
             "lean_direction": float(rng.uniform(0, 2 * np.pi)),
             "yaw": float(rng.uniform(0, 2 * np.pi)),
+            "tip_gap": float(rng.uniform(0.003, 0.03)),
+            "start_height": float(rng.uniform(0.01, 0.08)),
+            "offset": float(rng.uniform(0, 1.0)),
+            "offset_direction": float(rng.uniform(0, 2 * np.pi)),
         }
 
     def expert_poses(self, scene, **params: float) -> np.ndarray:

@@ -23,6 +23,18 @@ def test_objects_lists_the_catalogue(capfd):
     assert json.loads(capfd.readouterr().out)["knife"]["parts"] == ["head", "tip", "body"]
 
 
+def test_objects_measures_the_size_ranges(capfd):
+    from cpmlang.objects import generate
+
+    assert main(["objects", "--sizes", "2", "--json"]) == 0
+    listed = json.loads(capfd.readouterr().out)
+    widths = [200 * generate("mug", seed).info["max_radius"] for seed in range(2)]
+    assert listed["mug"]["sizes_cm"]["width"] == [round(min(widths), 1), round(max(widths), 1)]
+    assert set(listed["knife"]["sizes_cm"]) == {"length"}
+    assert main(["objects", "--sizes", "2"]) == 0
+    assert "opening" in capfd.readouterr().out
+
+
 def test_make_show_and_eval(tmp_path, capfd):
     scene_path, picture = tmp_path / "scene.npz", tmp_path / "scene.png"
     assert main(["scene", "make", "--function", "fork", "--anchor", "cup", "--seed", "0", "-o", str(scene_path)]) == 0

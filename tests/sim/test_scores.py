@@ -124,3 +124,75 @@ def test_bad_input_is_a_user_error(place_sim):
         SAFE_PLACE.score(place_sim, np.eye(4))
     with pytest.raises(CpmError, match="unknown task"):
         score_trajectory(place_sim.scene, "juggle", IDENTITY)
+
+
+def _tilted_about_centroid(scene, degrees: float) -> np.ndarray:
+    """A turn about the world x axis through F's observed centroid."""
+    from scipy.spatial.transform import Rotation
+
+    from cpmlang.geometry.poses import pose_from
+
+    turn, c = Rotation.from_euler("x", degrees, degrees=True), scene.function.centroid
+    return pose_from(turn.as_matrix(), c - turn.apply(c))
+
+
+def test_a_start_tilted_past_the_limit_scores_0_before_any_physics(pour_sim, pour_scene):
+    from cpmlang.tasks.pour import START_TILT_LIMIT
+
+    poses = good_pour_poses(pour_scene, side_angle=2.0, tilt=np.radians(120))
+    limit = np.degrees(START_TILT_LIMIT)
+    tilted = poses.copy()
+    tilted[0] = poses[0] @ _tilted_about_centroid(pour_scene, limit + 5)
+    result = POUR.score(pour_sim, tilted)
+    assert result.score == 0 and result.details["start_upright"] is False
+    assert result.details["start_tilt_deg"] == pytest.approx(limit + 5, abs=0.5)
+    assert "spilled before the pour" in POUR.summary(result.details)
+    within = poses.copy()
+    within[0] = poses[0] @ _tilted_about_centroid(pour_scene, limit - 10)
+    assert POUR.score(pour_sim, within).details["start_upright"] is True
+
+
+def test_every_particle_is_transferred_left_or_spilled(pour_sim, pour_scene):
+    # Aimed a little beyond A's far rim: some particles land inside, some spill.
+    poses = good_pour_poses(pour_scene, side_angle=1.0, tilt=np.radians(130), offset=-1.2)
+    d = POUR.score(pour_sim, poses).details
+    assert d["transferred"] + d["left_in_function"] + d["spilled"] == d["particles"]
+    assert d["spilled"] > 0 and 0 < d["fill"] <= 0.6 + 1e-9
+
+
+def test_a_trial_does_not_depend_on_the_trials_before_it(pour_scene):
+    # The particles settle once per scene and are kept on the simulator: a trial run first in
+    # a fresh simulator and one run after another trajectory must agree exactly.
+    poses = good_pour_poses(pour_scene, side_angle=3.0, tilt=np.radians(110))
+    fresh = POUR.score(TaskSimulator(pour_scene), poses)
+    used = TaskSimulator(pour_scene)
+    POUR.score(used, good_pour_poses(pour_scene, side_angle=0.5, tilt=np.radians(100)))
+    assert POUR.score(used, poses).score == fresh.score
+
+
+@pytest.mark.slow  # the reference physics takes ~2 s a trial
+def test_fast_pour_physics_agrees_with_the_reference_on_a_good_pour(pour_scene):
+    from cpmlang.tasks.pour import Pour, PourPhysics
+
+    poses = good_pour_poses(pour_scene, side_angle=2.0, tilt=np.radians(120))
+    fast = Pour().score(TaskSimulator(pour_scene), poses)
+    reference = Pour(PourPhysics.reference()).score(TaskSimulator(pour_scene), poses)
+    assert abs(fast.score - reference.score) <= 5
+    assert reference.details["hold_s"] == pytest.approx(1.5) and fast.details["hold_s"] < 1.5
+
+
+def test_the_expert_starts_upright_and_where_its_parameters_say(pour_scene):
+    rng = np.random.default_rng(3)
+    frame = pour_scene.function.pose
+    for _ in range(5):
+        params = POUR.draw_params(rng)
+        start, end = POUR.expert_poses(pour_scene, **params)
+        assert (start @ frame)[2, 2] == pytest.approx(1.0, abs=1e-9)  # upright: the axis is vertical
+        tilt = np.degrees(np.arccos(np.clip((end @ frame)[2, 2], -1, 1)))
+        assert tilt == pytest.approx(np.degrees(params["tilt"]), abs=1e-6)
+        # The start's centroid sits start_shift (horizontally) from above the end's.
+        same = dict(params, start_shift=0.0)
+        above = POUR.expert_poses(pour_scene, **same)[0]
+        c = np.append(pour_scene.function.centroid, 1)
+        shift = (start @ c)[:2] - (above @ c)[:2]
+        assert np.linalg.norm(shift) == pytest.approx(params["start_shift"], abs=1e-9)

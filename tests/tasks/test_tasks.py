@@ -30,7 +30,7 @@ def test_the_shipped_tasks_and_a_clear_error_for_an_unknown_one():
 
 
 def test_roles_come_from_the_tasks():
-    assert roles("mug") == (("pour",), ("safe_place",))
+    assert roles("mug") == (("pour",), ("pour", "safe_place"))
     assert roles("bowl") == (("pour",), ("pour",))
     assert roles("pot") == ((), ("pour",))
     assert roles("knife") == (("safe_place",), ())
@@ -59,7 +59,7 @@ def test_task_of_a_skill_or_a_scene(pour_scene, place_scene):
     assert task_of(None, place_scene) == "safe_place"
     bowl_and_pot = make_scene("bowl", "pot", 0)
     ambiguous = dataclasses.replace(
-        bowl_and_pot, anchor=dataclasses.replace(bowl_and_pot.anchor, category="mug")
+        bowl_and_pot, anchor=dataclasses.replace(bowl_and_pot.anchor, category="pan")
     )  # no task has both
     with pytest.raises(CpmError, match="--task pour or --task safe_place"):
         task_of("my_skill", ambiguous)

@@ -1,0 +1,160 @@
+"""``cpmlang bench gates``: does the world reward a good pose and only a good pose?
+
+A benchmark can only separate methods if its world refuses what needs no learning. Before any
+table (``cpmlang bench tables`` runs this first and stops when a gate fails) and on demand,
+three references are scored on the test cases of every novel-category pour split (the split
+``category-<F>`` of each pour function category), with their numbers written to
+``results/gates.md``:
+
+* replay (:class:`~cpmlang.baselines.replay.Replay`): K random training trajectories mapped into
+  the scene's object frames; its mean score must be at most :data:`REPLAY_MAX` on every split;
+* average pose (:class:`~cpmlang.baselines.average_pose.AveragePose`): the training
+  demonstrations' mean object-frame trajectory; at most :data:`AVERAGE_MAX` on every split;
+* expert: the test demonstrations' own stored poses, scored again; at least :data:`EXPERT_MIN`
+  on every split (the scorer is deterministic, so this checks that what the data generator
+  kept is still what the scorer rewards, and that the kept demonstrations are clear successes).
+
+Protocol: the test cases of a split are drawn as the benchmark draws them
+(:func:`cpmlang.bench.jobs.draw_cases`, seed 0, the first ``cases`` with the skill's parts);
+replay draws K = ``samples`` trajectories a case (seed = case index); the average pose and the
+expert are one trajectory a case. [a, b] is a 95% bootstrap interval over cases; a gate is
+judged on the mean.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cpmlang.errors import CpmError
+
+__all__ = ["AVERAGE_MAX", "EXPERT_MIN", "REPLAY_MAX", "GateFailure", "check_gates", "run_gates"]
+
+REPLAY_MAX = 20.0
+AVERAGE_MAX = 30.0
+EXPERT_MIN = 95.0
+TASK = "pour"
+
+
+class GateFailure(CpmError):
+    """A world that fails a gate; the message carries the numbers."""
+
+
+def _score_case(job: tuple) -> list[float]:
+    """Scores of one case's trajectories (n, 2, 4, 4), one simulator for them all."""
+    from cpmlang.tasks import score_trajectories
+
+    scene, poses = job
+    return [r.score for r in score_trajectories(scene, TASK, poses)]
+
+
+def run_gates(
+    data_dir: str | Path = "data",
+    out_dir: str | Path | None = None,
+    cases: int = 20,
+    samples: int = 5,
+    workers: int = 1,
+    command: str | None = None,
+) -> dict:
+    """Score the three references on every novel-category pour split; write ``gates.json`` and
+    ``gates.md`` to ``out_dir`` (default results/); return the data (``passed`` is whether every
+    gate holds). Training the references is instant (they store poses)."""
+    import tempfile
+
+    from cpmlang.baselines import build_method
+    from cpmlang.baselines.data import split_demonstrations
+    from cpmlang.bench.jobs import draw_cases
+    from cpmlang.bench.report import write_result
+    from cpmlang.bench.sampler import bootstrap_interval
+    from cpmlang.models.config import preset
+    from cpmlang.parallel import make_executor
+    from cpmlang.tasks import get_task, load_task_skill, skill_supported
+
+    graph = load_task_skill(TASK)
+    splits = [f"category-{c}" for c in get_task(TASK).function_categories]
+    jobs, layout = [], []
+    with tempfile.TemporaryDirectory(prefix="cpmlang-gates-") as folder:
+        for split in splits:
+            name = split.replace("category-", "category:")
+            replay, average = build_method("replay"), build_method("average_pose")
+            replay.train(data_dir, name, TASK, preset("small"), Path(folder) / split / "replay")
+            average.train(data_dir, name, TASK, preset("small"), Path(folder) / split / "average")
+            test = split_demonstrations(data_dir, TASK, name)["test"]
+            for index, (demo, scene) in enumerate(draw_cases(test, TASK, name, 0, cases, lambda s: skill_supported(graph, s))):
+                poses = np.concatenate(
+                    [replay.sample(scene, samples, seed=index), average.sample(scene, 1, seed=index), demo.poses[None]]
+                )
+                jobs.append((scene, poses))
+                layout.append((split, demo.demo_id))
+    scores = [None] * len(jobs)
+    indexed = list(enumerate(jobs))
+    executor = make_executor("local", workers)
+    for index, result in executor.map_unordered(_indexed_score, indexed):
+        scores[index] = result
+    rows = {}
+    for split in splits:
+        mine = [np.asarray(s) for (name, _), s in zip(layout, scores) if name == split]
+        if not mine:
+            rows[split] = {"cases": 0}
+            continue
+        per_case = np.stack(mine)
+        row = {"cases": len(per_case)}
+        for key, values in (
+            ("replay", per_case[:, :samples].mean(axis=1)),
+            ("average_pose", per_case[:, samples]),
+            ("expert", per_case[:, -1]),
+        ):
+            row[key] = float(values.mean())
+            row[f"{key}_ci"] = bootstrap_interval(values)
+        rows[split] = row
+    failures = []
+    for split, row in rows.items():
+        if not row["cases"]:
+            failures.append(f"{split}: no test cases")
+            continue
+        if row["replay"] > REPLAY_MAX:
+            failures.append(f"{split}: replay scores {row['replay']:.1f} > {REPLAY_MAX:g}")
+        if row["average_pose"] > AVERAGE_MAX:
+            failures.append(f"{split}: average pose scores {row['average_pose']:.1f} > {AVERAGE_MAX:g}")
+        if row["expert"] < EXPERT_MIN:
+            failures.append(f"{split}: the expert's stored poses score {row['expert']:.1f} < {EXPERT_MIN:g}")
+    data = {"task": TASK, "cases": cases, "samples": samples, "splits": rows, "failures": failures, "passed": not failures}
+
+    def cell(row, key):
+        low, high = row[f"{key}_ci"]
+        return f"{row[key]:.1f} [{low:.1f}, {high:.1f}]"
+
+    lines = [
+        "# World gates (pour, novel categories)",
+        "",
+        f"Gates: replay <= {REPLAY_MAX:g}, average pose <= {AVERAGE_MAX:g}, the expert's stored poses >= {EXPERT_MIN:g}, "
+        "on every split. "
+        f"Protocol: up to {cases} test cases a split drawn as the benchmark draws them (seed 0); replay K = {samples} "
+        "a case; average pose and expert one trajectory a case; [a, b] = 95% bootstrap interval over cases.",
+        "",
+        "| split | cases | replay | average pose | expert |",
+        "|---|---:|---|---|---|",
+        *[
+            f"| {split} | {row['cases']} | {cell(row, 'replay')} | {cell(row, 'average_pose')} | {cell(row, 'expert')} |"
+            for split, row in rows.items()
+            if row["cases"]
+        ],
+        "",
+        "**All gates hold.**" if not failures else "**Gates failed:** " + "; ".join(failures) + ".",
+    ]
+    write_result("gates", data, "\n".join(lines), out_dir, command=command or f"cpmlang bench gates --data {data_dir}")
+    return data
+
+
+def _indexed_score(item: tuple) -> tuple[int, list[float]]:
+    index, job = item
+    return index, _score_case(job)
+
+
+def check_gates(data_dir: str | Path, out_dir: str | Path | None = None, **options) -> dict:
+    """:func:`run_gates`, raising :class:`GateFailure` with the numbers when a gate fails."""
+    data = run_gates(data_dir, out_dir, **options)
+    if not data["passed"]:
+        raise GateFailure("the world fails its gates (results/gates.md): " + "; ".join(data["failures"]))
+    return data

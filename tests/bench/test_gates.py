@@ -1,0 +1,44 @@
+"""The world's gates: the references are scored for real and the verdict follows the numbers."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cpmlang.baselines.average_pose import mean_pose
+
+pytestmark = pytest.mark.slow  # simulates the smoke dataset and scores its pour cases
+
+
+def test_mean_pose_of_rigid_poses():
+    from scipy.spatial.transform import Rotation
+
+    poses = np.tile(np.eye(4), (3, 1, 1))
+    poses[:, :3, :3] = Rotation.from_euler("z", [-20, 0, 20], degrees=True).as_matrix()
+    poses[:, :3, 3] = [[0, 0, 0], [1, 0, 0], [2, 3, 0]]
+    mean = mean_pose(poses)
+    np.testing.assert_allclose(mean[:3, :3], np.eye(3), atol=1e-12)  # symmetric turns cancel
+    np.testing.assert_allclose(mean[:3, 3], [1, 1, 0])
+
+
+def test_gates_score_the_references_and_report_them(smoke_data, tmp_path):
+    from cpmlang.bench.gates import GateFailure, check_gates, run_gates
+    from cpmlang.data.generate import load_demonstrations
+
+    data = run_gates(smoke_data, tmp_path, cases=2, samples=2)
+    rows = {split: row for split, row in data["splits"].items() if row["cases"]}
+    assert rows, data
+    stored = {d.demo_id: d.score for d in load_demonstrations(smoke_data, "pour")}
+    assert min(stored.values()) >= 70  # only successes are kept ...
+    for row in rows.values():
+        assert 0 <= row["replay"] <= 100 and 0 <= row["average_pose"] <= 100
+        assert row["expert"] >= 70  # ... and the scorer, deterministic, still rewards them
+    assert data["passed"] == (not data["failures"])
+    report = (tmp_path / "gates.md").read_text()
+    assert "| split | cases | replay | average pose | expert |" in report
+    assert json.loads((tmp_path / "gates.json").read_text())["splits"].keys() == data["splits"].keys()
+    if not data["passed"]:  # a dozen candidates rarely pass; the failure names the numbers
+        with pytest.raises(GateFailure, match="fails its gates"):
+            check_gates(smoke_data, tmp_path, cases=2, samples=2)
