@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
+import numpy as np
 import torch
 
 from cpmlang.errors import CpmError
@@ -117,23 +118,48 @@ class BestWeights(pl.Callback):
         self.best_step: int | None = None
         self.weights: dict[str, torch.Tensor] | None = None
         self.last_val: float | None = None
+        self.history: list[tuple[int, float]] = []  # (step, val_loss) of every validation
 
     def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         if trainer.sanity_checking or "val_loss" not in trainer.callback_metrics:
             return
         value = float(trainer.callback_metrics["val_loss"])
         self.last_val = value
+        self.history.append((int(trainer.global_step), value))
         if self.best is None or value < self.best:
             self.best, self.best_step = value, int(trainer.global_step)
             module = getattr(pl_module, self.attribute) if self.attribute else pl_module
             self.weights = {k: v.detach().clone() for k, v in module.state_dict().items()}
 
     def state_dict(self) -> dict:
-        return {"best": self.best, "best_step": self.best_step, "weights": self.weights, "last_val": self.last_val}
+        return {
+            "best": self.best,
+            "best_step": self.best_step,
+            "weights": self.weights,
+            "last_val": self.last_val,
+            "history": self.history,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self.best, self.best_step = state.get("best"), state.get("best_step")
         self.weights, self.last_val = state.get("weights"), state.get("last_val")
+        self.history = [tuple(h) for h in state.get("history", [])]
+
+    def plateau_step(self, share: float = 0.95) -> int | None:
+        """The first validated step by which the loss made ``share`` of its whole improvement
+        (first validation to best), or None before two validations."""
+        if len(self.history) < 2:
+            return None
+        first, best = self.history[0][1], min(v for _, v in self.history)
+        target = first - share * (first - best)
+        return next(step for step, value in self.history if value <= target)
+
+    def curve(self, points: int = 12) -> list[list[float]]:
+        """About ``points`` (step, val_loss) pairs of the history, evenly spaced, last included."""
+        if not self.history:
+            return []
+        picked = sorted({int(round(i)) for i in np.linspace(0, len(self.history) - 1, min(points, len(self.history)))})
+        return [[self.history[i][0], round(self.history[i][1], 6)] for i in picked]
 
 
 def build_trainer(

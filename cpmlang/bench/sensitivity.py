@@ -11,8 +11,8 @@ Protocol (fixed before the run):
   ``0 .. seeds-1``; the expert's poses for the case: ``Task.expert_poses`` with
   ``Task.draw_params`` of ``default_rng([seed, attempt])`` for attempts 0 to 4, the first that
   succeeds (as the data generator keeps successes only; a case with none is left out and
-  counted). Pour runs on *wide* anchors (bowl and pot,
-  the pour task's anchors) and on *narrow* ones (mug and cup, whose opening is about F's own);
+  counted). Pour runs on *wide* anchors (bowl and pot)
+  and on *narrow* ones (mug and cup, whose opening is about F's own or smaller);
 * **perturbations** of the end key pose only (the start pose and the interpolation rule stay):
   a horizontal shift of 1, 2 and 4 cm in a direction drawn per case, and a turn of 10, 20 and
   40 degrees about a horizontal axis through F's centroid at the end pose, also drawn per case;

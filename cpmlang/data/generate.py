@@ -148,13 +148,13 @@ def dataset_statistics(data_dir: str | Path) -> dict:
     stats: dict = {}
     for task_dir in task_dirs(data_dir):
         per_category: dict[str, dict] = {}
+        attempts = task_attempts(data_dir, task_dir.name)
+        for category, success in zip(attempts["function_category"], attempts["success"]):
+            entry = per_category.setdefault(str(category), {"simulated": 0, "kept": 0})
+            entry["simulated"] += 1
+            entry["kept"] += int(success)
         seconds = 0.0
         for path in sorted(task_dir.glob("shard-*.npz")):
-            _, attempts = read_shard(path)
-            for category, success in zip(attempts["function_category"], attempts["success"]):
-                entry = per_category.setdefault(str(category), {"simulated": 0, "kept": 0})
-                entry["simulated"] += 1
-                entry["kept"] += int(success)
             timing = path.parent / f".time-{path.stem.split('-')[1]}.npz"
             if timing.exists():
                 seconds += float(np.load(timing)["seconds"])
@@ -172,6 +172,21 @@ def dataset_statistics(data_dir: str | Path) -> dict:
     if not stats:
         raise CpmError(f"{data_dir}: no dataset here (expected DIR/<task>/manifest.json)")
     return stats
+
+
+def task_attempts(data_dir: str | Path, task: str) -> dict[str, np.ndarray] | None:
+    """Every simulated candidate of ``task`` in the dataset, shard by shard: arrays ``index``,
+    ``function_category``, ``anchor_category``, ``score``, ``success``; None without that task."""
+    task_dir = Path(data_dir) / task
+    if not task_dir.is_dir():
+        return None
+    keys = ("index", "function_category", "anchor_category", "score", "success")
+    parts: dict[str, list] = {key: [] for key in keys}
+    for path in sorted(task_dir.glob("shard-*.npz")):
+        _, attempts = read_shard(path)
+        for key in keys:
+            parts[key].append(np.asarray(attempts[key]))
+    return {key: np.concatenate(values) if values else np.zeros(0) for key, values in parts.items()}
 
 
 def default_workers() -> int:

@@ -503,14 +503,14 @@ def train_primitive(
         denoiser = copy.deepcopy(model.denoiser)
         denoiser.load_state_dict(best.weights)
         exported = f"lowest validation loss (step {best.best_step})"
-    card = _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir)
+    card = _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir, best)
     result.card = card
     result.weights_path = save_primitive(out_dir, denoiser.float().cpu(), data.normalizer, config, card, relation=relation)
     write_registry_entry(out_dir, relation, spec)
     return result
 
 
-def _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir) -> dict:
+def _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir, best=None) -> dict:
     summary = dict(data.summary)
     split = {
         "name": summary.pop("split"),
@@ -543,6 +543,10 @@ def _card(relation, config, data, trainer, result, exported, devices, strategy, 
         "validation": {
             "final_val_loss": result.final_val_loss,
             "best_val_loss": result.best_val_loss,
+            # The plateau: the first step with 95% of the loss's improvement from the first
+            # validation to the best; the curve: (step, val_loss) at ~12 validations.
+            "plateau_step_95": best.plateau_step() if best is not None else None,
+            "curve": best.curve() if best is not None else [],
         },
         "timing": {
             "train_seconds": round(result.seconds, 1),

@@ -18,7 +18,7 @@ from cpmlang.errors import CpmError
 from cpmlang.scene import ObjectObservation, Scene
 from cpmlang.sim.bodies import generated, transform_points
 
-__all__ = ["make_scene", "Camera", "render_points", "MAX_POINTS"]
+__all__ = ["make_scene", "scene_object_seeds", "Camera", "render_points", "MAX_POINTS"]
 
 MAX_POINTS = 2048  # per object, after merging the cameras
 WIDTH, HEIGHT = 320, 240
@@ -157,6 +157,16 @@ def render_points(session, bodies: dict[int, tuple[str, np.ndarray]], cameras: l
     return {name: tuple(np.concatenate(column) for column in zip(*hits)) for name, hits in found.items()}
 
 
+def _object_seeds(rng: np.random.Generator) -> dict[str, int]:
+    return {"anchor": int(rng.integers(2**31 - 1)), "function": int(rng.integers(2**31 - 1))}
+
+
+def scene_object_seeds(seed: int) -> dict[str, int]:
+    """The instance seeds (``{"anchor": ..., "function": ...}``) of the objects that
+    :func:`make_scene` puts in the scene of ``seed``, without rendering it."""
+    return _object_seeds(np.random.default_rng([seed, 1013]))
+
+
 def make_scene(
     function_category: str,
     anchor_category: str,
@@ -188,7 +198,7 @@ def make_scene(
     if noise < 0:
         raise CpmError(f"noise must be >= 0, got {noise}")
     rng = np.random.default_rng([seed, 1013])
-    seeds = {"anchor": int(rng.integers(2**31 - 1)), "function": int(rng.integers(2**31 - 1))}
+    seeds = _object_seeds(rng)
     objs = {"anchor": generated(anchor_category, seeds["anchor"]), "function": generated(function_category, seeds["function"])}
     poses = dict(zip(("anchor", "function"), _place(rng, objs["anchor"], objs["function"])))
     world = {role: transform_points(poses[role], objs[role].vertices) for role in objs}

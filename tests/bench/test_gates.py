@@ -42,3 +42,12 @@ def test_gates_score_the_references_and_report_them(smoke_data, tmp_path):
     if not data["passed"]:  # a dozen candidates rarely pass; the failure names the numbers
         with pytest.raises(GateFailure, match="fails its gates"):
             check_gates(smoke_data, tmp_path, cases=2, samples=2)
+
+
+def test_data_report_splits_pour_into_narrow_and_wide_openings(smoke_data, tmp_path):
+    from cpmlang.bench.demonstrations import pour_openings, run_data_benchmark
+
+    openings = pour_openings(smoke_data)
+    assert openings["candidates"] == 20 and 0 < openings["narrow_share"] < 1
+    assert sum(row["simulated"] for row in openings["anchors"].values()) == 20
+    assert "Pour into narrow openings" in run_data_benchmark(smoke_data, tmp_path)

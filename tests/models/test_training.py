@@ -139,6 +139,8 @@ def test_train_export_and_resume(synthetic_data, tmp_path):
         "- steps: 6",
         "## Validation",
         "best_val_loss",
+        "plateau_step_95",
+        "curve",
         "## Command",
         "cpmlang train primitive align --config tiny",
         "## Git commit",
@@ -151,6 +153,17 @@ def test_train_export_and_resume(synthetic_data, tmp_path):
     )
     assert again.steps == 10  # continued from step 6, with the run's saved config
     assert load_primitive(out).config.name == "tiny"
+
+
+def test_the_plateau_is_the_first_step_with_95_percent_of_the_improvement():
+    from cpmlang.training import BestWeights
+
+    best = BestWeights()
+    assert best.plateau_step() is None and best.curve() == []
+    best.history = [(10, 1.0), (20, 0.5), (30, 0.06), (40, 0.0), (50, 0.02)]
+    assert best.plateau_step() == 40  # 0.06 is 94% of the way from 1.0 to 0.0
+    assert best.plateau_step(0.9) == 30
+    assert best.curve(3) == [[10, 1.0], [30, 0.06], [50, 0.02]]
 
 
 def test_resume_without_checkpoint(synthetic_data, tmp_path):
