@@ -211,4 +211,29 @@ def build_trainer(
     if batches_per_epoch is not None:
         settings["log_every_n_steps"] = max(1, min(50, batches_per_epoch))
     settings.update(options)
+    if str(settings.get("precision", "")).startswith("bf16") and settings["accelerator"] == "cpu":
+        settings["precision"] = cpu_precision(settings["precision"])
     return pl.Trainer(**{k: v for k, v in settings.items() if v is not None})
+
+
+def cpu_has_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (x86 ``avx512_bf16`` or ``amx_bf16``, or an
+    ARM CPU with ``bf16``); elsewhere torch emulates it, about 7x slower than float32 (measured
+    on an AVX2 AMD EPYC: a 32768x128x256 linear layer 0.38 s in bf16 autocast, 0.05 s in float32)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return "AVX512" in torch.backends.cpu.get_cpu_capability()
+    return bool({"avx512_bf16", "amx_bf16", "bf16"} & set(flags))
+
+
+def cpu_precision(precision: str) -> str:
+    """``precision`` for a CPU training: a bf16 precision becomes ``32-true`` on a CPU without
+    native bfloat16 (:func:`cpu_has_bf16`), with a warning; anything else is kept."""
+    if not str(precision).startswith("bf16") or cpu_has_bf16():
+        return precision
+    warnings.warn(
+        f"precision {precision}: this CPU has no native bfloat16 (torch would emulate it, ~7x slower); training in 32-true",
+        stacklevel=3,
+    )
+    return "32-true"

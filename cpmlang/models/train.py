@@ -530,7 +530,7 @@ def _card(relation, config, data, trainer, result, exported, devices, strategy, 
             "batch_size_per_device": config.batch_size,
             "devices": devices,
             "strategy": strategy,
-            "precision": config.precision,
+            "precision": trainer.precision,  # as trained: a bf16 preset runs in 32-true on a CPU without bf16
             "optimizer": f"Adam lr={config.lr:g}, grad clip {config.grad_clip:g}",
             "loss": config.loss,
             "stopping_rule": {

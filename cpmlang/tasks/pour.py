@@ -38,6 +38,10 @@ holding once every particle is at rest or decided, and take particles that fell 
 outside A out of the world. ``PourPhysics.reference()`` does none of this (every trial settles
 its own particles and holds for the full time); ``cpmlang bench world`` scores the reference
 trajectories both ways in one run and reports the difference.
+
+Length (~375 lines, over the project's ~300): the task and the particle physics of its score
+(filling, settling, the servo, deciding particles); the physics serves this score alone, and
+the constants it is tuned by sit beside the rule they implement.
 """
 
 from __future__ import annotations

@@ -184,3 +184,15 @@ def test_train_leaves_the_thread_count_alone(synthetic_data, tmp_path):
         threads=2,
     )
     assert torch.get_num_threads() == before
+
+
+def test_bf16_falls_back_to_32_bit_on_a_cpu_without_bf16(monkeypatch):
+    import cpmlang.training as training
+
+    monkeypatch.setattr(training, "cpu_has_bf16", lambda: False)
+    with pytest.warns(UserWarning, match="no native bfloat16"):
+        assert training.cpu_precision("bf16-mixed") == "32-true"
+    assert training.cpu_precision("32-true") == "32-true"
+    assert training.build_trainer(precision="bf16-mixed", accelerator="cpu").precision == "32-true"
+    monkeypatch.setattr(training, "cpu_has_bf16", lambda: True)
+    assert training.cpu_precision("bf16-mixed") == "bf16-mixed"
