@@ -24,13 +24,14 @@ PAIRS = {"pour": POUR_PAIRS, "safe_place": PLACE_PAIRS}
 
 
 def reference_poses(task, scene, seed: int) -> np.ndarray:
-    """A good trajectory for the timing trials, so that the physics runs its full course: for
-    pour the pre-v2 expert (from the seed's side, tilt 95-135 degrees, aiming A's middle), for
-    safe_place the task's expert."""
+    """A good trajectory for the timing trials, so that the physics runs its full course: the
+    pre-v2 experts, whose draws nearly always succeed (pour: from the seed's side, tilt 95-135
+    degrees, aiming A's middle; safe_place: a lean of up to 12 degrees, any yaw, centred)."""
     rng = np.random.default_rng(seed)
     if task.name == "pour":
         return task.expert_poses(scene, side_angle=float(rng.uniform(0, 2 * np.pi)), tilt=float(np.radians(rng.uniform(95, 135))))
-    return task.expert_poses(scene, **task.draw_params(rng))
+    lean, direction, yaw = np.radians(rng.uniform(0, 12)), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)
+    return task.expert_poses(scene, lean=float(lean), lean_direction=float(direction), yaw=float(yaw))
 
 
 def _timed(function, *args, **kwargs) -> tuple[float, object]:
@@ -114,8 +115,8 @@ def run_world_benchmark(out_dir: str | Path = "results", seeds: int = 3, object_
         f"| pour trial, reference physics (20 solver iterations, full settle and hold in every trial) | {data['s_per_pour_trial_reference']} s |",
         f"| safe_place trial (kinematic sweep) | {data['ms_per_place_trial']} ms (max {data['ms_per_place_trial_max']} ms) |",
         "",
-        "Times are medians over the trials, on one process. Reference trajectories (the pre-v2 pour expert: "
-        "tilt 95-135 degrees aimed at A's middle; the safe_place expert) scored "
+        "Times are medians over the trials, on one process. Reference trajectories (the pre-v2 experts: pour "
+        "tilting 95-135 degrees aimed at A's middle, safe_place leaning up to 12 degrees, centred) scored "
         f"{data['reference_pour_mean_score']} (pour) and {data['reference_place_mean_score']} (safe_place) on average; "
         f"pour with the reference physics {data['reference_pour_mean_score_reference_physics']}, the same trajectories "
         f"differing by {data['pour_score_difference_mean']} points on average and {data['pour_score_difference_max']} at most.",
