@@ -60,15 +60,17 @@ def pour_openings(data_dir: str | Path) -> dict | None:
 
     from cpmlang.data.experts import plan_case
     from cpmlang.data.generate import task_attempts
+    from cpmlang.data.shards import read_manifest
     from cpmlang.objects import generate
     from cpmlang.sim.scenes import scene_object_seeds
 
     attempts = task_attempts(data_dir, "pour")
     if attempts is None or not len(attempts["index"]):
         return None
+    base_seed = int(read_manifest(Path(data_dir) / "pour" / "manifest.json")["base_seed"])
     narrow, anchors = [], {}
     for index, anchor, success in zip(attempts["index"], attempts["anchor_category"], attempts["success"]):
-        case = plan_case("pour", int(index))
+        case = plan_case("pour", int(index), base_seed)
         seeds = scene_object_seeds(case.scene_seed)
         f = generate(case.function_category, seeds["function"]).info["inner_radius_top"]
         a = generate(case.anchor_category, seeds["anchor"]).info["inner_radius_top"]

@@ -86,7 +86,7 @@ def run_gates(
                     [replay.sample(scene, samples, seed=index), average.sample(scene, 1, seed=index), demo.poses[None]]
                 )
                 jobs.append((scene, poses))
-                layout.append((split, demo.demo_id))
+                layout.append((split, demo.anchor_category))
     scores = [None] * len(jobs)
     indexed = list(enumerate(jobs))
     executor = make_executor("local", workers)
@@ -108,6 +108,18 @@ def run_gates(
             row[key] = float(values.mean())
             row[f"{key}_ci"] = bootstrap_interval(values)
         rows[split] = row
+    # The same scores by anchor category over all splits: which anchors forgive (a diagnosis;
+    # the gates are judged per split above).
+    by_anchor: dict[str, dict] = {}
+    for (_, anchor), case in zip(layout, scores):
+        entry = by_anchor.setdefault(anchor, {"cases": 0, "replay": [], "average_pose": [], "expert": []})
+        entry["cases"] += 1
+        entry["replay"].append(float(np.mean(case[:samples])))
+        entry["average_pose"].append(case[samples])
+        entry["expert"].append(case[-1])
+    for entry in by_anchor.values():
+        for key in ("replay", "average_pose", "expert"):
+            entry[key] = float(np.mean(entry[key]))
     failures = []
     for split, row in rows.items():
         if not row["cases"]:
@@ -119,7 +131,15 @@ def run_gates(
             failures.append(f"{split}: average pose scores {row['average_pose']:.1f} > {AVERAGE_MAX:g}")
         if row["expert"] < EXPERT_MIN:
             failures.append(f"{split}: the expert's stored poses score {row['expert']:.1f} < {EXPERT_MIN:g}")
-    data = {"task": TASK, "cases": cases, "samples": samples, "splits": rows, "failures": failures, "passed": not failures}
+    data = {
+        "task": TASK,
+        "cases": cases,
+        "samples": samples,
+        "splits": rows,
+        "by_anchor": by_anchor,
+        "failures": failures,
+        "passed": not failures,
+    }
 
     def cell(row, key):
         low, high = row[f"{key}_ci"]
@@ -142,6 +162,15 @@ def run_gates(
         ],
         "",
         "**All gates hold.**" if not failures else "**Gates failed:** " + "; ".join(failures) + ".",
+        "",
+        "The same cases by anchor category (all splits together; a diagnosis, not a gate):",
+        "",
+        "| anchor | cases | replay | average pose | expert |",
+        "|---|---:|---:|---:|---:|",
+        *[
+            f"| {anchor} | {e['cases']} | {e['replay']:.1f} | {e['average_pose']:.1f} | {e['expert']:.1f} |"
+            for anchor, e in sorted(by_anchor.items())
+        ],
     ]
     write_result("gates", data, "\n".join(lines), out_dir, command=command or f"cpmlang bench gates --data {data_dir}")
     return data

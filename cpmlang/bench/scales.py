@@ -73,9 +73,9 @@ SCALES: dict[str, Scale] = {
         sampler="ddim",
         sampler_steps=4,
         categories={"pour": ("mug",), "safe_place": ("fork",)},
-        generate={"pour": 12, "safe_place": 18},
+        generate={"pour": 18, "safe_place": 18},
         gates=False,  # a dozen demonstrations cannot carry the gates' means
-        cost="about 2 minutes on 2 loaded cores: ~30 s to simulate 30 candidates, 24 tiny trainings "
+        cost="about 2 minutes on 2 loaded cores: ~30 s to simulate 36 candidates, 24 tiny trainings "
         "(~1 s each), 30 experiments x 2-4 cases x 2 samples (pour trials ~1 s each dominate)",
     ),
     "cpu": Scale(

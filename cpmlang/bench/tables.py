@@ -57,8 +57,15 @@ __all__ = [
 ]
 
 
+# Base seeds of the smoke dataset, per task: with world v2's experts (38% of pour candidates
+# kept) base seed 0's 18 pour candidates leave the instance split without a pour test
+# demonstration; base seed 2 gives 7 demonstrations, 3 instance-test and 2 held-out mugs.
+SMOKE_BASE_SEEDS = {"pour": 2, "safe_place": 0}
+
+
 def ensure_smoke_data(folder: Path, sizes: dict[str, int]) -> Path:
-    """Simulate a small dataset (both tasks) into ``folder`` unless it is already complete."""
+    """Simulate a small dataset (both tasks) into ``folder`` unless it is already complete
+    (candidates from :data:`SMOKE_BASE_SEEDS`)."""
     from cpmlang.data.examples import build_examples, skill_graphs
     from cpmlang.data.generate import generate_dataset, load_demonstrations
     from cpmlang.data.splits import write_splits
@@ -68,7 +75,7 @@ def ensure_smoke_data(folder: Path, sizes: dict[str, int]) -> Path:
     if marker.is_file() and json.loads(marker.read_text()) == sizes:
         return folder
     for task, count in sizes.items():
-        generate_dataset(task, count, folder, workers=1, shard_size=6, progress=False)
+        generate_dataset(task, count, folder, workers=1, shard_size=6, base_seed=SMOKE_BASE_SEEDS.get(task, 0), progress=False)
     demos = load_demonstrations(folder)
     write_splits(demos, folder)
     build_examples(demos, skill_graphs(skills_dir()), folder)

@@ -16,7 +16,7 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="session")
 def smoke_data(tmp_path_factory):
-    """The smoke scale's dataset (12 pour + 18 safe_place candidates), simulated once."""
+    """The smoke scale's dataset (18 pour + 18 safe_place candidates), simulated once."""
     from cpmlang.bench.scales import SCALES
     from cpmlang.bench.tables import ensure_smoke_data
 

@@ -16,7 +16,7 @@ def test_mean_pose_of_rigid_poses():
     from scipy.spatial.transform import Rotation
 
     poses = np.tile(np.eye(4), (3, 1, 1))
-    poses[:, :3, :3] = Rotation.from_euler("z", [-20, 0, 20], degrees=True).as_matrix()
+    poses[:, :3, :3] = Rotation.from_euler("z", [[-20], [0], [20]], degrees=True).as_matrix()
     poses[:, :3, 3] = [[0, 0, 0], [1, 0, 0], [2, 3, 0]]
     mean = mean_pose(poses)
     np.testing.assert_allclose(mean[:3, :3], np.eye(3), atol=1e-12)  # symmetric turns cancel
@@ -36,6 +36,7 @@ def test_gates_score_the_references_and_report_them(smoke_data, tmp_path):
         assert 0 <= row["replay"] <= 100 and 0 <= row["average_pose"] <= 100
         assert row["expert"] >= 70  # ... and the scorer, deterministic, still rewards them
     assert data["passed"] == (not data["failures"])
+    assert sum(e["cases"] for e in data["by_anchor"].values()) == sum(row["cases"] for row in rows.values())
     report = (tmp_path / "gates.md").read_text()
     assert "| split | cases | replay | average pose | expert |" in report
     assert json.loads((tmp_path / "gates.json").read_text())["splits"].keys() == data["splits"].keys()
@@ -48,6 +49,6 @@ def test_data_report_splits_pour_into_narrow_and_wide_openings(smoke_data, tmp_p
     from cpmlang.bench.demonstrations import pour_openings, run_data_benchmark
 
     openings = pour_openings(smoke_data)
-    assert openings["candidates"] == 20 and 0 < openings["narrow_share"] < 1
-    assert sum(row["simulated"] for row in openings["anchors"].values()) == 20
+    assert openings["candidates"] == 18 and 0 < openings["narrow_share"] < 1
+    assert sum(row["simulated"] for row in openings["anchors"].values()) == 18
     assert "Pour into narrow openings" in run_data_benchmark(smoke_data, tmp_path)
