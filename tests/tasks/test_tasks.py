@@ -128,7 +128,7 @@ def hover_task(tmp_path, monkeypatch):
 @pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
 def test_a_new_task_is_one_module(hover_task, tmp_path, capsys):
     assert task_names() == ("hover", "pour", "safe_place")
-    assert roles("cup") == ((), ("hover", "safe_place"))
+    assert roles("cup") == ((), ("hover", "pour", "safe_place"))
     case = plan_case("hover", 4)
     assert case.function_category in ("knife", "fork") and case.anchor_category == "cup" and set(case.params) == {"height"}
     scene = make_scene(case.function_category, case.anchor_category, case.scene_seed)
