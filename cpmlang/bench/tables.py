@@ -102,6 +102,7 @@ def run_tables(
     sampler_steps: int | None = None,
     backend: str = "local",
     ray_address: str | None = None,
+    gates: bool = True,
 ) -> dict:
     """Compute (or take from the cache) the selected experiments and write the report.
 
@@ -119,6 +120,10 @@ def run_tables(
             trainings are reused, and the report goes to ``<default out>-<sampler><steps>``.
         backend, ray_address: where the jobs run (``local`` or ``ray``; :mod:`cpmlang.parallel`).
             The cache and its keys are the same with either.
+        gates: run the world's gates first where the scale asks for them
+            (:mod:`cpmlang.bench.gates`; a failing gate raises
+            :class:`~cpmlang.bench.gates.GateFailure`); False (``--no-gates``) skips them and
+            logs that it did.
 
     Returns:
         A summary: ``trained``, ``train_cached``, ``evaluated``, ``eval_cached``, ``skipped``
@@ -177,7 +182,9 @@ def run_tables(
         summary["to_evaluate"] = [f"{e.name}@{s}" for e, s in to_evaluate]
         return summary
 
-    if scale.gates and any(e.task == "pour" for e in selected):
+    if scale.gates and not gates:
+        log("world gates skipped (--no-gates): this world's tables may reward an average pose (results/gates.md)")
+    elif scale.gates and any(e.task == "pour" for e in selected) and not dry_run:
         from cpmlang.bench.gates import check_gates
 
         log("world gates (results/gates.md) before any table ...")

@@ -229,6 +229,11 @@ def register(subparsers) -> None:
     tables.add_argument(
         "--sampler-steps", type=positive_int, default=None, help="denoising steps of --sampler (default: the sampler's own)"
     )
+    tables.add_argument(
+        "--no-gates",
+        action="store_true",
+        help="run the tables without the world's gates (cpmlang bench gates) first, saying so in the log",
+    )
     tables.add_argument("--dry-run", action="store_true", help="list the experiments to train and evaluate, and what is cached")
     tables.add_argument("--scales", action="store_true", help="print the scales' sizes and costs and exit")
     tables.set_defaults(func=_tables)
@@ -305,6 +310,7 @@ def _tables(args) -> int:
         sampler_steps=args.sampler_steps,
         backend=args.backend,
         ray_address=args.ray_address,
+        gates=not args.no_gates,
     )
 
 

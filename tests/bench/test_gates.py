@@ -52,3 +52,18 @@ def test_data_report_splits_pour_into_narrow_and_wide_openings(smoke_data, tmp_p
     assert openings["candidates"] == 18 and 0 < openings["narrow_share"] < 1
     assert sum(row["simulated"] for row in openings["anchors"].values()) == 18
     assert "Pour into narrow openings" in run_data_benchmark(smoke_data, tmp_path)
+
+
+def test_tables_stop_at_failing_gates_unless_told_not_to(smoke_data, tmp_path):
+    from cpmlang.bench.gates import GateFailure
+    from cpmlang.bench.scales import SCALES
+    from cpmlang.bench.tables import run_tables
+
+    gated = SCALES["smoke"].with_changes(gates=True)
+    options = dict(data_dir=smoke_data, out_dir=tmp_path / "out", cache_dir=tmp_path / "cache", only=["pour/category:mug/replay"])
+    messages = []
+    with pytest.raises(GateFailure, match="fails its gates"):
+        run_tables(gated, log=messages.append, **options)
+    assert (tmp_path / "out" / "gates.md").is_file() and not (tmp_path / "out" / "REPORT.md").exists()
+    summary = run_tables(gated, log=messages.append, gates=False, **options)
+    assert summary["evaluated"] and any("gates skipped" in m for m in messages)
