@@ -41,12 +41,13 @@ class GateFailure(CpmError):
     """A world that fails a gate; the message carries the numbers."""
 
 
-def _score_case(job: tuple) -> list[float]:
-    """Scores of one case's trajectories (n, 2, 4, 4), one simulator for them all."""
+def _score_case(job: tuple) -> tuple[int, list[float]]:
+    """(index, scores) of one case ``(index, (scene, trajectories (n, 2, 4, 4)))``, one
+    simulator for all its trajectories."""
     from cpmlang.tasks import score_trajectories
 
-    scene, poses = job
-    return [r.score for r in score_trajectories(scene, TASK, poses)]
+    index, (scene, poses) = job
+    return index, [r.score for r in score_trajectories(scene, TASK, poses)]
 
 
 def run_gates(
@@ -88,9 +89,7 @@ def run_gates(
                 jobs.append((scene, poses))
                 layout.append((split, demo.anchor_category))
     scores = [None] * len(jobs)
-    indexed = list(enumerate(jobs))
-    executor = make_executor("local", workers)
-    for index, result in executor.map_unordered(_indexed_score, indexed):
+    for index, result in make_executor("local", workers).map_unordered(_score_case, list(enumerate(jobs))):
         scores[index] = result
     rows = {}
     for split in splits:
@@ -174,11 +173,6 @@ def run_gates(
     ]
     write_result("gates", data, "\n".join(lines), out_dir, command=command or f"cpmlang bench gates --data {data_dir}")
     return data
-
-
-def _indexed_score(item: tuple) -> tuple[int, list[float]]:
-    index, job = item
-    return index, _score_case(job)
 
 
 def check_gates(data_dir: str | Path, out_dir: str | Path | None = None, **options) -> dict:

@@ -184,7 +184,7 @@ def run_tables(
 
     if scale.gates and not gates:
         log("world gates skipped (--no-gates): this world's tables may reward an average pose (results/gates.md)")
-    elif scale.gates and any(e.task == "pour" for e in selected) and not dry_run:
+    elif scale.gates and any(e.task == "pour" for e in selected):
         from cpmlang.bench.gates import check_gates
 
         log("world gates (results/gates.md) before any table ...")

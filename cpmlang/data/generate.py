@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from cpmlang.data.experts import expert_poses, plan_case
-from cpmlang.data.shards import Demonstration, read_manifest, read_shard, start_or_resume, write_shard
+from cpmlang.data.shards import Demonstration, read_attempts, read_manifest, read_shard, start_or_resume, write_shard
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_save_npz
 from cpmlang.tasks import get_task
@@ -183,7 +183,7 @@ def task_attempts(data_dir: str | Path, task: str) -> dict[str, np.ndarray] | No
     keys = ("index", "function_category", "anchor_category", "score", "success")
     parts: dict[str, list] = {key: [] for key in keys}
     for path in sorted(task_dir.glob("shard-*.npz")):
-        _, attempts = read_shard(path)
+        attempts = read_attempts(path)
         for key in keys:
             parts[key].append(np.asarray(attempts[key]))
     return {key: np.concatenate(values) if values else np.zeros(0) for key, values in parts.items()}

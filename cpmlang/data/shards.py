@@ -114,14 +114,29 @@ def write_shard(path: Path, kept: list[tuple], attempts: list[dict]) -> None:
     atomic_save_npz(path, **arrays)
 
 
-def read_shard(path: Path) -> tuple[list[Demonstration], dict[str, np.ndarray]]:
-    """Read one shard: its demonstrations and its attempts table."""
+def _load_shard(path: Path, keys=None) -> dict[str, np.ndarray]:
+    """The arrays of a shard (only those for which ``keys(name)`` holds, when given)."""
     try:
-        data = dict(np.load(path, allow_pickle=False))
+        with np.load(path, allow_pickle=False) as archive:
+            return {name: archive[name] for name in archive.files if keys is None or keys(name)}
     except Exception as error:  # noqa: BLE001 - any unreadable shard is the same user-facing problem
         raise CpmError(
             f"{path}: not a readable demonstration shard ({error}); delete it and rerun `cpmlang data generate` to rebuild it"
         ) from None
+
+
+def _attempts(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {k[len("attempt_") :]: v for k, v in data.items() if k.startswith("attempt_")}
+
+
+def read_attempts(path: Path) -> dict[str, np.ndarray]:
+    """Read only one shard's attempts table (no point clouds are decompressed)."""
+    return _attempts(_load_shard(path, lambda name: name.startswith("attempt_")))
+
+
+def read_shard(path: Path) -> tuple[list[Demonstration], dict[str, np.ndarray]]:
+    """Read one shard: its demonstrations and its attempts table."""
+    data = _load_shard(path)
     demos = []
     for i, demo_id in enumerate(data["demo_ids"]):
         f0, f1 = data["function_offsets"][i : i + 2]
@@ -145,8 +160,7 @@ def read_shard(path: Path) -> tuple[list[Demonstration], dict[str, np.ndarray]]:
                 score=float(data["score"][i]),
             )
         )
-    attempts = {k[len("attempt_") :]: v for k, v in data.items() if k.startswith("attempt_")}
-    return demos, attempts
+    return demos, _attempts(data)
 
 
 # -- manifests -----------------------------------------------------------------------------------

@@ -2,7 +2,7 @@
 
 Objects: F is a mug, pan, bowl or wine glass; A is a bowl or pot (wide openings) or a mug or
 cup (openings as narrow as F's or narrower), drawn uniformly, so that about half of the cases
-pour into an opening no wider than F's (``cpmlang data stats`` reports the share).
+pour into an opening no wider than F's (``cpmlang bench data`` reports the share).
 
 Expert (:meth:`Pour.draw_params`, :func:`cpmlang.sim.reference_poses.good_pour_poses`): it
 samples the task, not the answer. From any side of A, F tilts by 60-150 degrees, its lowest
@@ -10,8 +10,7 @@ point 0.5-8 cm above A's top, aiming anywhere in A's opening (a point drawn unif
 disk of A's rim radius) with a point of its own rim from the centre to 70% of the way to the
 lip; F starts upright, up to 12 cm beside where it ends and up to 5 cm higher. Tilt speed is
 not the expert's: a trajectory is two key poses, and the score executes every path at the same
-speeds. Most draws spill: only the
-successes are kept.
+speeds. Most draws spill: only the successes are kept.
 
 Score (docs/formats.md, Task scores), in this order:
 
@@ -19,11 +18,10 @@ Score (docs/formats.md, Task scores), in this order:
    spilled before the pour began; score 0 (``start_upright`` false).
 2. Interpenetration of F and A (any part of F, its handle included) anywhere along the path:
    score 0.
-3. Otherwise F is filled with up to :data:`NUM_PARTICLES` spheres of radius
+3. Otherwise F is filled from its floor up with up to :data:`NUM_PARTICLES` spheres of radius
    :data:`PARTICLE_RADIUS` (:class:`PourPhysics` can ask for more and smaller ones), never above
-   :data:`FILL_LIMIT` of its depth (a brim-full mug spills on the way)
-   from its floor up (the particles settle in F standing upright, once per scene; ``fill`` is
-   the share of F's cavity depth they reach), F is driven along the path by a velocity servo and
+   :data:`FILL_LIMIT` of its depth (a brim-full mug spills on the way); they settle in F
+   standing upright, once per scene, and ``fill`` is the share of F's depth they reach. F is driven along the path by a velocity servo and
    held at the end until every particle has come to rest or has been decided (on the table
    outside A, or deep in A), at most 1.5 s (:data:`HOLD_S`). Score = percentage of particles inside
    A's cavity (within its radius at their height, above its floor, at most :data:`ABOVE_RIM`
@@ -286,9 +284,9 @@ def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, set
     active = list(range(len(particles)))
     judge = _Judge(simulator, physics.particle_radius)
 
-    def step(count: int) -> bool:
-        """One physics step; every DECIDE_EVERY-th, take out spilled particles. True once every
-        remaining particle is at rest or decided."""
+    def step(count: int, holding: bool) -> bool:
+        """One physics step; every DECIDE_EVERY-th, take out spilled particles, and while
+        ``holding`` tell whether every remaining particle is at rest or decided."""
         sim.stepSimulation()
         if count % DECIDE_EVERY:
             return False
@@ -303,7 +301,7 @@ def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, set
                 sim.removeBody(particles[index])
             positions = positions[~spilled]
             ids = [particles[i] for i in active]
-        if not physics.early_stop:
+        if not (holding and physics.early_stop):
             return False
         speeds = np.array([np.linalg.norm(sim.getBaseVelocity(b)[0]) for b in ids]) if ids else np.zeros(0)
         return bool(np.all((speeds < REST_SPEED) | judge.deep_in_anchor(positions)))
@@ -318,14 +316,14 @@ def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, set
         for waypoint in simulator.waypoints(poses, fractions[first : first + _WAYPOINT_CHUNK]):
             _servo(sim, function, simulator.body_pose(waypoint))
             count += 1
-            step(count)
+            step(count, holding=False)
     held = 0
     min_hold, max_hold = int(round(physics.min_hold_s / TIMESTEP)), int(round(HOLD_S[1] / TIMESTEP))
     while held < max_hold:
         _servo(sim, function, end_pose)
         held += 1
         count += 1
-        if step(count) and held >= min_hold:
+        if step(count, holding=True) and held >= min_hold:
             break
     for index in active:
         final[index] = sim.getBasePositionAndOrientation(particles[index])[0]
