@@ -54,6 +54,10 @@ class Variant:
     ranking: str = "start"
 
 
+def _named(name: str, update: str, steps: int | None, **options) -> Variant:
+    return Variant(name, SamplerSpec(name, update, steps, **options))
+
+
 def _corrected(steps: int, size: float, count: int = 1) -> SamplerSpec:
     return SamplerSpec(f"ddpm-{steps}+ula{count}x{size:g}", "ddpm", steps, corrector_steps=count, corrector_size=size)
 
@@ -87,6 +91,44 @@ VARIANTS = [
     Variant("ddim-35-eta0.5-s0.5", SamplerSpec("ddim-35-eta0.5-s0.5", "ddim", 35, eta=0.5, spacing=0.5)),
     Variant("ddim-35-eta0.5-s0.7", SamplerSpec("ddim-35-eta0.5-s0.7", "ddim", 35, eta=0.5, spacing=0.7)),
     Variant("ddim-35-eta0.5-s0.85", SamplerSpec("ddim-35-eta0.5-s0.85", "ddim", 35, eta=0.5, spacing=0.85)),
+    # Round 6 (session 10, validation): the composition divides by the standard-normal prior
+    # that every primitive's normalised coordinates share (Bayes' rule for independent
+    # constraints), so that at high noise the sum is one prior's noise, not C of them.
+    Variant("ddpm-200 ratio", get_sampler("ddpm"), composition="ratio"),
+    Variant("ddim-20 ratio", get_sampler("ddim", 20), composition="ratio"),
+    Variant("ddim-35 ratio", get_sampler("ddim", 35), composition="ratio"),
+    Variant("ddim-35-eta0.5 ratio", SamplerSpec("ddim-35-eta0.5", "ddim", 35, eta=0.5), composition="ratio"),
+    Variant("ddim-40-eta0.5 ratio", SamplerSpec("ddim-40-eta0.5", "ddim", 40, eta=0.5), composition="ratio"),
+    Variant("ddpm-40 ratio", get_sampler("ddpm", 40), composition="ratio"),
+    # Round 7 (session 10, validation): the data prediction clamped to the data's range
+    # (|x0| <= c in the reference's normalised coordinates; validation data reach 3.1).
+    _named("ddim-35-eta0.5-clip4", "ddim", 35, eta=0.5, clip=4.0),
+    _named("ddim-35-eta0.5-clip6", "ddim", 35, eta=0.5, clip=6.0),
+    _named("ddim-35-clip4", "ddim", 35, clip=4.0),
+    _named("ddim-20-eta0.5-clip4", "ddim", 20, eta=0.5, clip=4.0),
+    _named("ddpm-40-clip4", "ddpm", 40, clip=4.0),
+    _named("ddpm-200-clip4", "ddpm", None, clip=4.0),
+    # Round 8 (session 10, all 144 validation cases): around the respaced DDPM with clip 4.
+    _named("ddpm-35-clip4", "ddpm", 35, clip=4.0),
+    _named("ddpm-40-clip3", "ddpm", 40, clip=3.0),
+    _named("ddpm-40-clip5", "ddpm", 40, clip=5.0),
+    _named("ddim-40-eta0.8-clip4", "ddim", 40, eta=0.8, clip=4.0),
+    # Round 9 (session 10, 144 validation cases): 36 steps (a fifth of DDPM-200's time with
+    # the ranking), tighter clips.
+    _named("ddpm-36-clip3", "ddpm", 36, clip=3.0),
+    _named("ddpm-36-clip2.5", "ddpm", 36, clip=2.5),
+    _named("ddim-36-eta0.8-clip3", "ddim", 36, eta=0.8, clip=3.0),
+    _named("ddpm-200-clip3", "ddpm", None, clip=3.0),
+    _named("ddpm-36-clip3-s1.3", "ddpm", 36, clip=3.0, spacing=1.3),
+    # Round 10 (session 10, 144 validation cases): the last steps the schedule's own (their
+    # failures differ from DDPM-200's mostly in paths that touch A near the end pose), and
+    # more noise than the posterior's (DDIM eta above 1).
+    _named("ddpm-36-clip3-tail8", "ddpm", 36, clip=3.0, tail=8),
+    _named("ddpm-36-clip3-tail16", "ddpm", 36, clip=3.0, tail=16),
+    _named("ddim-36-eta0.8-clip3-tail12", "ddim", 36, eta=0.8, clip=3.0, tail=12),
+    _named("ddim-36-eta1.3-clip3", "ddim", 36, eta=1.3, clip=3.0),
+    Variant("ddpm-36-clip3 ratio", SamplerSpec("ddpm-36-clip3", "ddpm", 36, clip=3.0), composition="ratio"),
+    Variant("ddpm-40-clip4 ratio", SamplerSpec("ddpm-40-clip4", "ddpm", 40, clip=4.0), composition="ratio"),
 ]
 # Reported beside them on the test cases: the naive loop (speed), the paper's direct sum
 # (ablation), the default with the path-contact ranking.
@@ -166,15 +208,16 @@ def score_variant(
     drawn = [(split, case) for split in primitives for case in cases(data_dir, task, part, count, split)]
     for index, (split, (demo, scene)) in enumerate(drawn):
         result = _run(variant, graph, scene, samples, index, primitives[split])
-        trials = score_trajectories(scene, task, result.poses)
+        scores, successes, diverged = _score_samples(scene, task, result.poses, score_trajectories)
         records.append(
             {
                 "split": split,
                 "demo_id": demo.demo_id,
                 "function_category": demo.function_category,
-                "scores": [float(t.score) for t in trials],
-                "successes": [bool(t.success) for t in trials],
+                "scores": scores,
+                "successes": successes,
                 "seconds": round(result.seconds, 4),
+                **({"diverged": diverged} if diverged else {}),
             }
         )
     return {
@@ -187,6 +230,26 @@ def score_variant(
         "part": part,
         "cases": records,
     }
+
+
+def _score_samples(scene, task: str, poses, score_trajectories) -> tuple[list[float], list[bool], int]:
+    """Scores and successes of K samples; a sample whose key pose lies beyond the scorer's
+    travel limit (a sampler that diverged) scores 0 instead of stopping the study."""
+    try:
+        trials = score_trajectories(scene, task, poses)
+        return [float(t.score) for t in trials], [bool(t.success) for t in trials], 0
+    except CpmError:
+        scores, successes, diverged = [], [], 0
+        for sample in poses:
+            try:
+                (trial,) = score_trajectories(scene, task, sample[None])
+                scores.append(float(trial.score))
+                successes.append(bool(trial.success))
+            except CpmError:
+                scores.append(0.0)
+                successes.append(False)
+                diverged += 1
+        return scores, successes, diverged
 
 
 def timing_key(variant: Variant) -> str:

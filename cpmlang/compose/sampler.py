@@ -77,7 +77,7 @@ class ConstraintTerm:
     function_centroid: Tensor
 
 
-COMPOSITIONS = ("pullback", "sum")
+COMPOSITIONS = ("pullback", "ratio", "sum")
 
 
 class ComposedSampler:
@@ -203,12 +203,15 @@ class ComposedSampler:
             ref = self.reference.primitive.normalizer
             inputs = [u] + [term.primitive.normalizer.normalize(others[j]) for j, term in enumerate(self.terms[1:])]
             predictions = self._predict_all(inputs, t)
-            noise = self.reference.weight * predictions[0]
             if others is None:
-                return noise, predictions
+                return self.reference.weight * predictions[0], predictions
             eps = torch.stack(predictions[1:])  # (C - 1, K, 2, 6)
             if self.composition == "sum":
-                return noise + (self._weights * eps).sum(0), predictions
+                return self.reference.weight * predictions[0] + (self._weights * eps).sum(0), predictions
+            prior = self._prior_scale(t)
+            noise = self.reference.weight * (predictions[0] - prior * u) + prior * u
+            if prior:
+                eps = eps - prior * torch.stack(inputs[1:])
             # z_j = (xi_j - mean_j) / std_j and xi = std_ref u + mean_ref: the chain rule scales
             # the covector by 1 / std_j before and by std_ref after the SE(3) part.
             pulled = pull_back_covector(xi, others, self._anchor_offsets, eps / self._stds)
@@ -228,10 +231,20 @@ class ComposedSampler:
                 predictions = self._predict_all([z.detach() for z in inputs], t)
         if self.composition == "sum":
             return sum(term.weight * eps for term, eps in zip(self.terms, predictions)), predictions
+        prior = self._prior_scale(t) if len(self.terms) > 1 else 0.0
         with torch.enable_grad():
-            total = sum(term.weight * (z * eps).sum() for term, z, eps in zip(self.terms, inputs, predictions))
+            total = sum(
+                term.weight * (z * (eps - prior * z.detach())).sum() for term, z, eps in zip(self.terms, inputs, predictions)
+            )
             (noise,) = torch.autograd.grad(total, u)
-        return noise, predictions
+        return noise + prior * u.detach(), predictions
+
+    def _prior_scale(self, t: int) -> float:
+        """``sqrt(1 - abar_t)`` for the ``ratio`` composition, 0 otherwise: the noise prediction of
+        the standard normal, ``sqrt(1 - abar_t) z``, is that factor times the state."""
+        if self.composition != "ratio":
+            return 0.0
+        return float((1.0 - self.schedule.alpha_bars[t]).sqrt())
 
     # -- sampling ----------------------------------------------------------------------------
 

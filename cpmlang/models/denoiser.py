@@ -202,44 +202,18 @@ class StackedDenoisers:
         first = denoisers[0]
         self.num_poses = first.config.num_poses
         self.time_embedding = first.time[0]
-        dtype = first.head[0].weight.dtype
-
-        def stack(get) -> Tensor:
-            return torch.stack([get(d).detach().to(dtype) for d in denoisers])
-
-        def linear(get) -> tuple[Tensor, Tensor]:
-            return stack(lambda d: get(d).weight.transpose(0, 1)), stack(lambda d: get(d).bias)[:, None]
-
-        self.pose = [linear(lambda d: d.pose_encoder[0]), linear(lambda d: d.pose_encoder[2])]
-        self.time = [linear(lambda d: d.time[1]), linear(lambda d: d.time[3])]
-        self.project = None if isinstance(first.project, nn.Identity) else linear(lambda d: d.project)
-        self.head = [linear(lambda d: d.head[0]), linear(lambda d: d.head[2])]
-        self.layers = []
-        for i, layer in enumerate(first.transformer.layers):
-            self.layers.append(
-                {
-                    "heads": layer.self_attn.num_heads,
-                    "eps": (layer.norm1.eps, layer.norm2.eps),
-                    "in": (
-                        stack(lambda d: d.transformer.layers[i].self_attn.in_proj_weight.transpose(0, 1)),
-                        stack(lambda d: d.transformer.layers[i].self_attn.in_proj_bias)[:, None],
-                    ),
-                    "out": linear(lambda d: d.transformer.layers[i].self_attn.out_proj),
-                    "ff1": linear(lambda d: d.transformer.layers[i].linear1),
-                    "ff2": linear(lambda d: d.transformer.layers[i].linear2),
-                    "norm1": (
-                        stack(lambda d: d.transformer.layers[i].norm1.weight)[:, None],
-                        stack(lambda d: d.transformer.layers[i].norm1.bias)[:, None],
-                    ),
-                    "norm2": (
-                        stack(lambda d: d.transformer.layers[i].norm2.weight)[:, None],
-                        stack(lambda d: d.transformer.layers[i].norm2.bias)[:, None],
-                    ),
-                }
-            )
+        weights = _stacked_weights(denoisers)
+        self.pose, self.time, self.project, self.head, self.layers = (
+            weights["pose"],
+            weights["time"],
+            weights["project"],
+            weights["head"],
+            weights["layers"],
+        )
+        dtype = weights["dtype"]
         self.final_norm = first.transformer.norm
         # The anchor, function and position parts of the tokens do not change between steps.
-        positions = stack(lambda d: d.position(d.positions))  # (C, 2 + N, pos_dim)
+        positions = weights["positions"]  # (C, 2 + N, pos_dim)
         self.parts = torch.stack([anchor_features.to(dtype), function_features.to(dtype)], dim=1)  # (C, 2, D)
         self.positions = positions
         self.dtype = dtype
@@ -296,6 +270,70 @@ class StackedDenoisers:
         pose_tokens = tokens.reshape(C, B, L, width)[:, :, 2:].reshape(C, B * N, width)
         out = _stacked_linear(torch.relu(_stacked_linear(pose_tokens, *self.head[0])), *self.head[1])
         return out.reshape(C, B, N, 6).to(x_t.dtype)
+
+
+# Stacked weights of recent denoiser sets: stacking costs about as much as 2-3 sampler steps and
+# depends on the networks only, not on the scene. Keyed by the networks' identities and their
+# parameters' version counters (an in-place update, e.g. an optimiser step, makes a new key);
+# the value holds the networks themselves, so an identity cannot be reused while cached.
+_STACK_CACHE: dict[tuple, tuple[list, dict]] = {}
+_STACK_CACHE_SIZE = 8
+
+
+def _stacked_weights(denoisers: list[PrimitiveDenoiser]) -> dict:
+    key = tuple((id(d), sum(p._version for p in d.parameters())) for d in denoisers)
+    cached = _STACK_CACHE.get(key)
+    if cached is not None:
+        return cached[1]
+    first = denoisers[0]
+    dtype = first.head[0].weight.dtype
+
+    def stack(get) -> Tensor:
+        return torch.stack([get(d).detach().to(dtype) for d in denoisers])
+
+    def linear(get) -> tuple[Tensor, Tensor]:
+        return stack(lambda d: get(d).weight.transpose(0, 1)), stack(lambda d: get(d).bias)[:, None]
+
+    pose = [linear(lambda d: d.pose_encoder[0]), linear(lambda d: d.pose_encoder[2])]
+    time = [linear(lambda d: d.time[1]), linear(lambda d: d.time[3])]
+    project = None if isinstance(first.project, nn.Identity) else linear(lambda d: d.project)
+    head = [linear(lambda d: d.head[0]), linear(lambda d: d.head[2])]
+    layers = []
+    for i, layer in enumerate(first.transformer.layers):
+        layers.append(
+            {
+                "heads": layer.self_attn.num_heads,
+                "eps": (layer.norm1.eps, layer.norm2.eps),
+                "in": (
+                    stack(lambda d: d.transformer.layers[i].self_attn.in_proj_weight.transpose(0, 1)),
+                    stack(lambda d: d.transformer.layers[i].self_attn.in_proj_bias)[:, None],
+                ),
+                "out": linear(lambda d: d.transformer.layers[i].self_attn.out_proj),
+                "ff1": linear(lambda d: d.transformer.layers[i].linear1),
+                "ff2": linear(lambda d: d.transformer.layers[i].linear2),
+                "norm1": (
+                    stack(lambda d: d.transformer.layers[i].norm1.weight)[:, None],
+                    stack(lambda d: d.transformer.layers[i].norm1.bias)[:, None],
+                ),
+                "norm2": (
+                    stack(lambda d: d.transformer.layers[i].norm2.weight)[:, None],
+                    stack(lambda d: d.transformer.layers[i].norm2.bias)[:, None],
+                ),
+            }
+        )
+    weights = {
+        "pose": pose,
+        "time": time,
+        "project": project,
+        "head": head,
+        "layers": layers,
+        "dtype": dtype,
+        "positions": stack(lambda d: d.position(d.positions)),
+    }
+    if len(_STACK_CACHE) >= _STACK_CACHE_SIZE:
+        del _STACK_CACHE[next(iter(_STACK_CACHE))]
+    _STACK_CACHE[key] = (list(denoisers), weights)
+    return weights
 
 
 def _stacked_linear(x: Tensor, weight_t: Tensor, bias: Tensor) -> Tensor:

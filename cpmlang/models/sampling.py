@@ -22,6 +22,15 @@ Update rules (``x`` in a model's normalised coordinates, ``ab_t`` the cumulative
   (Du et al. 2023, "Reduce, Reuse, Recycle": summed noise predictions are only approximately
   the composed score, and MCMC at each level corrects the samples towards the product).
 
+Clipping (``SamplerSpec.clip``): every step's data prediction ``x0`` is clamped to
+``[-clip, clip]`` in the models' normalised coordinates and the noise recomputed from it, so the
+update never moves towards poses far outside the data (diffusers' ``clip_sample``). It matters
+for composed skills: at high noise the primitives of the non-reference constraints see their
+inputs scaled by the map between part frames (several times their training spread), their
+pulled-back noise is large and the unclipped data prediction lands tens of standard deviations
+out; a few-step update then jumps there. The data of the shipped primitives lie within about
++-3 in these coordinates.
+
 Timesteps: ``steps`` spaced over ``[0, T - 1]`` including both ends, evenly by default
 (:func:`spaced_timesteps`, :meth:`NoiseSchedule.ddim_timesteps`), the last one followed by the
 data (``t = -1``).
@@ -65,6 +74,11 @@ class SamplerSpec:
             at high noise.
         oversample: draw ``oversample`` times the samples asked for and keep the best ranked
             (:func:`cpmlang.compose.pipeline.run_skill`); 1 draws exactly what is asked.
+        tail: the last ``tail`` steps are the schedule's own (t = tail - 1, ..., 0), the others
+            spaced over ``[tail, T - 1]``: a few-step sampler that ends like the full chain.
+        clip: if set, every step's data prediction ``x0`` is clamped to ``[-clip, clip]`` in
+            the models' normalised coordinates (where the data has unit spread) and the noise
+            is recomputed from it (diffusers' ``clip_sample``); ``None`` leaves it free.
         description: one line for ``--help`` and the README.
     """
 
@@ -76,6 +90,8 @@ class SamplerSpec:
     corrector_size: float = 0.0
     spacing: float = 1.0
     oversample: int = 1
+    tail: int = 0
+    clip: float | None = None
     description: str = ""
 
     def __post_init__(self) -> None:
@@ -89,6 +105,10 @@ class SamplerSpec:
             raise CpmError(f"sampler '{self.name}': oversample must be at least 1, got {self.oversample}")
         if self.spacing <= 0:
             raise CpmError(f"sampler '{self.name}': spacing must be positive, got {self.spacing}")
+        if self.tail < 0 or (self.steps is not None and self.tail >= self.steps):
+            raise CpmError(f"sampler '{self.name}': tail must be at least 0 and below steps, got {self.tail}")
+        if self.clip is not None and self.clip <= 0:
+            raise CpmError(f"sampler '{self.name}': clip must be positive, got {self.clip}")
         if self.eta and self.update != "ddim":
             raise CpmError(f"sampler '{self.name}': eta applies to the ddim update only")
 
@@ -108,7 +128,12 @@ class SamplerSpec:
         return steps + self.corrector_steps * (steps - 1)
 
     def to_dict(self) -> dict:
-        return {k: v for k, v in asdict(self).items() if k != "description"}
+        # fields added later are left out at their defaults, so earlier results keep their keys
+        return {
+            k: v
+            for k, v in asdict(self).items()
+            if k != "description" and not (k == "clip" and v is None) and not (k == "tail" and v == 0)
+        }
 
 
 # The named samplers of `cpmlang run --sampler`. The default was chosen on validation
@@ -203,7 +228,11 @@ def reverse_diffusion(
             f"sampler '{spec.name}': {count} steps asked, but the primitives were trained with "
             f"{schedule.num_steps}; ask for 1 to {schedule.num_steps} (--steps)"
         )
-    timesteps = spaced_timesteps(schedule.num_steps, count, spec.spacing)
+    if spec.tail:
+        head = spaced_timesteps(schedule.num_steps - spec.tail, count - spec.tail, spec.spacing)
+        timesteps = [spec.tail + t for t in head] + list(range(spec.tail - 1, -1, -1))
+    else:
+        timesteps = spaced_timesteps(schedule.num_steps, count, spec.spacing)
     generator = torch.Generator().manual_seed(seed)
 
     def fresh() -> Tensor:
@@ -217,6 +246,8 @@ def reverse_diffusion(
             t_next = timesteps[position + 1] if position + 1 < len(timesteps) else -1
             # 2. the (composed) noise prediction
             eps = predict_noise(x, t)
+            if spec.clip is not None:
+                eps = _clipped_noise(schedule, x, eps, t, spec.clip)
             # 3. one reverse step
             if spec.update == "ddpm" and count == schedule.num_steps:
                 x = schedule.ddpm_step(x, eps, t, fresh())
@@ -236,3 +267,10 @@ def reverse_diffusion(
                     h = spec.corrector_size * sigma * sigma
                     x = x - h / sigma * predict_noise(x, t_next) + math.sqrt(2 * h) * fresh()
     return x
+
+
+def _clipped_noise(schedule, x: Tensor, eps: Tensor, t: int, clip: float) -> Tensor:
+    """The noise that makes the data prediction at ``t`` the clamped one (``SamplerSpec.clip``)."""
+    ab = float(schedule.alpha_bars[t])
+    x0 = schedule.predict_x0(x, eps, t).clamp(-clip, clip)
+    return (x - math.sqrt(ab) * x0) / math.sqrt(1.0 - ab)

@@ -169,3 +169,27 @@ def test_stacked_denoisers_equal_each_denoiser():
                     alone = model.denoise(x[c].float(), torch.full((5,), t), features[c][0:1], features[c][1:2]).double()
                     torch.testing.assert_close(together[c], alone, atol=2e-5, rtol=1e-4)
     assert not StackedDenoisers.compatible([models[0], PrimitiveDenoiser(preset("tiny")).eval()])
+
+
+def test_stacked_weights_follow_an_in_place_update():
+    """The stacked weights are cached per set of networks; changing a weight in place (an
+    optimiser step) is seen by the next stack, not hidden by the cache."""
+    from cpmlang.models.config import preset
+    from cpmlang.models.denoiser import PrimitiveDenoiser, StackedDenoisers
+
+    torch.manual_seed(0)
+    models = [PrimitiveDenoiser(preset("tiny")).eval() for _ in range(2)]
+    points = torch.randn(2, models[0].config.num_points, 3) * 0.05  # an anchor and a function cloud
+    x = torch.randn(2, 3, 2, 6, dtype=torch.float64)
+    with torch.no_grad():
+        features = [m.encode_points(points) for m in models]
+        anchors, functions = torch.stack([f[0] for f in features]), torch.stack([f[1] for f in features])
+        before = StackedDenoisers(models, anchors, functions).denoise(x, 50)
+        again = StackedDenoisers(models, anchors, functions).denoise(x, 50)
+        models[1].head[2].bias.add_(1.0)
+        after = StackedDenoisers(models, anchors, functions).denoise(x, 50)
+        alone = models[1].denoise(x[1].float(), torch.full((3,), 50), features[1][0:1], features[1][1:2]).double()
+    torch.testing.assert_close(again, before, atol=0, rtol=0)
+    torch.testing.assert_close(after[0], before[0], atol=0, rtol=0)
+    torch.testing.assert_close(after[1], alone, atol=2e-5, rtol=1e-4)
+    assert (after[1] - before[1]).abs().min() > 0.5

@@ -113,3 +113,55 @@ def test_bad_specs_are_clear_errors(schedule):
 def test_evaluations_count_correctors():
     assert get_sampler("ddpm").evaluations(200) == 200
     assert SamplerSpec("c", "ddpm", 25, corrector_steps=2, corrector_size=0.1).evaluations(200) == 25 + 2 * 24
+
+
+@pytest.mark.parametrize("update,steps", [("ddpm", None), ("ddpm", 30), ("ddim", 30)])
+def test_clip_bounds_every_data_prediction(schedule, update, steps):
+    """A noise that points far out of the data's range: clipped samplers end inside [-c, c],
+    unclipped ones far outside; every data prediction the update sees is clamped."""
+
+    def outward(x, t):
+        return -3.0 * x - 5.0  # x0 = (x + sqrt(1 - ab)(3x + 5)) / sqrt(ab): far past 2
+
+    spec = SamplerSpec("c", update, steps, clip=2.0)
+    clipped = reverse_diffusion(schedule, outward, (4, 2, 6), seed=0, sampler=spec)
+    free = reverse_diffusion(schedule, outward, (4, 2, 6), seed=0, sampler=SamplerSpec("f", update, steps))
+    assert clipped.abs().max() <= 2.0 + 1e-9
+    assert free.abs().max() > 4.0
+
+
+def test_clip_leaves_predictions_inside_the_range_unchanged(schedule):
+    """The point-mass oracle's data predictions stay inside the clip: the samples are the same."""
+    target = torch.tensor([[1.0, -2.0, 0.5]], dtype=torch.float64)
+
+    def oracle(x, t):
+        ab = schedule.alpha_bars[t]
+        return (x - ab.sqrt() * target) / (1 - ab).sqrt()
+
+    for update, steps in (("ddpm", None), ("ddpm", 40), ("ddim", 20)):
+        free = reverse_diffusion(schedule, oracle, (3, 1, 3), seed=2, sampler=SamplerSpec("f", update, steps))
+        clipped = reverse_diffusion(schedule, oracle, (3, 1, 3), seed=2, sampler=SamplerSpec("c", update, steps, clip=4.0))
+        torch.testing.assert_close(clipped, free, atol=1e-9, rtol=0)
+
+
+def test_clip_must_be_positive():
+    with pytest.raises(CpmError, match="clip must be positive"):
+        SamplerSpec("x", "ddpm", clip=0.0)
+    assert "clip" not in SamplerSpec("x", "ddpm").to_dict()
+    assert SamplerSpec("x", "ddpm", clip=4.0).to_dict()["clip"] == 4.0
+
+
+def test_tail_ends_with_the_schedules_own_steps(schedule):
+    seen = []
+
+    def record(x, t):
+        seen.append(t)
+        return torch.zeros_like(x)
+
+    spec = SamplerSpec("t", "ddpm", 36, tail=8)
+    reverse_diffusion(schedule, record, (1, 1), seed=0, sampler=spec)
+    assert len(seen) == 36 == spec.evaluations(200)
+    assert seen[0] == 199 and seen[-8:] == list(range(7, -1, -1)) and seen[-9] == 8
+    assert seen == sorted(set(seen), reverse=True)
+    with pytest.raises(CpmError, match="tail must be at least 0 and below steps"):
+        SamplerSpec("t", "ddpm", 10, tail=10)
