@@ -127,6 +127,14 @@ VARIANTS = [
     _named("ddpm-36-clip3-tail16", "ddpm", 36, clip=3.0, tail=16),
     _named("ddim-36-eta0.8-clip3-tail12", "ddim", 36, eta=0.8, clip=3.0, tail=12),
     _named("ddim-36-eta1.3-clip3", "ddim", 36, eta=1.3, clip=3.0),
+    # Round 11 (session 10, 144 validation cases): after ddpm-36-clip3-s1.3 (81.9, DDPM-200
+    # 81.4): spacing past 1 once the data prediction is clipped, and fewer steps.
+    _named("ddpm-36-clip3-s1.5", "ddpm", 36, clip=3.0, spacing=1.5),
+    _named("ddpm-36-clip3-s2", "ddpm", 36, clip=3.0, spacing=2.0),
+    _named("ddpm-30-clip3-s1.3", "ddpm", 30, clip=3.0, spacing=1.3),
+    _named("ddpm-30-clip3-s1.5", "ddpm", 30, clip=3.0, spacing=1.5),
+    _named("ddim-36-eta0.8-clip3-s1.3", "ddim", 36, eta=0.8, clip=3.0, spacing=1.3),
+    _named("ddpm-36-clip4-s1.3", "ddpm", 36, clip=4.0, spacing=1.3),
     Variant("ddpm-36-clip3 ratio", SamplerSpec("ddpm-36-clip3", "ddpm", 36, clip=3.0), composition="ratio"),
     Variant("ddpm-40-clip4 ratio", SamplerSpec("ddpm-40-clip4", "ddpm", 40, clip=4.0), composition="ratio"),
 ]
@@ -143,8 +151,9 @@ TEST_VARIANTS = (
     "ddpm-200",
     "ddpm-200 naive",
     "default (DEFAULT)",
+    "ddim-35-eta0.5",
     "ddim-20",
-    "ddim-40-eta0.5",
+    "ddpm-200-clip3",
     "default (DEFAULT) path ranking",
     "default (DEFAULT) direct sum",
     "ddpm-200 direct sum",
@@ -317,13 +326,16 @@ TIME_BUDGET = 0.2  # of DDPM-200's seconds per run
 
 def choose_default(rows: dict[str, dict[str, dict]]) -> dict:
     """The rule that picks the default sampler, fixed before the timing pass: among the variants
-    run on every task whose time per run is at most TIME_BUDGET of DDPM-200's on every task, the
-    one with the best mean all-K score over the tasks (validation cases only)."""
+    run on every task that draw only the samples asked for and whose time per run is at most
+    TIME_BUDGET of DDPM-200's on every task, the one with the best mean all-K score over the
+    tasks (validation cases only)."""
     tasks = list(rows)
     labels = [label for label in rows[tasks[0]] if all(label in rows[task] for task in tasks)]
     candidates = []
     for label in labels:
         if any(rows[task][label].get("time_vs_ddpm200", 1e9) > TIME_BUDGET for task in tasks):
+            continue
+        if rows[tasks[0]][label].get("oversample", 1) > 1:
             continue
         candidates.append((float(np.mean([rows[task][label]["all"] for task in tasks])), label))
     candidates.sort(reverse=True)
@@ -445,6 +457,7 @@ def run_sampler_benchmark(
     for task in tasks:
         for label, row in rows[task].items():
             row["evaluations"] = known[label].spec.evaluations(200)
+            row["oversample"] = known[label].spec.oversample
             key = timing_key(known[label])
             if timing and key in timing.get(task, {}):
                 row["seconds_per_run"] = timing[task][key]["median"]
@@ -507,12 +520,11 @@ def _markdown(data: dict, timing: dict) -> str:
         lines += [
             "## Choice of the default",
             "",
-            "Variants were run in rounds on these validation cases (each round chosen after the rounds before; "
-            "see `VARIANTS` in `cpmlang/bench/sampler.py`). Pour ran a subset: the DPM-Solver++ variants, "
-            "quadratic spacing and the rounds' dominated settings were far behind on safe_place and were not run "
-            "on pour. Round 4 (`-x2`: twice the samples drawn, the best ranked half kept) ran on safe_place only, "
-            "after the test report, and cannot change the default; its all-K score is raised by that selection "
-            "and is not comparable with the others', its rank-0 score is. No test case was used for the choice.",
+            "Variants were run in rounds on validation cases, each round chosen after the rounds before (see "
+            "`VARIANTS` in `cpmlang/bench/sampler.py`, whose comments give each round's cases). Only the variants "
+            "run on every task compete; pour ran the candidates of each round only. Oversampling variants "
+            "(`-x2`: twice the samples drawn, the best ranked half kept) do not compete: their all-K score is "
+            "raised by that selection. No test case was used for the choice.",
             "",
             f"Rule: {choice['rule']}",
             "",

@@ -144,20 +144,30 @@ SAMPLERS: dict[str, SamplerSpec] = {
     spec.name: spec
     for spec in (
         SamplerSpec(
-            "ddim-eta",
-            "ddim",
-            35,
-            eta=0.5,
-            description="DDIM with eta = 0.5, 35 steps (the default: about a fifth of ddpm's time)",
+            "ddpm-fast",
+            "ddpm",
+            30,
+            spacing=1.5,
+            clip=3.0,
+            description="respaced DDPM, 30 steps, finer at low noise, data predictions clipped at 3 (the default: "
+            "as good as ddpm on validation at under a fifth of its time)",
         ),
         SamplerSpec("ddpm", "ddpm", None, description="the paper's ancestral DDPM, all 200 steps (fewer with --steps: respaced)"),
+        SamplerSpec(
+            "ddpm-clip",
+            "ddpm",
+            None,
+            clip=3.0,
+            description="the paper's DDPM, 200 steps, data predictions clipped at 3 (the best samples, ddpm's time)",
+        ),
+        SamplerSpec("ddim-eta", "ddim", 35, eta=0.5, description="DDIM with eta = 0.5, 35 steps (the default before ddpm-fast)"),
         SamplerSpec("ddim", "ddim", 20, description="deterministic DDIM, 20 steps (fastest; worst on composed skills)"),
         SamplerSpec("dpmpp-2m", "dpmpp-2m", 20, description="DPM-Solver++(2M), 20 steps (poor on composed skills)"),
         SamplerSpec("dpmpp-2m-sde", "dpmpp-2m-sde", 20, description="SDE-DPM-Solver++(2M), 20 steps (poor on composed skills)"),
     )
 }
 
-DEFAULT_SAMPLER = "ddim-eta"
+DEFAULT_SAMPLER = "ddpm-fast"
 
 
 def get_sampler(sampler: str | SamplerSpec, steps: int | None = None) -> SamplerSpec:

@@ -36,6 +36,7 @@ def test_the_rule_takes_the_best_within_the_time_budget():
             "fast": {"all": 70.0, "time_vs_ddpm200": 0.19},
             "faster": {"all": 60.0, "time_vs_ddpm200": 0.1},
             "slow-good": {"all": 79.0, "time_vs_ddpm200": 0.21},
+            "selected": {"all": 90.0, "time_vs_ddpm200": 0.15, "oversample": 2},
         }
         for task in ("safe_place", "pour")
     }

@@ -182,7 +182,11 @@ def test_unknown_sampler_is_a_clear_error(capsys, monkeypatch, registry, scenes,
         "--out",
         tmp_path / "t.json",
     )
-    assert status == 1 and "unknown sampler 'ddmp'" in captured.err and "expected one of ddim-eta, ddpm, ddim" in captured.err
+    assert (
+        status == 1
+        and "unknown sampler 'ddmp'" in captured.err
+        and "expected one of ddpm-fast, ddpm, ddpm-clip, ddim-eta, ddim" in captured.err
+    )
 
 
 def test_named_samplers_run(capsys, monkeypatch, registry, scenes, tmp_path):

@@ -118,20 +118,21 @@ def test_unknown_sampler_is_a_clear_error(primitives):
         ComposedSampler([_term(primitives[0], seed=3)]).sample(1, sampler="euler")
 
 
-def _wide_sampler(primitives, weights=(1.0, 0.7, 1.3), seed=0):
+def _wide_sampler(primitives, weights=(1.0, 0.7, 1.3), seed=0, composition="pullback"):
     """Three constraints with centimetre-to-decimetre offsets and an identity normaliser on the
     reference, so that u reaches rotation angles past pi (the principal log re-charts there)."""
     terms = [_term(primitives[i % 2], seed=seed + i, weight=w) for i, w in enumerate(weights)]
-    sampler = ComposedSampler(terms)
+    sampler = ComposedSampler(terms, composition=composition)
     sampler._prepare()
     return sampler
 
 
+@pytest.mark.parametrize("composition", ["pullback", "ratio"])
 @pytest.mark.parametrize("scale", [0.05, 1.0, 3.0, 8.0])
-def test_closed_form_pull_back_equals_autograd(primitives, scale):
+def test_closed_form_pull_back_equals_autograd(primitives, scale, composition):
     generator = torch.Generator().manual_seed(int(scale * 10))
     for seed in range(3):
-        sampler = _wide_sampler(primitives, weights=(1.0, 0.3 + seed, 2.0 - 0.5 * seed), seed=seed)
+        sampler = _wide_sampler(primitives, weights=(1.0, 0.3 + seed, 2.0 - 0.5 * seed), seed=seed, composition=composition)
         u = scale * torch.randn(6, 2, 6, generator=generator, dtype=torch.float64)
         for t in (0, 120, 199):
             closed, _ = sampler.composed_noise(u, t)
@@ -174,7 +175,28 @@ def test_direct_sum_adds_the_raw_predictions(primitives):
         ComposedSampler([a], composition="product")
 
 
-@pytest.mark.parametrize("name", ["ddim-eta", "ddpm", "ddim", "dpmpp-2m", "dpmpp-2m-sde"])
+def test_ratio_composition_divides_by_one_shared_prior(primitives):
+    """``ratio`` = pull-back minus each constraint's standard-normal noise, plus one prior's:
+    ``sum_j w_j J_j^T (eps_j - s z_j) + s u`` with ``s = sqrt(1 - abar_t)``; one constraint is
+    its primitive alone, as with the pull-back."""
+    pulled = _wide_sampler(primitives, seed=5)
+    ratio = _wide_sampler(primitives, seed=5, composition="ratio")
+    u = 0.7 * torch.randn(4, 2, 6, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    for t in (3, 100, 199):
+        s = float((1 - pulled.schedule.alpha_bars[t]).sqrt())
+        # the prior part alone: the pull-back of covectors s z_j, through autograd
+        u_leaf = u.clone().requires_grad_(True)
+        inputs = pulled._constraint_inputs(u_leaf)
+        total = sum(term.weight * (z * z.detach()).sum() for term, z in zip(pulled.terms, inputs))
+        (prior_pulled,) = torch.autograd.grad(total, u_leaf)
+        expected = pulled.composed_noise(u, t)[0] - s * prior_pulled + s * u
+        torch.testing.assert_close(ratio.composed_noise(u, t)[0], expected, atol=1e-9, rtol=0)
+    single = ComposedSampler([_term(primitives[0], seed=3)], composition="ratio")
+    alone = ComposedSampler([_term(primitives[0], seed=3)])
+    torch.testing.assert_close(single.sample(2, seed=1, sampler="ddim"), alone.sample(2, seed=1, sampler="ddim"), atol=0, rtol=0)
+
+
+@pytest.mark.parametrize("name", ["ddpm-fast", "ddpm-clip", "ddim-eta", "ddpm", "ddim", "dpmpp-2m", "dpmpp-2m-sde"])
 def test_every_named_sampler_is_deterministic_and_rigid(primitives, name):
     from cpmlang.models.sampling import SAMPLERS
 

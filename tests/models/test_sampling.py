@@ -9,14 +9,14 @@ from cpmlang.errors import CpmError
 from cpmlang.models.sampling import SAMPLERS, SamplerSpec, get_sampler, reverse_diffusion
 from cpmlang.models.schedule import NoiseSchedule
 
-VARIANTS = [*SAMPLERS, "ddpm-25", "ddim-eta"]
+VARIANTS = [*SAMPLERS, "ddpm-25", "ddim-eta-20"]
 
 
 def _spec(name: str) -> SamplerSpec:
     if name == "ddpm-25":
         return get_sampler("ddpm", 25)
-    if name == "ddim-eta":
-        return SamplerSpec("ddim-eta", "ddim", 20, eta=0.5)
+    if name == "ddim-eta-20":
+        return SamplerSpec("ddim-eta-20", "ddim", 20, eta=0.5)
     return get_sampler(name)
 
 
@@ -95,7 +95,9 @@ def test_each_sampler_is_deterministic_for_a_seed(schedule, name):
 
 
 def test_unknown_sampler_names_the_choices():
-    with pytest.raises(CpmError, match="unknown sampler 'ddpn'; did you mean 'ddpm'.*expected one of ddim-eta, ddpm, ddim"):
+    with pytest.raises(
+        CpmError, match="unknown sampler 'ddpn'; did you mean 'ddpm'.*expected one of ddpm-fast, ddpm, ddpm-clip, ddim-eta, ddim"
+    ):
         get_sampler("ddpn")
     with pytest.raises(CpmError, match="expected one of"):
         get_sampler("euler")
