@@ -25,10 +25,10 @@ from cpmlang.bench.sampler import bootstrap_interval, cases
 from cpmlang.compose.pipeline import build_terms, load_primitives
 from cpmlang.compose.sampler import ComposedSampler
 from cpmlang.lang import select_constraints
-from cpmlang.models.sampling import SamplerSpec
+from cpmlang.models.sampling import DEFAULT_SAMPLER, get_sampler
 from cpmlang.tasks import load_task_skill, score_trajectories
 
-SAMPLER = SamplerSpec("ddpm-36-clip3", "ddpm", 36, clip=3.0)
+SAMPLER = get_sampler(DEFAULT_SAMPLER)
 SAMPLES = 5
 
 
@@ -70,8 +70,7 @@ def main() -> None:
         "# Composed sampler: which constraint is the reference (safe_place, validation)",
         "",
         f"Protocol: the shipped primitives; the first {len(drawn)} of the instance split's safe_place validation cases "
-        f"(drawn as `cpmlang bench sampler` draws them); sampler `{SAMPLER.name}` (respaced DDPM, 36 steps, data "
-        f"prediction clipped at 3); K = {SAMPLES} samples per case, seed = case index, no ranking; each sample "
+        f"(drawn as `cpmlang bench sampler` draws them); sampler `{SAMPLER.name}` (the default); K = {SAMPLES} samples per case, seed = case index, no ranking; each sample "
         "simulated and scored. The same constraints and seeds in every row; only the reference changes. "
         "[a, b] = 95% bootstrap interval over cases; the difference is paired against the skill's own reference "
         f"(`{first[0]}`, its first constraint).",

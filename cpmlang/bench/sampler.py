@@ -480,7 +480,8 @@ def run_sampler_benchmark(
     if categories:
         name = f"sampler-category-{'-'.join(tasks)}"
     command = (
-        f"cpmlang bench sampler --part {part} --tasks {' '.join(tasks)} --time-scenes {time_scenes}"
+        f"cpmlang bench sampler --data {data_dir} --part {part} --tasks {' '.join(tasks)} --time-scenes {time_scenes}"
+        + "".join(f" --{task.replace('_', '-')}-cases {counts[task]}" for task in tasks)
         + (f" --categories {' '.join(categories)}" if categories else "")
         + (f" --default {default}" if default and part != "test" else "")
     )

@@ -37,8 +37,8 @@ data (``t = -1``).
 
 Which sampler to use when is measured in ``results/sampler.md`` and written in the README
 ("Choosing a sampler"): on composed skills the DPM-Solver++ rules and deterministic DDIM with
-few steps lose much of the composition's quality; DDIM with ``eta > 0`` at 35-40 steps comes
-closest to the 200-step DDPM.
+few steps lose much of the composition's quality; the default, ``ddpm-fast`` (respaced DDPM,
+30 steps, spacing 1.5, clip 3), matched DDPM-200 on validation at under a fifth of its time.
 """
 
 from __future__ import annotations
