@@ -210,14 +210,14 @@ def score_variant(
     ``primitives`` maps each split (``instance``, ``category-fork``, ...) to the primitives
     evaluated on its cases; ``count`` cases are drawn from each split and pooled.
     """
-    from cpmlang.tasks import load_task_skill, score_trajectories
+    from cpmlang.tasks import load_task_skill
 
     graph = load_task_skill(task)
     records = []
     drawn = [(split, case) for split in primitives for case in cases(data_dir, task, part, count, split)]
     for index, (split, (demo, scene)) in enumerate(drawn):
         result = _run(variant, graph, scene, samples, index, primitives[split])
-        scores, successes, diverged = _score_samples(scene, task, result.poses, score_trajectories)
+        scores, successes, diverged = _score_samples(scene, task, result.poses)
         records.append(
             {
                 "split": split,
@@ -241,9 +241,11 @@ def score_variant(
     }
 
 
-def _score_samples(scene, task: str, poses, score_trajectories) -> tuple[list[float], list[bool], int]:
+def _score_samples(scene, task: str, poses) -> tuple[list[float], list[bool], int]:
     """Scores and successes of K samples; a sample whose key pose lies beyond the scorer's
     travel limit (a sampler that diverged) scores 0 instead of stopping the study."""
+    from cpmlang.tasks import score_trajectories
+
     try:
         trials = score_trajectories(scene, task, poses)
         return [float(t.score) for t in trials], [bool(t.success) for t in trials], 0
@@ -264,8 +266,6 @@ def _score_samples(scene, task: str, poses, score_trajectories) -> tuple[list[fl
 def timing_key(variant: Variant) -> str:
     """What a variant's time depends on (not its label): the same sampler under two labels is timed once."""
     spec = {k: v for k, v in variant.spec.to_dict().items() if k != "name"}
-    if spec.get("oversample") == 1:  # a field added after the timing passes: absent means 1
-        del spec["oversample"]
     return json.dumps(
         {**spec, "naive": variant.naive, "composition": variant.composition, "ranking": variant.ranking}, sort_keys=True
     )

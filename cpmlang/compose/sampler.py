@@ -203,14 +203,16 @@ class ComposedSampler:
             ref = self.reference.primitive.normalizer
             inputs = [u] + [term.primitive.normalizer.normalize(others[j]) for j, term in enumerate(self.terms[1:])]
             predictions = self._predict_all(inputs, t)
+            own = self.reference.weight * predictions[0]
             if others is None:
-                return self.reference.weight * predictions[0], predictions
+                return own, predictions
             eps = torch.stack(predictions[1:])  # (C - 1, K, 2, 6)
             if self.composition == "sum":
-                return self.reference.weight * predictions[0] + (self._weights * eps).sum(0), predictions
+                return own + (self._weights * eps).sum(0), predictions
             prior = self._prior_scale(t)
-            noise = self.reference.weight * (predictions[0] - prior * u) + prior * u
-            if prior:
+            noise = own
+            if prior:  # "ratio": each constraint's prior noise out, one prior's back in
+                noise = own + (1.0 - self.reference.weight) * prior * u
                 eps = eps - prior * torch.stack(inputs[1:])
             # z_j = (xi_j - mean_j) / std_j and xi = std_ref u + mean_ref: the chain rule scales
             # the covector by 1 / std_j before and by std_ref after the SE(3) part.

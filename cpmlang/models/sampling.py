@@ -128,12 +128,13 @@ class SamplerSpec:
         return steps + self.corrector_steps * (steps - 1)
 
     def to_dict(self) -> dict:
-        # fields added later are left out at their defaults, so earlier results keep their keys
-        return {
-            k: v
-            for k, v in asdict(self).items()
-            if k != "description" and not (k == "clip" and v is None) and not (k == "tail" and v == 0)
-        }
+        """The fields that define the sampler; those added after the first results were
+        recorded (:data:`_ADDED_LATER`) are left out at their defaults, so a sampler that does
+        not use them keeps the keys (and the timing-cache key) it always had."""
+        return {k: v for k, v in asdict(self).items() if k != "description" and not (k in _ADDED_LATER and v == _ADDED_LATER[k])}
+
+
+_ADDED_LATER = {"oversample": 1, "tail": 0, "clip": None}
 
 
 # The named samplers of `cpmlang run --sampler`. The default was chosen on validation
@@ -185,12 +186,16 @@ def get_sampler(sampler: str | SamplerSpec, steps: int | None = None) -> Sampler
     return SAMPLERS[sampler].with_steps(steps)
 
 
-def spaced_timesteps(num_train_steps: int, count: int, spacing: float = 1.0) -> list[int]:
+def spaced_timesteps(num_train_steps: int, count: int, spacing: float = 1.0, tail: int = 0) -> list[int]:
     """``count`` descending timesteps from ``T - 1`` to 0, at ``(T - 1) x^spacing``.
 
     ``spacing == 1`` is :meth:`NoiseSchedule.ddim_timesteps`. Rounded values that would
-    repeat are pushed up by one, so the steps stay distinct.
+    repeat are pushed up by one, so the steps stay distinct. With ``tail`` the last ``tail``
+    steps are ``tail - 1, ..., 0`` and the others are spaced over ``[tail, T - 1]``.
     """
+    if tail:
+        head = spaced_timesteps(num_train_steps - tail, count - tail, spacing)
+        return [tail + t for t in head] + list(range(tail - 1, -1, -1))
     if not 1 <= count <= num_train_steps:
         raise ValueError(f"count must be in [1, {num_train_steps}], got {count}")
     if count == 1:
@@ -238,11 +243,7 @@ def reverse_diffusion(
             f"sampler '{spec.name}': {count} steps asked, but the primitives were trained with "
             f"{schedule.num_steps}; ask for 1 to {schedule.num_steps} (--steps)"
         )
-    if spec.tail:
-        head = spaced_timesteps(schedule.num_steps - spec.tail, count - spec.tail, spec.spacing)
-        timesteps = [spec.tail + t for t in head] + list(range(spec.tail - 1, -1, -1))
-    else:
-        timesteps = spaced_timesteps(schedule.num_steps, count, spec.spacing)
+    timesteps = spaced_timesteps(schedule.num_steps, count, spec.spacing, spec.tail)
     generator = torch.Generator().manual_seed(seed)
 
     def fresh() -> Tensor:
