@@ -3,10 +3,18 @@
 
 from cpmlang.geometry.frames import (
     change_part_frame,
+    change_part_frame_tangent,
     frame_change_jacobian,
     part_to_world,
     pull_back_covector,
     world_to_part,
 )
 
-__all__ = ["change_part_frame", "frame_change_jacobian", "part_to_world", "pull_back_covector", "world_to_part"]
+__all__ = [
+    "change_part_frame",
+    "change_part_frame_tangent",
+    "frame_change_jacobian",
+    "part_to_world",
+    "pull_back_covector",
+    "world_to_part",
+]

@@ -16,7 +16,9 @@ made in one frame is brought back to the common frame (our derivation, see also 
   ``grad_u log p_j(z_j(u)) = J_j(u)^T grad_z log p_j``. The composed noise is therefore
   ``eps(u) = sum_j w_j J_j(u)^T eps_j(z_j(u))``, with
   ``J_j = diag(1 / std_j) J_l(xi_j)^-1 Ad_{Trans(-a_j)} J_l(xi) diag(std_ref)`` in closed form
-  (:func:`cpmlang.compose.frames.frame_change_jacobian`), batched over samples and constraints.
+  (:func:`cpmlang.compose.frames.frame_change_jacobian`), batched over samples and constraints
+  and applied as products of its blocks with vectors (:func:`~cpmlang.compose.frames.pull_back_covector`);
+  the map itself is taken in tangent coordinates too (:func:`~cpmlang.compose.frames.change_part_frame_tangent`).
   :meth:`ComposedSampler.composed_noise_autograd` computes the same product with autograd; it
   is the tests' oracle (agreement to 1e-9 in float64) and the paper-style ``naive`` loop's.
 * No log-determinant term is missing: while the rotation angle stays below pi the map's
@@ -46,7 +48,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from cpmlang.compose.frames import change_part_frame, part_to_world, pull_back_covector, world_to_part
+from cpmlang.compose.frames import change_part_frame, change_part_frame_tangent, part_to_world, pull_back_covector, world_to_part
 from cpmlang.errors import CpmError
 from cpmlang.geometry import se3_exp, se3_log
 from cpmlang.geometry.points import resample_centred
@@ -136,17 +138,24 @@ class ComposedSampler:
             denoiser.encode_points(term.function_points[None]),
         )
 
-    def _constraint_tangents(self, u: Tensor) -> tuple[Tensor, Tensor | None]:
+    def _constraint_tangents(self, u: Tensor, matrices: bool = False) -> tuple[Tensor, Tensor | None]:
         """The reference tangents ``xi`` (K, 2, 6) and, stacked, every other constraint's
-        principal tangents (C - 1, K, 2, 6) (``None`` for a single constraint)."""
+        principal tangents (C - 1, K, 2, 6) (``None`` for a single constraint).
+
+        ``matrices=True`` takes the long way, through 4x4 matrices (exp, the frame change,
+        log): the autograd oracle's and the paper-style loop's, independent of the closed form.
+        """
         xi = self.reference.primitive.normalizer.denormalize(u)
         if len(self.terms) == 1:
             return xi, None
-        return xi, se3_log(change_part_frame(se3_exp(xi), self._anchor_offsets, self._function_offsets))
+        if matrices:
+            return xi, se3_log(change_part_frame(se3_exp(xi), self._anchor_offsets, self._function_offsets))
+        return xi, change_part_frame_tangent(xi, self._anchor_offsets, self._function_offsets)
 
     def _constraint_inputs(self, u: Tensor) -> list[Tensor]:
-        """Each constraint's normalised tangent vectors (K, 2, 6) as functions of ``u``."""
-        _, others = self._constraint_tangents(u)
+        """Each constraint's normalised tangent vectors (K, 2, 6) as functions of ``u``, the
+        long way (:meth:`_constraint_tangents` with ``matrices=True``), differentiable."""
+        _, others = self._constraint_tangents(u, matrices=True)
         inputs = [u]
         for index, term in enumerate(self.terms[1:]):
             inputs.append(term.primitive.normalizer.normalize(others[index]))

@@ -25,7 +25,8 @@ The map's Jacobian in SE(3)'s exponential coordinates (:func:`frame_change_jacob
 
 While ``|w| < pi`` the log returns ``w' = w`` and ``J_l(xi')``, ``J_l(xi)`` share their
 rotation blocks, so the product is ``[[I, M], [0, I]]``: the rotation passes through, the
-translation shifts, and the one non-trivial block ``M = dv'/dw`` grows with the offsets. Its
+translation shifts, and the one non-trivial block ``M = dv'/dw`` grows with the offsets:
+``M = -J^-1 (Q(v' - v, w) + [a]x J)`` with Barfoot's ``Q``, linear in its first argument. Its
 determinant is exactly 1, so the change of variables adds no log-determinant term. (Past
 ``|w| = pi`` the principal log re-charts the rotation, ``w'`` is no longer ``w``, and the same
 formula, still exact, includes that re-charting.)
@@ -38,15 +39,19 @@ import torch
 from torch import Tensor
 
 from cpmlang.geometry.se3 import (
+    se3_change_translation_frame,
     se3_left_jacobian,
-    se3_left_jacobian_blocks,
     se3_left_jacobian_inverse,
+    se3_q_product,
+    so3_angle,
+    so3_left_jacobian_product,
     translation,
     translation_adjoint,
 )
 
 __all__ = [
     "change_part_frame",
+    "change_part_frame_tangent",
     "frame_change_jacobian",
     "frame_poses",
     "frame_poses_to_world",
@@ -104,24 +109,47 @@ def frame_change_jacobian(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor)
     return se3_left_jacobian_inverse(xi_changed) @ adjoint @ se3_left_jacobian(xi)
 
 
+def change_part_frame_tangent(xi: Tensor, anchor_offset: Tensor, function_offset: Tensor) -> Tensor:
+    """:func:`change_part_frame` in tangent coordinates: ``log(change_part_frame(exp(xi), a, f))``
+    (*B, 6), principal, computed without 4x4 matrices (the composed sampler's every step).
+
+    Offsets (*B, 3) broadcast against ``xi``, so one call serves every constraint.
+    """
+    return se3_change_translation_frame(xi, -anchor_offset.to(xi), function_offset.to(xi))
+
+
 def pull_back_covector(xi: Tensor, xi_changed: Tensor, anchor_offset: Tensor, covector: Tensor) -> Tensor:
     """``J^T g`` (*B, 6) for the map's Jacobian ``J`` at ``xi`` and covectors ``g`` (*B, 6).
 
     A score (or a noise prediction, a scaled score) computed in a constraint's own part frames
     becomes a score in the reference frames this way (the chain rule for gradients). The
-    product is taken block by block, ``J^T = J_l(xi)^T Ad^T J_l(xi')^-T``, without forming the
-    6x6 matrices of :func:`frame_change_jacobian` (the same numbers; the tests compare them).
-    ``xi`` broadcasts against ``xi_changed``, so one call serves every constraint.
+    product is taken block by block, ``J^T = J_l(xi)^T Ad^T J_l(xi')^-T``, with the blocks
+    applied to vectors by cross products, never forming the 6x6 matrices of
+    :func:`frame_change_jacobian` or their 3x3 blocks (the same numbers; the tests compare
+    them). ``xi`` broadcasts against ``xi_changed``, so one call serves every constraint.
     """
-    j, q = se3_left_jacobian_blocks(xi)
-    j_inv, q_changed = se3_left_jacobian_blocks(xi_changed, inverse=True)
-
-    def t_apply(matrix: Tensor, vector: Tensor) -> Tensor:  # matrix^T @ vector, batched
-        return (vector[..., None, :] @ matrix).squeeze(-2)
-
+    w, w_changed = xi[..., 3:], xi_changed[..., 3:]
+    theta = so3_angle(w)
     g_v, g_w = covector[..., :3], covector[..., 3:]
-    y_v = t_apply(j_inv, g_v)
-    y_w = t_apply(j_inv, g_w - t_apply(q_changed, y_v))
+    if torch.equal(w_changed, w.expand_as(w_changed)):
+        # No re-charting (the common case): J = [[I, M], [0, I]] with
+        # M = -J^-1 (Q(v' - v, w) + [a]x J), Q being linear in v (module docstring).
+        y = so3_left_jacobian_product(w, g_v, inverse=True, transpose=True, theta=theta)
+        delta = torch.cat([xi_changed[..., :3] - xi[..., :3], w_changed], dim=-1)
+        shifted = torch.linalg.cross(anchor_offset.to(y).expand_as(y), y, dim=-1)
+        m_t_g = so3_left_jacobian_product(w, shifted, transpose=True, theta=theta) - se3_q_product(
+            delta, y, transpose=True, theta=theta
+        )
+        return torch.cat([g_v, g_w + m_t_g], dim=-1)
+    theta_changed = so3_angle(w_changed)
+    # J_l(xi')^-T = [[J'^-T, 0], [-J'^-T Q'^T J'^-T, J'^-T]]
+    y_v = so3_left_jacobian_product(w_changed, g_v, inverse=True, transpose=True, theta=theta_changed)
+    y_w = g_w - se3_q_product(xi_changed, y_v, transpose=True, theta=theta_changed)
+    y_w = so3_left_jacobian_product(w_changed, y_w, inverse=True, transpose=True, theta=theta_changed)
     # Ad(Trans(-a))^T = [[I, 0], [[a]x, I]]
     y_w = y_w + torch.linalg.cross(anchor_offset.to(y_v).expand_as(y_v), y_v, dim=-1)
-    return torch.cat([t_apply(j, y_v), t_apply(q, y_v) + t_apply(j, y_w)], dim=-1)
+    # J_l(xi)^T = [[J^T, 0], [Q^T, J^T]], J^T applied to y_v and y_w in one call
+    out_v, out_w = so3_left_jacobian_product(
+        w[..., None, :], torch.stack([y_v, y_w], -2), transpose=True, theta=theta[..., None]
+    ).unbind(-2)
+    return torch.cat([out_v, out_w + se3_q_product(xi, y_v, transpose=True, theta=theta)], dim=-1)

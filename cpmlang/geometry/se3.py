@@ -21,6 +21,8 @@ mirror it function by function.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from torch import Tensor
@@ -41,6 +43,10 @@ __all__ = [
     "se3_left_jacobian",
     "se3_left_jacobian_inverse",
     "se3_left_jacobian_blocks",
+    "so3_left_jacobian_product",
+    "so3_angle",
+    "se3_q_product",
+    "se3_change_translation_frame",
     "translation_adjoint",
 ]
 
@@ -83,6 +89,11 @@ def _series(theta: Tensor, closed: Tensor, coefficients: tuple[float, ...], thre
     for c in reversed(coefficients):
         series = series * t2 + c
     return torch.where(small, series, closed)
+
+
+def so3_angle(w: Tensor) -> Tensor:
+    """Rotation angles ``|w|`` (*B,) of rotation vectors (*B, 3), differentiable at 0."""
+    return _theta(w)
 
 
 def _theta(w: Tensor) -> Tensor:
@@ -195,22 +206,26 @@ def so3_left_jacobian_inverse(w: Tensor) -> Tensor:
     return _so3_jacobian(w, _theta(w), inverse=True)
 
 
+def _jacobian_coefficients(theta: Tensor, inverse: bool) -> tuple[Tensor | float, Tensor]:
+    """The coefficients of ``[w]x`` and ``[w]x^2`` in J_l(w) (B, C) or J_l(w)^-1 (-1/2, D)."""
+    if not inverse:
+        _, b, c = _coefficients(theta)
+        return b, c
+    safe = torch.where(theta < _SERIES_BELOW, torch.ones_like(theta), theta)
+    closed = (1 - (safe / 2) / torch.tan(safe / 2)) / (safe * safe)
+    return -0.5, _series(theta, closed, (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600), _SERIES_BELOW)
+
+
 def _so3_jacobian(w: Tensor, theta: Tensor, inverse: bool) -> Tensor:
     k = _hat(w)
     eye = torch.eye(3, dtype=w.dtype, device=w.device).expand(k.shape)
-    if not inverse:
-        _, b, c = _coefficients(theta)
-        return eye + b[..., None, None] * k + c[..., None, None] * (k @ k)
-    safe = torch.where(theta < _SERIES_BELOW, torch.ones_like(theta), theta)
-    closed = (1 - (safe / 2) / torch.tan(safe / 2)) / (safe * safe)
-    d = _series(theta, closed, (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600), _SERIES_BELOW)
-    return eye - 0.5 * k + d[..., None, None] * (k @ k)
+    first, second = _jacobian_coefficients(theta, inverse)
+    first = first[..., None, None] if isinstance(first, Tensor) else first
+    return eye + first * k + second[..., None, None] * (k @ k)
 
 
-def _se3_q(xi: Tensor, theta: Tensor | None = None) -> Tensor:
-    """Barfoot's Q(v, w) (*B, 3, 3), the coupling block of the SE(3) left Jacobian."""
-    v, w = xi[..., :3], xi[..., 3:]
-    theta = _theta(w) if theta is None else theta
+def _q_coefficients(theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """The three angle coefficients of Barfoot's Q, with series under _SERIES_BELOW."""
     safe = torch.where(theta < _SERIES_BELOW, torch.ones_like(theta), theta)
     s, c = torch.sin(safe), torch.cos(safe)
     c1 = _series(theta, (safe - s) / safe**3, (1 / 6, -1 / 120, 1 / 5040, -1 / 362880), _SERIES_BELOW)
@@ -218,6 +233,13 @@ def _se3_q(xi: Tensor, theta: Tensor | None = None) -> Tensor:
     c3 = _series(
         theta, (2 * safe - 3 * s + safe * c) / (2 * safe**5), (1 / 120, -1 / 2520, 1 / 120960, -1 / 9979200), _SERIES_BELOW
     )
+    return c1, c2, c3
+
+
+def _se3_q(xi: Tensor, theta: Tensor | None = None) -> Tensor:
+    """Barfoot's Q(v, w) (*B, 3, 3), the coupling block of the SE(3) left Jacobian."""
+    v, w = xi[..., :3], xi[..., 3:]
+    c1, c2, c3 = _q_coefficients(_theta(w) if theta is None else theta)
     W, V = _hat(w), _hat(v)
     WV, VW = W @ V, V @ W
     WVW = WV @ W
@@ -227,6 +249,71 @@ def _se3_q(xi: Tensor, theta: Tensor | None = None) -> Tensor:
         + c2[..., None, None] * (W @ WV + VW @ W - 3 * WVW)
         + c3[..., None, None] * (WVW @ W + W @ WVW)
     )
+
+
+# -- the same blocks applied to vectors -----------------------------------------------------------
+#
+# The composed sampler needs only products of these blocks with vectors, at every step, for
+# every sample and constraint. Written with cross products (``[w]x x = w x x``) they skip
+# building 3x3 matrices; ``[a]x^T = -[a]x`` makes a transpose flip the sign of every term of odd
+# degree in the skew matrices.
+
+
+def _cross(a: Tensor, b: Tensor) -> Tensor:
+    # linalg.cross broadcasts only between tensors of equal rank; leading ones are free views.
+    if a.dim() != b.dim():
+        rank = max(a.dim(), b.dim())
+        a, b = (x.reshape((1,) * (rank - x.dim()) + x.shape) for x in (a, b))
+    return torch.linalg.cross(a, b, dim=-1)
+
+
+def so3_left_jacobian_product(
+    w: Tensor, x: Tensor, inverse: bool = False, transpose: bool = False, theta: Tensor | None = None
+) -> Tensor:
+    """``J_l(w) x`` (*B, 3), or with ``J_l(w)^-1`` and/or transposed, without forming the
+    matrix; ``w`` (*B, 3) broadcasts against ``x``; ``theta``, ``|w|`` if the caller has it.
+    The same numbers as :func:`so3_left_jacobian` (the tests compare them)."""
+    first, second = _jacobian_coefficients(_theta(w) if theta is None else theta, inverse)
+    first = first[..., None] if isinstance(first, Tensor) else first
+    wx = _cross(w, x)
+    return x + (-first if transpose else first) * wx + second[..., None] * _cross(w, wx)
+
+
+def se3_q_product(xi: Tensor, x: Tensor, transpose: bool = False, theta: Tensor | None = None) -> Tensor:
+    """``Q(v, w) x`` or ``Q(v, w)^T x`` (*B, 3) for tangents ``xi`` (*B, 6), broadcasting,
+    without forming Q (:func:`se3_left_jacobian_blocks` gives the matrix); ``theta`` as in
+    :func:`so3_left_jacobian_product`."""
+    v, w = xi[..., :3], xi[..., 3:]
+    c1, c2, c3 = (c[..., None] for c in _q_coefficients(_theta(w) if theta is None else theta))
+    odd = -1.0 if transpose else 1.0
+    wx = _cross(w, x)
+    vx, vwx = _cross(v, x), _cross(v, wx)
+    wvx, wvwx = _cross(w, vx), _cross(w, vwx)
+    wwvx, vwwx = _cross(w, wvx), _cross(v, _cross(w, wx))
+    wvwwx, wwvwx = _cross(w, vwwx), _cross(w, wvwx)
+    return odd * 0.5 * vx + c1 * (wvx + vwx + odd * wvwx) + odd * c2 * (wwvx + vwwx - 3 * wvwx) + c3 * (wvwwx + wwvwx)
+
+
+def se3_change_translation_frame(xi: Tensor, left: Tensor, right: Tensor) -> Tensor:
+    """``log(Trans(left) exp(xi) Trans(right))`` (*B, 6), principal, without matrices.
+
+    A translation on either side leaves the rotation as it is, so ``w`` only passes to its
+    principal value, and ``v' = J_l(w')^-1 (V(w) v + R(w) right + left)``; ``left`` and
+    ``right`` (*B, 3) broadcast against ``xi``. The same numbers as ``se3_log`` of the product
+    of matrices (the tests compare them), for a fraction of the work.
+    """
+    v, w = xi[..., :3], xi[..., 3:]
+    theta = _theta(w)
+    a, b, c = (k[..., None] for k in _coefficients(theta))
+    wv, wr = _cross(w, v), _cross(w, right)
+    moved = v + b * wv + c * _cross(w, wv) + right + a * wr + b * _cross(w, wr) + left
+    if bool((theta > math.pi).any()):  # re-chart to the principal angle in [0, pi]
+        turns = torch.remainder(theta, 2 * math.pi)
+        angle = torch.where(turns > math.pi, turns - 2 * math.pi, turns)
+        w = w * (angle / theta)[..., None]
+        theta = angle.abs()
+    w = w.expand(moved.shape)
+    return torch.cat([so3_left_jacobian_product(w, moved, inverse=True, theta=theta), w], dim=-1)
 
 
 def se3_left_jacobian_blocks(xi: Tensor, inverse: bool = False) -> tuple[Tensor, Tensor]:

@@ -189,3 +189,47 @@ def test_left_jacobians_match_the_definition(angle):
     if angle < 3.14:
         eye = torch.eye(6, dtype=torch.float64)
         torch.testing.assert_close(se3_left_jacobian_inverse(xi) @ se3_left_jacobian(xi), eye, atol=1e-9, rtol=0)
+
+
+# -- the blocks applied to vectors (the composed sampler's every step) ---------------------------
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-6, 0.0999, 0.1001, 0.7, 3.1, 3.2, 5.0])
+def test_jacobian_products_equal_the_matrices(angle):
+    """J x, J^-1 x, their transposes and Q x, Q^T x by cross products equal the 3x3 blocks
+    applied to x, on both sides of the series threshold and past pi, broadcasting x over a
+    leading constraint dimension."""
+    from cpmlang.geometry import se3_left_jacobian_blocks
+    from cpmlang.geometry.se3 import se3_q_product, so3_left_jacobian_product
+
+    xi = tangents((4, 2), torch.float64, angles=angle, seed=3)
+    x = torch.randn(3, 4, 2, 3, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    for inverse in (False, True):
+        if inverse and angle > math.pi:
+            continue  # J^-1 of a non-principal angle is not used (and singular at 2 pi)
+        matrix, q = se3_left_jacobian_blocks(xi, inverse=inverse)
+        for transpose in (False, True):
+            block = matrix.transpose(-1, -2) if transpose else matrix
+            expected = (block @ x[..., None]).squeeze(-1)
+            got = so3_left_jacobian_product(xi[..., 3:], x, inverse=inverse, transpose=transpose)
+            torch.testing.assert_close(got, expected, atol=1e-12, rtol=0)
+            q_block = q.transpose(-1, -2) if transpose else q
+            torch.testing.assert_close(
+                se3_q_product(xi, x, transpose=transpose), (q_block @ x[..., None]).squeeze(-1), atol=1e-12, rtol=0
+            )
+
+
+@pytest.mark.parametrize("angle", [1e-7, 0.05, 1.5, 3.0, 3.3, 4.5, 6.0, 7.0])
+def test_translation_frame_change_equals_the_matrix_product(angle):
+    """log(Trans(l) exp(xi) Trans(r)) without matrices equals se3_log of the product, principal
+    past pi, for offsets broadcast over a leading constraint dimension."""
+    from cpmlang.geometry.se3 import se3_change_translation_frame
+
+    xi = tangents((5, 2), torch.float64, angles=angle, seed=4)
+    generator = torch.Generator().manual_seed(2)
+    left = 0.2 * torch.randn(3, 1, 1, 3, generator=generator, dtype=torch.float64)
+    right = 0.2 * torch.randn(3, 1, 1, 3, generator=generator, dtype=torch.float64)
+    expected = se3_log(translation(left) @ se3_exp(xi) @ translation(right))
+    got = se3_change_translation_frame(xi, left, right)
+    assert got.shape == (3, 5, 2, 6)
+    torch.testing.assert_close(got, expected, atol=1e-10, rtol=0)
