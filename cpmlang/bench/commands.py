@@ -54,9 +54,9 @@ def sampler_command(*arguments, time_only: bool = False, **options) -> int:
 
     data = run_sampler_benchmark(*arguments, time_only=time_only, **options)
     if time_only:
-        for task, rows in data["timing"].items():
-            for row in rows.values():
-                print(f"{task:<10} {row['label']:<40} {row['median']:6.2f} s")
+        for task, rows in data["rows"].items():
+            for row in rows:
+                print(f"{task:<10} {row['label']:<40} {row['seconds']:6.2f} s  {row['vs_ddpm200']:5.2f} of ddpm-200")
         return 0
     for task, rows in data["rows"].items():
         for label, row in rows.items():

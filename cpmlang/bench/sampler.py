@@ -19,8 +19,9 @@ Protocol (fixed before the run; the report prints it at its top):
 Each (part, task, variant) result is written to ``--cache`` as soon as it is done, so a killed
 run resumes where it stopped.
 
-Length (~480 lines, over the project's ~300): one experiment's whole protocol: the variants, the
-cases, scoring, timing, the intervals and the rule that picks the default, and its report; a
+Length (~530 lines, over the project's ~300): one experiment's whole protocol: the variants, the
+cases, scoring, the intervals and the rule that picks the default, and its report (the timing pass
+is :mod:`cpmlang.bench.sampler_timing`); a
 reader checks the protocol in one place.
 """
 
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cpmlang.bench.sampler_timing import TIME_BUDGET, time_variants, timing_key, timing_markdown, timing_rows
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
 from cpmlang.models.sampling import SAMPLERS, SamplerSpec, get_sampler
@@ -263,37 +265,6 @@ def _score_samples(scene, task: str, poses) -> tuple[list[float], list[bool], in
         return scores, successes, diverged
 
 
-def timing_key(variant: Variant) -> str:
-    """What a variant's time depends on (not its label): the same sampler under two labels is timed once."""
-    spec = {k: v for k, v in variant.spec.to_dict().items() if k != "name"}
-    return json.dumps(
-        {**spec, "naive": variant.naive, "composition": variant.composition, "ranking": variant.ranking}, sort_keys=True
-    )
-
-
-def time_variants(variants: list[Variant], data_dir: str, scenes: int, samples: int, primitives: dict, tasks=TASKS) -> dict:
-    """Median seconds of one run per (task, timing key): one thread, variants interleaved per scene."""
-    unique = {timing_key(v): v for v in variants}
-    variants = list(unique.values())
-    from cpmlang.tasks import load_task_skill
-
-    torch.set_num_threads(1)
-    seconds: dict[str, dict[str, list[float]]] = {task: {v.label: [] for v in variants} for task in tasks}
-    for task in tasks:
-        graph = load_task_skill(task)
-        for index, (_, scene) in enumerate(cases(data_dir, task, "val", scenes)):
-            for variant in variants:
-                start = time.perf_counter()
-                _run(variant, graph, scene, samples, index, primitives["instance"])
-                seconds[task][variant.label].append(time.perf_counter() - start)
-    return {
-        task: {
-            timing_key(v): {"label": v.label, "median": float(np.median(rows[v.label])), "all": rows[v.label]} for v in variants
-        }
-        for task, rows in seconds.items()
-    }
-
-
 def bootstrap_interval(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
     """95% percentile bootstrap interval of the mean over the first axis (cases)."""
     rng = np.random.default_rng(seed)
@@ -319,9 +290,6 @@ def summarise(result: dict, reference: dict | None) -> dict:
         # e.g. the naive loop against the cached one: the same samples give the same scores
         out["max_score_change_vs_reference"] = float(np.abs(scores - np.asarray([c["scores"] for c in reference["cases"]])).max())
     return out
-
-
-TIME_BUDGET = 0.2  # of DDPM-200's seconds per run
 
 
 def choose_default(rows: dict[str, dict[str, dict]]) -> dict:
@@ -425,7 +393,17 @@ def run_sampler_benchmark(
             )
             atomic_write_text(timing_path, json.dumps(timing) + "\n")
         if time_only:
-            return {"timing": timing}
+            naive = [v for v in known.values() if v.naive and v.spec.name == "ddpm"]
+            rows = timing_rows(timing, timing_key(known[reference_label]), timing_key(naive[0]) if naive else None)
+            command = f"cpmlang bench sampler --data {data_dir} --tasks {' '.join(tasks)} --time-scenes {time_scenes} --time-only"
+            write_result(
+                "sampler-timing",
+                {"scenes": time_scenes, "samples": samples, "rows": rows, "timing": timing},
+                timing_markdown(rows, timing, time_scenes, samples),
+                out_dir,
+                command=command,
+            )
+            return {"timing": timing, "rows": rows}
     results: dict[str, dict[str, dict]] = {task: {} for task in tasks}
     for task in tasks:
         for variant in chosen:

@@ -51,3 +51,25 @@ def test_the_shipped_default_is_a_studied_variant():
     assert studied, "the default sampler must be one of the variants chosen from on validation"
     labels = all_variants(DEFAULT_SAMPLER)
     assert all(label.replace("DEFAULT", DEFAULT_SAMPLER) in labels for label in TEST_VARIANTS)
+
+
+def test_timing_rows_give_ratios_to_ddpm200_and_the_naive_speed_up():
+    from cpmlang.bench.sampler_timing import timing_markdown, timing_rows
+
+    timing = {
+        "pour": {
+            "ref": {"label": "ddpm-200", "median": 1.0},
+            "naive": {"label": "ddpm-200 naive", "median": 9.0},
+            "fast": {"label": "default", "median": 0.18},
+        },
+        "load_average": {"before": [2.0, 2.0, 2.0], "after": [3.0, 2.5, 2.0]},
+    }
+    rows = timing_rows(timing, "ref", "naive")
+    assert list(rows) == ["pour"]
+    by_label = {row["label"]: row for row in rows["pour"]}
+    assert [row["label"] for row in rows["pour"]] == ["default", "ddpm-200", "ddpm-200 naive"]
+    assert by_label["ddpm-200"]["naive_over_this"] == pytest.approx(9.0)
+    assert by_label["default"]["vs_ddpm200"] == pytest.approx(0.18)
+    text = timing_markdown(rows, timing, 10, 5)
+    assert "| default | 0.180 | 0.180 | yes | 50.0x |" in text and "| ddpm-200 naive | 9.000 | 9.000 | no | 1.0x |" in text
+    assert "before the pass: 2.00, 2.00, 2.00" in text
