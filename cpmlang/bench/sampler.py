@@ -316,6 +316,30 @@ def choose_default(rows: dict[str, dict[str, dict]]) -> dict:
     }
 
 
+def _rechoose(timing: dict, known: dict[str, Variant], folder: Path) -> dict | None:
+    """The default's rule applied again with a new timing pass to the validation scores already
+    reported (``sampler-val.json`` in ``folder``), or None without that report: whether new
+    times (e.g. after a faster pull-back) would change the choice."""
+    path = folder / "sampler-val.json"
+    if not path.is_file():
+        return None
+    report = json.loads(path.read_text())
+    rows = {}
+    for task, by_label in report["rows"].items():
+        if task not in timing:
+            return None
+        reference = timing[task][timing_key(known["ddpm-200"])]["median"]
+        rows[task] = {}
+        for label, row in by_label.items():
+            key = timing_key(known[label]) if label in known else None
+            retimed = {k: v for k, v in row.items() if k not in ("seconds_per_run", "time_vs_ddpm200")}
+            if key in timing[task]:
+                retimed["time_vs_ddpm200"] = timing[task][key]["median"] / reference
+            rows[task][label] = retimed
+    choice = choose_default(rows)
+    return {"validation_report": path.name, "was": report.get("choice", {}).get("chosen"), **choice}
+
+
 def _verdict(interval: tuple[float, float]) -> str:
     low, high = interval
     return "ahead" if low > 0 else "behind" if high < 0 else "tie"
@@ -346,6 +370,7 @@ def run_sampler_benchmark(
     from cpmlang.bench.report import write_result
     from cpmlang.compose.pipeline import load_primitives
     from cpmlang.models.sampling import DEFAULT_SAMPLER
+    from cpmlang.paths import results_dir
 
     torch.set_num_threads(1)
     counts = cases_per_task or {"safe_place": 30, "pour": 20}
@@ -395,11 +420,12 @@ def run_sampler_benchmark(
         if time_only:
             naive = [v for v in known.values() if v.naive and v.spec.name == "ddpm"]
             rows = timing_rows(timing, timing_key(known[reference_label]), timing_key(naive[0]) if naive else None)
+            rechosen = _rechoose(timing, known, Path(out_dir) if out_dir else results_dir())
             command = f"cpmlang bench sampler --data {data_dir} --tasks {' '.join(tasks)} --time-scenes {time_scenes} --time-only"
             write_result(
                 "sampler-timing",
-                {"scenes": time_scenes, "samples": samples, "rows": rows, "timing": timing},
-                timing_markdown(rows, timing, time_scenes, samples),
+                {"scenes": time_scenes, "samples": samples, "rows": rows, "rechosen": rechosen, "timing": timing},
+                timing_markdown(rows, timing, time_scenes, samples, rechosen),
                 out_dir,
                 command=command,
             )

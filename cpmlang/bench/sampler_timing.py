@@ -82,8 +82,9 @@ def timing_rows(timing: dict, reference_key: str, naive_key: str | None) -> dict
     return rows
 
 
-def timing_markdown(rows: dict[str, list[dict]], timing: dict, scenes: int, samples: int) -> str:
-    """The timing report: every variant's seconds per run, task by task, fastest first."""
+def timing_markdown(rows: dict[str, list[dict]], timing: dict, scenes: int, samples: int, rechosen: dict | None = None) -> str:
+    """The timing report: every variant's seconds per run, task by task, fastest first, and
+    the default's rule applied again with these times (``rechosen``) when given."""
     load = timing.get("load_average")
     lines = [
         "# Composed sampler: seconds per run by variant (timing pass)",
@@ -98,6 +99,17 @@ def timing_markdown(rows: dict[str, list[dict]], timing: dict, scenes: int, samp
         lines += [
             f"Load average (1, 5, 15 min) before the pass: {', '.join(f'{x:.2f}' for x in load['before'])}; "
             f"after: {', '.join(f'{x:.2f}' for x in load['after'])} (this machine has {os.cpu_count()} cores).",
+            "",
+        ]
+    if rechosen:
+        ranked = ", ".join(f"{c['variant']} {c['mean_all']:.1f}" for c in rechosen["ranking"][:5])
+        same = "the same choice" if rechosen["chosen"] == rechosen["was"] else "a different choice"
+        lines += [
+            "## The default's rule with these times",
+            "",
+            f"Applied to the validation scores of `{rechosen['validation_report']}` (no case re-scored): within the "
+            f"budget, best first: {ranked}. Chosen: **{rechosen['chosen']}**; the report chose {rechosen['was']} "
+            f"({same}).",
             "",
         ]
     for task, task_rows in rows.items():

@@ -73,3 +73,32 @@ def test_timing_rows_give_ratios_to_ddpm200_and_the_naive_speed_up():
     text = timing_markdown(rows, timing, 10, 5)
     assert "| default | 0.180 | 0.180 | yes | 50.0x |" in text and "| ddpm-200 naive | 9.000 | 9.000 | no | 1.0x |" in text
     assert "before the pass: 2.00, 2.00, 2.00" in text
+
+
+def test_the_rule_is_applied_again_with_new_times(tmp_path):
+    """A faster timing pass can let a slower, better variant into the budget: the timing report
+    says so from the validation report's scores, without re-scoring a case."""
+    import json
+
+    from cpmlang.bench.sampler import _rechoose
+    from cpmlang.bench.sampler_timing import timing_key
+
+    known = all_variants()
+    labels = ["ddpm-200", "ddpm-30-clip3-s1.5", "ddpm-36-clip3-s1.5"]
+    rows = {
+        task: {
+            "ddpm-200": {"all": 80.0, "time_vs_ddpm200": 1.0},
+            "ddpm-30-clip3-s1.5": {"all": 81.0, "time_vs_ddpm200": 0.18},
+            "ddpm-36-clip3-s1.5": {"all": 83.0, "time_vs_ddpm200": 0.21},
+        }
+        for task in ("safe_place", "pour")
+    }
+    (tmp_path / "sampler-val.json").write_text(json.dumps({"rows": rows, "choice": {"chosen": "ddpm-30-clip3-s1.5"}}))
+    medians = {"ddpm-200": 1.0, "ddpm-30-clip3-s1.5": 0.16, "ddpm-36-clip3-s1.5": 0.19}
+    timing = {
+        task: {timing_key(known[label]): {"label": label, "median": medians[label]} for label in labels}
+        for task in ("safe_place", "pour")
+    }
+    rechosen = _rechoose(timing, known, tmp_path)
+    assert rechosen["was"] == "ddpm-30-clip3-s1.5" and rechosen["chosen"] == "ddpm-36-clip3-s1.5"
+    assert _rechoose(timing, known, tmp_path / "missing") is None
