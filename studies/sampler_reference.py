@@ -20,8 +20,9 @@ import argparse
 import numpy as np
 import torch
 
+from cpmlang.bench.intervals import bootstrap_interval, verdict
 from cpmlang.bench.report import write_result
-from cpmlang.bench.sampler import bootstrap_interval, cases
+from cpmlang.bench.sampler import cases
 from cpmlang.compose.pipeline import build_terms, load_primitives
 from cpmlang.compose.sampler import ComposedSampler
 from cpmlang.lang import select_constraints
@@ -81,8 +82,7 @@ def main() -> None:
     for reference, row in rows.items():
         low, high = row["ci"]
         dlow, dhigh = row["diff_ci"]
-        verdict = "reference" if reference == first[0] else ("ahead" if dlow > 0 else "behind" if dhigh < 0 else "tie")
-        diff = "-" if reference == first[0] else f"{row['diff']:+.1f} [{dlow:+.1f}, {dhigh:+.1f}] {verdict}"
+        diff = "-" if reference == first[0] else f"{row['diff']:+.1f} [{dlow:+.1f}, {dhigh:+.1f}] {verdict((dlow, dhigh))}"
         lines.append(f"| {reference} | {row['mean']:.1f} [{low:.1f}, {high:.1f}] | {diff} |")
     data = {"sampler": SAMPLER.to_dict(), "cases": len(drawn), "samples": SAMPLES, "rows": rows, "per_case": scores}
     write_result(

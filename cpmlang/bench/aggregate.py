@@ -9,8 +9,9 @@ import numpy as np
 
 from cpmlang.bench.cache import Cache, split_digest
 from cpmlang.bench.experiments import PAPER_TASKS, Experiment, Table, all_experiments
+from cpmlang.bench.intervals import stratified_interval, verdict
 
-__all__ = ["aggregate", "cell_value", "collect_results", "measured_costs"]
+__all__ = ["aggregate", "cell_interval", "cell_value", "collect_results", "measured_costs", "paired_difference"]
 
 
 def _spread(values: list[float]) -> float | None:
@@ -51,6 +52,18 @@ def aggregate(experiment: Experiment, seeds: list[dict], training: dict | None) 
         out[metric] = float(np.mean(values)) if values else None
         out[f"{metric}_std"] = _spread(values)
         out[f"{metric}_per_seed"] = values
+        out[f"{metric}_per_case"] = _case_values(usable, metric)
+    return out
+
+
+def _case_values(seeds: list[dict], metric: str) -> dict[str, float]:
+    """Per test case (key ``"<seed>/<demo_id>"``), the metric over its K samples: the mean
+    score, or the percentage of successes."""
+    out = {}
+    for result in seeds:
+        for record in result.get("records", []):
+            values = record["scores"] if metric == "score" else [100.0 * s for s in record["successes"]]
+            out[f"{result['seed']}/{record['demo_id']}"] = float(np.mean(values))
     return out
 
 
@@ -74,8 +87,7 @@ def collect_results(cache: Cache, data_dir: Path, skipped: dict[str, str]) -> di
 
 def cell_value(table: Table, results: dict[str, dict], task: str, method: str, categories: tuple[str, ...]) -> dict:
     """Our value (mean, std over seeds) of one cell; averaged over categories where asked."""
-    splits = ["instance"] if table.setting == "instance" else [f"category:{c}" for c in categories]
-    found = [results.get(Experiment(task, s, method).name) for s in splits]
+    found = [results.get(Experiment(task, s, method).name) for s in _splits(table, categories)]
     found = [r for r in found if r and r.get(table.metric) is not None]
     if not found:
         return {"mean": None, "std": None, "splits": 0}
@@ -87,6 +99,44 @@ def cell_value(table: Table, results: dict[str, dict], task: str, method: str, c
         for i in range(min(len(r[f"{table.metric}_per_seed"]) for r in found))
     ]
     return {"mean": float(np.mean(per_seed)), "std": _spread(per_seed), "splits": len(found)}
+
+
+def _splits(table: Table, categories: tuple[str, ...]) -> list[str]:
+    return ["instance"] if table.setting == "instance" else [f"category:{c}" for c in categories]
+
+
+def cell_interval(table: Table, results: dict[str, dict], task: str, method: str, categories: tuple[str, ...]):
+    """A cell's 95% bootstrap interval over test cases (``(low, high)``, or None without
+    per-case values): cases are resampled within each held-out category, seeds pooled."""
+    strata = []
+    for split in _splits(table, categories):
+        result = results.get(Experiment(task, split, method).name)
+        if result and result.get(f"{table.metric}_per_case"):
+            strata.append(np.array(list(result[f"{table.metric}_per_case"].values())))
+    if not strata:
+        return None
+    _, low, high = stratified_interval(strata)
+    return low, high
+
+
+def paired_difference(
+    table: Table, results: dict[str, dict], task: str, method: str, other: str, categories: tuple[str, ...]
+) -> dict | None:
+    """``method`` minus ``other`` on the test cases both were evaluated on (same seed, same
+    demonstration), averaged as the cell is (over categories), with its 95% bootstrap interval
+    and its verdict; None when they share no case."""
+    strata = []
+    for split in _splits(table, categories):
+        a = (results.get(Experiment(task, split, method).name) or {}).get(f"{table.metric}_per_case") or {}
+        b = (results.get(Experiment(task, split, other).name) or {}).get(f"{table.metric}_per_case") or {}
+        common = sorted(set(a) & set(b))
+        if common:
+            strata.append(np.array([a[k] - b[k] for k in common]))
+    if not strata:
+        return None
+    estimate, low, high = stratified_interval(strata)
+    cases = sum(len(s) for s in strata)
+    return {"difference": estimate, "ci": (low, high), "verdict": verdict((low, high)), "cases": cases}
 
 
 def measured_costs(results: dict[str, dict]) -> tuple[list[float], dict[str, list[float]]]:

@@ -65,9 +65,9 @@ def run_gates(
 
     from cpmlang.baselines import build_method
     from cpmlang.baselines.data import split_demonstrations
+    from cpmlang.bench.intervals import bootstrap_interval
     from cpmlang.bench.jobs import draw_cases
     from cpmlang.bench.report import write_result
-    from cpmlang.bench.sampler import bootstrap_interval
     from cpmlang.models.config import preset
     from cpmlang.parallel import make_executor
     from cpmlang.tasks import get_task, load_task_skill, skill_supported

@@ -26,7 +26,7 @@ from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
 from cpmlang.geometry.poses import is_rigid
 
-__all__ = ["draw_cases", "eval_job", "train_job"]
+__all__ = ["budget_shortfalls", "draw_cases", "eval_job", "train_job"]
 
 
 def _failure(error: BaseException) -> dict:
@@ -59,6 +59,17 @@ def train_job(spec: dict) -> dict:
     except Exception as error:  # noqa: BLE001 - one failed training must not stop the other experiments
         return {"experiment": experiment.name, **_failure(error)}
     info = json.loads((Path(artifacts) / "method.json").read_text())
+    short = budget_shortfalls(info.get("training", {}), spec["max_steps"])
+    if short:
+        # Equal budgets: every network of a scale gets its steps; the clock cap is a safety net.
+        cap = f" (the wall-clock cap {spec['max_time']} bound)" if spec["max_time"] else ""
+        names = "; ".join(f"{name} reached {steps} of {spec['max_steps']} steps" for name, steps in short)
+        return {
+            "experiment": experiment.name,
+            "ok": False,
+            "error": f"training budget not reached: {names}{cap}; raise the scale's train_time or lower its train_steps",
+            "traceback": None,
+        }
     record = {
         "ok": True,
         "experiment": experiment.name,
@@ -69,6 +80,17 @@ def train_job(spec: dict) -> dict:
     }
     atomic_write_text(folder / "done.json", json.dumps(record, indent=2) + "\n")
     return record
+
+
+def budget_shortfalls(training: dict, max_steps: int | None, name: str = "network") -> list[tuple[str, int]]:
+    """The networks of a method's training record (``method.json``'s ``training``: one network's
+    stats, or the stats of several under their names) that stopped short of ``max_steps``
+    optimiser steps, as ``(name, steps)``; none when the budget is the config's own rule."""
+    if not max_steps or max_steps <= 0 or not isinstance(training, dict):
+        return []
+    if isinstance(training.get("steps"), int):
+        return [(name, training["steps"])] if training["steps"] < max_steps else []
+    return [short for key, value in training.items() for short in budget_shortfalls(value, max_steps, str(key))]
 
 
 def _valid_poses(poses: np.ndarray, samples: int) -> bool:

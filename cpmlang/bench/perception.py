@@ -204,8 +204,8 @@ def run_perception_benchmark(
         tasks: only these tasks (default both); the result's name then ends in ``-<task>``, so
             a partial run never replaces the full report.
     """
+    from cpmlang.bench.intervals import bootstrap_interval
     from cpmlang.bench.report import write_result
-    from cpmlang.bench.sampler import bootstrap_interval
     from cpmlang.bench.segmenter import DEFAULT_CACHE
     from cpmlang.errors import CpmError
     from cpmlang.perception.segmenter import load_segmenter

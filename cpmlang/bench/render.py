@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cpmlang.bench.aggregate import cell_value, measured_costs
+from cpmlang.bench.aggregate import cell_interval, cell_value, measured_costs, paired_difference
 from cpmlang.bench.experiments import PAPER_TASKS, TABLES, Experiment, Table, all_experiments
 from cpmlang.bench.paper_numbers import paper_value
 from cpmlang.bench.scales import Scale
@@ -17,10 +17,48 @@ from cpmlang.files import atomic_write_text
 __all__ = ["plot_categories", "render_table", "write_experiment_files", "write_report"]
 
 
-def _fmt(mean, std=None) -> str:
+def _fmt(mean, std=None, interval=None) -> str:
     if mean is None:
         return "n/a"
-    return f"{mean:.1f} ± {std:.1f}" if std is not None else f"{mean:.1f}"
+    text = f"{mean:.1f} ± {std:.1f}" if std is not None else f"{mean:.1f}"
+    return text + (f" [{interval[0]:.1f}, {interval[1]:.1f}]" if interval else "")
+
+
+REFERENCE_METHOD = "cpm"  # the method every other row of a table is paired against
+
+
+def _paired_lines(
+    table: Table, results: dict[str, dict], columns: list[tuple[str, tuple[str, ...], str]]
+) -> tuple[list[str], list[dict]]:
+    """CPM minus each other row of ``table`` on the same test cases, per column
+    ``(task, categories, heading)``: markdown lines and the differences as data."""
+    others = [m for m in table.methods(columns[0][0]) if m != REFERENCE_METHOD]
+    if REFERENCE_METHOD not in table.methods(columns[0][0]) or not others:
+        return [], []
+    lines = [
+        "CPM minus each row on the same test cases (paired; 95% bootstrap interval over cases; ahead / tie / behind: "
+        "whether the interval excludes 0):",
+        "",
+        "| CPM vs | " + " | ".join(heading for _, _, heading in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    data = []
+    for other in others:
+        row = []
+        for task, categories, heading in columns:
+            pair = (
+                paired_difference(table, results, task, REFERENCE_METHOD, other, categories)
+                if other in table.methods(task)
+                else None
+            )
+            if pair is None:
+                row.append("n/a")
+                continue
+            low, high = pair["ci"]
+            row.append(f"{pair['difference']:+.1f} [{low:+.1f}, {high:+.1f}] {pair['verdict']}")
+            data.append({"method": other, "task": task, "column": heading, **pair})
+        lines.append(f"| {_label(other, columns[0][0])} | " + " | ".join(row) + " |")
+    return lines + [""], data
 
 
 def _fmt_paper(value) -> str:
@@ -42,16 +80,18 @@ def _label(name: str, task: str) -> str:
     return build_method(name).label
 
 
-def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[list[str], list[dict]]:
-    """Markdown lines of one table, and its cells as data (ours: mean, std; the paper's)."""
-    lines, cells = [f"### {table.title}", ""], []
+def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[list[str], dict]:
+    """Markdown lines of one table, and its data: ``cells`` (ours: mean, std over seeds,
+    interval over cases; the paper's) and ``paired`` (CPM minus each other row)."""
+    lines, cells, pairs = [f"### {table.title}", ""], [], []
 
     def cell(task: str, method: str, categories: tuple[str, ...], category: str | None = None) -> tuple[str, str]:
         ours = cell_value(table, results, task, method, categories)
+        ours["ci"] = cell_interval(table, results, task, method, categories)
         paper = paper_value(table.key, method, task, category)
         cells.append({"method": method, "task": task, "category": category, **ours, "paper": paper})
         partial = table.average and ours["splits"] not in (0, len(categories))
-        return _fmt(ours["mean"], ours["std"]) + (
+        return _fmt(ours["mean"], ours["std"], ours["ci"]) + (
             f" ({ours['splits']}/{len(categories)} categories)" if partial else ""
         ), _fmt_paper(paper)
 
@@ -61,6 +101,7 @@ def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[
         for method in table.methods(PAPER_TASKS[0]):
             row = [f"{ours} (paper {paper})" for ours, paper in (cell(t, method, (c,), c) for t, c in columns)]
             lines.append(f"| {_label(method, PAPER_TASKS[0])} | " + " | ".join(row) + " |")
+        paired_columns = [(t, (c,), f"{t}: {c}") for t, c in columns]
     elif all(table.methods(t) == table.methods(PAPER_TASKS[0]) for t in PAPER_TASKS):  # one column per task
         lines += [
             "| Method | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in PAPER_TASKS) + " |",
@@ -69,13 +110,22 @@ def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[
         for method in table.methods(PAPER_TASKS[0]):
             row = [value for t in PAPER_TASKS for value in cell(t, method, scale.categories[t])]
             lines.append(f"| {_label(method, PAPER_TASKS[0])} | " + " | ".join(row) + " |")
+        paired_columns = [(t, scale.categories[t], t) for t in PAPER_TASKS]
     else:  # rows differ per task (table 4): one sub-table per task, as the paper prints it
         for task in PAPER_TASKS:
             lines += [f"| {task} | ours | paper |", "|---|---:|---:|"]
             for method in table.methods(task):
                 lines.append(f"| {_label(method, task)} | " + " | ".join(cell(task, method, scale.categories[task])) + " |")
             lines.append("")
-    return lines + [""], cells
+            paired, task_pairs = _paired_lines(table, results, [(task, scale.categories[task], task)])
+            lines += paired
+            pairs += task_pairs
+        paired_columns = []
+    lines.append("")
+    if paired_columns:
+        paired, pairs = _paired_lines(table, results, paired_columns)
+        lines += paired
+    return lines, {"cells": cells, "paired": pairs}
 
 
 def plot_categories(table: Table, results: dict[str, dict], scale: Scale, path: Path) -> Path:
@@ -124,6 +174,7 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
     if scale.train_time:
         budget += f" or {scale.train_time} (DD:HH:MM:SS), whichever comes first"
     spread = f"mean ± sample std over {len(scale.seeds)} seeds" if len(scale.seeds) > 1 else "one seed, so no spread"
+    spread += ", [95% bootstrap interval over test cases, resampled within each held-out category]"
     introduction = (
         f"Our numbers ({spread}) beside **the paper's published numbers** (Liu et al., CoRL 2023, tables 1-4 and the appendix tables), "
         "always labelled *paper*. "
@@ -147,9 +198,9 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
         ]
     tables = {}
     for table in TABLES.values():
-        table_lines, cells = render_table(table, results, scale)
+        table_lines, table_data = render_table(table, results, scale)
         lines += table_lines
-        tables[table.key] = cells
+        tables[table.key] = table_data
         if table.key in ("table2", "table2_success", "table4"):
             image = plot_categories(table, results, scale, out / f"{table.key}.png")
             lines += [f"![{table.key}]({image.name})", ""]

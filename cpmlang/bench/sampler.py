@@ -36,13 +36,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cpmlang.bench.intervals import bootstrap_interval, verdict
 from cpmlang.bench.sampler_timing import TIME_BUDGET, time_variants, timing_key, timing_markdown, timing_rows
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
 from cpmlang.models.sampling import SAMPLERS, SamplerSpec, get_sampler
 
 TASKS = ("safe_place", "pour")  # the sampler study's protocol: safe placing first, where composition matters most
-BOOTSTRAP = 2000
 
 
 @dataclass(frozen=True)
@@ -265,13 +265,6 @@ def _score_samples(scene, task: str, poses) -> tuple[list[float], list[bool], in
         return scores, successes, diverged
 
 
-def bootstrap_interval(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
-    """95% percentile bootstrap interval of the mean over the first axis (cases)."""
-    rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, len(values), size=(BOOTSTRAP, len(values)))].mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
-
-
 def summarise(result: dict, reference: dict | None) -> dict:
     """Mean, interval and paired difference (vs ``reference``, same cases) of all-K and rank-0 scores."""
     scores = np.asarray([case["scores"] for case in result["cases"]])
@@ -338,11 +331,6 @@ def _rechoose(timing: dict, known: dict[str, Variant], folder: Path) -> dict | N
             rows[task][label] = retimed
     choice = choose_default(rows)
     return {"validation_report": path.name, "was": report.get("choice", {}).get("chosen"), **choice}
-
-
-def _verdict(interval: tuple[float, float]) -> str:
-    low, high = interval
-    return "ahead" if low > 0 else "behind" if high < 0 else "tie"
 
 
 def run_sampler_benchmark(
@@ -555,7 +543,7 @@ def _markdown(data: dict, timing: dict) -> str:
                 if f"{key}_diff" not in row:
                     return "reference"
                 low, high = row[f"{key}_diff_ci"]
-                return f"{row[f'{key}_diff']:+.1f} [{low:+.1f}, {high:+.1f}] {_verdict((low, high))}"
+                return f"{row[f'{key}_diff']:+.1f} [{low:+.1f}, {high:+.1f}] {verdict((low, high))}"
 
             seconds = f"{row['seconds_per_run']:.2f}" if "seconds_per_run" in row else "-"
             ratio = f"{row['time_vs_ddpm200']:.2f}" if "time_vs_ddpm200" in row else "-"

@@ -82,17 +82,19 @@ SCALES: dict[str, Scale] = {
         name="cpu",
         model="small",
         train_steps=500,
-        train_time="00:00:02:30",
+        # A safety net only: every network must reach its steps (bench.jobs.budget_shortfalls).
+        train_time="00:00:30:00",
         cases={"pour": 6, "safe_place": 30},
         samples=5,
         seeds=(0, 1, 2),
-        sampler="ddim",
-        sampler_steps=20,
+        sampler="ddpm-fast",
+        sampler_steps=None,
         categories=_PAPER_CATEGORIES,
-        cost="about 2.5 hours with `--workers 2` on this 2-core machine (measured in the committed run): 68 trainings "
-        "at 500 steps per network, ~80 min in all (PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives "
-        "230-420 s; TAX-Pose, ~1.9 s per step, stops at the 2.5-minute cap after ~80 steps; replay 1 s), then "
-        "89 experiments x 3 seeds x K = 5 in ~35 min: pour 6 cases (~1 s per simulated trial), safe_place 30 cases",
+        cost="not yet measured with this protocol; the committed run (DDIM-20, a 2.5-minute cap that stopped "
+        "TAX-Pose after ~80 steps) took about 2.5 hours with `--workers 2`: 68 trainings at 500 steps, ~80 min "
+        "(PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives 230-420 s, replay 1 s), then 89 experiments "
+        "x 3 seeds x K = 5 in ~35 min (pour 6 cases, ~1 s per simulated trial; safe_place 30 cases). TAX-Pose's full "
+        "500 steps add ~16 min per training (~1.9 s per step) and `ddpm-fast` costs about what DDIM-20 did",
     ),
     "paper": Scale(
         name="paper",
@@ -119,6 +121,8 @@ SCALES["cpu-2x"] = SCALES["cpu"].with_changes(
     name="cpu-2x",
     train_steps=1000,
     train_time="00:00:10:00",
+    sampler="ddim",  # the study's protocol when it ran (results/bench-cpu-2x)
+    sampler_steps=20,
     cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with `--workers 2`",
 )
 

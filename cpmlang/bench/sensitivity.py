@@ -100,8 +100,8 @@ def run_sensitivity(out_dir: str | Path | None = None, seeds: int = 2, cache: st
     """
     import json
 
+    from cpmlang.bench.intervals import bootstrap_interval
     from cpmlang.bench.report import write_result
-    from cpmlang.bench.sampler import bootstrap_interval
     from cpmlang.files import atomic_write_text
 
     cache_dir = Path(cache) if cache else None

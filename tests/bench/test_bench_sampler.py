@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from cpmlang.bench.sampler import TEST_VARIANTS, VARIANTS, all_variants, bootstrap_interval, choose_default, summarise
+from cpmlang.bench.intervals import bootstrap_interval
+from cpmlang.bench.sampler import TEST_VARIANTS, VARIANTS, all_variants, choose_default, summarise
 from cpmlang.models.sampling import DEFAULT_SAMPLER, get_sampler
 
 

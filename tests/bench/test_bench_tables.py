@@ -6,6 +6,7 @@ import json
 import shutil
 import time
 
+import numpy as np
 import pytest
 
 from cpmlang.bench.cache import Cache
@@ -39,8 +40,13 @@ def test_smoke_scale_runs_end_to_end_and_writes_well_formed_tables(smoke_run):
     assert "| CPM (ours) |" in report and "⟨align, rim, rim⟩" in report
     for image in ("table2.png", "table2_success.png", "table4.png"):
         assert (out / image).stat().st_size > 1000
+    assert "| CPM vs |" in report
     data = json.loads((out / "REPORT.json").read_text())
     assert data["scale"] == "smoke" and set(data["tables"]) == set(TABLES)
+    table1 = data["tables"]["table1"]
+    cpm = next(c for c in table1["cells"] if c["method"] == "cpm" and c["mean"] is not None)
+    assert cpm["ci"][0] <= cpm["mean"] <= cpm["ci"][1]
+    assert table1["paired"] and all(p["verdict"] in ("ahead", "tie", "behind") for p in table1["paired"])
     for name in expected:
         result = json.loads((out / "experiments" / f"{Experiment(*name.split('/')).slug}.json").read_text())
         assert result["experiment"] == name and "commit" in result["provenance"]
@@ -156,3 +162,42 @@ def test_killing_a_parallel_run_leaves_no_workers(tmp_path):
     while time.time() < deadline and any(alive(p) for p in workers):
         time.sleep(0.2)
     assert not any(alive(p) for p in workers)
+
+
+def test_cells_carry_intervals_and_pairs_match_on_the_same_cases():
+    """A cell's interval resamples cases within each held-out category; CPM minus a baseline
+    is taken on the cases both were evaluated on, and its verdict follows the interval."""
+    from cpmlang.bench.aggregate import cell_interval, cell_value, paired_difference
+
+    table = TABLES["table3"]  # category splits averaged into one column per task
+    rng = np.random.default_rng(0)
+    results = {}
+    for category, shift in (("mug", 30.0), ("pan", 20.0)):
+        base = rng.uniform(20, 60, size=30)
+        for method, values in (("cpm", base + shift), ("cpm_direct_sum", base)):
+            cases = {f"0/{category}-{i}": float(v) for i, v in enumerate(values)}
+            if method == "cpm_direct_sum":
+                cases.pop(f"0/{category}-0")  # a case the ablation was not evaluated on
+            name = Experiment("pour", f"category:{category}", method).name
+            results[name] = {
+                "score": float(np.mean(list(cases.values()))),
+                "score_std": None,
+                "score_per_seed": [float(np.mean(list(cases.values())))],
+                "score_per_case": cases,
+            }
+    low, high = cell_interval(table, results, "pour", "cpm", ("mug", "pan"))
+    mean = cell_value(table, results, "pour", "cpm", ("mug", "pan"))["mean"]
+    assert low < mean < high and high - low < 20
+    pair = paired_difference(table, results, "pour", "cpm", "cpm_direct_sum", ("mug", "pan"))
+    assert pair["cases"] == 58 and pair["difference"] == pytest.approx(25.0)
+    assert pair["verdict"] == "ahead" and pair["ci"][0] == pytest.approx(25.0) == pair["ci"][1]
+    assert paired_difference(table, results, "pour", "cpm", "pc_ddpm", ("mug", "pan")) is None
+
+
+def test_a_network_short_of_its_budget_is_named():
+    from cpmlang.bench.jobs import budget_shortfalls
+
+    training = {"align": {"steps": 500}, "tilt": {"steps": 81, "seconds": 150.0}, "facing_up": {"steps": 500}}
+    assert budget_shortfalls(training, 500) == [("tilt", 81)]
+    assert budget_shortfalls({"steps": 92, "seconds": 150.0}, 500) == [("network", 92)]
+    assert budget_shortfalls({"steps": 92}, None) == [] and budget_shortfalls({"demonstrations": 40}, 500) == []
