@@ -11,7 +11,15 @@ from cpmlang.bench.cache import Cache, split_digest
 from cpmlang.bench.experiments import PAPER_TASKS, Experiment, Table, all_experiments
 from cpmlang.bench.intervals import stratified_interval, verdict
 
-__all__ = ["aggregate", "cell_interval", "cell_value", "collect_results", "measured_costs", "paired_difference"]
+__all__ = [
+    "aggregate",
+    "cell_interval",
+    "cell_value",
+    "collect_results",
+    "measured_costs",
+    "paired_between",
+    "paired_difference",
+]
 
 
 def _spread(values: list[float]) -> float | None:
@@ -125,10 +133,18 @@ def paired_difference(
     """``method`` minus ``other`` on the test cases both were evaluated on (same seed, same
     demonstration), averaged as the cell is (over categories), with its 95% bootstrap interval
     and its verdict; None when they share no case."""
+    names = [(Experiment(task, split, method).name, Experiment(task, split, other).name) for split in _splits(table, categories)]
+    return paired_between(results, names, table.metric)
+
+
+def paired_between(results: dict[str, dict], names: list[tuple[str, str]], metric: str = "score") -> dict | None:
+    """The first experiment of each pair minus the second on the test cases both were
+    evaluated on, each pair a stratum (e.g. one held-out category), with its 95% bootstrap
+    interval and verdict; None when no pair shares a case."""
     strata = []
-    for split in _splits(table, categories):
-        a = (results.get(Experiment(task, split, method).name) or {}).get(f"{table.metric}_per_case") or {}
-        b = (results.get(Experiment(task, split, other).name) or {}).get(f"{table.metric}_per_case") or {}
+    for first, second in names:
+        a = (results.get(first) or {}).get(f"{metric}_per_case") or {}
+        b = (results.get(second) or {}).get(f"{metric}_per_case") or {}
         common = sorted(set(a) & set(b))
         if common:
             strata.append(np.array([a[k] - b[k] for k in common]))
@@ -142,7 +158,10 @@ def paired_difference(
 def measured_costs(results: dict[str, dict]) -> tuple[list[float], dict[str, list[float]]]:
     """Seconds per training (each training once) and seconds per simulated trial, per task."""
     trainings = {
-        r["training"]["inputs"]["method"] + str(r["training"]["inputs"]["split"]) + r["task"]: r["training"]
+        r["training"]["inputs"]["method"]
+        + str(r["training"]["inputs"]["split"])
+        + r["task"]
+        + str(r["training"]["inputs"].get("train_seed", 0)): r["training"]
         for r in results.values()
         if r.get("training")
     }

@@ -124,11 +124,22 @@ class Cache:
         self.data_dir = Path(data_dir)
         self.config = scale.config()
 
+    def training_config(self, experiment: Experiment) -> dict:
+        """The model config of an experiment's training: the scale's, its seed moved by the
+        experiment's training seed."""
+        config = self.config.to_dict()
+        if experiment.train_seed:
+            config["seed"] = config["seed"] + experiment.train_seed
+        return config
+
     def training_inputs(self, experiment: Experiment) -> dict:
         from cpmlang.baselines import method_class
 
         training = experiment.training
+        # A second training seed is an input; the first is left out so that existing keys hold.
+        seed = {"train_seed": training.train_seed} if training.train_seed else {}
         return {
+            **seed,
             "harness": HARNESS_VERSION,
             "method": training.method,
             "code_version": method_class(training.method).code_version,
@@ -137,7 +148,7 @@ class Cache:
             "split_file": split_digest(self.data_dir, training.split),
             "data": data_fingerprint(self.data_dir, training.task),
             "skill": skill_digest(training.task),
-            "config": self.config.to_dict(),
+            "config": self.training_config(experiment),
             "train_steps": self.scale.train_steps,
             "train_time": self.scale.train_time,
             "scale": self.scale.name,
@@ -154,6 +165,11 @@ class Cache:
         """The finished training's record, or None."""
         path = self.model_folder(experiment) / "done.json"
         return _read_entry(path) if path.is_file() else None
+
+    def has_weights(self, experiment: Experiment) -> bool:
+        """Whether the finished training's artifacts are here (a training restored from the
+        archive, :mod:`cpmlang.bench.archive`, has its record only)."""
+        return (self.model_folder(experiment) / "artifacts").is_dir()
 
     def evaluation_inputs(self, experiment: Experiment, seed: int) -> dict:
         s = self.scale
@@ -187,7 +203,7 @@ class Cache:
             "experiment": asdict(training),
             "data_dir": str(self.data_dir),
             "folder": str(self.model_folder(experiment)),
-            "config": self.config.to_dict(),
+            "config": self.training_config(experiment),
             "max_steps": self.scale.train_steps,
             "max_time": self.scale.train_time,
             "inputs": self.training_inputs(experiment),

@@ -39,20 +39,23 @@ __all__ = [
     "all_experiments",
     "select_experiments",
     "table_experiments",
+    "variance_experiments",
 ]
 
 
 @dataclass(frozen=True, order=True)
 class Experiment:
-    """One method on one task under one split."""
+    """One method on one task under one split; ``train_seed`` > 0 trains it again with another
+    seed (the config's seed plus ``train_seed``), for the training-variance rows."""
 
     task: str
     split: str
     method: str
+    train_seed: int = 0
 
     @property
     def name(self) -> str:
-        return f"{self.task}/{self.split}/{self.method}"
+        return f"{self.task}/{self.split}/{self.method}" + (f"+train{self.train_seed}" if self.train_seed else "")
 
     @property
     def slug(self) -> str:
@@ -72,7 +75,7 @@ class Experiment:
     @property
     def training(self) -> Experiment:
         """The experiment whose training this one uses (itself, or ``cpm``'s for a primitive)."""
-        return Experiment(self.task, self.split, self.training_method)
+        return Experiment(self.task, self.split, self.training_method, self.train_seed)
 
 
 # The paper's tasks, the columns of its tables 1 to 4; the harness reproduces those tables only (a
@@ -165,9 +168,20 @@ def table_experiments(table: Table, scale: Scale) -> list[Experiment]:
     ]
 
 
+def variance_experiments(scale: Scale) -> list[Experiment]:
+    """The second trainings of the scale's training-variance rows (:attr:`Scale.variance`):
+    each named method on every held-out category of its task, with training seed 1."""
+    return [
+        Experiment(task, f"category:{category}", method, train_seed=1)
+        for task, methods in scale.variance.items()
+        for category in scale.categories[task]
+        for method in methods
+    ]
+
+
 def all_experiments(scale: Scale) -> list[Experiment]:
-    """Every experiment of every table, once, in a stable order."""
-    return sorted({e for table in TABLES.values() for e in table_experiments(table, scale)})
+    """Every experiment of every table, and the training-variance rows, once, in a stable order."""
+    return sorted({e for table in TABLES.values() for e in table_experiments(table, scale)} | set(variance_experiments(scale)))
 
 
 def select_experiments(scale: Scale, only: list[str] | None) -> list[Experiment]:

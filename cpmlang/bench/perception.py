@@ -145,9 +145,10 @@ def _tables_category_rows(
         graph = load_task_skill(task)
         for category in categories:
             experiment = Experiment(task, f"category:{category}", "cpm")
-            if cache.trained(experiment) is None:
+            if cache.trained(experiment) is None or not cache.has_weights(experiment):
                 raise CpmError(
-                    f"{cache.model_folder(experiment)}: no trained CPM for {experiment.name}; run "
+                    f"{cache.model_folder(experiment)}: no trained CPM weights for {experiment.name} (an archived "
+                    "result keeps no weights); run "
                     f"`cpmlang bench tables --scale {scale.name} --only '{experiment.name}'` first"
                 )
             method = build_method("cpm", sampler=scale.sampler, sampler_steps=scale.sampler_steps).load(

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cpmlang.bench.aggregate import cell_interval, cell_value, measured_costs, paired_difference
-from cpmlang.bench.experiments import PAPER_TASKS, TABLES, Experiment, Table, all_experiments
+from cpmlang.bench.aggregate import cell_interval, cell_value, measured_costs, paired_between, paired_difference
+from cpmlang.bench.experiments import PAPER_TASKS, TABLES, Experiment, Table, all_experiments, variance_experiments
 from cpmlang.bench.paper_numbers import paper_value
 from cpmlang.bench.scales import Scale
 from cpmlang.files import atomic_write_text
@@ -128,6 +128,38 @@ def render_table(table: Table, results: dict[str, dict], scale: Scale) -> tuple[
     return lines, {"cells": cells, "paired": pairs}
 
 
+def _variance_lines(results: dict[str, dict], scale: Scale) -> tuple[list[str], list[dict]]:
+    """The training-variance rows: each method of :attr:`Scale.variance` trained with a second
+    seed, against its first training on the same test cases, per held-out category."""
+    experiments = [e for e in variance_experiments(scale) if e.name in results]
+    if not experiments:
+        return [], []
+    lines = [
+        "### Training variance: a second training seed, novel categories (task score)",
+        "",
+        "The same method, task, split, budget, test cases and sample seeds; only the training seed differs (the "
+        "seeds above vary test cases and samples, not the weights). Difference = second training minus first, paired "
+        "on the same cases, 95% bootstrap interval.",
+        "",
+        "| task | held-out category | method | first training | second training | second minus first |",
+        "|---|---|---|---:|---:|---|",
+    ]
+    data = []
+    for experiment in experiments:
+        first = Experiment(experiment.task, experiment.split, experiment.method)
+        pair = paired_between(results, [(experiment.name, first.name)])
+        a, b = results.get(first.name, {}).get("score"), results[experiment.name].get("score")
+        difference = (
+            f"{pair['difference']:+.1f} [{pair['ci'][0]:+.1f}, {pair['ci'][1]:+.1f}] {pair['verdict']}" if pair else "n/a"
+        )
+        lines.append(
+            f"| {experiment.task} | {experiment.category} | {_label(experiment.method, experiment.task)} | "
+            f"{_fmt(a)} | {_fmt(b)} | {difference} |"
+        )
+        data.append({"experiment": experiment.name, "first": a, "second": b, "paired": pair})
+    return lines + [""], data
+
+
 def plot_categories(table: Table, results: dict[str, dict], scale: Scale, path: Path) -> Path:
     """Grouped bars of a category table (ours, with the spread over seeds; the paper's as x)."""
     import matplotlib
@@ -204,6 +236,8 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
         if table.key in ("table2", "table2_success", "table4"):
             image = plot_categories(table, results, scale, out / f"{table.key}.png")
             lines += [f"![{table.key}]({image.name})", ""]
+    variance_lines, variance = _variance_lines(results, scale)
+    lines += variance_lines
     missing = [e.name for e in all_experiments(scale) if e.name not in results]
     if missing:
         lines += [
@@ -228,6 +262,7 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
         "scale": scale.name,
         "data_dir": str(data_dir),
         "tables": tables,
+        "training_variance": variance,
         "experiments": results,
         "summary": {k: v for k, v in summary.items() if k != "report"},
     }

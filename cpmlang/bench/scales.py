@@ -24,6 +24,8 @@ class Scale:
         cases: test cases per seed, per task.
         samples: K, samples per case.
         seeds: evaluation seeds (each draws its own cases and samples).
+        variance: per task, the methods trained again with another training seed on every
+            held-out category (CPM and the task's best baseline in the committed run).
         sampler, sampler_steps: the diffusion methods' sampler.
         categories: held-out function categories of tables 2-4, per task.
         generate: candidates per task to simulate into the cache when no ``--data`` is given
@@ -46,6 +48,9 @@ class Scale:
     model_overrides: dict[str, Any] = field(default_factory=dict)
     cost: str = ""
     gates: bool = True  # run the world's gates (cpmlang.bench.gates) before any table
+    # Methods trained a second time (training seed 1) on every held-out category, per task:
+    # the training-variance rows of the report.
+    variance: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def config(self):
         """The ModelConfig every network of this scale uses."""
@@ -90,11 +95,14 @@ SCALES: dict[str, Scale] = {
         sampler="ddpm-fast",
         sampler_steps=None,
         categories=_PAPER_CATEGORIES,
+        # CPM and the best baseline of each task on novel categories in the committed run.
+        variance={"pour": ("cpm", "transformer_bc"), "safe_place": ("cpm", "part_aware_pc_ddpm")},
         cost="not yet measured with this protocol; the committed run (DDIM-20, a 2.5-minute cap that stopped "
         "TAX-Pose after ~80 steps) took about 2.5 hours with `--workers 2`: 68 trainings at 500 steps, ~80 min "
         "(PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives 230-420 s, replay 1 s), then 89 experiments "
         "x 3 seeds x K = 5 in ~35 min (pour 6 cases, ~1 s per simulated trial; safe_place 30 cases). TAX-Pose's full "
-        "500 steps add ~16 min per training (~1.9 s per step) and `ddpm-fast` costs about what DDIM-20 did",
+        "500 steps add ~16 min per training (~1.9 s per step), the training-variance rows 14 trainings and their "
+        "evaluations, and `ddpm-fast` costs about what DDIM-20 did",
     ),
     "paper": Scale(
         name="paper",

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cpmlang.bench.aggregate import aggregate, collect_results
+from cpmlang.bench.archive import archive_experiment, restore_archive
 from cpmlang.bench.cache import Cache, split_digest
 from cpmlang.bench.experiments import (
     ABLATIONS,
@@ -103,6 +104,7 @@ def run_tables(
     backend: str = "local",
     ray_address: str | None = None,
     gates: bool = True,
+    archive_dir: str | Path | None = None,
 ) -> dict:
     """Compute (or take from the cache) the selected experiments and write the report.
 
@@ -124,6 +126,9 @@ def run_tables(
             (:mod:`cpmlang.bench.gates`; a failing gate raises
             :class:`~cpmlang.bench.gates.GateFailure`); False (``--no-gates``) skips them and
             logs that it did.
+        archive_dir: the committed copy of the finished results (default ``<out>/archive``;
+            :mod:`cpmlang.bench.archive`): restored into the cache first, and each experiment
+            is added to it as soon as all its seeds are evaluated, so a run spans sessions.
 
     Returns:
         A summary: ``trained``, ``train_cached``, ``evaluated``, ``eval_cached``, ``skipped``
@@ -148,7 +153,11 @@ def run_tables(
         data_dir = ensure_smoke_data(cache_root / "data", scale.generate) if scale.generate else Path("data")
     data_dir = Path(data_dir)
     cache = Cache(cache_root, scale, data_dir)
+    archive = Path(archive_dir) if archive_dir else out / "archive"
     summary: dict = {"trained": [], "train_cached": [], "evaluated": [], "eval_cached": [], "skipped": {}, "failed": {}}
+    restored = restore_archive(cache, archive)
+    if restored:
+        log(f"restored {restored} finished entries from {archive}")
 
     def available(experiment: Experiment) -> bool:
         from cpmlang.data.splits import load_split
@@ -170,12 +179,14 @@ def run_tables(
     trainings = {}
     for experiment in selected:
         trainings.setdefault(cache.model_folder(experiment), experiment)
-    to_train = []
-    for experiment in trainings.values():
-        (summary["train_cached"] if cache.trained(experiment) else to_train).append(experiment)
-    summary["train_cached"] = [e.training.name for e in summary["train_cached"]]
-    # 2. Evaluations not cached.
+    # 2. Evaluations not cached; a training restored without its weights is trained again
+    # when one of them needs it.
     to_evaluate = [(e, s) for e in selected for s in scale.seeds if cache.evaluated(e, s) is None]
+    retrain = {cache.model_folder(e) for e, _ in to_evaluate if cache.trained(e) and not cache.has_weights(e)}
+    to_train = []
+    for folder, experiment in trainings.items():
+        (summary["train_cached"] if cache.trained(experiment) and folder not in retrain else to_train).append(experiment)
+    summary["train_cached"] = [e.training.name for e in summary["train_cached"]]
     summary["eval_cached"] = [f"{e.name}@{s}" for e in selected for s in scale.seeds if (e, s) not in to_evaluate]
     if dry_run:
         summary["to_train"] = [e.training.name for e in to_train]
@@ -201,7 +212,11 @@ def run_tables(
             summary["failed"][record["experiment"]] = record["error"]
             log(f"FAILED training {record['experiment']}: {record['error']}")
 
+    for experiment in to_train:  # a stale record must not stand while its training reruns
+        (cache.model_folder(experiment) / "done.json").unlink(missing_ok=True)
     run_jobs(train_job, [cache.train_spec(e, threads) for e in to_train], workers, trained_one, **jobs)
+    # A training run again has a new record, hence new evaluation keys: list them afresh.
+    to_evaluate = [(e, s) for e in selected for s in scale.seeds if cache.evaluated(e, s) is None]
 
     def evaluated_one(record: dict) -> None:
         name = f"{record['experiment']}@{record['seed']}"
@@ -209,10 +224,14 @@ def run_tables(
             summary["evaluated"].append(name)
             score = "n/a" if record["score"] is None else f"{record['score']:.1f}"
             log(f"evaluated {name}: score {score} over {record['trials']} trials in {record['seconds']:.0f} s")
+            archive_experiment(cache, by_name[record["experiment"]], scale.seeds, archive)
         else:
             summary["failed"][name] = record["error"]
             log(f"FAILED evaluating {name}: {record['error']}")
 
+    by_name = {e.name: e for e in selected}
+    for experiment in selected:  # finished in an earlier run, not yet archived
+        archive_experiment(cache, experiment, scale.seeds, archive)
     ready = [(e, s) for e, s in to_evaluate if cache.trained(e)]
     for experiment, seed in to_evaluate:
         if (experiment, seed) not in ready and experiment.training.name not in summary["failed"]:

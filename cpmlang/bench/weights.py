@@ -111,10 +111,11 @@ def run_weight_study(
         for split in ("instance", *(f"category:{c}" for c in scale_obj.categories[task]))
     ]
     plain = Cache(cache_root, scale_obj, data_dir)
-    missing = [e.name for e in experiments if plain.trained(e) is None]
+    missing = [e.name for e in experiments if plain.trained(e) is None or not plain.has_weights(e)]
     if missing:
         raise CpmError(
-            f"{cache_root}: CPM not trained for {', '.join(missing)}; run `cpmlang bench tables --scale {scale_obj.name}` first"
+            f"{cache_root}: no trained CPM weights for {', '.join(missing)} (an archived result keeps no weights); "
+            f"run `cpmlang bench tables --scale {scale_obj.name}` first"
         )
 
     # 1. Every candidate on validation cases.

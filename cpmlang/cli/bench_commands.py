@@ -195,6 +195,12 @@ def register(subparsers) -> None:
     )
     tables.add_argument("--cache", default=None, help="cache folder (default runs/bench/<scale>)")
     tables.add_argument(
+        "--archive",
+        default=None,
+        help="the committed copy of finished results, restored first and added to as experiments finish, "
+        "so a run spans sessions (default OUT/archive)",
+    )
+    tables.add_argument(
         "--workers",
         type=positive_int,
         default=None,
@@ -311,6 +317,7 @@ def _tables(args) -> int:
         backend=args.backend,
         ray_address=args.ray_address,
         gates=not args.no_gates,
+        archive_dir=args.archive,
     )
 
 

@@ -201,3 +201,50 @@ def test_a_network_short_of_its_budget_is_named():
     assert budget_shortfalls(training, 500) == [("tilt", 81)]
     assert budget_shortfalls({"steps": 92, "seconds": 150.0}, 500) == [("network", 92)]
     assert budget_shortfalls({"steps": 92}, None) == [] and budget_shortfalls({"demonstrations": 40}, 500) == []
+
+
+def test_a_run_resumes_from_the_committed_archive_alone(smoke_data, smoke_run, tmp_path):
+    """A new machine has only the archive (no cache, no weights): nothing is recomputed; an
+    evaluation missing from it retrains its training (the weights are not archived), and the
+    new record re-keys that training's evaluations."""
+    _, out, _, _ = smoke_run
+    archive = tmp_path / "archive"
+    shutil.copytree(out / "archive", archive)
+    assert any(archive.rglob("done.json")) and not any(archive.rglob("*.safetensors"))
+    first = tmp_path / "cache"
+    summary = run_tables("smoke", data_dir=smoke_data, out_dir=tmp_path / "out", cache_dir=first, archive_dir=archive, log=None)
+    assert summary["trained"] == [] and summary["evaluated"] == [] and not summary["failed"]
+    experiment = Experiment("safe_place", "instance", "pc_ddpm")
+    (archive / Cache(first, SCALE, smoke_data).evaluation_path(experiment, 0).relative_to(first)).unlink()
+    again = run_tables(
+        "smoke", data_dir=smoke_data, out_dir=tmp_path / "out2", cache_dir=tmp_path / "cache2", archive_dir=archive, log=None
+    )
+    assert again["trained"] == [experiment.name] and again["evaluated"] == [f"{experiment.name}@0"]
+    assert not again["failed"]
+
+
+def test_a_second_training_seed_is_its_own_training_and_row(smoke_data, tmp_path):
+    """The training-variance rows: the same experiment trained with the config's seed + 1 is a
+    separate training (its own key, the first training's key unchanged) and a row of the report."""
+    cpu = SCALES["cpu"]
+    names = {e.name for e in all_experiments(cpu)}
+    assert "pour/category:mug/cpm+train1" in names and "safe_place/category:fork/part_aware_pc_ddpm+train1" in names
+    scale = SCALE.with_changes(variance={"safe_place": ("pc_ddpm",)})
+    first, second = Experiment("safe_place", "category:fork", "pc_ddpm"), Experiment("safe_place", "category:fork", "pc_ddpm", 1)
+    store = Cache(tmp_path / "cache", scale, smoke_data)
+    assert "train_seed" not in store.training_inputs(first)
+    assert store.training_config(second)["seed"] == store.training_config(first)["seed"] + 1
+    assert store.training_key(first) != store.training_key(second)
+    summary = run_tables(
+        scale,
+        data_dir=smoke_data,
+        out_dir=tmp_path / "out",
+        cache_dir=tmp_path / "cache",
+        only=["safe_place/category:fork/pc_ddpm*"],
+        log=None,
+    )
+    assert sorted(summary["trained"]) == [first.name, second.name] and not summary["failed"]
+    report = (tmp_path / "out" / "REPORT.md").read_text()
+    assert "### Training variance" in report and "| safe_place | fork |" in report
+    (row,) = json.loads((tmp_path / "out" / "REPORT.json").read_text())["training_variance"]
+    assert row["experiment"] == second.name and row["paired"]["verdict"] in ("ahead", "tie", "behind")
