@@ -2,8 +2,12 @@
 
 For one relative pose T (object frame of F -> object frame of A):
 
-1. per-point embeddings of both clouds (a PointNet-style shared MLP whose per-point features
-   are concatenated with the cloud's max-pooled feature; the official code uses DGCNN here),
+1. per-point embeddings of both clouds with local geometry, as the official code's DGCNN
+   (Wang et al. 2019): EdgeConv layers over each point's k nearest neighbours in the previous
+   layer's feature space (the graph recomputed per layer), ``max_j h([x_i, x_j - x_i])``, their
+   outputs concatenated with the cloud's max-pooled feature (:class:`DGCNNEmbedding`;
+   ``encoder_options["embedding"] = "pointnet"`` gives the shared-MLP embedding this
+   project used before, without neighbourhoods),
 2. cross-object attention (one transformer block per object attending to the other object),
 3. soft correspondences: each function point i's location in A's frame is the
    softmax-attention average of A's points plus a predicted residual,
@@ -40,10 +44,10 @@ from cpmlang.baselines.data import (
 from cpmlang.baselines.training import fit, load_network, save_network
 from cpmlang.errors import CpmError
 from cpmlang.models.config import ModelConfig
-from cpmlang.models.encoders import lbr
+from cpmlang.models.encoders import index_points, lbr, neighbour_graph
 from cpmlang.models.module import LossModule
 
-__all__ = ["TaxPose", "TaxPoseNet", "weighted_kabsch"]
+__all__ = ["DGCNNEmbedding", "TaxPose", "TaxPoseNet", "weighted_kabsch"]
 
 
 def weighted_kabsch(source: Tensor, target: Tensor, weights: Tensor) -> Tensor:
@@ -87,6 +91,47 @@ class PointEmbedding(nn.Module):
         return self.out(torch.cat([local, local.amax(dim=1, keepdim=True).expand_as(local)], dim=-1))
 
 
+class DGCNNEmbedding(nn.Module):
+    """Per-point features (B, P, d) from EdgeConv layers on dynamic k-nearest-neighbour graphs.
+
+    Layer l joins every point to its ``k`` nearest points in layer l's input features (xyz for
+    the first), applies ``lbr`` to ``[x_i, x_j - x_i]`` and takes the max over the neighbours;
+    the layers' outputs and their cloud-wide max are concatenated and projected to ``d``.
+    """
+
+    def __init__(self, widths: list[int], d: int, neighbours: int = 16) -> None:
+        super().__init__()
+        self.k = neighbours
+        layers, last = [], 3
+        for width in widths:
+            layers.append(lbr(2 * last, int(width), "none"))
+            last = int(width)
+        self.edges = nn.ModuleList(layers)
+        total = sum(int(w) for w in widths)
+        self.out = nn.Linear(2 * total, d)
+
+    def forward(self, points: Tensor) -> Tensor:
+        x, outputs = points, []
+        k = min(self.k, points.shape[1])
+        for edge in self.edges:
+            near = neighbour_graph(x, k)  # (B, P, k), each point first
+            around = index_points(x, near)  # (B, P, k, C)
+            centre = x[:, :, None, :].expand_as(around)
+            x = edge(torch.cat([centre, around - centre], dim=-1)).amax(dim=2)
+            outputs.append(x)
+        local = torch.cat(outputs, dim=-1)
+        return self.out(torch.cat([local, local.amax(dim=1, keepdim=True).expand_as(local)], dim=-1))
+
+
+def _embedding(config: ModelConfig, widths: list[int]) -> nn.Module:
+    kind = config.encoder_options.get("embedding", "dgcnn")
+    if kind == "dgcnn":
+        return DGCNNEmbedding(widths, config.feature_dim, int(config.encoder_options.get("neighbours", 16)))
+    if kind == "pointnet":
+        return PointEmbedding(widths, config.feature_dim)
+    raise CpmError(f"taxpose: encoder_options.embedding must be 'dgcnn' or 'pointnet', got {kind!r}")
+
+
 def _mlp(d: int, out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, out))
 
@@ -121,7 +166,7 @@ class TaxPoseNet(nn.Module):
             raise CpmError(f"taxpose: feature_dim {d} must be divisible by num_heads {config.num_heads}")
         self.scale = config.point_scale
         widths = list(config.encoder_options.get("widths", (64, 128, 256)))
-        self.embed = nn.ModuleDict({role: PointEmbedding(widths, d) for role in ("anchor", "function")})
+        self.embed = nn.ModuleDict({role: _embedding(config, widths) for role in ("anchor", "function")})
         self.attend = nn.ModuleDict(
             {role: CrossAttention(d, config.num_heads, config.ff_dim, config.dropout) for role in ("anchor", "function")}
         )
@@ -198,6 +243,7 @@ class TaxPose(PoseModel):
 
     name = "taxpose"
     display_name = "TAX-Pose"
+    code_version = 2  # 2: the DGCNN-style embedding
 
     def train(self, data_dir, split, task, config, run_dir, *, max_steps=None, max_time=None) -> Path:
         run_dir = Path(run_dir)

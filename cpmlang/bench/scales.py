@@ -89,7 +89,7 @@ SCALES: dict[str, Scale] = {
         train_steps=500,
         # A safety net only: every network must reach its steps (bench.jobs.budget_shortfalls).
         train_time="00:00:30:00",
-        cases={"pour": 6, "safe_place": 30},
+        cases={"pour": 30, "safe_place": 30},  # at least 30 a cell and seed (the paper: 100)
         samples=5,
         seeds=(0, 1, 2),
         sampler="ddpm-fast",
@@ -97,7 +97,9 @@ SCALES: dict[str, Scale] = {
         categories=_PAPER_CATEGORIES,
         # CPM and the best baseline of each task on novel categories in the committed run.
         variance={"pour": ("cpm", "transformer_bc"), "safe_place": ("cpm", "part_aware_pc_ddpm")},
-        cost="not yet measured with this protocol; the committed run (DDIM-20, a 2.5-minute cap that stopped "
+        cost="not yet measured with this protocol; estimated 6-8 hours with `--workers 2`, most of it pour's 30 "
+        "cases (~1 s per simulated trial, 450 trials per experiment and seed), so it runs across sessions through "
+        "the archive; the committed run (6 pour cases, DDIM-20, a 2.5-minute cap that stopped "
         "TAX-Pose after ~80 steps) took about 2.5 hours with `--workers 2`: 68 trainings at 500 steps, ~80 min "
         "(PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives 230-420 s, replay 1 s), then 89 experiments "
         "x 3 seeds x K = 5 in ~35 min (pour 6 cases, ~1 s per simulated trial; safe_place 30 cases). TAX-Pose's full "
@@ -131,6 +133,8 @@ SCALES["cpu-2x"] = SCALES["cpu"].with_changes(
     train_time="00:00:10:00",
     sampler="ddim",  # the study's protocol when it ran (results/bench-cpu-2x)
     sampler_steps=20,
+    cases={"pour": 6, "safe_place": 30},
+    variance={},
     cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with `--workers 2`",
 )
 

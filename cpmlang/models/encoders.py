@@ -150,6 +150,13 @@ def index_points(points: Tensor, idx: Tensor) -> Tensor:
     return points[batch, idx]
 
 
+def neighbour_graph(points: Tensor, k: int, dilation: int = 1) -> Tensor:
+    """Indices (B, N, k) of every point's k nearest points (itself first), every ``dilation``-th,
+    by Euclidean distance in the last dimension (xyz, or features for a dynamic graph)."""
+    distances = torch.cdist(points, points)
+    return distances.topk(k * dilation, dim=-1, largest=False).indices[..., ::dilation]
+
+
 @torch.no_grad()
 def farthest_point_sample(xyz: Tensor, num: int) -> Tensor:
     """Indices (B, num) of ``num`` points of ``xyz`` (B, N, 3) chosen by farthest point sampling.

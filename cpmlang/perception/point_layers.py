@@ -22,12 +22,6 @@ def mlp(widths: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def neighbour_graph(points: Tensor, k: int, dilation: int = 1) -> Tensor:
-    """Indices (B, N, k) of every point's k nearest points (itself first), every ``dilation``-th."""
-    distances = torch.cdist(points, points)
-    return distances.topk(k * dilation, dim=-1, largest=False).indices[..., ::dilation]
-
-
 def gather_neighbours(features: Tensor, index: Tensor) -> Tensor:
     """Features (B, N, C) of the neighbours ``index`` (B, N, k): (B, N, k, C)."""
     batch, count, k = index.shape

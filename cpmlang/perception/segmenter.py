@@ -70,6 +70,7 @@ from torch import Tensor, nn
 from cpmlang.artifacts import CONFIG_NAME, WEIGHTS_NAME, ArtifactKind, read_artifact, write_artifact
 from cpmlang.errors import CpmError
 from cpmlang.geometry.points import centred, resample_covering
+from cpmlang.models.encoders import neighbour_graph
 from cpmlang.objects.catalog import PART_NAMES, PART_WITHIN, TIP_BAND
 from cpmlang.paths import shipped_weights_dir
 from cpmlang.perception.point_layers import (
@@ -77,7 +78,6 @@ from cpmlang.perception.point_layers import (
     EdgeConv,
     canonical_frame,
     mlp,
-    neighbour_graph,
     point_features,
 )
 

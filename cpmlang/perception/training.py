@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from cpmlang.geometry.points import centred, resample_covering
+from cpmlang.models.encoders import neighbour_graph
 from cpmlang.objects.catalog import CATEGORIES, PART_NAMES
-from cpmlang.perception.point_layers import neighbour_graph
 from cpmlang.perception.segmenter import (
     PartSegmenter,
     SegmenterConfig,

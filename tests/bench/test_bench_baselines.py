@@ -159,3 +159,23 @@ def test_training_time_composition_of_one_constraint_is_the_primitive_objective(
     torch.testing.assert_close(ours, theirs, atol=1e-5, rtol=1e-4)
     ours.backward()  # differentiable in the networks' parameters through J^T
     assert all(p.grad is not None for p in joint.denoisers["align"].head.parameters())
+
+
+def test_taxpose_embedding_sees_neighbourhoods_and_ignores_point_order():
+    """The DGCNN-style embedding: per-point features that follow a permutation of the points,
+    and that change when only a point's nearest neighbour moves."""
+    from cpmlang.baselines.taxpose import DGCNNEmbedding, PointEmbedding
+
+    torch.manual_seed(0)
+    embedding = DGCNNEmbedding([8, 16], 12, neighbours=4).eval()
+    points = torch.randn(2, 32, 3)
+    order = torch.randperm(32)
+    with torch.no_grad():
+        features = embedding(points)
+        torch.testing.assert_close(embedding(points[:, order]), features[:, order], atol=1e-5, rtol=0)
+        moved = points.clone()
+        nearest = torch.cdist(points[:1, :1], points[:1]).topk(2, largest=False).indices[0, 0, 1]
+        moved[0, nearest] += 0.3  # point 0's nearest neighbour moves; point 0 does not
+        assert (embedding(moved)[0, 0] - features[0, 0]).abs().max() > 1e-4
+        pointnet = PointEmbedding([8, 16], 12).eval()
+        assert pointnet(points).shape == features.shape == (2, 32, 12)

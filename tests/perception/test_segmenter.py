@@ -10,8 +10,8 @@ import torch
 from cpmlang.data.clouds import _full_masks
 from cpmlang.errors import CpmError
 from cpmlang.geometry.points import centred, resample_covering
+from cpmlang.models.encoders import neighbour_graph
 from cpmlang.objects.catalog import PART_NAMES
-from cpmlang.perception.point_layers import neighbour_graph
 from cpmlang.perception.segmenter import (
     DEFAULT_DIRECTORY,
     PartSegmenter,

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from cpmlang.errors import CpmError
-from cpmlang.perception.point_layers import canonical_frame, neighbour_graph, point_features
+from cpmlang.models.encoders import neighbour_graph
+from cpmlang.perception.point_layers import canonical_frame, point_features
 from cpmlang.perception.segmenter import (
     DEFAULT_DIRECTORY,
     PartSegmenter,
