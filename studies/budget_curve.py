@@ -6,6 +6,8 @@ Protocol (fixed before reading the curves):
   the held-out-category primitives of the sampler study, `small` config, 1,500 steps, world v1
   data; ``cpmlang train primitive R --split category:C --max-steps 1500``), read from
   Lightning's ``metrics.csv`` (every version, in order, so resumed runs are whole);
+* finished runs only: a training counts when its last evaluation is at 95% or more of the
+  largest last step among the runs (an unfinished run's curve would end early);
 * smoothing: the validation loss averaged over a window of 3 consecutive evaluations (one per
   epoch), since a DDPM's validation loss is a noisy estimate;
 * final improvement: the first smoothed value minus the last one; the budget step of a
@@ -70,6 +72,8 @@ def main(folders: list[str]) -> None:
             rows[run.name] = budget_step(curve)
     if not rows:
         raise SystemExit(f"no training curves under {', '.join(folders)}")
+    longest = max(row["last_step"] for row in rows.values())
+    rows = {name: row for name, row in rows.items() if row["last_step"] >= 0.95 * longest}
     worst = max(row["budget_step"] for row in rows.values())
     budget = int(math.ceil(worst / 100.0) * 100)
     lines = [
