@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from cpmlang.bench.cache import Cache, split_digest
-from cpmlang.bench.experiments import PAPER_TASKS, Experiment, Table, all_experiments
+from cpmlang.bench.experiments import PAPER_TASKS, Experiment, Table, all_experiments, table_splits
 from cpmlang.bench.intervals import stratified_interval, verdict
 
 __all__ = [
@@ -95,7 +95,7 @@ def collect_results(cache: Cache, data_dir: Path, skipped: dict[str, str]) -> di
 
 def cell_value(table: Table, results: dict[str, dict], task: str, method: str, categories: tuple[str, ...]) -> dict:
     """Our value (mean, std over seeds) of one cell; averaged over categories where asked."""
-    found = [results.get(Experiment(task, s, method).name) for s in _splits(table, categories)]
+    found = [results.get(Experiment(task, s, method).name) for s in table_splits(table, categories)]
     found = [r for r in found if r and r.get(table.metric) is not None]
     if not found:
         return {"mean": None, "std": None, "splits": 0}
@@ -109,15 +109,11 @@ def cell_value(table: Table, results: dict[str, dict], task: str, method: str, c
     return {"mean": float(np.mean(per_seed)), "std": _spread(per_seed), "splits": len(found)}
 
 
-def _splits(table: Table, categories: tuple[str, ...]) -> list[str]:
-    return ["instance"] if table.setting == "instance" else [f"category:{c}" for c in categories]
-
-
 def cell_interval(table: Table, results: dict[str, dict], task: str, method: str, categories: tuple[str, ...]):
     """A cell's 95% bootstrap interval over test cases (``(low, high)``, or None without
     per-case values): cases are resampled within each held-out category, seeds pooled."""
     strata = []
-    for split in _splits(table, categories):
+    for split in table_splits(table, categories):
         result = results.get(Experiment(task, split, method).name)
         if result and result.get(f"{table.metric}_per_case"):
             strata.append(np.array(list(result[f"{table.metric}_per_case"].values())))
@@ -133,7 +129,9 @@ def paired_difference(
     """``method`` minus ``other`` on the test cases both were evaluated on (same seed, same
     demonstration), averaged as the cell is (over categories), with its 95% bootstrap interval
     and its verdict; None when they share no case."""
-    names = [(Experiment(task, split, method).name, Experiment(task, split, other).name) for split in _splits(table, categories)]
+    names = [
+        (Experiment(task, split, method).name, Experiment(task, split, other).name) for split in table_splits(table, categories)
+    ]
     return paired_between(results, names, table.metric)
 
 

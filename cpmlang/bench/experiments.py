@@ -39,6 +39,7 @@ __all__ = [
     "all_experiments",
     "select_experiments",
     "table_experiments",
+    "table_splits",
     "variance_experiments",
 ]
 
@@ -155,8 +156,13 @@ TABLES: dict[str, Table] = {
 }
 
 
+def table_splits(table: Table, categories: tuple[str, ...]) -> list[str]:
+    """The splits of a table's cells: ``instance``, or one per held-out category."""
+    return ["instance"] if table.setting == "instance" else [f"category:{c}" for c in categories]
+
+
 def _splits(table: Table, scale: Scale, task: str) -> list[str]:
-    return ["instance"] if table.setting == "instance" else [f"category:{c}" for c in scale.categories[task]]
+    return table_splits(table, scale.categories[task])
 
 
 def table_experiments(table: Table, scale: Scale) -> list[Experiment]:

@@ -14,6 +14,7 @@ each method samples K poses per case, and every sample is simulated and scored.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 import traceback
 from pathlib import Path
@@ -64,6 +65,9 @@ def train_job(spec: dict) -> dict:
         # Equal budgets: every network of a scale gets its steps; the clock cap is a safety net.
         cap = f" (the wall-clock cap {spec['max_time']} bound)" if spec["max_time"] else ""
         names = "; ".join(f"{name} reached {steps} of {spec['max_steps']} steps" for name, steps in short)
+        # Nothing short is kept: a rerun would otherwise reuse the finished part of it (CPM keeps
+        # the primitives it finished).
+        shutil.rmtree(Path(artifacts), ignore_errors=True)
         return {
             "experiment": experiment.name,
             "ok": False,

@@ -20,9 +20,8 @@ Each (part, task, variant) result is written to ``--cache`` as soon as it is don
 run resumes where it stopped.
 
 Length (~530 lines, over the project's ~300): one experiment's whole protocol: the variants, the
-cases, scoring, the intervals and the rule that picks the default, and its report (the timing pass
-is :mod:`cpmlang.bench.sampler_timing`); a
-reader checks the protocol in one place.
+cases, scoring, the intervals and the rule that picks the default, and its report (the timing
+pass is :mod:`cpmlang.bench.sampler_timing`); a reader checks the protocol in one place.
 """
 
 from __future__ import annotations
@@ -406,8 +405,8 @@ def run_sampler_benchmark(
             )
             atomic_write_text(timing_path, json.dumps(timing) + "\n")
         if time_only:
-            naive = [v for v in known.values() if v.naive and v.spec.name == "ddpm"]
-            rows = timing_rows(timing, timing_key(known[reference_label]), timing_key(naive[0]) if naive else None)
+            naive = known.get("ddpm-200 naive")
+            rows = timing_rows(timing, timing_key(known[reference_label]), timing_key(naive) if naive else None)
             rechosen = _rechoose(timing, known, Path(out_dir) if out_dir else results_dir())
             command = f"cpmlang bench sampler --data {data_dir} --tasks {' '.join(tasks)} --time-scenes {time_scenes} --time-only"
             write_result(
