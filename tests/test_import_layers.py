@@ -20,6 +20,7 @@ LAYERS: list[set[str]] = [
     {"scene", "trajectory"},  # the scene and trajectory files
     {"sim"},  # PyBullet worlds, rendering, trials
     {"tasks"},  # each task's categories, expert and score (light: imports sim where it runs a trial)
+    {"robot"},  # a simulated arm that grasps F and executes a trajectory, scored by its task
     {"data"},  # demonstrations and training examples
     {"models"},  # primitive diffusion models (read data's example files)
     {"compose"},  # the composed sampler and the run pipeline

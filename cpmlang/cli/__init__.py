@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "cpmlang.cli.data_commands",  # data generate|stats|show|examples
     "cpmlang.cli.train_commands",  # train primitive
     "cpmlang.cli.run_commands",  # run, demo
+    "cpmlang.cli.robot_commands",  # execute
     "cpmlang.cli.perception_commands",  # segment
     "cpmlang.cli.bench_commands",  # bench
 ]

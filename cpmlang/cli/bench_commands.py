@@ -26,6 +26,14 @@ def register(subparsers) -> None:
     world.add_argument("--cache", default=None, help="with --sensitivity: per-case results, so a killed run resumes")
     world.set_defaults(func=_world)
 
+    robot = verbs.add_parser("robot", help="CPM's sampled trajectories executed by a simulated Franka Panda (results/robot.md)")
+    robot.add_argument("--pour-cases", type=non_negative_int, default=10)
+    robot.add_argument("--safe-place-cases", type=non_negative_int, default=10)
+    robot.add_argument("--samples", type=positive_int, default=5)
+    robot.add_argument("--cache", default="runs/robot", help="per-case results, so a killed run resumes")
+    robot.add_argument("--out", default=None, help="results folder (default results/)")
+    robot.set_defaults(func=_robot)
+
     sampler = verbs.add_parser(
         "sampler", help="sampler variants (naive, DDPM-200, few-step, correctors, direct sum): score and time"
     )
@@ -262,6 +270,14 @@ def _world(args) -> int:
     from cpmlang.bench.world import run_world_benchmark
 
     run_world_benchmark(args.out or "results")
+    return 0
+
+
+def _robot(args) -> int:
+    from cpmlang.bench.robot import run_robot_benchmark
+
+    cases = {task: count for task, count in (("pour", args.pour_cases), ("safe_place", args.safe_place_cases)) if count}
+    run_robot_benchmark(cases, args.samples, args.out, args.cache, log=lambda line: print(line, flush=True))
     return 0
 
 

@@ -1,0 +1,177 @@
+"""Executing a trajectory of F with a simulated Franka Panda: grasp, plan, move, score.
+
+:func:`execute_trajectory` (``cpmlang execute``) takes a scene and one sampled trajectory (key
+poses, docs/formats.md) and does what a robot would:
+
+1. **Grasps** on F (:mod:`cpmlang.robot.grasps`: antipodal pairs, the part rule), kept when
+   the open gripper is free of F, A and the table at the table pose and of A and the table
+   along the whole trajectory (:func:`~cpmlang.robot.motion.usable_grasps`).
+2. **A base** on the table: the one given, or the first of a ring around the scene from which
+   the best grasps reach the table pose and both key poses (:func:`~cpmlang.robot.motion.choose_base`).
+3. **The plan** for the first of the best :data:`GRASPS_TRIED` grasps that works: inverse
+   kinematics with continuity for the approach, the lift and every waypoint, collision checks
+   at each, and collision-free motions (OMPL) to the grasp and, F held, to the trajectory's
+   start (:func:`~cpmlang.robot.motion.plan_grasp`).
+4. **Physics**: the arm follows the plan under position control and holds F by friction
+   (:mod:`cpmlang.robot.physics`).
+5. **The score**: F's executed key poses (where the arm really took F) are scored by the
+   task's own score, as ``cpmlang eval`` scores them, beside the score of the trajectory as
+   sampled (``teleported_score``). A pour's particles see F along the path between its
+   executed key poses; the gripper is not an obstacle for them.
+
+Every execution ends as one outcome of :data:`OUTCOMES`, never a traceback: ``executed`` with
+its score, or ``no_grasp``, ``unreachable`` (waypoint k), ``collision`` (the arm with A, the
+table or F, at waypoint k), ``no_path``, ``dropped`` or ``slipped``. Waypoints are numbered as
+in the trajectory file (k = 0 is the start pose, 19 the end). When no grasp works, the failure
+reported is that of the grasp that got farthest along the trajectory.
+
+The same inputs and seed give the same execution (grasp sampling and OMPL are seeded; the
+physics is deterministic).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+__all__ = ["Execution", "execute_trajectory", "OUTCOMES", "GRASPS_TRIED"]
+
+OUTCOMES = ("executed", "no_grasp", "unreachable", "collision", "no_path", "dropped", "slipped")
+GRASPS_TRIED = 24  # grasps planned in full at the chosen base, best first
+HOLDS = ("friction", "constraint")
+
+
+@dataclass
+class Execution:
+    """How one trajectory went on the arm (module docstring); ``seconds`` per stage."""
+
+    outcome: str
+    message: str
+    waypoint: int | None = None
+    score: float | None = None
+    success: bool = False
+    teleported_score: float | None = None
+    grasp: dict | None = None
+    base: list | None = None
+    details: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+
+    @property
+    def executable(self) -> bool:
+        return self.outcome == "executed"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def summary(self) -> str:
+        """One line for ``cpmlang execute``."""
+        if self.executable:
+            verdict = "success" if self.success else "failure"
+            return f"executed: score {self.score:.1f} ({verdict}; teleported {self.teleported_score:.1f})"
+        return f"{self.outcome}: {self.message}"
+
+
+class _Clock:
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self._start = time.perf_counter()
+
+    def lap(self, name: str) -> dict[str, float]:
+        now = time.perf_counter()
+        self.seconds[name] = round(now - self._start, 3)
+        self._start = now
+        return dict(self.seconds)
+
+
+def execute_trajectory(
+    scene,
+    poses,
+    task=None,
+    *,
+    base: np.ndarray | None = None,
+    seed: int = 0,
+    hold: str = "friction",
+    video: str | None = None,
+) -> Execution:
+    """Execute one trajectory with the Panda (module docstring).
+
+    Args:
+        scene: the scene (F and A as observed).
+        poses: the trajectory's key poses (2, 4, 4), world frame.
+        task: a task or its name (default: the one the scene's categories take part in).
+        base: the arm's base pose (4, 4) on the table (its z axis up); default: chosen.
+        seed: the seed of grasp sampling and motion planning.
+        hold: ``friction`` (the fingers hold F) or ``constraint`` (F welded to the hand once
+            grasped: a fallback).
+        video: a video of the physics run to write (.gif; other formats with imageio).
+    """
+    from cpmlang.errors import CpmError
+    from cpmlang.robot.grasps import grasp_candidates, object_kind
+    from cpmlang.robot.motion import KinematicWorld, PlanFailure, choose_base, plan_grasp, trajectory_path, usable_grasps
+    from cpmlang.robot.physics import run_physics
+    from cpmlang.sim import TaskSimulator
+    from cpmlang.sim.bullet import session
+    from cpmlang.tasks import get_task, task_of
+
+    if hold not in HOLDS:
+        raise CpmError(f"hold: expected one of {', '.join(HOLDS)}, got {hold!r}")
+    task = get_task(task if task is not None else task_of(None, scene))
+    simulator = TaskSimulator(scene)
+    poses = simulator.check_poses(poses)
+    clock = _Clock()
+    transforms, numbers = trajectory_path(simulator, poses)
+    with session() as sim:
+        world = KinematicWorld(sim, simulator, base if base is not None else np.eye(4))
+        candidates = grasp_candidates(simulator.function, seed)
+        grasps, rejected = usable_grasps(world, candidates, transforms, limit=GRASPS_TRIED)
+        if not grasps:
+            why = ", ".join(f"{count} collide with {what}" for what, count in rejected.items() if count) or "none found"
+            message = f"no grasp: of {len(candidates)} candidates on the parts F may be held by, {why}"
+            return Execution(
+                "no_grasp", message, details={"candidates": len(candidates), "rejected": rejected}, seconds=clock.lap("planning")
+            )
+        if base is None:
+            base = choose_base(world, scene, poses, grasps)
+            if base is None:
+                message = "no base position around the scene reaches a grasp at the table pose and at both key poses"
+                return Execution("unreachable", message, 0, details={"grasps": len(grasps)}, seconds=clock.lap("planning"))
+        else:
+            world.arm.move_base(base)
+        failures, plan = [], None
+        for grasp in grasps[:GRASPS_TRIED]:
+            try:
+                plan = plan_grasp(world, grasp, transforms, numbers, seed)
+                break
+            except PlanFailure as failure:
+                failures.append(failure)
+    seconds = clock.lap("planning")
+    where = {"base": np.round(base, 6).tolist()}
+    if plan is None:
+        farthest = max(failures, key=lambda f: -1 if f.waypoint is None else f.waypoint)
+        return Execution(
+            farthest.outcome,
+            farthest.message,
+            farthest.waypoint,
+            **where,
+            details={"grasps_tried": len(failures)},
+            seconds=seconds,
+        )
+    where["grasp"] = plan.grasp.to_dict()
+    try:
+        executed_poses, physics = run_physics(simulator, plan, base, object_kind(simulator.function), hold, video)
+    except PlanFailure as failure:
+        return Execution(failure.outcome, failure.message, failure.waypoint, **where, seconds=clock.lap("physics"))
+    clock.lap("physics")
+    executed, teleported = task.score(simulator, executed_poses), task.score(simulator, poses)
+    return Execution(
+        "executed",
+        "the arm executed the trajectory",
+        score=executed.score,
+        success=executed.success,
+        teleported_score=teleported.score,
+        **where,
+        details={"executed": executed.details, "executed_poses": np.round(executed_poses, 6).tolist(), **physics},
+        seconds=clock.lap("scoring"),
+    )

@@ -1,0 +1,242 @@
+"""Antipodal grasps on F, and the parallel gripper they are checked with.
+
+A grasp is a pose of the gripper's tool frame (:mod:`cpmlang.robot.arm`: z the approach, y the
+closing direction) on F as observed, with the opening it needs and the part it holds.
+:func:`grasp_candidates` samples them from F's surface mesh: a surface point, its inward normal
+as the closing direction, and the pinch two flat parallel pads closing along it would make,
+the extent along that line of F's surface within a pad's radius of it, as far as it is
+connected to the point (:func:`_pinch`: a mug's wall, not its whole cavity). Flat pads touch a
+rounded or faceted handle at its extremes, so a pinch needs no opposite normals, only to be
+narrower than the open gripper. Each pinch is tried with :data:`APPROACHES` approach directions
+about its closing axis.
+
+Which part a grasp holds is a rule on the part names, not a model: a contact within
+:data:`HEAD_CLEARANCE` of a tool's ``head`` rejects the grasp (a knife is never held by its
+blade); a tool is held by its ``body``; a container by its ``handle`` first, then its ``body``,
+then its ``rim``, never by its ``bottom`` (the hand would be under the pour). Candidates are
+ranked by that preference, then by how much of F the pads press on along the approach (a pinch
+at the very edge of a handle slips), then by their distance from F's centre (the torque the
+pads must resist), then by how nearly they approach from above.
+
+:class:`Gripper` is the hand and its two fingers as three boxes (measured from the Panda's
+collision meshes), for checks that do not need the arm: the open gripper against F at the
+table pose, and the gripper against A and the table along the trajectory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cpmlang.errors import CpmError
+from cpmlang.geometry.poses import pose_from
+
+__all__ = ["Grasp", "Gripper", "grasp_candidates", "PART_PREFERENCE"]
+
+PAD_RADIUS = 0.008  # m: the surface a finger pad presses on, about the line of closing
+PINCH_GAP = 0.006  # m: a wider gap along the line separates what the pads pinch from what lies beyond
+SURFACE_SAMPLES = 6000  # points of F's surface the pinches are measured on
+PAD_GAP = 0.072  # m between the Panda's finger pads fully open (collision meshes)
+MIN_WIDTH = 0.002  # m: thinner than this is a surface sampled twice, not a pair
+OPEN_CLEARANCE = 0.01  # m opened beyond the object's width on approach (each side 5 mm)
+HEAD_CLEARANCE = 0.01  # m: a contact this near a head sample holds the head
+PART_RADIUS = 0.006  # m: a contact this near a part's samples is on that part
+APPROACHES = 12  # approach directions tried about each closing axis
+DEPTHS = (-0.008, 0.0, 0.008, 0.016)  # m the tool frame sits beyond the contacts' middle along the approach
+MIN_COVER = 0.004  # m of F along the approach that the pads must press on
+
+# The part preference of each kind: earlier is better; a part not listed is never held.
+PART_PREFERENCE = {"container": ("handle", "body", "rim"), "tool": ("body",)}
+
+# The gripper as boxes in the tool frame: (centre, half extents). Hand behind the fingers; the
+# fingers' y span is set by the opening (:meth:`Gripper.boxes`).
+_HAND = (np.array([0.0, 0.0, -0.085]), np.array([0.036, 0.105, 0.05]))
+_FINGER_X, _FINGER_Z = 0.0145, (-0.051, 0.011)
+_FINGER_THICKNESS = 0.02
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """One grasp on F as observed: the tool frame ``pose`` (4, 4, world), the ``width`` of F
+    between the contacts (m), the ``part`` held and the two ``contacts`` (2, 3)."""
+
+    pose: np.ndarray
+    width: float
+    part: str
+    contacts: np.ndarray
+
+    @property
+    def opening(self) -> float:
+        """How far the fingers open on approach (m)."""
+        return min(self.width + OPEN_CLEARANCE, PAD_GAP)
+
+    def at(self, transform: np.ndarray) -> np.ndarray:
+        """The tool frame's pose once F has moved by the trajectory transform ``transform``."""
+        return transform @ self.pose
+
+    def to_dict(self) -> dict:
+        return {"part": self.part, "width": round(self.width, 4), "pose": np.round(self.pose, 6).tolist()}
+
+
+def object_kind(model) -> str:
+    """``tool`` or ``container``: the catalogue's kind, else by the parts (a head means a tool)."""
+    from cpmlang.objects.catalog import CATEGORIES
+
+    if model.category in CATEGORIES:
+        return CATEGORIES[model.category].kind
+    return "tool" if "head" in model.parts else "container"
+
+
+def _part_of(point: np.ndarray, parts: dict[str, np.ndarray], kind: str) -> str:
+    """The part a contact point holds (module docstring); ``head`` wins for tools."""
+
+    def near(name: str, radius: float) -> bool:
+        samples = parts.get(name)
+        return samples is not None and len(samples) and float(np.min(np.linalg.norm(samples - point, axis=1))) <= radius
+
+    if kind == "tool":
+        return "head" if near("head", HEAD_CLEARANCE) or near("tip", HEAD_CLEARANCE) else "body"
+    for name in ("handle", "bottom", "rim"):
+        if near(name, PART_RADIUS):
+            return name
+    return "body"
+
+
+def _pinch(points: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> tuple[float, float] | None:
+    """Where two parallel pads closing along ``axis`` from either side of ``origin`` (a surface
+    point whose inward normal is ``axis``) touch F: the range of ``t`` of the surface points
+    within :data:`PAD_RADIUS` of the line ``origin + t axis`` that are connected to ``origin``
+    (no gap wider than :data:`PINCH_GAP`: a mug's wall, not the wall across its cavity)."""
+    offset = points - origin
+    along = offset @ axis
+    across = np.linalg.norm(offset - along[:, None] * axis, axis=1)
+    t = np.sort(along[across <= PAD_RADIUS])
+    if not len(t):
+        return None
+    gaps = np.flatnonzero(np.diff(t) > PINCH_GAP)
+    start = int(np.searchsorted(t, -PINCH_GAP))  # the samples about the origin itself
+    low_gaps, high_gaps = gaps[gaps < start], gaps[gaps >= start]
+    low = t[low_gaps[-1] + 1] if len(low_gaps) else t[0]
+    high = t[high_gaps[0]] if len(high_gaps) else t[-1]
+    return float(low), float(high)
+
+
+def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
+    """Parallel-jaw grasps on ``model`` (an :class:`~cpmlang.sim.bodies.ObjectModel`, world frame
+    as observed), best first (module docstring).
+
+    Args:
+        model: F's physical model; its surface mesh is sampled.
+        seed: the surface samples' seed (the same seed gives the same candidates).
+        samples: surface points tried as the first contact.
+    """
+    from cpmlang.geometry.points import sample_surface
+
+    kind = object_kind(model)
+    preference = PART_PREFERENCE[kind]
+    vertices, faces = np.asarray(model.vertices, np.float64), np.asarray(model.faces)
+    if len(faces) == 0:
+        raise CpmError("F has no surface mesh to find grasps on")
+    rng = np.random.default_rng(seed)
+    cloud = sample_surface(vertices, faces, SURFACE_SAMPLES, rng)
+    points, hit = sample_surface(vertices, faces, samples, rng, return_faces=True)
+    triangles = vertices[faces[hit]]
+    normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    centre = cloud.mean(axis=0)
+    up = np.array([0.0, 0.0, 1.0])
+    candidates: list[tuple[tuple, Grasp]] = []
+    for index, (point, normal) in enumerate(zip(points, normals)):
+        closing = -normal
+        pinch = _pinch(cloud, point, closing)
+        if pinch is None:
+            continue
+        width = pinch[1] - pinch[0]
+        if not (MIN_WIDTH <= width <= PAD_GAP - OPEN_CLEARANCE):
+            continue
+        contacts = np.stack([point + pinch[0] * closing, point + pinch[1] * closing])
+        labels = [_part_of(c, model.parts, kind) for c in contacts]
+        if any(label not in preference for label in labels):
+            continue
+        part = max(labels, key=preference.index)  # the worse of the two contacts names the grasp
+        middle = contacts.mean(axis=0)
+        helper = np.array([1.0, 0.0, 0.0]) if abs(closing[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        a = np.cross(closing, helper)
+        a /= np.linalg.norm(a)
+        b = np.cross(closing, a)
+        # F's surface between the two pads' planes: what the pads can press on.
+        slab = cloud[np.abs((cloud - middle) @ closing) <= width / 2 + 1e-3]
+        for k in range(APPROACHES):
+            angle = 2 * np.pi * k / APPROACHES
+            approach = np.cos(angle) * a + np.sin(angle) * b
+            rotation = np.column_stack([np.cross(closing, approach), closing, approach])
+            sideways = np.abs((slab - middle) @ rotation[:, 0]) <= _FINGER_X
+            along = (slab[sideways] - middle) @ approach
+            for depth in DEPTHS:
+                # How far along the approach the pads press on F (their z range in the tool frame).
+                pressed = along[(along - depth >= _FINGER_Z[0]) & (along - depth <= _FINGER_Z[1])]
+                cover = float(pressed.max() - pressed.min()) if len(pressed) else 0.0
+                if cover < MIN_COVER:
+                    continue
+                grasp = Grasp(pose_from(rotation, middle + depth * approach), width, part, contacts)
+                # Best first: preferred part, then the pads' cover (5 mm bins), then near F's
+                # centre (2 cm bins: gravity's torque on the pads), then approaching from above.
+                distance = int(np.linalg.norm(middle - centre) / 0.02)
+                key = (preference.index(part), -int(cover / 0.005), distance, -round(float(approach @ -up), 2), index, k, depth)
+                candidates.append((key, grasp))
+    candidates.sort(key=lambda item: item[0])
+    return [grasp for _, grasp in candidates]
+
+
+class Gripper:
+    """The hand and fingers as a body of boxes in a kinematic session, at a given opening."""
+
+    def __init__(self, sim, opening: float):
+        self.sim = sim
+        boxes = self.boxes(opening)
+        shape = sim.createCollisionShapeArray(
+            [sim.p.GEOM_BOX] * len(boxes),
+            halfExtents=[h.tolist() for _, h in boxes],
+            collisionFramePositions=[c.tolist() for c, _ in boxes],
+        )
+        self.body = sim.createMultiBody(0, shape)
+        sim.changeDynamics(self.body, -1, collisionMargin=0.0)
+
+    @staticmethod
+    def boxes(opening: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(centre, half extents) of the hand and the two fingers in the tool frame."""
+        z_low, z_high = _FINGER_Z
+        half = np.array([_FINGER_X, _FINGER_THICKNESS / 2, (z_high - z_low) / 2])
+        fingers = [
+            (np.array([0.0, side * (opening / 2 + _FINGER_THICKNESS / 2), (z_high + z_low) / 2]), half) for side in (-1.0, 1.0)
+        ]
+        return [_HAND, *fingers]
+
+    @staticmethod
+    def enclosing(poses: np.ndarray, openings: np.ndarray, points: np.ndarray, tolerance: float = 1e-3) -> np.ndarray:
+        """For each tool pose (n, 4, 4) with its opening (n,), whether any of ``points`` (m, 3)
+        lies inside the gripper deeper than ``tolerance``: a quick, vectorised test on surface
+        samples, before the exact one."""
+        local = np.matmul(points[None] - poses[:, None, :3, 3], poses[:, :3, :3])  # (n, m, 3) in each tool frame
+        inside = np.zeros(len(poses), bool)
+        for box, (centre, half) in enumerate(Gripper.boxes(0.0)):
+            centres = np.broadcast_to(centre, (len(poses), 3)).copy()
+            if box:  # a finger: its y centre moves out with the opening
+                centres[:, 1] = np.sign(centre[1]) * (openings / 2 + _FINGER_THICKNESS / 2)
+            inside |= np.all(np.abs(local - centres[:, None]) < half - tolerance, axis=2).any(axis=1)
+        return inside
+
+    @staticmethod
+    def lowest(pose: np.ndarray, opening: float) -> float:
+        """The lowest height (m) of the gripper at tool pose ``pose``: below 0 it is in the table."""
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        return min(
+            float(((centre + corners * half) @ pose[:3, :3].T + pose[:3, 3])[:, 2].min())
+            for centre, half in Gripper.boxes(opening)
+        )
+
+    def touches(self, pose: np.ndarray, other: int, tolerance: float = 1e-3) -> bool:
+        """Whether the gripper at tool pose ``pose`` penetrates body ``other``."""
+        self.sim.set_pose(self.body, pose)
+        return any(c[8] < -tolerance for c in self.sim.getClosestPoints(self.body, other, 0.0))

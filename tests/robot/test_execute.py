@@ -1,0 +1,130 @@
+"""The simulated Panda: grasps by the part rule, reachable and unreachable trajectories,
+deterministic executions, the ``execute`` command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cpmlang.geometry.poses import pose_from
+
+
+@pytest.fixture(scope="module")
+def pour_case():
+    from cpmlang.bench.world import reference_poses
+    from cpmlang.sim import make_scene
+    from cpmlang.tasks import get_task
+
+    scene = make_scene("mug", "bowl", 0)
+    return scene, reference_poses(get_task("pour"), scene, 0)
+
+
+@pytest.fixture(scope="module")
+def pour_execution(pour_case):
+    from cpmlang.robot import execute_trajectory
+
+    scene, poses = pour_case
+    return execute_trajectory(scene, poses, "pour", seed=0)
+
+
+def test_a_reachable_pour_executes_and_is_scored(pour_case, pour_execution):
+    result = pour_execution
+    assert result.outcome == "executed", result.summary()
+    assert 0.0 <= result.score <= 100.0 and result.teleported_score is not None
+    assert result.grasp["part"] in ("handle", "body", "rim")
+    # F went where the trajectory asked, as held by the arm (within the slip limit).
+    achieved = np.array(result.details["executed_poses"])
+    _, poses = pour_case
+    from cpmlang.sim import TaskSimulator
+
+    centre = TaskSimulator(pour_case[0]).centre
+    for planned, reached in zip(poses, achieved):
+        a = planned[:3, :3] @ centre + planned[:3, 3]
+        b = reached[:3, :3] @ centre + reached[:3, 3]
+        assert np.linalg.norm(a - b) < 0.03
+
+
+def test_the_same_seed_gives_the_same_execution(pour_case, pour_execution):
+    from cpmlang.robot import execute_trajectory
+
+    scene, poses = pour_case
+    again = execute_trajectory(scene, poses, "pour", seed=0)
+    first, second = pour_execution.to_dict(), again.to_dict()
+    first.pop("seconds"), second.pop("seconds")
+    assert first == second
+
+
+def test_an_unreachable_trajectory_names_its_waypoint(pour_case):
+    from cpmlang.robot import execute_trajectory
+    from cpmlang.robot.arm import base_pose_facing
+
+    scene, poses = pour_case
+    far = poses.copy()
+    far[1] = pose_from(np.eye(3), [1.4, 0.0, 0.3]) @ poses[0]  # the end 1.4 m away, within the travel limit
+    base = base_pose_facing(np.array([0.0, -0.55]), scene.anchor.centroid[:2])
+    result = execute_trajectory(scene, far, "pour", base=base)
+    assert result.outcome == "unreachable", result.summary()
+    assert result.waypoint is not None and 0 < result.waypoint <= 19
+    assert f"waypoint {result.waypoint}" in result.message
+
+
+def test_a_tool_is_never_held_by_its_head():
+    from cpmlang.robot.grasps import HEAD_CLEARANCE, grasp_candidates
+    from cpmlang.sim import TaskSimulator, make_scene
+
+    for category in ("knife", "screwdriver", "fork"):
+        model = TaskSimulator(make_scene(category, "mug", 1)).function
+        grasps = grasp_candidates(model, seed=0)
+        assert grasps, category
+        head = np.concatenate([model.parts["head"], model.parts.get("tip", model.parts["head"])])
+        for grasp in grasps:
+            assert grasp.part == "body"
+            nearest = np.min(np.linalg.norm(head[None] - grasp.contacts[:, None], axis=2))
+            assert nearest > HEAD_CLEARANCE, (category, nearest)
+
+
+def test_no_free_grasp_is_an_outcome_not_an_error(pour_case, monkeypatch):
+    import cpmlang.robot.grasps as grasps
+    from cpmlang.robot import execute_trajectory
+
+    monkeypatch.setitem(grasps.PART_PREFERENCE, "container", ())  # nothing may be held
+    scene, poses = pour_case
+    result = execute_trajectory(scene, poses, "pour")
+    assert result.outcome == "no_grasp" and "of 0 candidates" in result.message
+
+
+def test_motion_planning_goes_around_an_obstacle_deterministically():
+    from cpmlang.robot.planning import CHECK_RESOLUTION, plan_motion
+
+    lower, upper = -np.ones(7) * 2, np.ones(7) * 2
+    start, goal = np.zeros(7), np.zeros(7)
+    start[0], goal[0] = -1.0, 1.0
+    valid = lambda q: not (abs(q[0]) < 0.3 and abs(q[1]) < 0.5)  # noqa: E731 - a wall across the straight line
+    path = plan_motion(start, goal, valid, lower, upper, seed=3)
+    assert path is not None and np.allclose(path[0], start) and np.allclose(path[-1], goal)
+    assert all(valid(q) for q in path)
+    assert np.max(np.abs(np.diff(path, axis=0))) <= CHECK_RESOLUTION + 1e-9
+    assert np.array_equal(path, plan_motion(start, goal, valid, lower, upper, seed=3))
+    assert plan_motion(start, goal, lambda q: abs(q[0]) > 0.3, lower, upper, seed=3) is None  # a wall with no way round
+
+
+def test_execute_command(pour_case, tmp_path, capsys):
+    from cpmlang.cli import main
+    from cpmlang.scene import save_scene
+    from cpmlang.trajectory import TrajectoryFile, TrajectorySample, save_trajectory
+
+    scene, poses = pour_case
+    save_scene(scene, tmp_path / "scene.npz")
+    save_trajectory(TrajectoryFile("pour", [TrajectorySample(0, poses, poses)]), tmp_path / "traj.json")
+    base = "0.0,-0.55"
+    code = main(
+        ["execute", "--scene", str(tmp_path / "scene.npz"), "--traj", str(tmp_path / "traj.json"), "--base", base, "--json"]
+    )
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["task"] == "pour" and len(report["samples"]) == 1
+    assert report["samples"][0]["outcome"] in ("executed", "unreachable", "collision", "no_path", "slipped", "dropped")
+    assert main(["execute", "--scene", str(tmp_path / "scene.npz"), "--traj", str(tmp_path / "traj.json"), "--sample", "3"]) == 1
+    assert "no sample of rank 3" in capsys.readouterr().err
