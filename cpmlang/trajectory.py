@@ -92,11 +92,13 @@ class PrimitiveRecord:
 
 @dataclass
 class TrajectorySample:
-    """One sampled trajectory: key poses (2, 4, 4) and interpolated waypoints (K, 4, 4)."""
+    """One sampled trajectory: key poses (2, 4, 4) and interpolated waypoints (K, 4, 4); and,
+    from ``cpmlang run --robot``, how a simulated arm executed it (None otherwise)."""
 
     rank: int
     poses: np.ndarray
     waypoints: np.ndarray
+    execution: dict | None = None
 
 
 @dataclass
@@ -147,6 +149,7 @@ class TrajectoryFile:
             document["primitives"] = [p.to_document() for p in self.primitives]
         document["samples"] = [
             {"rank": s.rank, "poses": np.asarray(s.poses).tolist(), "waypoints": np.asarray(s.waypoints).tolist()}
+            | ({"execution": dict(s.execution)} if s.execution is not None else {})
             for s in self.samples
         ]
         return document
@@ -269,7 +272,8 @@ def _parse(document: Any, where: str) -> TrajectoryFile:
                     f"the {'first' if index == 0 else 'last'} waypoint equal to the {end} pose",
                     "a different matrix",
                 )
-        samples.append(TrajectorySample(rank, poses, waypoints))
+        execution = _field(where, entry, "execution", f"{path}.execution", (dict,), "an object", None)
+        samples.append(TrajectorySample(rank, poses, waypoints, execution))
     return TrajectoryFile(skill, samples, skill_file, scene, constraints, dict(sampler), version, cpmlang_version, primitives)
 
 

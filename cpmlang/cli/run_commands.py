@@ -52,11 +52,24 @@ def register(subparsers) -> None:
     run.add_argument(
         "--threads", type=positive_int, default=1, help="torch threads (default 1: measured fastest for the sampling loop)"
     )
+    run.add_argument(
+        "--robot",
+        choices=("panda",),
+        default=None,
+        help="execute every sample on a simulated arm (cpmlang execute) and rank the executable ones first; "
+        "the file records each sample's outcome",
+    )
     run.set_defaults(func=_run)
 
     demo = subparsers.add_parser("demo", help="make a scene, pour from a mug into a bowl, simulate and score it")
     demo.add_argument("--out-dir", default="demo", help="where the scene, trajectory and picture go (default demo/)")
     demo.add_argument("--seed", type=seed_int, default=0)
+    demo.add_argument(
+        "--robot",
+        choices=("panda",),
+        default=None,
+        help="also execute the rank-0 pour on a simulated arm and write a video (robot.gif)",
+    )
     demo.set_defaults(func=_demo)
 
 
@@ -136,8 +149,12 @@ def _run(args) -> int:
             "see the parts listed above, or give the scene its part keys)"
         ) from None
     _report_dropped(result)
+    records = _rank_on_robot(result, scene, args.seed) if args.robot else None
     out = args.out or str(default_output(args.skill))
-    save_trajectory_document(trajectory_document(result, scene, args.skill, scene_file), out)
+    document = trajectory_document(result, scene, args.skill, scene_file)
+    for sample, record in zip(document["samples"], records or []):
+        sample["execution"] = record
+    save_trajectory_document(document, out)
     print(
         f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({result.settings['name']}, {result.settings['steps']} steps); wrote {out}"
     )
@@ -168,6 +185,18 @@ def _run(args) -> int:
         )
         print(f"wrote {args.explain}")
     return 0
+
+
+def _rank_on_robot(result, scene, seed: int) -> list[dict]:
+    """Execute every sample on the arm, put the executable ones first (in place), say how each
+    went; the execution records in the new order."""
+    from cpmlang.robot.execution import execution_record, rank_by_execution
+
+    order, executions = rank_by_execution(scene, result.poses, seed=seed)
+    result.poses, result.rank_scores = result.poses[order], result.rank_scores[order]
+    for new, old in enumerate(order):
+        print(f"rank {new} (sampled rank {old}) on the panda: {executions[old].summary()}")
+    return [execution_record(executions[old]) for old in order]
 
 
 def _demo(args) -> int:
@@ -208,4 +237,9 @@ def _demo(args) -> int:
     draw_trajectory(scene, result.waypoints(0, scene), out / "pour.png", rank=0, score=trial.score, skill=graph.skill)
     print(f"3. simulated the rank-0 pour in PyBullet: score {trial.score:.0f}/100, {'success' if trial.success else 'failure'}")
     print(f"4. picture -> {out / 'pour.png'}   (total {time.perf_counter() - start:.0f} s)")
+    if args.robot:
+        from cpmlang.robot import execute_trajectory
+
+        execution = execute_trajectory(scene, result.poses[0], "pour", seed=args.seed, video=str(out / "robot.gif"))
+        print(f"5. the rank-0 pour on a simulated Franka Panda: {execution.summary()} -> {out / 'robot.gif'}")
     return 0

@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-__all__ = ["Execution", "execute_trajectory", "OUTCOMES", "GRASPS_TRIED"]
+__all__ = ["Execution", "execute_trajectory", "rank_by_execution", "OUTCOMES", "GRASPS_TRIED"]
 
 OUTCOMES = ("executed", "no_grasp", "unreachable", "collision", "no_path", "dropped", "slipped")
 GRASPS_TRIED = 24  # grasps planned in full at the chosen base, best first
@@ -175,3 +175,22 @@ def execute_trajectory(
         details={"executed": executed.details, "executed_poses": np.round(executed_poses, 6).tolist(), **physics},
         seconds=clock.lap("scoring"),
     )
+
+
+def rank_by_execution(scene, samples: np.ndarray, task=None, seed: int = 0) -> tuple[list[int], list[Execution]]:
+    """Execute every sample (K, 2, 4, 4) on the arm; the order that puts the executable ones
+    first (keeping their order otherwise, so the best executable sample leads), and each
+    sample's :class:`Execution` in the samples' own order (``cpmlang run --robot``)."""
+    executions = [execute_trajectory(scene, poses, task, seed=seed) for poses in samples]
+    order = sorted(range(len(samples)), key=lambda k: (not executions[k].executable, k))
+    return order, executions
+
+
+def execution_record(execution: Execution) -> dict:
+    """What a trajectory file keeps of an execution (docs/formats.md, Trajectory file)."""
+    record = {"robot": "panda", "outcome": execution.outcome, "message": execution.message}
+    if execution.waypoint is not None:
+        record["waypoint"] = execution.waypoint
+    if execution.executable:
+        record |= {"score": round(execution.score, 2), "teleported_score": round(execution.teleported_score, 2)}
+    return record

@@ -128,3 +128,22 @@ def test_execute_command(pour_case, tmp_path, capsys):
     assert report["samples"][0]["outcome"] in ("executed", "unreachable", "collision", "no_path", "slipped", "dropped")
     assert main(["execute", "--scene", str(tmp_path / "scene.npz"), "--traj", str(tmp_path / "traj.json"), "--sample", "3"]) == 1
     assert "no sample of rank 3" in capsys.readouterr().err
+
+
+def test_run_robot_ranks_executable_samples_first_and_the_file_keeps_their_outcomes(pour_case, tmp_path):
+    from cpmlang.robot.execution import execution_record, rank_by_execution
+    from cpmlang.trajectory import TrajectoryFile, TrajectorySample, load_trajectory, save_trajectory
+
+    scene, poses = pour_case
+    far = poses.copy()
+    far[1] = pose_from(np.eye(3), [1.4, 0.0, 0.3]) @ poses[0]
+    order, executions = rank_by_execution(scene, np.stack([far, poses]), "pour")
+    assert order == [1, 0]
+    assert executions[0].outcome == "unreachable" and executions[1].executable
+    records = [execution_record(executions[k]) for k in order]
+    assert records[0]["outcome"] == "executed" and "score" in records[0]
+    path = tmp_path / "traj.json"
+    samples = [TrajectorySample(rank, p, p, record) for rank, (p, record) in enumerate(zip(np.stack([poses, far]), records))]
+    save_trajectory(TrajectoryFile("pour", samples), path)
+    again = load_trajectory(path)
+    assert [s.execution for s in again.samples] == records
