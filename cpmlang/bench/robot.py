@@ -5,7 +5,8 @@ Protocol (fixed before the run):
 * **cases**: for each task, ``cases`` fresh scenes of the current world (``make_scene``), the
   task's function categories taken in turn with its anchor categories in turn, scene seeds
   :data:`SEED_BASE` + i: novel instances of the training categories (no dataset draws these
-  seeds; the shipped primitives' data were drawn by the data generator's own seeds);
+  seeds; the shipped primitives' data were drawn by the data generator's own seeds). The arm's
+  settings were chosen on other scenes (:data:`DEVELOPMENT_SEED_BASE` + i), never on these;
 * **trajectories**: the shipped primitives composed as ``cpmlang run`` composes them (the
   task's skill, the default sampler), ``samples`` per case, seed = the case's index;
 * **execution**: :func:`cpmlang.robot.execute_trajectory` on every sample (base chosen, the
@@ -32,17 +33,21 @@ import numpy as np
 
 __all__ = ["run_robot_benchmark", "SEED_BASE"]
 
-SEED_BASE = 900_000
+SEED_BASE = 700_000
+# Scenes DEVELOPMENT_SEED_BASE + i are the development cases: the arm's settings (grip force,
+# servo gains, the opening, F resting until grasped) were chosen looking at them, never at
+# the test scenes above.
+DEVELOPMENT_SEED_BASE = 900_000
 
 
-def _case_scenes(task, count: int):
+def _case_scenes(task, count: int, seed_base: int = SEED_BASE):
     from cpmlang.sim import make_scene
 
     anchors = task.anchor_categories
     for index in range(count):
         function = task.function_categories[index % len(task.function_categories)]
         anchor = anchors[(index // len(task.function_categories)) % len(anchors)]
-        yield index, function, anchor, make_scene(function, anchor, SEED_BASE + index)
+        yield index, function, anchor, make_scene(function, anchor, seed_base + index)
 
 
 def _run_case(task, graph, primitives, index: int, scene, samples: int) -> dict:

@@ -39,11 +39,13 @@ PINCH_GAP = 0.006  # m: a wider gap along the line separates what the pads pinch
 SURFACE_SAMPLES = 6000  # points of F's surface the pinches are measured on
 PAD_GAP = 0.072  # m between the Panda's finger pads fully open (collision meshes)
 MIN_WIDTH = 0.002  # m: thinner than this is a surface sampled twice, not a pair
-OPEN_CLEARANCE = 0.01  # m opened beyond the object's width on approach (each side 5 mm)
+OPEN_CLEARANCE = (
+    0.02  # m opened beyond the object's width on approach (1 cm each side: a pad that grazes a round handle rolls it away)
+)
 HEAD_CLEARANCE = 0.01  # m: a contact this near a head sample holds the head
 PART_RADIUS = 0.006  # m: a contact this near a part's samples is on that part
 APPROACHES = 12  # approach directions tried about each closing axis
-DEPTHS = (-0.008, 0.0, 0.008, 0.016)  # m the tool frame sits beyond the contacts' middle along the approach
+DEPTHS = (-0.016, -0.012, -0.008, 0.0, 0.008, 0.016)  # m the tool frame sits beyond the contacts' middle along the approach
 MIN_COVER = 0.004  # m of F along the approach that the pads must press on
 
 # The part preference of each kind: earlier is better; a part not listed is never held.
@@ -103,6 +105,11 @@ def _part_of(point: np.ndarray, parts: dict[str, np.ndarray], kind: str) -> str:
     return "body"
 
 
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, np.float64)
+    return v / np.linalg.norm(v)
+
+
 def _pinch(points: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> tuple[float, float] | None:
     """Where two parallel pads closing along ``axis`` from either side of ``origin`` (a surface
     point whose inward normal is ``axis``) touch F: the range of ``t`` of the surface points
@@ -147,8 +154,14 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
     centre = cloud.mean(axis=0)
     up = np.array([0.0, 0.0, 1.0])
     candidates: list[tuple[tuple, Grasp]] = []
-    for index, (point, normal) in enumerate(zip(points, normals)):
-        closing = -normal
+    pairs = [(index, point, -normal) for index, (point, normal) in enumerate(zip(points, normals))]
+    # Flat pads close on a slanted or rounded side level as well: the horizontal closing too.
+    pairs += [
+        (index, point, _unit([-normal[0], -normal[1], 0.0]))
+        for index, point, normal in zip(range(samples), points, normals)
+        if abs(normal[2]) < 0.8
+    ]
+    for index, point, closing in pairs:
         pinch = _pinch(cloud, point, closing)
         if pinch is None:
             continue
@@ -161,9 +174,9 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
             continue
         part = max(labels, key=preference.index)  # the worse of the two contacts names the grasp
         middle = contacts.mean(axis=0)
-        helper = np.array([1.0, 0.0, 0.0]) if abs(closing[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        a = np.cross(closing, helper)
-        a /= np.linalg.norm(a)
+        # Approach directions about the closing axis, the first the most nearly from above.
+        down = np.array([0.0, 0.0, -1.0]) - closing * -closing[2]
+        a = _unit(down) if np.linalg.norm(down) > 1e-6 else _unit(np.cross(closing, [1.0, 0.0, 0.0]))
         b = np.cross(closing, a)
         # F's surface between the two pads' planes: what the pads can press on.
         slab = cloud[np.abs((cloud - middle) @ closing) <= width / 2 + 1e-3]

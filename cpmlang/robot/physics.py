@@ -37,8 +37,11 @@ FRICTION = 1.0  # between the fingers and F
 PAD_TORSION = 0.05
 JOINT_SPEED = 1.0  # rad/s of the fastest joint
 ARM_FORCES = [87.0] * 4 + [12.0] * 3  # N m: the Panda's joint torque limits
+POSITION_GAIN = 0.5  # of PyBullet's position servo (its default 0.1 lags a loaded arm by ~5 mm)
 TIMESTEP = 1 / 240
 CLOSE_S = 0.4  # s the fingers take to close and settle
+SETTLE_S = 1.0  # s at most the arm is given to settle on the grasp before the fingers close
+SETTLED = 0.002  # rad from the grasp's joint angles
 # F lost from the grasp (smaller drift shows in F's executed poses, so in the score).
 SLIP_DISTANCE = 0.03  # m
 SLIP_ANGLE = np.radians(20.0)
@@ -67,6 +70,13 @@ class _Run:
         sim.set_pose(self.function, self.observed)
         # Bullet multiplies the two bodies' coefficients: F's are 1, so the fingers' are the pair's.
         sim.changeDynamics(self.function, -1, lateralFriction=1.0, spinningFriction=1.0, frictionAnchor=True)
+        # F stays where it was observed until the fingers close on it: a scene's placement is
+        # not exactly Bullet's resting pose, and a round handle would roll away before the grasp
+        # (the plan checked that nothing but the closing fingers touches F before it).
+        position, orientation = self.observed[:3, 3].tolist(), quaternion_xyzw(self.observed[:3, :3])
+        self.resting = sim.createConstraint(
+            self.function, -1, -1, -1, sim.p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position, [0, 0, 0, 1], orientation
+        )
         self.arm = Panda(sim, base)
         # The Panda's fingers are coupled (one motor and a rack): without the coupling an object
         # squeezed between them is pushed to one side as the arm moves.
@@ -92,7 +102,12 @@ class _Run:
     def drive(self, q: np.ndarray, fingers: float | None) -> None:
         sim, body = self.sim, self.arm.body
         sim.setJointMotorControlArray(
-            body, list(ARM_JOINTS), sim.p.POSITION_CONTROL, targetPositions=list(map(float, q)), forces=ARM_FORCES
+            body,
+            list(ARM_JOINTS),
+            sim.p.POSITION_CONTROL,
+            targetPositions=list(map(float, q)),
+            forces=ARM_FORCES,
+            positionGains=[POSITION_GAIN] * len(ARM_JOINTS),
         )
         if fingers is not None:
             targets, forces = [fingers / 2] * 2, [FINGER_FORCE] * 2
@@ -110,9 +125,20 @@ class _Run:
             if watch is not None:
                 watch(k / max(1, len(dense) - 1))
 
+    def settle(self, q: np.ndarray, fingers: float | None) -> None:
+        """Hold the target ``q`` until the joints are within :data:`SETTLED` of it (position
+        control lags under gravity), at most :data:`SETTLE_S`."""
+        for _ in range(int(SETTLE_S / TIMESTEP / 4)):
+            if np.max(np.abs(self.arm.joints() - q)) < SETTLED:
+                return
+            self.drive(q, fingers)
+            self.step(4)
+
     def close(self) -> None:
+        self.settle(self.plan.approach[-1], self.plan.grasp.opening)
         self.drive(self.plan.approach[-1], 0.0)
         self.step(int(CLOSE_S / TIMESTEP))
+        self.sim.removeConstraint(self.resting)
         if sum(self.sim.getJointState(self.arm.body, j)[0] for j in FINGER_JOINTS) < 1e-3:
             raise PlanFailure("dropped", "the gripper closed on nothing")
         self.in_hand = np.linalg.inv(self.arm.tool_pose()) @ self.sim.get_pose(self.function)
