@@ -59,7 +59,7 @@ def _run_case(task, graph, primitives, index: int, scene, samples: int) -> dict:
     for rank, sample in enumerate(poses):
         result = execute_trajectory(scene, sample, task, seed=0)
         executions.append({"rank": rank, **result.to_dict()})
-    return {"index": index, "executions": executions, "poses": np.round(poses, 7).tolist()}
+    return {"index": index, "executions": executions, "poses": poses.tolist()}  # full precision: the videos re-execute them
 
 
 def run_robot_benchmark(

@@ -6,8 +6,9 @@ poses, docs/formats.md) and does what a robot would:
 1. **Grasps** on F (:mod:`cpmlang.robot.grasps`: antipodal pairs, the part rule), kept when
    the open gripper is free of F, A and the table at the table pose and of A and the table
    along the whole trajectory (:func:`~cpmlang.robot.motion.usable_grasps`).
-2. **A base** on the table: the one given, or the first of a ring around the scene from which
-   the best grasps reach the table pose and both key poses (:func:`~cpmlang.robot.motion.choose_base`).
+2. **A base** on the table: the one given, or in turn up to :data:`BASES_TRIED` of a ring
+   around the scene from which the best grasps reach the table pose and both key poses
+   (:func:`~cpmlang.robot.motion.viable_bases`), until one gives a plan.
 3. **The plan** for the first of the best :data:`GRASPS_TRIED` grasps that works: inverse
    kinematics with continuity for the approach, the lift and every waypoint, collision checks
    at each, and collision-free motions (OMPL) to the grasp and, F held, to the trajectory's
@@ -39,7 +40,8 @@ import numpy as np
 __all__ = ["Execution", "execute_trajectory", "rank_by_execution", "OUTCOMES", "GRASPS_TRIED"]
 
 OUTCOMES = ("executed", "no_grasp", "unreachable", "collision", "no_path", "dropped", "slipped")
-GRASPS_TRIED = 24  # grasps planned in full at the chosen base, best first
+GRASPS_TRIED = 24  # grasps planned in full at a base, best first
+BASES_TRIED = 3  # viable bases tried in turn until one gives a plan
 HOLDS = ("friction", "constraint")
 
 
@@ -109,7 +111,7 @@ def execute_trajectory(
     """
     from cpmlang.errors import CpmError
     from cpmlang.robot.grasps import grasp_candidates, object_kind
-    from cpmlang.robot.motion import KinematicWorld, PlanFailure, choose_base, plan_grasp, trajectory_path, usable_grasps
+    from cpmlang.robot.motion import KinematicWorld, PlanFailure, plan_grasp, trajectory_path, usable_grasps, viable_bases
     from cpmlang.robot.physics import run_physics
     from cpmlang.sim import TaskSimulator
     from cpmlang.sim.bullet import session
@@ -132,20 +134,24 @@ def execute_trajectory(
             return Execution(
                 "no_grasp", message, details={"candidates": len(candidates), "rejected": rejected}, seconds=clock.lap("planning")
             )
-        if base is None:
-            base = choose_base(world, scene, poses, grasps)
-            if base is None:
-                message = "no base position around the scene reaches a grasp at the table pose and at both key poses"
-                return Execution("unreachable", message, 0, details={"grasps": len(grasps)}, seconds=clock.lap("planning"))
-        else:
-            world.arm.move_base(base)
+        bases = [base] if base is not None else viable_bases(world, scene, poses, grasps)
         failures, plan = [], None
-        for grasp in grasps[:GRASPS_TRIED]:
-            try:
-                plan = plan_grasp(world, grasp, transforms, numbers, seed)
+        for tried, candidate in enumerate(bases):
+            if tried == BASES_TRIED:
                 break
-            except PlanFailure as failure:
-                failures.append(failure)
+            base = candidate
+            world.arm.move_base(base)
+            for grasp in grasps[:GRASPS_TRIED]:
+                try:
+                    plan = plan_grasp(world, grasp, transforms, numbers, seed)
+                    break
+                except PlanFailure as failure:
+                    failures.append(failure)
+            if plan is not None:
+                break
+        if not failures and plan is None:
+            message = "no base position around the scene reaches a grasp at the table pose and at both key poses"
+            return Execution("unreachable", message, 0, details={"grasps": len(grasps)}, seconds=clock.lap("planning"))
     seconds = clock.lap("planning")
     where = {"base": np.round(base, 6).tolist()}
     if plan is None:

@@ -12,11 +12,12 @@ about its closing axis.
 
 Which part a grasp holds is a rule on the part names, not a model: a contact within
 :data:`HEAD_CLEARANCE` of a tool's ``head`` rejects the grasp (a knife is never held by its
-blade); a tool is held by its ``body``; a container by its ``handle`` first, then its ``body``,
+blade); a tool is held by its ``body``; a container by its ``handle`` or its ``body`` first,
 then its ``rim``, never by its ``bottom`` (the hand would be under the pour). Candidates are
-ranked by that preference, then by how much of F the pads press on along the approach (a pinch
-at the very edge of a handle slips), then by their distance from F's centre (the torque the
-pads must resist), then by how nearly they approach from above.
+ranked by that preference, then by their distance from F's centre (2 cm bins: the torque the
+pads must resist, so a pan is not lifted by the far end of its handle), then by how much of F
+the pads press on along the approach (a pinch at the very edge of a handle slips), then by how
+nearly they approach from above.
 
 :class:`Gripper` is the hand and its two fingers as three boxes (measured from the Panda's
 collision meshes), for checks that do not need the arm: the open gripper against F at the
@@ -48,8 +49,10 @@ APPROACHES = 12  # approach directions tried about each closing axis
 DEPTHS = (-0.016, -0.012, -0.008, 0.0, 0.008, 0.016)  # m the tool frame sits beyond the contacts' middle along the approach
 MIN_COVER = 0.004  # m of F along the approach that the pads must press on
 
-# The part preference of each kind: earlier is better; a part not listed is never held.
-PART_PREFERENCE = {"container": ("handle", "body", "rim"), "tool": ("body",)}
+# The parts each kind may be held by, in tiers of preference (a lower tier is better; a part
+# not listed is never held). A container's handle and body are one tier: which of them is
+# nearer F's centre decides, so a pan is not lifted by the far end of its handle.
+PART_PREFERENCE = {"container": {"handle": 0, "body": 0, "rim": 1}, "tool": {"body": 0}}
 
 # The gripper as boxes in the tool frame: (centre, half extents). Hand behind the fingers; the
 # fingers' y span is set by the opening (:meth:`Gripper.boxes`).
@@ -172,7 +175,7 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
         labels = [_part_of(c, model.parts, kind) for c in contacts]
         if any(label not in preference for label in labels):
             continue
-        part = max(labels, key=preference.index)  # the worse of the two contacts names the grasp
+        part = max(labels, key=lambda label: (preference[label], label == "body"))  # the worse contact names it
         middle = contacts.mean(axis=0)
         # Approach directions about the closing axis, the first the most nearly from above.
         down = np.array([0.0, 0.0, -1.0]) - closing * -closing[2]
@@ -193,10 +196,10 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
                 if cover < MIN_COVER:
                     continue
                 grasp = Grasp(pose_from(rotation, middle + depth * approach), width, part, contacts)
-                # Best first: preferred part, then the pads' cover (5 mm bins), then near F's
-                # centre (2 cm bins: gravity's torque on the pads), then approaching from above.
+                # Best first (module docstring): the part's tier, nearness to F's centre, the
+                # pads' cover, approaching from above.
                 distance = int(np.linalg.norm(middle - centre) / 0.02)
-                key = (preference.index(part), -int(cover / 0.005), distance, -round(float(approach @ -up), 2), index, k, depth)
+                key = (preference[part], distance, -int(cover / 0.005), -round(float(approach @ -up), 2), index, k, depth)
                 candidates.append((key, grasp))
     candidates.sort(key=lambda item: item[0])
     return [grasp for _, grasp in candidates]

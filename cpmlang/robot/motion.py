@@ -6,9 +6,9 @@ F moved by hand, the arm), before any physics:
 * :func:`usable_grasps`: the candidates (:func:`~cpmlang.robot.grasps.grasp_candidates`) whose
   open gripper is free of F, A and the table at the table pose, and of A and the table at
   every waypoint of the trajectory;
-* :func:`choose_base`: the first base on a ring around the scene (:data:`BASE_DISTANCES` x
+* :func:`viable_bases`: the bases on a ring around the scene (:data:`BASE_DISTANCES` x
   :data:`BASE_BEARINGS`, clear of both objects) from which one of the best grasps reaches the
-  table pose and both key poses;
+  table pose and both key poses, in the ring's order;
 * :func:`plan_grasp`: for one grasp, inverse kinematics for the approach (from
   :data:`PREGRASP` back along it), the lift (:data:`LIFT` up) and every waypoint, each solution
   continuing the last, with joint limits, self-collision and the arm against A, the table and F
@@ -28,7 +28,7 @@ from cpmlang.robot.arm import FINGER_LINKS, HAND_LINK, HOME, MAX_JOINT_STEP, Pan
 from cpmlang.robot.grasps import Grasp, Gripper
 from cpmlang.robot.planning import plan_motion
 
-__all__ = ["KinematicWorld", "MotionPlan", "PlanFailure", "usable_grasps", "choose_base", "plan_grasp", "trajectory_path"]
+__all__ = ["KinematicWorld", "MotionPlan", "PlanFailure", "usable_grasps", "viable_bases", "plan_grasp", "trajectory_path"]
 
 PATH_STEP = 0.01  # m of F's centroid between checked waypoints
 PATH_ANGLE = np.radians(4.0)
@@ -184,16 +184,17 @@ def _reaches(arm: Panda, target: np.ndarray) -> bool:
     return any(arm.solve(target, seed) is not None for seed in HOME_SEEDS)
 
 
-def choose_base(world: KinematicWorld, scene, poses: np.ndarray, grasps: list[Grasp]) -> np.ndarray | None:
-    """The first base pose of the ring (module docstring) from which one of the first
-    :data:`GRASPS_PER_BASE` grasps reaches the table pose and both key poses; None if none does.
-    Leaves the arm there."""
+def viable_bases(world: KinematicWorld, scene, poses: np.ndarray, grasps: list[Grasp]):
+    """The base poses of the ring (module docstring), in order, from which one of the first
+    :data:`GRASPS_PER_BASE` grasps reaches the table pose and both key poses; each is yielded
+    with the arm moved there."""
     for base in _base_candidates(scene, poses):
         world.arm.move_base(base)
         for grasp in grasps[:GRASPS_PER_BASE]:
             if all(_reaches(world.arm, target) for target in (grasp.pose, grasp.at(poses[0]), grasp.at(poses[1]))):
-                return base
-    return None
+                world.arm.move_base(base)  # the checks moved the joints, not the base; say where it is
+                yield base
+                break
 
 
 def _chain(

@@ -70,9 +70,9 @@ class _Run:
         sim.set_pose(self.function, self.observed)
         # Bullet multiplies the two bodies' coefficients: F's are 1, so the fingers' are the pair's.
         sim.changeDynamics(self.function, -1, lateralFriction=1.0, spinningFriction=1.0, frictionAnchor=True)
-        # F stays where it was observed until the fingers close on it: a scene's placement is
-        # not exactly Bullet's resting pose, and a round handle would roll away before the grasp
-        # (the plan checked that nothing but the closing fingers touches F before it).
+        # F stays where it was observed until the fingers start to close on it: a scene's
+        # placement is not exactly Bullet's resting pose, and a round handle would roll away
+        # before the grasp (the plan checked that nothing but the fingers touches F before it).
         position, orientation = self.observed[:3, 3].tolist(), quaternion_xyzw(self.observed[:3, :3])
         self.resting = sim.createConstraint(
             self.function, -1, -1, -1, sim.p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position, [0, 0, 0, 1], orientation
@@ -136,9 +136,11 @@ class _Run:
 
     def close(self) -> None:
         self.settle(self.plan.approach[-1], self.plan.grasp.opening)
+        # F is free once the fingers start to close: the first pad to touch pushes it towards
+        # the other, as coupled fingers centre what they grasp.
+        self.sim.removeConstraint(self.resting)
         self.drive(self.plan.approach[-1], 0.0)
         self.step(int(CLOSE_S / TIMESTEP))
-        self.sim.removeConstraint(self.resting)
         if sum(self.sim.getJointState(self.arm.body, j)[0] for j in FINGER_JOINTS) < 1e-3:
             raise PlanFailure("dropped", "the gripper closed on nothing")
         self.in_hand = np.linalg.inv(self.arm.tool_pose()) @ self.sim.get_pose(self.function)

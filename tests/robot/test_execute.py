@@ -89,7 +89,7 @@ def test_no_free_grasp_is_an_outcome_not_an_error(pour_case, monkeypatch):
     import cpmlang.robot.grasps as grasps
     from cpmlang.robot import execute_trajectory
 
-    monkeypatch.setitem(grasps.PART_PREFERENCE, "container", ())  # nothing may be held
+    monkeypatch.setitem(grasps.PART_PREFERENCE, "container", {})  # nothing may be held
     scene, poses = pour_case
     result = execute_trajectory(scene, poses, "pour")
     assert result.outcome == "no_grasp" and "of 0 candidates" in result.message
