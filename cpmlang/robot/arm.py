@@ -8,11 +8,12 @@ its origin sits between the finger pads, about 1 cm above their tips.
 Inverse kinematics is PyBullet's damped least squares with null-space control
 (``calculateInverseKinematics`` with joint limits and rest poses), iterated from the previous
 waypoint's solution and refined until the tool frame is within :data:`IK_POSITION_TOLERANCE`
-and :data:`IK_ANGLE_TOLERANCE` of its target. Starting each waypoint from the last one and
-using it as the rest pose keeps consecutive solutions on one branch; a jump of more than
-:data:`MAX_JOINT_STEP` between waypoints counts as unreachable (the arm would have to flip).
-PyBullet's solver was chosen because it solves the Panda's 7 joints with limits in ~1 ms per
-waypoint and needs no other dependency; ``studies/`` has no comparison with pinocchio yet.
+and :data:`IK_ANGLE_TOLERANCE` of its target (:meth:`Panda.solve`). Starting each waypoint from
+the last one and using it as the rest pose keeps consecutive solutions on one branch; a jump of
+more than :data:`MAX_JOINT_STEP` between waypoints counts as unreachable (the arm would have to
+flip). A pose far from any known solution (:meth:`Panda.solve_from_afar`) falls back on ikpy's
+optimiser when PyBullet's fails from every start: measured on 200 reachable targets
+(``studies/ik_solvers.py``, ``results/robot-ik.md``), each is best at its own case.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 
 from cpmlang.geometry.poses import pose_from, quaternion_xyzw
 
-__all__ = ["Panda", "HOME", "MAX_OPENING", "GRASP_LINK", "HAND_LINK", "FINGER_LINKS", "ARM_JOINTS"]
+__all__ = ["Panda", "ikpy_chain", "HOME", "MAX_OPENING", "GRASP_LINK", "HAND_LINK", "FINGER_LINKS", "ARM_JOINTS"]
 
 PANDA_URDF = "franka_panda/panda.urdf"
 ARM_JOINTS = tuple(range(7))
@@ -140,6 +141,27 @@ class Panda:
                 return q
         return None
 
+    def solve_from_afar(self, target: np.ndarray, seeds) -> np.ndarray | None:
+        """Joint angles for a target far from any known solution (a grasp, a trajectory's first
+        pose): :meth:`solve` from each of ``seeds`` in turn, then ikpy's optimiser over the same
+        URDF from the first seed (results/robot-ik.md: from afar PyBullet's solver succeeds on
+        69% of reachable targets with three starts, ikpy's on 98% at five times the cost; near
+        the last solution both always succeed and PyBullet's is twelve times faster)."""
+        for seed in seeds:
+            q = self.solve(target, seed)
+            if q is not None:
+                return q
+        chain, revolute = ikpy_chain()
+        initial = np.zeros(len(chain.links))
+        initial[revolute] = seeds[0]
+        local = np.linalg.inv(self.base_pose) @ target
+        solution = chain.inverse_kinematics(local[:3, 3], local[:3, :3], orientation_mode="all", initial_position=initial)
+        q = np.asarray(solution)[revolute]
+        if not self.within_limits(q):
+            return None
+        self.set_joints(q)
+        return q if self.pose_error(target) is None else None
+
     def pose_error(self, target: np.ndarray) -> tuple[float, float] | None:
         """(position m, angle rad) by which the tool frame misses ``target``; None within tolerance."""
         reached = self.tool_pose()
@@ -173,6 +195,40 @@ class Panda:
         if link == -1:
             return "panda_link0"
         return self.sim.getJointInfo(self.body, link)[12].decode()
+
+
+_IKPY_CHAIN = None
+
+
+def ikpy_chain():
+    """ikpy's chain of the Panda from its base to the tool frame (built once), and the indices
+    of its seven revolute joints among the chain's links."""
+    global _IKPY_CHAIN
+    if _IKPY_CHAIN is None:
+        import warnings
+
+        import pybullet_data
+        from ikpy.chain import Chain
+
+        urdf = f"{pybullet_data.getDataPath()}/{PANDA_URDF}"
+        elements = ["panda_link0"]  # the branch to the tool frame, not to a finger: links and joints in turn
+        for k in range(1, 8):
+            elements += [f"panda_joint{k}", f"panda_link{k}"]
+        elements += [
+            "panda_joint8",
+            "panda_link8",
+            "panda_hand_joint",
+            "panda_hand",
+            "panda_grasptarget_hand",
+            "panda_grasptarget",
+        ]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # ikpy warns about the fixed joints of the chain
+            links = Chain.from_urdf_file(urdf, base_elements=elements).links
+            mask = [link.joint_type == "revolute" for link in links]
+            chain = Chain.from_urdf_file(urdf, base_elements=elements, active_links_mask=mask)
+        _IKPY_CHAIN = (chain, [i for i, active in enumerate(mask) if active])
+    return _IKPY_CHAIN
 
 
 def base_pose_facing(position: np.ndarray, target: np.ndarray) -> np.ndarray:

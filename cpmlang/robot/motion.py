@@ -181,7 +181,7 @@ def _base_candidates(scene, poses: np.ndarray) -> list[np.ndarray]:
 
 
 def _reaches(arm: Panda, target: np.ndarray) -> bool:
-    return any(arm.solve(target, seed) is not None for seed in HOME_SEEDS)
+    return arm.solve_from_afar(target, HOME_SEEDS) is not None
 
 
 def viable_bases(world: KinematicWorld, scene, poses: np.ndarray, grasps: list[Grasp]):
@@ -206,8 +206,8 @@ def _chain(
     arm = world.arm
     solutions, previous = [], seed
     for k, target in enumerate(tool_poses):
-        seeds = [previous] if k else [previous, *HOME_SEEDS]  # the first may be far from the seed
-        q = next((q for q in (arm.solve(target, s) for s in seeds) if q is not None), None)
+        # The first pose may be far from the seed (the trajectory's start after the lift).
+        q = arm.solve(target, previous) if k else arm.solve_from_afar(target, [previous, *HOME_SEEDS])
         name, waypoint = where(k)
         if q is None:
             raise PlanFailure("unreachable", f"{name}: no inverse kinematics solution within the joint limits", waypoint)
@@ -225,7 +225,7 @@ def plan_grasp(world: KinematicWorld, grasp: Grasp, transforms: np.ndarray, numb
     """The joint path that executes the trajectory ``transforms`` holding F by ``grasp``, from
     the arm's base where it stands now (module docstring); a :class:`PlanFailure` if none."""
     arm = world.arm
-    q_grasp = next((q for q in (arm.solve(grasp.pose, s) for s in HOME_SEEDS) if q is not None), None)
+    q_grasp = arm.solve_from_afar(grasp.pose, HOME_SEEDS)
     if q_grasp is None:
         raise PlanFailure("unreachable", "the grasp on F at the table is out of the arm's reach")
     fractions = np.linspace(0.0, 1.0, 6)

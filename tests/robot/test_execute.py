@@ -147,3 +147,25 @@ def test_run_robot_ranks_executable_samples_first_and_the_file_keeps_their_outco
     save_trajectory(TrajectoryFile("pour", samples), path)
     again = load_trajectory(path)
     assert [s.execution for s in again.samples] == records
+
+
+def test_inverse_kinematics_from_afar_falls_back_on_ikpy(monkeypatch):
+    from cpmlang.robot.arm import HOME, Panda
+    from cpmlang.sim.bullet import session
+
+    with session() as sim:
+        arm = Panda(sim, pose_from(np.eye(3), [0.1, -0.2, 0.0]))
+        rng = np.random.default_rng(1)
+        targets = []
+        while len(targets) < 3:
+            q = rng.uniform(arm.lower, arm.upper)
+            arm.set_joints(q)
+            if arm.tool_pose()[2, 3] > 0.05:
+                targets.append(arm.tool_pose())
+        monkeypatch.setattr(Panda, "solve", lambda self, target, seed: None)  # PyBullet's solver fails: ikpy's alone
+        solved = [arm.solve_from_afar(target, [HOME]) for target in targets]
+        assert sum(q is not None for q in solved) >= 2
+        for q, target in zip(solved, targets):
+            if q is not None:
+                arm.set_joints(q)
+                assert arm.pose_error(target) is None and arm.within_limits(q)
