@@ -9,8 +9,10 @@ Protocol (fixed before the run):
   settings were chosen on other scenes (:data:`DEVELOPMENT_SEED_BASE` + i), never on these;
 * **trajectories**: the shipped primitives composed as ``cpmlang run`` composes them (the
   task's skill, the default sampler), ``samples`` per case, seed = the case's index;
-* **execution**: :func:`cpmlang.robot.execute_trajectory` on every sample (base chosen, the
-  fingers holding F by friction, seed 0);
+* **execution**: :func:`cpmlang.robot.execute_trajectory` on every sample (base chosen, seed
+  0), the fingers holding F by friction; with ``--hold constraint`` (a second report,
+  ``robot-constraint``) F welded to the hand once grasped, which separates what the grasp,
+  kinematics and planning allow from what Bullet's friction holds;
 * **measures**: the share of samples the arm executes, overall and of rank 0, with 95%
   bootstrap intervals over cases (:mod:`cpmlang.bench.intervals`); each outcome's count; on
   the executed samples, the executed score against the teleported one (F moved alone, the
@@ -50,14 +52,14 @@ def _case_scenes(task, count: int, seed_base: int = SEED_BASE):
         yield index, function, anchor, make_scene(function, anchor, seed_base + index)
 
 
-def _run_case(task, graph, primitives, index: int, scene, samples: int) -> dict:
+def _run_case(task, graph, primitives, index: int, scene, samples: int, hold: str) -> dict:
     from cpmlang.compose.pipeline import run_skill
     from cpmlang.robot import execute_trajectory
 
     poses = run_skill(graph, scene, samples, seed=index, primitives=primitives).poses
     executions = []
     for rank, sample in enumerate(poses):
-        result = execute_trajectory(scene, sample, task, seed=0)
+        result = execute_trajectory(scene, sample, task, seed=0, hold=hold)
         executions.append({"rank": rank, **result.to_dict()})
     return {"index": index, "executions": executions, "poses": poses.tolist()}  # full precision: the videos re-execute them
 
@@ -68,15 +70,18 @@ def run_robot_benchmark(
     out_dir=None,
     cache: str | Path = "runs/robot",
     log: Callable[[str], None] | None = None,
+    hold: str = "friction",
 ) -> dict:
-    """Run the protocol (module docstring); write ``<out>/robot.json`` and ``robot.md`` and the
-    videos in ``<out>/robot/``; return the data.
+    """Run the protocol (module docstring); write ``<out>/robot.json`` and ``robot.md`` (with
+    ``hold="constraint"``: ``robot-constraint``) and the videos in ``<out>/robot/``; return the
+    data.
 
     Args:
         cases: test scenes per task, e.g. ``{"pour": 10, "safe_place": 10}``.
         samples: trajectories per case.
         out_dir: results folder (default ``results/``).
-        cache: per-case results (a rerun resumes).
+        cache: per-case results (a rerun resumes); ``<cache>-constraint`` for the other hold.
+        hold: ``friction`` (``robot.md``) or ``constraint`` (``robot-constraint.md``).
     """
     from cpmlang.bench.report import write_result
     from cpmlang.compose.pipeline import load_primitives
@@ -85,7 +90,8 @@ def run_robot_benchmark(
     from cpmlang.tasks import get_task, load_task_skill
 
     out = Path(out_dir) if out_dir else results_dir()
-    cache = Path(cache)
+    report = "robot" if hold == "friction" else f"robot-{hold}"
+    cache = Path(cache) if hold == "friction" else Path(f"{cache}-{hold}")
     cache.mkdir(parents=True, exist_ok=True)
     per_task = {}
     for name, count in cases.items():
@@ -97,14 +103,14 @@ def run_robot_benchmark(
             if path.exists():
                 row = json.loads(path.read_text())
             else:
-                row = {"function": function, "anchor": anchor, **_run_case(task, graph, primitives, index, scene, samples)}
+                row = {"function": function, "anchor": anchor, **_run_case(task, graph, primitives, index, scene, samples, hold)}
                 atomic_write_text(path, json.dumps(row) + "\n")
             rows.append(row)
             if log:
                 outcomes = ", ".join(e["outcome"] for e in row["executions"])
                 log(f"{name} case {index} ({function} -> {anchor}): {outcomes}")
         per_task[name] = {"cases": rows, "summary": _summarise(rows)}
-        per_task[name]["videos"] = _videos(task, rows, out / "robot", log)
+        per_task[name]["videos"] = _videos(task, rows, out / "robot", log, hold)
     data = {
         "samples": samples,
         "cases": cases,
@@ -113,7 +119,10 @@ def run_robot_benchmark(
     }
     data["per_case"] = {n: [_compact(row) for row in t["cases"]] for n, t in per_task.items()}
     command = f"cpmlang bench robot --pour-cases {cases.get('pour', 0)} --safe-place-cases {cases.get('safe_place', 0)} --samples {samples}"
-    write_result("robot", data, _markdown(data), out, command=command)
+    if hold != "friction":
+        command += f" --hold {hold}"
+    data["hold"] = hold
+    write_result(report, data, _markdown(data), out, command=command)
     return data
 
 
@@ -166,7 +175,7 @@ def _summarise(rows: list[dict]) -> dict:
     return summary
 
 
-def _videos(task, rows: list[dict], folder: Path, log) -> dict:
+def _videos(task, rows: list[dict], folder: Path, log, hold: str) -> dict:
     """Re-execute the first success and the first failure with a video (deterministic, so the
     same execution as measured)."""
     from cpmlang.robot import execute_trajectory
@@ -188,8 +197,9 @@ def _videos(task, rows: list[dict], folder: Path, log) -> dict:
             continue
         row, execution = found
         scene = make_scene(row["function"], row["anchor"], SEED_BASE + row["index"])
-        path = folder / f"{task.name}-{label}.gif"
-        again = execute_trajectory(scene, np.array(row["poses"][execution["rank"]]), task, seed=0, video=str(path))
+        suffix = "" if hold == "friction" else f"-{hold}"
+        path = folder / f"{task.name}-{label}{suffix}.gif"
+        again = execute_trajectory(scene, np.array(row["poses"][execution["rank"]]), task, seed=0, hold=hold, video=str(path))
         videos[label] = {
             "file": f"robot/{path.name}",
             "case": row["index"],

@@ -31,6 +31,12 @@ def register(subparsers) -> None:
     robot.add_argument("--safe-place-cases", type=non_negative_int, default=10)
     robot.add_argument("--samples", type=positive_int, default=5)
     robot.add_argument("--cache", default="runs/robot", help="per-case results, so a killed run resumes")
+    robot.add_argument(
+        "--hold",
+        choices=("friction", "constraint"),
+        default="friction",
+        help="how the fingers hold F (constraint: welded once grasped; writes results/robot-constraint.md)",
+    )
     robot.add_argument("--out", default=None, help="results folder (default results/)")
     robot.set_defaults(func=_robot)
 
@@ -277,7 +283,7 @@ def _robot(args) -> int:
     from cpmlang.bench.robot import run_robot_benchmark
 
     cases = {task: count for task, count in (("pour", args.pour_cases), ("safe_place", args.safe_place_cases)) if count}
-    run_robot_benchmark(cases, args.samples, args.out, args.cache, log=lambda line: print(line, flush=True))
+    run_robot_benchmark(cases, args.samples, args.out, args.cache, log=lambda line: print(line, flush=True), hold=args.hold)
     return 0
 
 
