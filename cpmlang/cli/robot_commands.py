@@ -6,6 +6,7 @@ import json
 import sys
 
 from cpmlang.cli.arguments import seed_int
+from cpmlang.robot import ROBOTS
 from cpmlang.tasks import task_names
 
 
@@ -18,7 +19,7 @@ def register(subparsers) -> None:
     execute.add_argument(
         "--sample", type=int, default=None, metavar="K", help="execute only the sample of rank K (default: every sample)"
     )
-    execute.add_argument("--robot", choices=("panda",), default="panda", help="the arm (default panda, from pybullet_data)")
+    execute.add_argument("--robot", choices=ROBOTS, default="panda", help="the arm (default panda, from pybullet_data)")
     execute.add_argument("--task", choices=task_names(), default=None, help="default: as cpmlang eval chooses")
     execute.add_argument(
         "--base", default=None, metavar="X,Y", help="the arm's base on the table, facing the scene (default: chosen)"

@@ -6,6 +6,7 @@ import sys
 
 from cpmlang.cli.arguments import MAX_SAMPLES, positive_int, samples_int, seed_int
 from cpmlang.models.sampling import DEFAULT_SAMPLER, SAMPLERS
+from cpmlang.robot import ROBOTS
 
 
 def register(subparsers) -> None:
@@ -54,7 +55,7 @@ def register(subparsers) -> None:
     )
     run.add_argument(
         "--robot",
-        choices=("panda",),
+        choices=ROBOTS,
         default=None,
         help="execute every sample on a simulated arm (cpmlang execute) and rank the executable ones first; "
         "the file records each sample's outcome",
@@ -66,7 +67,7 @@ def register(subparsers) -> None:
     demo.add_argument("--seed", type=seed_int, default=0)
     demo.add_argument(
         "--robot",
-        choices=("panda",),
+        choices=ROBOTS,
         default=None,
         help="also execute the rank-0 pour on a simulated arm and write a video (robot.gif)",
     )

@@ -10,4 +10,4 @@ from cpmlang.robot.execution import OUTCOMES, Execution, execute_trajectory
 
 __all__ = ["Execution", "execute_trajectory", "OUTCOMES", "ROBOTS"]
 
-ROBOTS = ("panda",)
+ROBOTS = ("panda",)  # the arms `--robot` names
