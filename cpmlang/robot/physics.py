@@ -2,11 +2,14 @@
 
 :func:`run_physics` builds a dynamic world (the table, A static, F a dynamic body of
 :data:`MASS` kg at its observed pose, the Panda at its base) and drives the arm's joints by
-position control along the plan's segments, no joint faster than :data:`JOINT_SPEED`. At the
-grasp the fingers (coupled, as the Panda's are) close with
-:data:`~cpmlang.robot.arm.FINGER_FORCE` each and hold F by friction (:data:`FRICTION`, with
-:data:`PAD_TORSION` of torsional friction, as a pad of finite size has); ``hold="constraint"``
-is the stated fallback that welds F to the hand once closed.
+position control (gain :data:`POSITION_GAIN`) along the plan's segments, no joint faster than
+:data:`JOINT_SPEED`. F is held where it was observed until the fingers start to close (a
+scene's placement is not exactly Bullet's rest; a round handle would roll away). At the grasp
+the arm first settles (:data:`SETTLED`), then the fingers (coupled, as the Panda's are) close
+with :data:`~cpmlang.robot.arm.FINGER_FORCE` each, centre F, and hold it by friction
+(:data:`FRICTION`, with :data:`PAD_TORSION` of torsional friction); ``hold="constraint"`` is the
+stated fallback that welds F to the hand once closed. On the robot benchmark's development
+scenes neither more torsional friction nor softer finger contacts changed how often F slipped.
 
 While it runs it watches for what ends an execution early: the gripper closing on nothing
 (``dropped``), F moving in the hand by more than :data:`SLIP_DISTANCE` or turning more than
