@@ -28,15 +28,10 @@ import time
 import numpy as np
 
 from cpmlang.bench.report import protocol_bullets, write_result
-from cpmlang.robot.arm import HOME, IK_ANGLE_TOLERANCE, IK_POSITION_TOLERANCE, Panda, ikpy_chain
+from cpmlang.robot.arm import HOME, Panda, ikpy_chain
 from cpmlang.sim.bullet import session
 
 TARGETS = 200
-
-
-def _error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    angle = np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1.0, 1.0))
-    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])), float(angle)
 
 
 def _targets(arm: Panda, rng) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -77,8 +72,7 @@ def main() -> None:
                     )
                     q = np.asarray(solution)[revolute]
                     arm.set_joints(q)
-                    distance, angle = _error(arm.tool_pose(), target)
-                    ok = distance <= IK_POSITION_TOLERANCE and angle <= IK_ANGLE_TOLERANCE and arm.within_limits(q)
+                    ok = arm.pose_error(target) is None and arm.within_limits(q)
                     if ok:
                         break
                 seconds = time.perf_counter() - clock

@@ -213,13 +213,10 @@ def _videos(task, rows: list[dict], folder: Path, log, hold: str) -> dict:
 
 
 def _interval(summary: dict, key: str, percent: bool = True) -> str:
-    low, high = summary[f"{key}_interval"]
-    scale = 100 if percent else 1
-    return (
-        f"{scale * summary[key]:.0f}% [{scale * low:.0f}, {scale * high:.0f}]"
-        if percent
-        else f"{summary[key]:+.1f} [{low:+.1f}, {high:+.1f}]"
-    )
+    value, (low, high) = summary[key], summary[f"{key}_interval"]
+    if percent:
+        return f"{100 * value:.0f}% [{100 * low:.0f}, {100 * high:.0f}]"
+    return f"{value:+.1f} [{low:+.1f}, {high:+.1f}]"
 
 
 def _markdown(data: dict) -> str:

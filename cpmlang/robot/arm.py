@@ -22,7 +22,7 @@ from itertools import combinations
 
 import numpy as np
 
-from cpmlang.geometry.poses import pose_from, quaternion_xyzw
+from cpmlang.geometry.poses import pose_from, quaternion_xyzw, rotation_angle
 
 __all__ = ["Panda", "ikpy_chain", "HOME", "MAX_OPENING", "GRASP_LINK", "HAND_LINK", "FINGER_LINKS", "ARM_JOINTS"]
 
@@ -166,8 +166,7 @@ class Panda:
         """(position m, angle rad) by which the tool frame misses ``target``; None within tolerance."""
         reached = self.tool_pose()
         distance = float(np.linalg.norm(reached[:3, 3] - target[:3, 3]))
-        cosine = (np.trace(reached[:3, :3].T @ target[:3, :3]) - 1) / 2
-        angle = float(np.arccos(np.clip(cosine, -1.0, 1.0)))
+        angle = float(rotation_angle(reached[:3, :3], target[:3, :3]))
         if distance <= IK_POSITION_TOLERANCE and angle <= IK_ANGLE_TOLERANCE:
             return None
         return distance, angle

@@ -192,7 +192,6 @@ def viable_bases(world: KinematicWorld, scene, poses: np.ndarray, grasps: list[G
         world.arm.move_base(base)
         for grasp in grasps[:GRASPS_PER_BASE]:
             if all(_reaches(world.arm, target) for target in (grasp.pose, grasp.at(poses[0]), grasp.at(poses[1]))):
-                world.arm.move_base(base)  # the checks moved the joints, not the base; say where it is
                 yield base
                 break
 

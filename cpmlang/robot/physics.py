@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpmlang.geometry.poses import quaternion_xyzw
+from cpmlang.geometry.poses import quaternion_xyzw, rotation_angle
 from cpmlang.robot.arm import ARM_JOINTS, FINGER_FORCE, FINGER_JOINTS, FINGER_LINKS, GRASP_LINK, HAND_LINK, Panda
 from cpmlang.robot.motion import MotionPlan, PlanFailure
 from cpmlang.robot.planning import CHECK_RESOLUTION, interpolate_joints
@@ -159,7 +159,7 @@ class _Run:
         """Slip of F in the hand, and contact of the arm with A (module docstring)."""
         now = np.linalg.inv(self.arm.tool_pose()) @ self.sim.get_pose(self.function)
         moved = float(np.linalg.norm(now[:3, 3] - self.in_hand[:3, 3]))
-        turned = float(np.arccos(np.clip((np.trace(now[:3, :3].T @ self.in_hand[:3, :3]) - 1) / 2, -1.0, 1.0)))
+        turned = float(rotation_angle(now[:3, :3], self.in_hand[:3, :3]))
         self.drift = [max(self.drift[0], moved), max(self.drift[1], turned)]
         if moved > SLIP_DISTANCE or turned > SLIP_ANGLE:
             message = f"{where}: F moved {100 * moved:.1f} cm and turned {np.degrees(turned):.0f} degrees in the hand"
