@@ -13,10 +13,12 @@ Protocol (fixed before the run):
   0), the fingers holding F by friction; with ``--hold constraint`` (a second report,
   ``robot-constraint``) F welded to the hand once grasped, which separates what the grasp,
   kinematics and planning allow from what Bullet's friction holds;
-* **measures**: the share of samples the arm executes, overall and of rank 0, with 95%
-  bootstrap intervals over cases (:mod:`cpmlang.bench.intervals`); each outcome's count; on
-  the executed samples, the executed score against the teleported one (F moved alone, the
-  score ``cpmlang eval`` gives) as a paired difference per case with its interval; seconds per
+* **measures**: the share of samples the arm executes, overall and of the sampler's rank 0,
+  with 95% bootstrap intervals over cases (:mod:`cpmlang.bench.intervals`); each outcome's
+  count; on the executed samples, the executed score against the teleported one (F moved
+  alone, the score ``cpmlang eval`` gives) as a paired difference per case with its interval;
+  the same for the rank 0 of ``cpmlang run --robot`` (the sampler's first executable sample:
+  what a user of ``--robot`` is given), on which issue 17's targets are read; seconds per
   execution (median) in one process;
 * **videos**: per task, the first executed success and the first failure seen in physics (an
   executed sample that fails its task, or F slipping or dropped, or the arm hitting A while
@@ -152,6 +154,10 @@ def _summarise(rows: list[dict]) -> dict:
     ]
     executed = [e for e in executions if e["outcome"] == "executed"]
     seconds = [sum(e["seconds"].values()) for e in executions]
+    # `cpmlang run --robot`'s rank 0: the sampler's first executable sample, when there is one.
+    robot_rank0 = [next((e for e in row["executions"] if e["outcome"] == "executed"), None) for row in rows]
+    robot_executable = np.array([e is not None for e in robot_rank0], float)
+    robot_differences = np.array([e["score"] - e["teleported_score"] for e in robot_rank0 if e is not None])
     summary = {
         "cases": len(rows),
         "executions": len(executions),
@@ -159,6 +165,8 @@ def _summarise(rows: list[dict]) -> dict:
         "executable_interval": bootstrap_interval(executable),
         "rank0_executable": float(rank0.mean()),
         "rank0_executable_interval": bootstrap_interval(rank0),
+        "robot_rank0_executable": float(robot_executable.mean()),
+        "robot_rank0_executable_interval": bootstrap_interval(robot_executable),
         "outcomes": outcomes,
         "seconds_median": float(np.median(seconds)),
         "seconds_executed_median": float(np.median([sum(e["seconds"].values()) for e in executed])) if executed else None,
@@ -172,6 +180,13 @@ def _summarise(rows: list[dict]) -> dict:
             "difference_interval": bootstrap_interval(np.array(differences)),
         }
         summary["difference_verdict"] = verdict(summary["difference_interval"])
+        summary |= {
+            "robot_rank0_executed_score": float(np.mean([e["score"] for e in robot_rank0 if e is not None])),
+            "robot_rank0_teleported_score": float(np.mean([e["teleported_score"] for e in robot_rank0 if e is not None])),
+            "robot_rank0_difference": float(robot_differences.mean()),
+            "robot_rank0_difference_interval": bootstrap_interval(robot_differences),
+        }
+        summary["robot_rank0_difference_verdict"] = verdict(summary["robot_rank0_difference_interval"])
     return summary
 
 
@@ -244,6 +259,23 @@ def _markdown(data: dict) -> str:
             f"| {name} | {s['cases']} | {s['executions']} | {_interval(s, 'executable')} | {_interval(s, 'rank0_executable')} | "
             f"{executed} | {teleported} | {difference} | {s['seconds_median']:.1f} |"
         )
+    lines += [
+        "",
+        "Rank 0 of `cpmlang run --robot` (the first executable sample of a case; the targets are read on it):",
+        "",
+        "| task | cases | executable | executed score | teleported score | executed - teleported |",
+        "|---|---:|---|---:|---:|---|",
+    ]
+    for name, entry in data["tasks"].items():
+        s = entry["summary"]
+        if "robot_rank0_executable" not in s:
+            continue
+        if "robot_rank0_difference" in s:
+            scores = f"{s['robot_rank0_executed_score']:.1f} | {s['robot_rank0_teleported_score']:.1f} | "
+            scores += f"{_interval(s, 'robot_rank0_difference', percent=False)} ({s['robot_rank0_difference_verdict']})"
+        else:
+            scores = "n/a | n/a | n/a"
+        lines.append(f"| {name} | {s['cases']} | {_interval(s, 'robot_rank0_executable')} | {scores} |")
     lines += ["", "Outcomes (every sample):", "", "| task | " + " | ".join(OUTCOMES) + " |", "|---|" + "---:|" * len(OUTCOMES)]
     for name, entry in data["tasks"].items():
         lines.append(f"| {name} | " + " | ".join(str(entry["summary"]["outcomes"][o]) for o in OUTCOMES) + " |")
