@@ -19,6 +19,21 @@ A ``spec.yaml``::
 The relation name in a ``.cpm`` file is the primitive's name. Checking a skill needs the specs
 only: nothing here reads weights or imports torch.
 
+An *analytic* relation is registered the same way, with no weights: a hand-written energy of
+the key poses that the composed sampler adds as guidance beside the learned primitives
+(:mod:`cpmlang.compose.analytic`)::
+
+    name: clear
+    kind: analytic
+    description: No point of F's part comes within the margin of the other part along the path.
+    signature: [function, static]   # clear(<part of F>, <part of A or of another role>)
+    energy: cpmlang.compose.analytic:clear   # module:function
+    options: {margin: 0.01}         # the numbers a skill may write after it, with defaults
+    phases: [path, start, end]      # where it may apply ("at PHASE"); the first is the default
+
+Its signature names ``function`` (a part of F) and then, optionally, ``static``: a part of any
+object that stays, the anchor A or another role of the skill.
+
 Where primitives come from (:meth:`Registry.discover`), a search path where the first folder that
 has a name wins, so a user's retrained primitive shadows the shipped one:
 
@@ -72,11 +87,24 @@ ENTRY_POINT_GROUP = "cpmlang.primitives"
 
 FUNCTION = "function"
 ANCHOR = "anchor"
+STATIC = "static"
 ROLES = (FUNCTION, ANCHOR)
-"""The two roles an argument can belong to: the function object F (moves), the anchor A (stays)."""
+"""The two roles an argument of a learned primitive can belong to: the function object F
+(moves), the anchor A (stays)."""
+
+LEARNED = "learned"
+ANALYTIC = "analytic"
+KINDS = (LEARNED, ANALYTIC)
+PHASES = ("start", "end", "path")
+"""Where an analytic relation can apply: the start key pose, the end key pose, or the path
+interpolated between them (docs/formats.md, Conventions)."""
+OPTION_NAMES = ("margin", "by")
+"""The numbers a skill may write after an analytic constraint (``margin 0.02``); keywords of
+the skill language."""
 
 _NAME = re.compile(r"[a-z_][a-z0-9_]*\Z")
-_SPEC_KEYS = ("name", "description", "signature", "model")
+_ENTRY = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*\Z")
+_SPEC_KEYS = ("name", "description", "signature", "model", "kind", "energy", "options", "phases")
 _REQUIRED_KEYS = ("name", "description", "signature")
 
 
@@ -135,6 +163,20 @@ class PrimitiveSpec:
     model_config: dict[str, Any] = field(hash=False)
     directory: Path
     origin: str = field(default="", compare=False)
+    kind: str = LEARNED
+    energy: str | None = None
+    options: dict[str, float] = field(default_factory=dict, hash=False)
+    phases: tuple[str, ...] = ()
+
+    @property
+    def is_analytic(self) -> bool:
+        """Whether this is a hand-written energy (no weights) rather than a trained model."""
+        return self.kind == ANALYTIC
+
+    @property
+    def default_phase(self) -> str | None:
+        """Where an analytic relation applies unless a skill writes ``at PHASE``."""
+        return self.phases[0] if self.phases else None
 
     @property
     def is_shipped(self) -> bool:
@@ -165,8 +207,9 @@ class PrimitiveSpec:
 
     @property
     def is_trained(self) -> bool:
-        """Whether the weights file exists (its contents are not checked here)."""
-        return self.weights_path.is_file()
+        """Whether the weights file exists (its contents are not checked here); an analytic
+        relation needs none and counts as ready."""
+        return self.is_analytic or self.weights_path.is_file()
 
     def argument_role(self, index: int) -> str:
         """The role (``"function"`` or ``"anchor"``) of argument ``index`` (0-based)."""
@@ -174,7 +217,7 @@ class PrimitiveSpec:
 
     def describe_signature(self, function_role: str = "F", anchor_role: str = "A") -> str:
         """``align(part of F, part of A)``: the signature with the skill's role names."""
-        names = {FUNCTION: function_role, ANCHOR: anchor_role}
+        names = {FUNCTION: function_role, ANCHOR: anchor_role, STATIC: f"{anchor_role} or another role"}
         args = ", ".join(f"part of {names[role]}" for role in self.signature)
         return f"{self.name}({args})"
 
@@ -188,7 +231,8 @@ class PrimitiveSpec:
             "directory": _display(self.directory),
             "origin": self.origin,
             "trained": self.is_trained,
-        }
+            "kind": self.kind,
+        } | ({"energy": self.energy, "options": dict(self.options), "phases": list(self.phases)} if self.is_analytic else {})
 
 
 class Registry:
@@ -351,12 +395,23 @@ def load_spec(directory: str | os.PathLike[str]) -> PrimitiveSpec:
     if not isinstance(description, str) or not description.strip():
         raise fail("description", "expected a one-line description")
 
+    kind = data.get("kind", LEARNED)
+    if kind not in KINDS:
+        raise fail("kind", f"expected one of {', '.join(KINDS)}, got {kind!r}")
     signature = data["signature"]
-    if not isinstance(signature, list) or len(signature) != 2 or sorted(map(str, signature)) != sorted(ROLES):
+    if kind == ANALYTIC:
+        if not isinstance(signature, list) or signature not in ([FUNCTION], [FUNCTION, STATIC], [FUNCTION, ANCHOR]):
+            raise fail(
+                "signature",
+                f"an analytic relation takes a part of F, then optionally a part of an object that stays: "
+                f"[function], [function, static] or [function, anchor]; got {signature!r}",
+            )
+    elif not isinstance(signature, list) or len(signature) != 2 or sorted(map(str, signature)) != sorted(ROLES):
         raise fail(
             "signature",
             f"expected the roles of the two arguments, [function, anchor] or [anchor, function]; got {signature!r}",
         )
+    analytic = _analytic_keys(data, kind, fail)
 
     model = data.get("model", {})
     if model is None:
@@ -372,7 +427,33 @@ def load_spec(directory: str | os.PathLike[str]) -> PrimitiveSpec:
         signature=tuple(signature),
         model_config=model,
         directory=directory,
+        kind=kind,
+        **analytic,
     )
+
+
+def _analytic_keys(data: dict, kind: str, fail) -> dict[str, Any]:
+    """``energy``, ``options`` and ``phases`` of an analytic spec, checked; none for a learned one."""
+    if kind != ANALYTIC:
+        for key in ("energy", "options", "phases"):
+            if key in data:
+                raise fail(key, f"only an analytic relation has '{key}'", hint="add 'kind: analytic' or remove the key")
+        return {}
+    energy = data.get("energy")
+    if not isinstance(energy, str) or not _ENTRY.match(energy):
+        raise fail("energy", f"expected the energy function as module:function, got {energy!r}")
+    options = data.get("options") or {}
+    if not isinstance(options, dict):
+        raise fail("options", f"expected a mapping of option names to default numbers, got {options!r}")
+    for option, default in options.items():
+        if option not in OPTION_NAMES:
+            raise fail("options", f"unknown option '{option}'{_suggest(str(option), OPTION_NAMES, what='options')}")
+        if isinstance(default, bool) or not isinstance(default, (int, float)) or default < 0:
+            raise fail("options", f"option '{option}': expected a default number >= 0, got {default!r}")
+    phases = data.get("phases") or ["start"]
+    if not isinstance(phases, list) or not phases or any(p not in PHASES for p in phases) or len(set(phases)) != len(phases):
+        raise fail("phases", f"expected a list of distinct phases among {', '.join(PHASES)}, got {phases!r}")
+    return {"energy": energy, "options": {k: float(v) for k, v in options.items()}, "phases": tuple(phases)}
 
 
 def _primitive_folders(root: Path) -> list[Path]:

@@ -4,6 +4,12 @@ This module is the project's one implementation of scene I/O. :func:`load_scene`
 whole contract and refuses a malformed file with a :class:`SceneError` that names the file, the
 key and what was expected, so that no later layer has to re-check shapes or finiteness.
 
+A scene may hold more objects than F and A, for skills with more roles (``skill
+pour_past(F, A, B)``): ``extra_roles`` names them (str (R,), identifiers), and each one's keys
+are F's and A's with the prefix ``extra_<ROLE>_`` (``extra_B_points``, ``extra_B_part_names``,
+...). A skill's roles after the first two bind to the scene's extra objects by these names. A
+scene without ``extra_roles`` is a two-object scene, as before.
+
 Beyond the contract's keys, scenes made by cpmlang carry ``anchor_seed``, ``anchor_pose``,
 ``function_seed`` and ``function_pose`` (extra keys are allowed): with the category they
 identify the generated instance and its canonical-to-world pose, so the simulator can rebuild
@@ -29,6 +35,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +59,25 @@ OVERLAP_DISTANCE = 0.002  # metres: an F point this close to an A point lies on 
 OVERLAP_FRACTION = 0.5  # ... and a warning when this fraction of F's points do
 _ROLE_KEYS = ("points", "part_names", "part_masks", "category", "mesh_vertices", "mesh_faces", "seed", "pose")
 DEFINED_KEYS = frozenset({"format_version"} | {f"{role}_{key}" for role in ROLES for key in _ROLE_KEYS})
+EXTRA_ROLES_KEY = "extra_roles"
+MAX_EXTRA_OBJECTS = 8
+_ROLE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def extra_prefix(role: str) -> str:
+    """The key prefix of the extra object playing ``role``: ``extra_B``."""
+    return f"extra_{role}"
+
+
+class _DefinedKeys:
+    """The keys a scene file defines: :data:`DEFINED_KEYS`, ``extra_roles`` and every
+    ``extra_<ROLE>_<key>`` (which roles are declared is checked after reading)."""
+
+    def __contains__(self, key: object) -> bool:
+        if key in DEFINED_KEYS or key == EXTRA_ROLES_KEY:
+            return True
+        return isinstance(key, str) and key.startswith("extra_") and any(key.endswith(f"_{k}") for k in _ROLE_KEYS)
+
 
 _log = logging.getLogger("cpmlang.scene")
 _warned: set[str] = set()
@@ -116,15 +142,33 @@ class ObjectObservation:
 
 @dataclass
 class Scene:
-    """The anchor A (static) and the function object F (moved), and where they were read from."""
+    """The anchor A (static) and the function object F (moved), and where they were read from;
+    ``extras``: other objects that stay, by role name (``{"B": ...}``), for skills with more
+    roles (module docstring)."""
 
     anchor: ObjectObservation
     function: ObjectObservation
     source_path: Path | None = field(default=None, compare=False)
+    extras: dict[str, ObjectObservation] = field(default_factory=dict)
 
     def role(self, name: str) -> ObjectObservation:
-        """``"anchor"`` or ``"function"`` -> that observation."""
-        return self.anchor if name == "anchor" else self.function
+        """``"anchor"``, ``"function"`` or an extra object's role name -> that observation."""
+        if name == "anchor":
+            return self.anchor
+        if name == "function":
+            return self.function
+        if name in self.extras:
+            return self.extras[name]
+        raise CpmError(f"the scene has no object for role '{name}' (its roles: {', '.join(self.roles)})")
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        """``anchor``, ``function`` and the extra objects' role names."""
+        return (*ROLES, *self.extras)
+
+    def _keyed(self) -> list[tuple[str, ObjectObservation]]:
+        """(key prefix, observation) of every object: ``anchor``, ``function``, ``extra_<ROLE>``."""
+        return [(role, self.role(role)) for role in ROLES] + [(extra_prefix(r), o) for r, o in self.extras.items()]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -243,8 +287,11 @@ def save_scene(scene: Scene, path: str | Path) -> None:
     """
     check = _Checker(str(path))
     arrays: dict[str, np.ndarray] = {"format_version": np.array(FORMAT_VERSION, dtype=np.int64)}
-    for role in ROLES:
-        obs = _check_observation(scene.role(role), role, check, require_parts=False)
+    if scene.extras:
+        _check_extra_roles(list(scene.extras), check)
+        arrays[EXTRA_ROLES_KEY] = np.array(list(scene.extras), dtype=str)
+    for role, observation in scene._keyed():
+        obs = _check_observation(observation, role, check, require_parts=False)
         arrays[f"{role}_points"] = obs.points
         if obs.part_names:
             arrays[f"{role}_part_names"] = np.array(obs.part_names, dtype=str)
@@ -372,13 +419,18 @@ def load_scene(path: str | Path, require_parts: bool = True, max_bytes: int | No
         raise SceneError(f"{where}: no such scene file")
     if not path.is_file() or not zipfile.is_zipfile(path):
         raise SceneError(f"{where}: not a scene file (expected a NumPy .npz archive; see docs/formats.md, Scene file)")
-    data = read_npz(path, where, DEFINED_KEYS, limit)
+    data = read_npz(path, where, _DefinedKeys(), limit)
     check = _Checker(where)
     if "format_version" in data:
         version = check.scalar("format_version", data["format_version"], "iu", "an integer")
         if version != FORMAT_VERSION:
             raise check.fail("format_version", str(FORMAT_VERSION), str(version))
-    for role in ROLES:  # every missing key before any value is looked at
+    extra_roles: list[str] = []
+    if EXTRA_ROLES_KEY in data:
+        raw = check.array(EXTRA_ROLES_KEY, data[EXTRA_ROLES_KEY], "US", None, None, "str (R,) role names")
+        extra_roles = _check_extra_roles([str(n.decode() if isinstance(n, bytes) else n) for n in raw.tolist()], check)
+    prefixes = [*ROLES, *map(extra_prefix, extra_roles)]
+    for role in prefixes:  # every missing key before any value is looked at
         if f"{role}_points" not in data:
             raise SceneError(f"{where}: missing key '{role}_points': expected float32 (N, 3) (see docs/formats.md, Scene file)")
         has_names, has_masks = f"{role}_part_names" in data, f"{role}_part_masks" in data
@@ -387,7 +439,7 @@ def load_scene(path: str | Path, require_parts: bool = True, max_bytes: int | No
             expected = "str (P,)" if missing.endswith("names") else "bool (N, P)"
             raise SceneError(f"{where}: missing key '{missing}': expected {expected} (see docs/formats.md, Scene file)")
     observations = {}
-    for role in ROLES:
+    for role in prefixes:
         has_names = f"{role}_part_names" in data
         names: list[str] = []
         masks = None
@@ -412,9 +464,24 @@ def load_scene(path: str | Path, require_parts: bool = True, max_bytes: int | No
             pose=data.get(f"{role}_pose"),
         )
         observations[role] = _check_observation(obs, role, check, require_parts=has_names or require_parts)
-    scene = Scene(observations["anchor"], observations["function"], source_path=path)
+    extras = {role: observations[extra_prefix(role)] for role in extra_roles}
+    scene = Scene(observations["anchor"], observations["function"], source_path=path, extras=extras)
     _warn_about(scene, where)
     return scene
+
+
+def _check_extra_roles(names: list[str], check: _Checker) -> list[str]:
+    """The extra objects' role names: identifiers, distinct, not ``anchor``/``function``, at
+    most :data:`MAX_EXTRA_OBJECTS`."""
+    expected = f"distinct role names (identifiers such as B), at most {MAX_EXTRA_OBJECTS}"
+    if len(names) > MAX_EXTRA_OBJECTS:
+        raise check.fail(EXTRA_ROLES_KEY, expected, f"{len(names)} names")
+    for name in names:
+        if not _ROLE_NAME.match(name) or name in ROLES:
+            raise check.fail(EXTRA_ROLES_KEY, expected, repr(name))
+    if len(set(names)) != len(names):
+        raise check.fail(EXTRA_ROLES_KEY, expected, str(names))
+    return names
 
 
 def _warn_about(scene: Scene, where: str) -> None:

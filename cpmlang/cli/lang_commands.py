@@ -149,7 +149,7 @@ def run_primitives(args: argparse.Namespace) -> int:
     width = max(len(spec.describe_signature()) for spec in specs)
     origin_width = max(len(spec.origin) for spec in specs)
     for spec in specs:
-        state = "trained" if spec.is_trained else "not trained"
+        state = "analytic" if spec.is_analytic else "trained" if spec.is_trained else "not trained"
         print(f"{spec.describe_signature():<{width}}  {state:<11}  {spec.origin:<{origin_width}}  {spec.description}")
     for spec in registry.shadowed:
         winner = registry.get(spec.name)

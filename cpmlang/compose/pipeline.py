@@ -47,6 +47,8 @@ def load_primitives(relations, registry=None) -> dict:
     loaded = {}
     for relation in sorted(set(relations)):
         spec = registry.get(relation)
+        if spec.is_analytic:  # an energy, loaded by build_guidance
+            continue
         if not spec.is_trained:
             raise CpmError(
                 f"primitive '{relation}' is not trained (no weights in {spec.directory}); "
@@ -57,10 +59,12 @@ def load_primitives(relations, registry=None) -> dict:
 
 
 def build_terms(used, scene, primitives: dict, seed: int = 0) -> list[ConstraintTerm]:
-    """One :class:`ConstraintTerm` per used constraint: its part clouds, centroids and model."""
+    """One :class:`ConstraintTerm` per used learned constraint: its part clouds, centroids and model."""
     rng = np.random.default_rng(seed)
     terms = []
     for constraint in used:
+        if constraint.is_analytic:
+            continue
         primitive = primitives[constraint.relation]
         count = primitive.config.num_points
         anchor, anchor_centroid = centred_part_points(scene.anchor.part_points(constraint.anchor_part), count, rng)
@@ -71,6 +75,58 @@ def build_terms(used, scene, primitives: dict, seed: int = 0) -> list[Constraint
             )
         )
     return terms
+
+
+def build_guidance(used, scene, registry=None, scale: float | None = None, seed: int = 0):
+    """The :class:`~cpmlang.compose.analytic.Guidance` of the used analytic constraints (``None``
+    when there are none): each one's energy, phase and part points (at most
+    :data:`~cpmlang.compose.analytic.FUNCTION_POINTS` of F's part and
+    :data:`~cpmlang.compose.analytic.OBJECT_POINTS` of the other's)."""
+    from cpmlang.compose import analytic
+    from cpmlang.geometry.points import resample_indices
+    from cpmlang.registry import Registry
+
+    chosen = [c for c in used if c.is_analytic]
+    if not chosen:
+        return None
+    registry = registry or Registry.discover()
+    rng = np.random.default_rng(seed)
+
+    def points(observation, part: str, most: int) -> torch.Tensor:
+        cloud = observation.part_points(part).astype(np.float64)
+        if len(cloud) > most:
+            cloud = cloud[np.sort(resample_indices(len(cloud), most, rng))]
+        return torch.from_numpy(cloud)
+
+    terms = []
+    for constraint in chosen:
+        spec = registry.get(constraint.relation)
+        other = None
+        if constraint.anchor_part:
+            holder = scene.extras[constraint.object_role] if constraint.object_role else scene.anchor
+            other = points(holder, constraint.anchor_part, analytic.OBJECT_POINTS)
+        terms.append(
+            analytic.GuidanceTerm(
+                constraint.relation,
+                constraint.weight,
+                analytic.load_energy(spec.energy),
+                analytic.phase_fractions(constraint.phase),
+                points(scene.function, constraint.function_part, analytic.FUNCTION_POINTS),
+                other,
+                dict(constraint.options),
+            )
+        )
+    centre = torch.from_numpy(scene.function.points.astype(np.float64).mean(axis=0))
+    return analytic.Guidance(terms, centre, analytic.GUIDANCE_SCALE if scale is None else scale)
+
+
+def select_for_scene(graph, scene):
+    """:func:`cpmlang.lang.select_constraints` with the scene's objects: F, A and the extra
+    objects bound to the skill's further roles by name (:class:`cpmlang.scene.Scene`)."""
+    from cpmlang.lang import select_constraints
+
+    extras = {role: scene.extras[role].part_names for role in graph.extra_roles if role in scene.extras}
+    return select_constraints(graph, scene.function.part_names, scene.anchor.part_names, extras)
 
 
 def run_skill(
@@ -85,21 +141,28 @@ def run_skill(
     rank: bool = True,
     composition: str = "pullback",
     ranking: str = "start",
+    guidance_scale: float | None = None,
 ) -> RunResult:
     """Sample ``num_samples`` trajectories of a compiled skill in a scene, best first.
 
     ``sampler`` names one of :data:`cpmlang.models.sampling.SAMPLERS` (or is a ``SamplerSpec``);
     ``steps`` replaces its step count. ``composition="sum"`` is the paper's direct sum (ablation); ``ranking`` is the contact
     term of :func:`cpmlang.compose.ranking.rank_samples` (``"start"`` or ``"path"``).
+    ``guidance_scale`` scales the analytic constraints' guidance (default
+    :data:`cpmlang.compose.analytic.GUIDANCE_SCALE`; 0 turns it off exactly).
     """
-    from cpmlang.lang import select_constraints
-
-    used, dropped = select_constraints(graph, scene.function.part_names, scene.anchor.part_names)
-    primitives = primitives or load_primitives([c.relation for c in used])
+    used, dropped = select_for_scene(graph, scene)
+    if all(c.is_analytic for c in used):
+        raise CpmError(
+            f"skill '{graph.skill}' uses only analytic relations on this scene: at least one learned primitive "
+            "(align, tilt, ...) must propose the poses that the analytic ones guide"
+        )
+    primitives = primitives or load_primitives([c.relation for c in used if not c.is_analytic])
     torch.manual_seed(seed)
     start = time.perf_counter()
     spec = get_sampler(sampler, steps)
-    composed = ComposedSampler(build_terms(used, scene, primitives, seed), composition=composition)
+    guidance = build_guidance(used, scene, scale=guidance_scale, seed=seed)
+    composed = ComposedSampler(build_terms(used, scene, primitives, seed), composition=composition, guidance=guidance)
     poses = composed.sample(num_samples * spec.oversample, seed=seed, sampler=spec, naive=naive)
     if rank or spec.oversample > 1:  # an oversampling sampler keeps the best ranked
         order, scores = rank_samples(composed, poses, scene.function.points, scene.anchor.points, seed=seed, contact=ranking)

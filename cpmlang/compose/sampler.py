@@ -86,12 +86,14 @@ class ComposedSampler:
     """Samples the key poses that satisfy all of a skill's constraints at once.
 
     Args:
-        terms: the used constraints.
+        terms: the used constraints of learned primitives.
         composition: ``"pullback"`` (this project's, exact) or ``"sum"`` (the paper's direct
             sum of noise predictions, for the ablation).
+        guidance: the used analytic constraints (:class:`cpmlang.compose.analytic.Guidance`),
+            which move every step's noise along their energies' gradient; ``None`` for none.
     """
 
-    def __init__(self, terms: list[ConstraintTerm], composition: str = "pullback"):
+    def __init__(self, terms: list[ConstraintTerm], composition: str = "pullback", guidance=None):
         if composition not in COMPOSITIONS:
             raise CpmError(f"unknown composition '{composition}': expected one of {', '.join(COMPOSITIONS)}")
         self.composition = composition
@@ -101,6 +103,7 @@ class ComposedSampler:
         if not active:
             raise CpmError("nothing to sample: every used constraint has weight 0")
         self.terms = active
+        self.guidance = guidance
         self.reference = active[0]
         self.schedule = self.reference.primitive.schedule
         for term in active[1:]:
@@ -285,18 +288,30 @@ class ComposedSampler:
         if not naive:
             self._prepare()
         # Start from unit noise in the reference constraint's normalised tangent space; at each
-        # step compose the primitives' predictions, each made in its own part frames.
-        u = reverse_diffusion(
-            self.schedule, lambda x, t: self.composed_noise(x, t, naive=naive)[0], (num_samples, 2, 6), seed, spec
-        )
+        # step compose the primitives' predictions, each made in its own part frames, and let
+        # the analytic constraints correct them (cpmlang.compose.analytic, Guidance).
+        u = reverse_diffusion(self.schedule, lambda x, t: self.guided_noise(x, t, naive=naive), (num_samples, 2, 6), seed, spec)
         return self.to_world(u)
+
+    def guided_noise(self, u: Tensor, t: int, naive: bool = False) -> Tensor:
+        """The composed noise at ``u`` (K, 2, 6) and step ``t``, corrected by the guidance of the
+        analytic constraints when there are any (exactly the composed noise otherwise)."""
+        noise = self.composed_noise(u, t, naive=naive)[0]
+        if self.guidance is None or not self.guidance.active:
+            return noise
+        return self.guidance.correct(u, noise, self.schedule.alpha_bars[t], self.world_poses)
+
+    def world_poses(self, u: Tensor) -> Tensor:
+        """World-frame poses (K, 2, 4, 4) float64 from reference-frame states (K, 2, 6),
+        differentiable in ``u``."""
+        ref = self.reference
+        pose = se3_exp(ref.primitive.normalizer.denormalize(u.double()).double())
+        return part_to_world(pose, ref.anchor_centroid.double(), ref.function_centroid.double())
 
     def to_world(self, u: Tensor) -> Tensor:
         """World-frame poses (K, 2, 4, 4) float64 from reference-frame states (K, 2, 6)."""
-        ref = self.reference
         with torch.no_grad():
-            pose = se3_exp(ref.primitive.normalizer.denormalize(u.double()).double())
-            return part_to_world(pose, ref.anchor_centroid.double(), ref.function_centroid.double())
+            return self.world_poses(u)
 
     def to_state(self, world_poses: Tensor) -> Tensor:
         """Reference-frame states (K, 2, 6) from world-frame poses (K, 2, 4, 4)."""

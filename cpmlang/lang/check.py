@@ -3,6 +3,10 @@
 Stage 2 of the pipeline. Every problem is collected, none raised, so that a file's name errors
 are all reported at once. Part names come from :data:`cpmlang.objects.catalog.PART_NAMES` (the
 one source of truth); relation names and signatures from the primitive registry.
+
+Length (~330 lines, over the project's ~300): the checks of a learned primitive's arguments, of
+an analytic relation's (:func:`_check_analytic`) and of the modifiers (:func:`_check_modifiers`)
+share the role table and the error collector, and are read side by side.
 """
 
 from __future__ import annotations
@@ -14,9 +18,10 @@ from dataclasses import dataclass
 from cpmlang.lang.errors import SkillCheckError, SkillError, SkillNameError, close_matches, did_you_mean
 from cpmlang.lang.parser import KEYWORDS
 from cpmlang.lang.syntax import ConstraintExpr, Override, Require, SkillFile, Span
-from cpmlang.registry import ANCHOR, FUNCTION, Registry
+from cpmlang.registry import ANCHOR, FUNCTION, STATIC, Registry
 
-_ROLE_WORDS = {FUNCTION: "the function object", ANCHOR: "the anchor object"}
+EXTRA = "extra"  # the kind of a role after the first two: an object that stays, seen only by analytic relations
+_ROLE_WORDS = {FUNCTION: "the function object", ANCHOR: "the anchor object", EXTRA: "another object"}
 
 
 @dataclass(frozen=True)
@@ -34,11 +39,16 @@ class Resolved:
     function_part: str
     anchor_part: str
     signature: tuple[str, ...]
+    kind: str = "learned"
+    object_role: str | None = None
+    phase: str | None = None
+    options: tuple[tuple[str, float], ...] = ()
 
     @property
-    def key(self) -> tuple[str, str, str]:
-        """``(relation, function_part, anchor_part)``, as :attr:`Constraint.key`."""
-        return (self.relation, self.function_part, self.anchor_part)
+    def key(self) -> tuple[str, ...]:
+        """As :attr:`Constraint.key`."""
+        base = (self.relation, self.function_part, self.anchor_part)
+        return base + (self.object_role,) if self.object_role is not None else base
 
 
 @dataclass(frozen=True)
@@ -49,7 +59,7 @@ class NameCheck:
         errors: every problem, in source order.
         resolved: for each statement (by index) whose constraint resolved, its meaning;
             statements with errors are absent.
-        roles_ok: whether exactly two distinct roles were declared (composition needs them).
+        roles_ok: whether two or more distinct roles were declared (composition needs F and A).
     """
 
     errors: tuple[SkillError, ...]
@@ -80,36 +90,48 @@ def check_names(file: SkillFile, registry: Registry, part_names: Sequence[str] |
         error(SkillNameError, f"'{skill.name.name}' is a keyword and cannot name a skill", skill.name.span)
 
     roles = skill.roles
-    roles_ok = len(roles) == 2 and roles[0].name != roles[1].name
-    if len(roles) != 2:
+    seen: dict[str, Span] = {}
+    repeated = False
+    for role in roles:
+        if role.name in seen:
+            repeated = True
+            error(SkillCheckError, f"the roles must have different names: '{role.name}' is declared twice", role.span)
+        seen.setdefault(role.name, role.span)
+    roles_ok = len(roles) >= 2 and not repeated
+    if len(roles) < 2:
         span = _cover([r.span for r in roles]) if roles else skill.name.span
         error(
             SkillCheckError,
-            f"a skill declares two roles, got {len(roles)}: write skill {skill.name.name}(F, A)",
+            f"a skill declares at least two roles, got {len(roles)}: write skill {skill.name.name}(F, A)",
             span,
-            hint="the first role is the function object (it moves), the second the anchor object (it stays)",
+            hint="the first role is the function object (it moves), the second the anchor object (it stays); "
+            "more roles name other objects that stay, for analytic relations such as clear",
         )
-    elif roles[0].name == roles[1].name:
-        error(SkillCheckError, f"the two roles must have different names, both are '{roles[0].name}'", roles[1].span)
     for role in roles:
         if role.name in KEYWORDS:
             error(SkillNameError, f"'{role.name}' is a keyword and cannot name a role", role.span)
-    role_kind = {roles[0].name: FUNCTION, roles[1].name: ANCHOR} if roles_ok else {}
+    role_kind = {roles[0].name: FUNCTION, roles[1].name: ANCHOR} | {r.name: EXTRA for r in roles[2:]} if roles_ok else {}
     role_names = {FUNCTION: roles[0].name, ANCHOR: roles[1].name} if roles_ok else {}
 
     resolved: dict[int, Resolved] = {}
     for index, statement in enumerate(skill.statements):
         before = len(errors)
         result = _check_constraint(statement.constraint, registry, part_names, role_kind, role_names, error)
-        if isinstance(statement, (Require, Override)) and statement.weight is not None:
-            value = statement.weight.value
-            if not math.isfinite(value) or value < 0:
-                error(
-                    SkillCheckError,
-                    f"a weight must be a finite number >= 0, got {value:g}",
-                    statement.weight.span,
-                    hint="weight 0 keeps the constraint but gives it no effect; to leave it out, drop it or delete the line",
-                )
+        if isinstance(statement, (Require, Override)):
+            for extra in statement.extra_weights:
+                error(SkillCheckError, "a constraint has one weight", extra.span, hint="delete one of the weights")
+            if statement.weight is not None:
+                value = statement.weight.value
+                if not math.isfinite(value) or value < 0:
+                    error(
+                        SkillCheckError,
+                        f"a weight must be a finite number >= 0, got {value:g}",
+                        statement.weight.span,
+                        hint="weight 0 keeps the constraint but gives it no effect; to leave it out, drop it or delete the line",
+                    )
+            spec = registry.get(statement.constraint.relation.name) if statement.constraint.relation.name in registry else None
+            if result is not None and spec is not None:
+                result = _check_modifiers(statement, spec, result, error)
         if result is not None and len(errors) == before:
             resolved[index] = result
     errors.sort(key=lambda e: getattr(e, "sort_key", ("", 0, 0)))
@@ -145,7 +167,8 @@ def _check_constraint(
             )
         if role_kind and arg.role.name not in role_kind:
             ok = False
-            declared = " and ".join(f"{role_names[k]} ({_ROLE_WORDS[k]})" for k in (FUNCTION, ANCHOR))
+            each = [f"{name} ({_ROLE_WORDS[kind]})" for name, kind in role_kind.items()]
+            declared = ", ".join(each[:-1]) + " and " + each[-1]
             close = close_matches(arg.role.name, role_kind)
             error(
                 SkillNameError,
@@ -155,6 +178,8 @@ def _check_constraint(
             )
     if spec is None or not role_kind:
         return None
+    if spec.is_analytic:
+        return _check_analytic(constraint, spec, ok, role_kind, role_names, error)
 
     signature = spec.signature
     if len(constraint.args) != len(signature):
@@ -171,6 +196,16 @@ def _check_constraint(
         return None
 
     kinds = [role_kind[arg.role.name] for arg in constraint.args]
+    for arg, kind in zip(constraint.args, kinds):
+        if kind == EXTRA:
+            error(
+                SkillCheckError,
+                f"{spec.name} is a learned primitive of F and A; '{arg.role.name}' is another object, "
+                "which only analytic relations (such as clear) may name",
+                arg.role.span,
+                hint=f"{spec.name}'s signature is {spec.describe_signature(role_names[FUNCTION], role_names[ANCHOR])}",
+            )
+            return None
     if kinds == list(reversed(signature)) and signature[0] != signature[1]:
         first, second = constraint.args
         error(
@@ -196,6 +231,100 @@ def _check_constraint(
         return None
     parts = {kind: arg.part.name for kind, arg in zip(kinds, constraint.args)}
     return Resolved(spec.name, parts[FUNCTION], parts[ANCHOR], signature)
+
+
+def _check_analytic(constraint: ConstraintExpr, spec, ok: bool, role_kind, role_names, error) -> Resolved | None:
+    """An analytic relation's arguments: a part of F, then (when its signature has two) a part
+    of an object that stays: A, or another role (``static``), or A only (``anchor``)."""
+    signature = spec.signature
+    describe = spec.describe_signature(role_names[FUNCTION], role_names[ANCHOR])
+    if len(constraint.args) != len(signature):
+        error(
+            SkillCheckError,
+            f"{spec.name} takes {len(signature)} argument{'s' if len(signature) != 1 else ''}, got {len(constraint.args)}",
+            constraint.span,
+            hint=f"{spec.name}'s signature is {describe}",
+        )
+        return None
+    if not ok:
+        return None
+    first = constraint.args[0]
+    if role_kind[first.role.name] != FUNCTION:
+        error(
+            SkillCheckError,
+            f"the first argument of {spec.name} must be a part of {role_names[FUNCTION]} (the function object), "
+            f"not of {first.role.name}",
+            first.role.span,
+            hint=f"{spec.name}'s signature is {describe}",
+        )
+        return None
+    if len(signature) == 1:
+        return Resolved(spec.name, first.part.name, "", signature, kind=spec.kind)
+    second = constraint.args[1]
+    kind = role_kind[second.role.name]
+    allowed = (ANCHOR, EXTRA) if signature[1] == STATIC else (ANCHOR,)
+    if kind not in allowed:
+        error(
+            SkillCheckError,
+            f"the second argument of {spec.name} must be a part of an object that stays, not of {second.role.name} ({_ROLE_WORDS[kind]})",
+            second.role.span,
+            hint=f"{spec.name}'s signature is {describe}",
+        )
+        return None
+    object_role = None if kind == ANCHOR else second.role.name
+    return Resolved(spec.name, first.part.name, second.part.name, signature, kind=spec.kind, object_role=object_role)
+
+
+def _check_modifiers(statement: Require | Override, spec, result: Resolved, error) -> Resolved | None:
+    """``at PHASE`` and the options: only on an analytic relation that declares them, each once;
+    the result gains the phase (default the relation's) and every option (defaults filled in)."""
+    import dataclasses
+
+    ok = True
+    for extra in statement.extra_phases:
+        ok = False
+        error(SkillCheckError, "a constraint has one phase ('at ...')", extra.span, hint="delete one of them")
+    if not spec.is_analytic:
+        written = ([("at", statement.phase)] if statement.phase else []) + [(o.name.name, o.name) for o in statement.options]
+        for word, where in written:
+            ok = False
+            error(
+                SkillCheckError,
+                f"'{word}' applies to analytic relations only; {spec.name} is a learned primitive, which takes a weight only",
+                where.span,
+                hint="delete it",
+            )
+        return result if ok else None
+    phase = spec.default_phase
+    if statement.phase is not None:
+        phase = statement.phase.name
+        if phase not in spec.phases:
+            ok = False
+            error(
+                SkillCheckError,
+                f"{spec.name} applies at {', '.join(spec.phases)}, not at '{phase}'",
+                statement.phase.span,
+            )
+    options = dict(spec.options)
+    written: set[str] = set()
+    for option in statement.options:
+        name = option.name.name
+        if name not in spec.options:
+            ok = False
+            takes = f"it takes {', '.join(spec.options)}" if spec.options else "it takes no options"
+            error(SkillCheckError, f"{spec.name} has no option '{name}': {takes}", option.name.span)
+        elif name in written:
+            ok = False
+            error(SkillCheckError, f"option '{name}' is written twice", option.span, hint="delete one of them")
+        elif not math.isfinite(option.value) or option.value < 0:
+            ok = False
+            error(SkillCheckError, f"'{name}' must be a finite number >= 0 (metres), got {option.value:g}", option.span)
+        else:
+            options[name] = option.value
+        written.add(name)
+    if not ok:
+        return None
+    return dataclasses.replace(result, phase=phase, options=tuple(sorted(options.items())))
 
 
 def _cover(spans: Sequence[Span]) -> Span:

@@ -43,21 +43,24 @@ def compile_skill(file: SkillFile, names: NameCheck, parent: CompositionGraph | 
     function_role, anchor_role = skill.roles[0].name, skill.roles[1].name
     extends = skill.extends.name if skill.extends else None
 
-    def expr(key: tuple[str, str, str], signature: tuple[str, ...]) -> str:
-        probe = Constraint(*key, DEFAULT_WEIGHT, False, Span("", 0, 0, 0, 0), signature)
+    def expr(resolved: Resolved) -> str:
+        probe = Constraint(
+            resolved.relation, resolved.function_part, resolved.anchor_part, DEFAULT_WEIGHT, False,
+            Span("", 0, 0, 0, 0), resolved.signature, object_role=resolved.object_role,
+        )  # fmt: skip
         return probe.expression(function_role, anchor_role)
 
     def fail(message: str, span: Span, *, hint: str | None = None, notes: tuple[str, ...] = ()) -> None:
         errors.append(SkillCheckError(message, span, hint=hint, notes=notes, source=source))
 
-    constraints: dict[tuple[str, str, str], Constraint] = {}
-    inherited: dict[tuple[str, str, str], Constraint] = {}
+    constraints: dict[tuple[str, ...], Constraint] = {}
+    inherited: dict[tuple[str, ...], Constraint] = {}
     if parent is not None:
         for constraint in parent.constraints:
             constraints[constraint.key] = constraint
             inherited[constraint.key] = constraint
-    written: dict[tuple[str, str, str], Span] = {}  # added or overridden here, first place
-    dropped: dict[tuple[str, str, str], Span] = {}
+    written: dict[tuple[str, ...], Span] = {}  # added or overridden here, first place
+    dropped: dict[tuple[str, ...], Span] = {}
     missing_parent = skill.extends is not None and parent is None  # its errors are reported
 
     for index, statement in enumerate(skill.statements):
@@ -65,7 +68,7 @@ def compile_skill(file: SkillFile, names: NameCheck, parent: CompositionGraph | 
         if resolved is None:
             continue
         key = resolved.key
-        text = expr(key, resolved.signature)
+        text = expr(resolved)
         span = statement.span
         if isinstance(statement, Require):
             if key in written:
@@ -114,7 +117,7 @@ def compile_skill(file: SkillFile, names: NameCheck, parent: CompositionGraph | 
         if isinstance(statement, Drop):
             dropped[key] = span
             del constraints[key]
-        elif statement.optional is None and statement.weight is None:
+        elif statement.optional is None and statement.weight is None and statement.phase is None and not statement.options:
             fail(
                 f"this override of {text} changes nothing",
                 span,
@@ -144,6 +147,7 @@ def compile_skill(file: SkillFile, names: NameCheck, parent: CompositionGraph | 
         anchor_role=anchor_role,
         constraints=tuple(constraints.values()),
         extends=extends,
+        extra_roles=tuple(role.name for role in skill.roles[2:]),
     )
     return Compiled(graph, ())
 
@@ -158,6 +162,11 @@ def _constraint(resolved: Resolved, statement: Require | Override, span: Span, i
         optional = statement.optional
     else:
         optional = inherited.optional if inherited is not None else False
+    phase, options = resolved.phase, resolved.options
+    if inherited is not None and statement.phase is None:
+        phase = inherited.phase
+    if inherited is not None and not statement.options:
+        options = inherited.options
     return Constraint(
         relation=resolved.relation,
         function_part=resolved.function_part,
@@ -166,4 +175,8 @@ def _constraint(resolved: Resolved, statement: Require | Override, span: Span, i
         optional=optional,
         span=span,
         signature=resolved.signature,
+        kind=resolved.kind,
+        object_role=resolved.object_role,
+        phase=phase,
+        options=options,
     )

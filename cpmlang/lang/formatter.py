@@ -15,6 +15,7 @@ from cpmlang.lang.parser import encode_string
 from cpmlang.lang.syntax import (
     ConstraintExpr,
     Drop,
+    Option,
     Override,
     Require,
     SkillDecl,
@@ -58,9 +59,15 @@ def format_statement(statement: Statement) -> str:
         text = f"required {text}"
     if isinstance(statement, Override):
         text = f"override {text}"
-    if statement.weight is not None:
-        text += f" weight {format_weight(statement.weight)}"
     assert isinstance(statement, (Require, Override))
+    for phase in (statement.phase, *statement.extra_phases):
+        if phase is not None:
+            text += f" at {phase.name}"
+    for option in statement.options:
+        text += f" {option.name.name} {format_weight(option)}"
+    for weight in (statement.weight, *statement.extra_weights):
+        if weight is not None:
+            text += f" weight {format_weight(weight)}"
     return text
 
 
@@ -70,7 +77,7 @@ def format_constraint(constraint: ConstraintExpr) -> str:
     return f"{constraint.relation.name}({args})"
 
 
-def format_weight(weight: Weight) -> str:
+def format_weight(weight: Weight | Option) -> str:
     """The shortest text that reads back as the same float (``2.0``, ``0.5``, ``1e-05``)."""
     if math.isfinite(weight.value):
         return repr(weight.value)

@@ -14,7 +14,9 @@ from lark import Lark, Token
 
 from cpmlang.lang.syntax import Span
 
-KEYWORDS: frozenset[str] = frozenset({"skill", "extends", "optional", "required", "drop", "override", "weight"})
+KEYWORDS: frozenset[str] = frozenset(
+    {"skill", "extends", "optional", "required", "drop", "override", "weight", "at", "margin", "by"}
+)
 """Words the grammar reserves; no relation, part or skill may be named so."""
 
 # Lark's lexer callbacks are fixed when the parser is built, so comments are collected into one

@@ -35,6 +35,12 @@ class Constraint:
         span: where the constraint was written (for a derived skill, possibly in its parent's
             file, or at the ``override`` that last set it). Not part of equality.
         signature: the relation's argument roles, to print the arguments in written order.
+        kind: ``"learned"`` (a trained primitive) or ``"analytic"`` (a hand-written energy,
+            :mod:`cpmlang.compose.analytic`, added as guidance).
+        object_role: for an analytic relation whose second argument is a part of a role beyond
+            the anchor (``clear(body(F), body(B))``), that role's name; ``None`` for A.
+        phase: where an analytic relation applies (``start``, ``end`` or ``path``).
+        options: an analytic relation's numbers, ``(("margin", 0.02),)``, defaults filled in.
     """
 
     relation: str
@@ -44,20 +50,32 @@ class Constraint:
     optional: bool
     span: Span = field(compare=False)
     signature: tuple[str, ...] = (FUNCTION, ANCHOR)
+    kind: str = "learned"
+    object_role: str | None = None
+    phase: str | None = None
+    options: tuple[tuple[str, float], ...] = ()
 
     @property
-    def key(self) -> tuple[str, str, str]:
-        """``(relation, function_part, anchor_part)``: what makes two constraints the same."""
-        return (self.relation, self.function_part, self.anchor_part)
+    def is_analytic(self) -> bool:
+        return self.kind == "analytic"
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        """``(relation, function_part, anchor_part)`` (and the object's role when it is not A):
+        what makes two constraints the same."""
+        base = (self.relation, self.function_part, self.anchor_part)
+        return base + (self.object_role,) if self.object_role is not None else base
 
     def expression(self, function_role: str = "F", anchor_role: str = "A") -> str:
         """The constraint as written in a skill: ``align(rim(F), rim(A))``."""
-        parts = {FUNCTION: f"{self.function_part}({function_role})", ANCHOR: f"{self.anchor_part}({anchor_role})"}
+        other = self.object_role or anchor_role
+        parts = {FUNCTION: f"{self.function_part}({function_role})", ANCHOR: f"{self.anchor_part}({other})"}
+        parts["static"] = parts[ANCHOR]
         return f"{self.relation}({', '.join(parts[role] for role in self.signature)})"
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form, with the field names of the trajectory file (docs/formats.md, Trajectory file)."""
-        return {
+        record = {
             "relation": self.relation,
             "function_part": self.function_part,
             "anchor_part": self.anchor_part,
@@ -65,6 +83,17 @@ class Constraint:
             "optional": self.optional,
             "source": str(self.span),
         }
+        return record | self.analytic_fields()
+
+    def analytic_fields(self) -> dict[str, Any]:
+        """What an analytic constraint adds to its JSON records: ``kind``, ``object_role`` (when
+        not A), ``phase`` and ``options``; nothing for a learned one (records stay as they were)."""
+        if not self.is_analytic:
+            return {}
+        fields: dict[str, Any] = {"kind": self.kind}
+        if self.object_role is not None:
+            fields["object_role"] = self.object_role
+        return fields | {"phase": self.phase, "options": dict(self.options)}
 
 
 @dataclass(frozen=True)
@@ -79,6 +108,8 @@ class CompositionGraph:
         anchor_role: the name the file gives the anchor object A (``"A"``).
         constraints: in order: inherited ones first (as the parent orders them), then added.
         extends: the parent skill's name, if the skill extends one.
+        extra_roles: the roles declared after F and A: other objects that stay, which only
+            analytic relations name (a scene supplies them by these names).
     """
 
     skill: str
@@ -88,6 +119,7 @@ class CompositionGraph:
     anchor_role: str
     constraints: tuple[Constraint, ...]
     extends: str | None = None
+    extra_roles: tuple[str, ...] = ()
 
     @property
     def relations(self) -> tuple[str, ...]:
@@ -109,10 +141,10 @@ class CompositionGraph:
         return replace(self, constraints=constraints)
 
     def select(
-        self, function_parts: Iterable[str], anchor_parts: Iterable[str]
+        self, function_parts: Iterable[str], anchor_parts: Iterable[str], extra_parts: dict[str, Iterable[str]] | None = None
     ) -> tuple[list[Constraint], list[tuple[Constraint, str]]]:
         """See :func:`select_constraints`."""
-        return select_constraints(self, function_parts, anchor_parts)
+        return select_constraints(self, function_parts, anchor_parts, extra_parts)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready form (``cpmlang check --json``; the golden files of the tests)."""
@@ -124,20 +156,29 @@ class CompositionGraph:
             "function_role": self.function_role,
             "anchor_role": self.anchor_role,
             "constraints": [c.to_dict() for c in self.constraints],
-        }
+        } | ({"extra_roles": list(self.extra_roles)} if self.extra_roles else {})
 
     def render(self) -> str:
         """A readable summary, as ``cpmlang check`` prints it."""
-        head = f"skill {self.skill}({self.function_role}, {self.anchor_role})"
+        head = f"skill {self.skill}({', '.join((self.function_role, self.anchor_role, *self.extra_roles))})"
         if self.extends:
             head += f" extends {self.extends}"
         lines = [f"{head}    [{self.source}]"]
         if self.description:
             lines.append(f"  {self.description}")
-        lines.append(f"  {self.function_role}: function object (moves)    {self.anchor_role}: anchor object (stays)")
+        roles = f"  {self.function_role}: function object (moves)    {self.anchor_role}: anchor object (stays)"
+        for role in self.extra_roles:
+            roles += f"    {role}: another object (stays)"
+        lines.append(roles)
         count = len(self.constraints)
-        lines.append(f"  {count} constraint{'s' if count != 1 else ''}, composed by a weighted sum of noise predictions:")
+        lines.append(
+            f"  {count} constraint{'s' if count != 1 else ''}, composed by a weighted sum of noise predictions"
+            + (" (analytic ones as guidance):" if any(c.is_analytic for c in self.constraints) else ":")
+        )
         exprs = [c.expression(self.function_role, self.anchor_role) for c in self.constraints]
+        for k, c in enumerate(self.constraints):
+            if c.is_analytic:
+                exprs[k] += f" at {c.phase}" + "".join(f" {name} {value:g}" for name, value in c.options)
         weights = [f"weight {c.weight:g}" for c in self.constraints]
         width = max(map(len, exprs), default=0)
         wwidth = max(map(len, weights), default=0)
@@ -148,7 +189,10 @@ class CompositionGraph:
 
 
 def select_constraints(
-    graph: CompositionGraph, function_parts: Iterable[str], anchor_parts: Iterable[str]
+    graph: CompositionGraph,
+    function_parts: Iterable[str],
+    anchor_parts: Iterable[str],
+    extra_parts: dict[str, Iterable[str]] | None = None,
 ) -> tuple[list[Constraint], list[tuple[Constraint, str]]]:
     """Split a skill's constraints into those a scene supports and those it drops.
 
@@ -156,6 +200,8 @@ def select_constraints(
         graph: the compiled skill.
         function_parts: the part names present on the scene's function object F.
         anchor_parts: the part names present on the anchor object A.
+        extra_parts: for each of the scene's other objects, by role name, its part names; a
+            constraint on a role the scene lacks is treated as one whose part is missing.
 
     Returns:
         ``(used, dropped)``: ``used`` in the graph's order; ``dropped`` the optional
@@ -171,11 +217,17 @@ def select_constraints(
     used: list[Constraint] = []
     dropped: list[tuple[Constraint, str]] = []
     errors: list[SkillError] = []
+    extras = {role: {str(p) for p in parts} for role, parts in (extra_parts or {}).items()}
     for constraint in graph.constraints:
         missing = []
         if constraint.function_part not in have_f:
             missing.append(f"function object has no part '{constraint.function_part}'")
-        if constraint.anchor_part not in have_a:
+        if constraint.object_role is not None:
+            if constraint.object_role not in extras:
+                missing.append(f"the scene has no object for role '{constraint.object_role}'")
+            elif constraint.anchor_part not in extras[constraint.object_role]:
+                missing.append(f"object {constraint.object_role} has no part '{constraint.anchor_part}'")
+        elif constraint.anchor_part and constraint.anchor_part not in have_a:
             missing.append(f"anchor object has no part '{constraint.anchor_part}'")
         if not missing:
             used.append(constraint)
@@ -224,7 +276,7 @@ def selection_records(
             "anchor_part": constraint.anchor_part,
             "weight": constraint.weight,
             "used": constraint.key in used_keys,
-        }
+        } | constraint.analytic_fields()
         if constraint.key in reasons:
             record["reason"] = reasons[constraint.key]
         records.append(record)

@@ -23,6 +23,7 @@ from cpmlang.lang.syntax import (
     Description,
     Drop,
     Identifier,
+    Option,
     Override,
     PartRef,
     Require,
@@ -123,14 +124,14 @@ class _ToAst(Transformer):
         return Description(_decode_string(token, self.path, self.text), self._span(meta))
 
     def require(self, meta: Any, children: list) -> Require:
-        optional, constraint, weight = _modifiers(children)
-        return Require(constraint, optional, weight, self._span(meta))
+        optional, constraint, modifiers = _modifiers(children)
+        return Require(constraint, optional, span=self._span(meta), **modifiers)
 
     def override(self, meta: Any, children: list) -> Override:
-        optional, constraint, weight = _modifiers(children[1:])
+        optional, constraint, modifiers = _modifiers(children[1:])
         required = any(isinstance(c, Token) and c.type == "REQUIRED" for c in children)
         setting = True if optional else (False if required else None)
-        return Override(constraint, setting, weight, self._span(meta))
+        return Override(constraint, setting, span=self._span(meta), **modifiers)
 
     def drop(self, meta: Any, children: list) -> Drop:
         return Drop(children[1], self._span(meta))
@@ -144,18 +145,48 @@ class _ToAst(Transformer):
 
     def weight(self, meta: Any, children: list) -> Weight:
         token = children[1]
-        try:
-            value = float(token)
-        except (ValueError, OverflowError):  # pragma: no cover - the NUMBER regex rules it out
-            value = math.nan
-        return Weight(value, self._span(meta), str(token))
+        return Weight(_number(token), self._span(meta), str(token))
+
+    def phase(self, meta: Any, children: list) -> _Phase:
+        return _Phase(self._ident(children[1]))
+
+    def option(self, meta: Any, children: list) -> Option:
+        keyword, token = children
+        return Option(self._ident(keyword), _number(token), self._span(meta), str(token))
 
 
-def _modifiers(children: list) -> tuple[bool, ConstraintExpr, Weight | None]:
+class _Phase:
+    """``at PHASE`` on its way into a statement (the statement keeps the identifier)."""
+
+    def __init__(self, name: Identifier):
+        self.name = name
+
+
+def _number(token: Token) -> float:
+    try:
+        return float(token)
+    except (ValueError, OverflowError):  # pragma: no cover - the NUMBER regex rules it out
+        return math.nan
+
+
+def _modifiers(children: list) -> tuple[bool, ConstraintExpr, dict[str, Any]]:
+    """Whether ``optional`` is written, the constraint, and its modifiers as the keyword
+    arguments of :class:`Require` / :class:`Override` (the first of each kind, and the rest)."""
     optional = any(isinstance(c, Token) and c.type == "OPTIONAL" for c in children)
     constraint = next(c for c in children if isinstance(c, ConstraintExpr))
-    weight = next((c for c in children if isinstance(c, Weight)), None)
-    return optional, constraint, weight
+    weights = [c for c in children if isinstance(c, Weight)]
+    phases = [c.name for c in children if isinstance(c, _Phase)]
+    return (
+        optional,
+        constraint,
+        {
+            "weight": weights[0] if weights else None,
+            "extra_weights": tuple(weights[1:]),
+            "phase": phases[0] if phases else None,
+            "extra_phases": tuple(phases[1:]),
+            "options": tuple(c for c in children if isinstance(c, Option)),
+        },
+    )
 
 
 _ESCAPES = {'"': '"', "\\": "\\", "n": "\n", "t": "\t"}

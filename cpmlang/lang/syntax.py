@@ -92,14 +92,33 @@ class Weight:
 
 
 @dataclass(frozen=True)
+class Option:
+    """``margin NUMBER`` or ``by NUMBER`` after an analytic constraint."""
+
+    name: Identifier
+    value: float
+    span: Span = _span()
+    text: str = field(default="", compare=False)
+
+
+@dataclass(frozen=True)
 class Require:
-    """A constraint the skill adds: ``[optional] relation(...) [weight W]``."""
+    """A constraint the skill adds: ``[optional] relation(...)`` and its modifiers:
+    ``[weight W]``, ``[at PHASE]`` and options (``margin M``, ``by D``), in any order.
+
+    ``weights``, ``phases`` and ``options`` keep everything written (the checker refuses a
+    modifier written twice); :attr:`weight` and :attr:`phase` are the first of each.
+    """
 
     constraint: ConstraintExpr
     optional: bool
     weight: Weight | None
     span: Span = _span()
     trivia: Trivia = Trivia()
+    phase: Identifier | None = None
+    options: tuple[Option, ...] = ()
+    extra_weights: tuple[Weight, ...] = ()
+    extra_phases: tuple[Identifier, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -125,6 +144,10 @@ class Override:
     weight: Weight | None
     span: Span = _span()
     trivia: Trivia = Trivia()
+    phase: Identifier | None = None
+    options: tuple[Option, ...] = ()
+    extra_weights: tuple[Weight, ...] = ()
+    extra_phases: tuple[Identifier, ...] = ()
 
 
 Statement = Require | Drop | Override

@@ -27,6 +27,9 @@ _TERMINALS = {
     "DROP": "'drop'",
     "OVERRIDE": "'override'",
     "WEIGHT": "'weight'",
+    "AT": "'at'",
+    "MARGIN": "'margin'",
+    "BY": "'by'",
     "LPAR": "'('",
     "RPAR": "')'",
     "COMMA": "','",
@@ -40,7 +43,8 @@ _TERMINALS = {
 }
 
 _STATEMENT_FORMS = (
-    "a statement is '[optional] CONSTRAINT [weight W]', 'drop CONSTRAINT' or 'override [optional|required] CONSTRAINT [weight W]'"
+    "a statement is '[optional] CONSTRAINT [weight W] [at PHASE] [margin M] [by D]', 'drop CONSTRAINT' or "
+    "'override [optional|required] CONSTRAINT [weight W] ...'"
 )
 
 

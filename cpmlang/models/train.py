@@ -247,9 +247,15 @@ class RunProgressBar(TQDMProgressBar):
 
 def _registry_spec(relation: str):
     """The primitive's :class:`~cpmlang.registry.PrimitiveSpec` (raises CpmError if unknown)."""
+    from cpmlang.errors import CpmError
     from cpmlang.registry import Registry  # another layer's; imported only when training
 
-    return Registry.discover().get(relation)
+    spec = Registry.discover().get(relation)
+    if spec.is_analytic:
+        raise CpmError(
+            f"'{relation}' is an analytic relation (the energy {spec.energy}, {spec.spec_path}): it has no weights to train"
+        )
+    return spec
 
 
 def resolve_output(relation: str, out_dir: str | Path | None, force: bool = False) -> tuple[Path, object | None, dict | None]:

@@ -129,8 +129,18 @@ def test_primitives(capsys):
     status, out, _ = run(capsys, "primitives")
     assert status == 0
     lines = out.splitlines()
-    assert [line.split("(")[0] for line in lines] == ["align", "contain", "facing_up", "place", "tilt", "touch"]
-    assert all(("not trained" in line) or ("  trained  " in line) for line in lines)
+    assert [line.split("(")[0] for line in lines] == [
+        "above",
+        "align",
+        "clear",
+        "contain",
+        "facing_up",
+        "place",
+        "tilt",
+        "touch",
+        "upright",
+    ]
+    assert all(("not trained" in line) or ("  trained  " in line) or ("  analytic  " in line) for line in lines)
     assert all("  shipped  " in line for line in lines)
 
 

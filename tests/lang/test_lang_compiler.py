@@ -158,7 +158,7 @@ def test_all_name_errors_at_once(registry):
 def test_unknown_name_lists_known_names_when_nothing_is_close(registry):
     with pytest.raises(SkillNameError) as caught:
         load_skill_source("skill s(F, A) { zzzzz(rim(F), rim(A)) }", registry=registry)
-    assert "known relations: align, contain, facing_up, place, tilt, touch" in caught.value.message
+    assert "known relations: above, align, clear, contain, facing_up, place, tilt, touch, upright" in caught.value.message
 
 
 @pytest.mark.parametrize(
@@ -185,8 +185,8 @@ def test_weight_zero_is_allowed_and_kept(registry):
     assert [c.weight for c in graph.constraints] == [0.0, 1.0]
 
 
-def test_roles_must_be_two_and_distinct(registry):
-    with pytest.raises(SkillCheckError, match="two roles, got 1"):
+def test_roles_must_be_two_or_more_and_distinct(registry):
+    with pytest.raises(SkillCheckError, match="at least two roles, got 1"):
         load_skill_source("skill s(F) { align(rim(F), rim(A)) }", registry=registry)
     with pytest.raises(SkillCheckError, match="different names"):
         load_skill_source("skill s(F, F) { align(rim(F), rim(F)) }", registry=registry)

@@ -79,7 +79,12 @@ CASES: dict[str, tuple[dict[str, str | bytes], str]] = {
     "wrong_arity": ({"s.cpm": skill("touch(tip(F))")}, "s.cpm"),
     "bad_weight": ({"s.cpm": skill(OK + " weight -2")}, "s.cpm"),
     "duplicate_constraint": ({"s.cpm": skill(OK + "\n" + OK + " weight 2")}, "s.cpm"),
-    "roles_count": ({"s.cpm": skill(OK, "skill s(F, A, B)")}, "s.cpm"),
+    "roles_count": ({"s.cpm": skill(OK, "skill s(F)")}, "s.cpm"),
+    "learned_with_extra_role": ({"s.cpm": skill("align(rim(F), rim(B))", "skill s(F, A, B)")}, "s.cpm"),
+    "analytic_unknown_option": ({"s.cpm": skill(OK + "\nclear(body(F), body(B)) by 0.02", "skill s(F, A, B)")}, "s.cpm"),
+    "option_on_learned": ({"s.cpm": skill(OK + " margin 0.02")}, "s.cpm"),
+    "analytic_bad_phase": ({"s.cpm": skill(OK + "\nupright(body(F)) at middle")}, "s.cpm"),
+    "weight_twice": ({"s.cpm": skill(OK + " weight 2 weight 3")}, "s.cpm"),
     "empty_skill": ({"s.cpm": skill('"Does nothing."')}, "s.cpm"),
     # extends
     "unknown_parent": ({"s.cpm": skill("drop " + OK, "skill s(F, A) extends pourr")}, "s.cpm"),

@@ -251,7 +251,6 @@ def test_every_mistake_example_is_recognised_as_itself():
         ("skill s(F, A) {\n    align(rim(F) rim(A))\n}", "missing ',' between the arguments", 2, 17),
         ("skill s(F, A) {\n    align(rim(F), )\n}", "missing argument", 2, 19),
         ("skill s(F, A) {\n    align(rim(F), rim(A)))\n}", "unmatched ')'", 2, 26),
-        ("skill s(F, A) {\n    align(rim(F), rim(A)) weight 2 weight 3\n}", "one weight", 2, 36),
         ("skill s(F, A) {\n    weight 2 align(rim(F), rim(A))\n}", "after its constraint", 2, 5),
         ("skill s(F, A) {\n    optional drop align(rim(F), rim(A))\n}", "'drop' is out of place", 2, 14),
         ("skill s(F, A) {\n    drop align(rim(F), rim(A)) weight 2\n}", "without a weight", 2, 32),

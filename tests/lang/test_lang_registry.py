@@ -16,6 +16,8 @@ from cpmlang.registry import PrimitiveSpec, Registry, RegistryError, UnknownPrim
 from .conftest import PRIMITIVES, REPO
 
 PAPER_RELATIONS = ["align", "contain", "facing_up", "place", "tilt", "touch"]
+ANALYTIC_RELATIONS = ["above", "clear", "upright"]
+SHIPPED_RELATIONS = sorted(PAPER_RELATIONS + ANALYTIC_RELATIONS)
 
 GOOD = """\
 name: {name}
@@ -35,17 +37,48 @@ def make(root: Path, name: str, text: str | None = None) -> Path:
 
 
 def test_the_six_paper_relations_are_registered(registry):
-    assert registry.names() == PAPER_RELATIONS
+    assert registry.names() == SHIPPED_RELATIONS
+    assert [n for n in registry.names() if not registry.get(n).is_analytic] == PAPER_RELATIONS
     for spec in registry:
-        assert spec.signature == ("function", "anchor")
         assert spec.description and "\n" not in spec.description
-        assert spec.model_config.get("config") == "small"
         assert spec.directory == PRIMITIVES / spec.name
+        if spec.is_analytic:
+            assert spec.energy.startswith("cpmlang.compose.analytic:") and spec.phases and spec.is_trained
+        else:
+            assert spec.signature == ("function", "anchor")
+            assert spec.model_config.get("config") == "small"
+
+
+def test_analytic_spec_errors_name_the_key(tmp_path):
+    folder = tmp_path / "near"
+    folder.mkdir()
+    base = "name: near\nkind: analytic\ndescription: x\nsignature: [function, static]\nenergy: m:f\n"
+    cases = {
+        "": None,
+        "options: {margin: 0.01}\n": None,
+        "options: {gap: 0.01}\n": "key 'options': unknown option 'gap'",
+        "options: {margin: -1}\n": "expected a default number >= 0",
+        "phases: [middle]\n": "key 'phases'",
+    }
+    for extra, message in cases.items():
+        (folder / "spec.yaml").write_text(base + extra)
+        if message is None:
+            spec = registry_module.load_spec(folder)
+            assert spec.is_analytic and spec.is_trained and spec.default_phase in ("start", "path")
+        else:
+            with pytest.raises(registry_module.RegistryError, match=message):
+                registry_module.load_spec(folder)
+    (folder / "spec.yaml").write_text(base.replace("energy: m:f", "energy: not an entry"))
+    with pytest.raises(registry_module.RegistryError, match="key 'energy'"):
+        registry_module.load_spec(folder)
+    (folder / "spec.yaml").write_text("name: near\ndescription: x\nsignature: [function, anchor]\noptions: {margin: 1}\n")
+    with pytest.raises(registry_module.RegistryError, match="only an analytic relation has 'options'"):
+        registry_module.load_spec(folder)
 
 
 def test_discover_default_root_is_the_repository(monkeypatch):
     assert registry_module.default_root() == PRIMITIVES
-    assert Registry.discover(entry_points=False).names() == PAPER_RELATIONS
+    assert Registry.discover(entry_points=False).names() == SHIPPED_RELATIONS
 
 
 def test_env_var_folders_come_first_and_shipped_last(tmp_path, monkeypatch):
@@ -54,7 +87,7 @@ def test_env_var_folders_come_first_and_shipped_last(tmp_path, monkeypatch):
     make(tmp_path / "two", "stack")
     monkeypatch.setenv("CPMLANG_PRIMITIVES", f"{tmp_path / 'one'}{os.pathsep}{tmp_path / 'two'}")
     reg = Registry.discover(entry_points=False)
-    assert reg.names() == sorted({*PAPER_RELATIONS, "stack"})
+    assert reg.names() == sorted({*SHIPPED_RELATIONS, "stack"})
     assert reg.get("stack").directory == tmp_path / "one" / "stack"  # first match wins
     assert reg.get("align").directory == mine and reg.get("align").origin == "$CPMLANG_PRIMITIVES"
     assert reg.get("tilt").origin == "shipped" and reg.get("tilt").is_shipped
@@ -78,9 +111,9 @@ def test_get_suggests(registry):
     assert registry.get("align").name == "align"
     with pytest.raises(UnknownPrimitiveError, match="did you mean 'align'"):
         registry.get("allign")
-    with pytest.raises(UnknownPrimitiveError, match="known primitives: align, contain"):
+    with pytest.raises(UnknownPrimitiveError, match="known primitives: above, align, clear, contain"):
         registry.get("zzz")
-    assert "align" in registry and "zzz" not in registry and len(registry) == 6
+    assert "align" in registry and "zzz" not in registry and len(registry) == len(SHIPPED_RELATIONS)
 
 
 def test_trained_means_weights_exist(tmp_path):

@@ -136,3 +136,45 @@ def test_saving_a_bad_scene_is_refused(tmp_path):
     with pytest.raises(SceneError, match="anchor_part_masks"):
         save_scene(Scene(bad, _observation(10, ["head"])), tmp_path / "s.npz")
     assert not (tmp_path / "s.npz").exists()
+
+
+def test_extra_objects_round_trip_and_bind_by_role(tmp_path):
+    scene = Scene(_observation(40, ["rim", "body"]), _observation(30, ["head", "tip", "body"], 1))
+    scene.extras = {"B": _observation(25, ["body"], 2), "bottle": _observation(20, ["rim", "body"], 3)}
+    save_scene(scene, tmp_path / "three.npz")
+    with np.load(tmp_path / "three.npz") as data:
+        assert list(data["extra_roles"]) == ["B", "bottle"] and "extra_B_points" in data
+    loaded = load_scene(tmp_path / "three.npz")
+    assert loaded.roles == ("anchor", "function", "B", "bottle")
+    np.testing.assert_array_equal(loaded.role("B").points, scene.extras["B"].points)
+    assert loaded.extras["bottle"].part_names == ["rim", "body"]
+    with pytest.raises(Exception, match="no object for role 'C'"):
+        loaded.role("C")
+    two = load_scene(_save(tmp_path, _arrays(tmp_path)))  # a two-object scene reads as before
+    assert two.extras == {}
+
+
+def _save(tmp_path, arrays: dict, name: str = "edited.npz"):
+    path = tmp_path / name
+    np.savez(path, **arrays)
+    return path
+
+
+@pytest.mark.parametrize(
+    "change,message",
+    [
+        (lambda a: a.update(extra_roles=np.array(["B"])), "missing key 'extra_B_points'"),
+        (lambda a: a.update(extra_roles=np.array(["anchor"])), "key 'extra_roles': expected distinct role names"),
+        (lambda a: a.update(extra_roles=np.array(["B", "B"])), "key 'extra_roles'"),
+        (lambda a: a.update(extra_roles=np.array(["1x"])), "key 'extra_roles'"),
+        (
+            lambda a: a.update(extra_roles=np.array(["B"]), extra_B_points=np.zeros((4, 2), np.float32)),
+            "key 'extra_B_points': expected float32 (N, 3)",
+        ),
+    ],
+)
+def test_bad_extra_objects_are_refused(tmp_path, change, message):
+    arrays = _arrays(tmp_path)
+    change(arrays)
+    with pytest.raises(SceneError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_scene(_save(tmp_path, arrays), require_parts=False)

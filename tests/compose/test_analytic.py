@@ -1,0 +1,97 @@
+"""Analytic relations: energies against finite differences, the waypoints they see, guidance."""
+
+import numpy as np
+import pytest
+import torch
+from sampler_testkit import _primitive, _term
+
+from cpmlang.compose import analytic
+from cpmlang.compose.sampler import ComposedSampler
+from cpmlang.geometry import interpolate, se3_exp
+
+
+def _poses(seed: int, count: int = 3) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(seed)
+    xi = torch.randn(count, 2, 6, generator=generator, dtype=torch.float64)
+    xi[..., :3] *= 0.05  # translations of a few cm
+    return se3_exp(xi)
+
+
+def test_waypoints_match_the_trajectory_files():
+    poses, centre = _poses(0), torch.tensor([0.1, -0.2, 0.05], dtype=torch.float64)
+    fractions = torch.linspace(0, 1, 6, dtype=torch.float64)
+    batched = analytic.interpolate_transforms(poses, fractions, centre)
+    for k in range(len(poses)):
+        expected = interpolate(poses[k, 0].numpy(), poses[k, 1].numpy(), fractions.numpy(), center=centre.numpy())
+        np.testing.assert_allclose(batched[k].numpy(), expected, atol=1e-12)
+
+
+def _energy_of_tangent(term, xi, centre):
+    return term(se3_exp(xi), centre).sum()
+
+
+@pytest.mark.parametrize(
+    "relation,options,phase",
+    [("clear", {"margin": 0.05}, "path"), ("above", {"by": 0.1}, "start"), ("upright", {}, "end")],
+)
+def test_energy_gradient_matches_finite_differences(relation, options, phase):
+    generator = torch.Generator().manual_seed(1)
+    function_points = 0.03 * torch.randn(40, 3, generator=generator, dtype=torch.float64)
+    object_points = 0.03 * torch.randn(60, 3, generator=generator, dtype=torch.float64) + torch.tensor([0.02, 0.0, 0.01])
+    term = analytic.GuidanceTerm(
+        relation,
+        1.0,
+        getattr(analytic, relation),
+        analytic.phase_fractions(phase),
+        function_points,
+        None if relation == "upright" else object_points,
+        options,
+    )
+    centre = function_points.mean(dim=0)
+    xi = 0.3 * torch.randn(3, 2, 6, generator=generator, dtype=torch.float64)
+    xi[..., :3] *= 0.1
+    value = _energy_of_tangent(term, xi, centre)
+    assert value > 0  # the test poses violate the relation, so the gradient is not trivially 0
+    state = xi.clone().requires_grad_(True)
+    (gradient,) = torch.autograd.grad(_energy_of_tangent(term, state, centre), state)
+    step = 1e-6
+    numeric = torch.zeros_like(xi)
+    for index in np.ndindex(*xi.shape):
+        plus, minus = xi.clone(), xi.clone()
+        plus[index] += step
+        minus[index] -= step
+        numeric[index] = (_energy_of_tangent(term, plus, centre) - _energy_of_tangent(term, minus, centre)) / (2 * step)
+    torch.testing.assert_close(gradient, numeric, atol=1e-4 * max(1.0, float(numeric.abs().max())), rtol=1e-4)
+
+
+def _guidance(scale: float, weight: float = 1.0) -> analytic.Guidance:
+    generator = torch.Generator().manual_seed(5)
+    term = analytic.GuidanceTerm(
+        "above",
+        weight,
+        analytic.above,
+        analytic.phase_fractions("start"),
+        0.03 * torch.randn(30, 3, generator=generator, dtype=torch.float64),
+        0.03 * torch.randn(30, 3, generator=generator, dtype=torch.float64),
+        {"by": 0.2},
+    )
+    return analytic.Guidance([term], torch.zeros(3, dtype=torch.float64), scale)
+
+
+def test_zero_guidance_leaves_the_samples_exactly():
+    primitive = _primitive(0, "align")
+    term = _term(primitive, seed=3)
+    plain = ComposedSampler([term]).sample(4, seed=2, steps=6)
+    for guidance in (_guidance(0.0), _guidance(5.0, weight=0.0)):
+        assert not guidance.active
+        guided = ComposedSampler([term], guidance=guidance).sample(4, seed=2, steps=6)
+        torch.testing.assert_close(guided, plain, atol=0, rtol=0)
+
+
+def test_guidance_lowers_the_energy():
+    primitive = _primitive(0, "align")
+    term = _term(primitive, seed=3)
+    guidance = _guidance(1.0)
+    plain = ComposedSampler([term]).sample(16, seed=2, steps=10)
+    guided = ComposedSampler([term], guidance=_guidance(1.0)).sample(16, seed=2, steps=10)
+    assert float(guidance.energy(guided).mean()) < 0.5 * float(guidance.energy(plain).mean())
