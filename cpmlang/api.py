@@ -89,6 +89,7 @@ def evaluate(scene, trajectories, task: str | None = None) -> list:
     """
     from cpmlang.sim.trials import TaskSimulator
     from cpmlang.tasks import get_task, task_of
+    from cpmlang.tasks.scoring import score_on
 
     scene = _scene(scene, require_parts=False)
     skill = None
@@ -100,7 +101,7 @@ def evaluate(scene, trajectories, task: str | None = None) -> list:
         poses = np.asarray(trajectories, dtype=np.float64)
     task = get_task(task or task_of(skill, scene))
     simulator = TaskSimulator(scene)
-    return [task.score(simulator, p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
+    return [score_on(simulator, task, p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
 
 
 def _scene(scene, require_parts: bool = True):

@@ -36,3 +36,11 @@ def protocol_bullets(docstring: str, start: str, end: str | None = None) -> list
         text = text.replace(role, "")
     items = text.replace("``", "`").strip().split("\n* ")
     return ["- " + " ".join(item.removeprefix("* ").split()) for item in items]
+
+
+def protocol_header(title: str, module, end: str) -> list[str]:
+    """A report's first lines: ``# title`` and the protocol bullets of ``module``'s docstring
+    (from its "Protocol (fixed before the run):" line to the line starting ``end``)."""
+    path = module.__name__.replace(".", "/") + ".py"
+    lines = [f"# {title}", "", f"Protocol (fixed before the run; `{path}`):", ""]
+    return lines + protocol_bullets(module.__doc__, "Protocol (fixed before the run):", end)

@@ -30,6 +30,7 @@ Per-case results are kept in ``cache`` (one JSON file per case), so a killed run
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -235,16 +236,10 @@ def _interval(summary: dict, key: str, percent: bool = True) -> str:
 
 
 def _markdown(data: dict) -> str:
-    from cpmlang.bench.report import protocol_bullets
+    from cpmlang.bench.report import protocol_header
     from cpmlang.robot import OUTCOMES
 
-    lines = [
-        "# CPM's trajectories on a simulated Franka Panda",
-        "",
-        "Protocol (fixed before the run; `cpmlang/bench/robot.py`):",
-        "",
-    ]
-    lines += protocol_bullets(__doc__, "Protocol (fixed before the run):", "Per-case results")
+    lines = protocol_header("CPM's trajectories on a simulated Franka Panda", sys.modules[__name__], "Per-case results")
     lines += [
         "",
         "| task | cases | samples | executable | rank 0 executable | executed score | teleported score | executed - teleported | s per execution (median) |",

@@ -40,6 +40,19 @@ def register(subparsers) -> None:
     robot.add_argument("--out", default=None, help="results folder (default results/)")
     robot.set_defaults(func=_robot)
 
+    obstacles = verbs.add_parser(
+        "obstacles", help="plain skills against their clear-constrained versions beside a third object (results/obstacles.md)"
+    )
+    obstacles.add_argument("--tasks", nargs="+", choices=("pour", "safe_place"), default=["pour", "safe_place"])
+    obstacles.add_argument("--cases", type=positive_int, default=30, help="test scenes per task")
+    obstacles.add_argument(
+        "--validation-cases", type=positive_int, default=8, help="scenes per task the guidance scale is chosen on"
+    )
+    obstacles.add_argument("--samples", type=positive_int, default=5)
+    obstacles.add_argument("--cache", default="runs/obstacles", help="per-scene results, so a killed run resumes")
+    obstacles.add_argument("--out", default=None, help="results folder (default results/)")
+    obstacles.set_defaults(func=_obstacles)
+
     sampler = verbs.add_parser(
         "sampler", help="sampler variants (naive, DDPM-200, few-step, correctors, direct sum): score and time"
     )
@@ -284,6 +297,21 @@ def _robot(args) -> int:
 
     cases = {task: count for task, count in (("pour", args.pour_cases), ("safe_place", args.safe_place_cases)) if count}
     run_robot_benchmark(cases, args.samples, args.out, args.cache, log=lambda line: print(line, flush=True), hold=args.hold)
+    return 0
+
+
+def _obstacles(args) -> int:
+    from cpmlang.bench.obstacles import run_obstacle_benchmark
+
+    run_obstacle_benchmark(
+        tuple(args.tasks),
+        args.cases,
+        args.validation_cases,
+        args.samples,
+        args.out,
+        args.cache,
+        log=lambda line: print(line, flush=True),
+    )
     return 0
 
 

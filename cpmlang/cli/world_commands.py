@@ -209,6 +209,7 @@ def _eval(args) -> int:
     trajectory = load_trajectory(args.traj)
     from cpmlang.sim import TaskSimulator
     from cpmlang.tasks import get_task, task_of
+    from cpmlang.tasks.scoring import obstacle_summary, score_on
 
     task = get_task(args.task or task_of(trajectory.skill, scene))
     simulator = TaskSimulator(scene, max_travel=args.max_travel)
@@ -219,12 +220,11 @@ def _eval(args) -> int:
             raise CpmError(f"{args.traj}: samples[{sample.rank}]: {error.render()}") from None
     rows = []
     for sample in trajectory.samples:
-        result = task.score(simulator, sample.poses)
+        result = score_on(simulator, task, sample.poses)
         rows.append({"rank": sample.rank, "score": round(result.score, 2), "success": result.success, "details": result.details})
         if not args.json:
-            print(
-                f"rank {sample.rank}: score {result.score:5.1f}  {'success' if result.success else 'failure'}  {task.summary(result.details)}"
-            )
+            summary = task.summary(result.details) + obstacle_summary(result.details)
+            print(f"rank {sample.rank}: score {result.score:5.1f}  {'success' if result.success else 'failure'}  {summary}")
             sys.stdout.flush()
     mean = sum(r["score"] for r in rows) / len(rows)
     rate = sum(r["success"] for r in rows) / len(rows)

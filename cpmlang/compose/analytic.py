@@ -61,8 +61,8 @@ __all__ = [
 LENGTH_SCALE = 0.01  # m: an energy is ~1 at a violation of this size
 PATH_FRACTIONS = 8  # fractions of the path where a ``path`` energy is evaluated
 GUIDANCE_SCALE = 1.0  # the default scale of every analytic constraint's guidance
-OBJECT_POINTS = 512  # at most this many points of the other object's part enter a distance
-FUNCTION_POINTS = 128  # ... and of F's part
+OBJECT_POINTS = 256  # at most this many points of the other object's part enter a distance
+FUNCTION_POINTS = 64  # ... and of F's part
 
 
 def phase_fractions(phase: str) -> Tensor:
@@ -106,9 +106,20 @@ def clear(transforms: Tensor, function_points: Tensor, object_points: Tensor | N
         raise CpmError("clear needs a part of the other object")
     margin = float(options.get("margin", 0.01))
     moved = _moved(transforms, function_points)  # (K, M, P, 3)
-    distance = torch.cdist(moved.reshape(-1, len(function_points), 3), object_points[None]).amin(dim=-1)
-    violation = torch.relu(margin - distance).reshape(moved.shape[:3]) / LENGTH_SCALE
-    return (violation**2).sum(dim=-1).mean(dim=-1)
+    flat = moved.reshape(-1, 3)
+    # Only F's points inside the other part's box widened by the margin can be too close.
+    low, high = object_points.amin(dim=0) - margin, object_points.amax(dim=0) + margin
+    near = ((flat >= low) & (flat <= high)).all(dim=-1).nonzero()[:, 0]
+    violation = flat.new_zeros(len(flat))
+    if len(near):
+        candidates = flat[near]
+        # The nearest point is found without the graph: the distance to it has the gradient of
+        # the distance to the part (almost everywhere), at a fraction of cdist's backward pass.
+        with torch.no_grad():
+            nearest = torch.cdist(candidates[None].float(), object_points[None].float())[0].argmin(dim=-1)
+        distance = (candidates - object_points[nearest]).norm(dim=-1)
+        violation = violation.index_put((near,), torch.relu(margin - distance) / LENGTH_SCALE)
+    return (violation.reshape(moved.shape[:3]) ** 2).sum(dim=-1).mean(dim=-1)
 
 
 def above(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
@@ -204,8 +215,17 @@ class Guidance:
             return eps
         alpha_bar = torch.as_tensor(alpha_bar, dtype=torch.float64)
         sigma = (1.0 - alpha_bar).sqrt()
+        u, eps = u.detach().double(), eps.detach().double()
+        # Samples that already satisfy every relation have zero gradient: only the others go
+        # through autograd (late in sampling, usually none).
+        with torch.no_grad():
+            violating = self.energy(to_world((u - sigma * eps) / alpha_bar.sqrt())) > 0
+        if not bool(violating.any()):
+            return eps
         with torch.enable_grad():
-            state = u.detach().double().requires_grad_(True)
-            denoised = (state - sigma * eps.detach().double()) / alpha_bar.sqrt()
+            state = u[violating].requires_grad_(True)
+            denoised = (state - sigma * eps[violating]) / alpha_bar.sqrt()
             (gradient,) = torch.autograd.grad(self.energy(to_world(denoised)).sum(), state)
-        return eps + self.scale * sigma * torch.nan_to_num(gradient)
+        guided = eps.clone()
+        guided[violating] += self.scale * sigma * torch.nan_to_num(gradient)
+        return guided

@@ -25,6 +25,8 @@ WIDTH, HEIGHT = 320, 240
 FOV = 50.0  # vertical field of view, degrees
 NEAR, FAR = 0.05, 3.0
 GAP = (0.05, 0.15)  # free space between the two footprints (m)
+OBSTACLE_GAP = (0.01, 0.04)  # free space between A's footprint and an obstacle's (m)
+OBSTACLE_ROLE = "B"  # the role name of make_scene's obstacle (scene.extras)
 
 
 class Camera:
@@ -82,6 +84,17 @@ def _place(rng: np.random.Generator, anchor, function) -> tuple[np.ndarray, np.n
     bearing = rng.uniform(0, 2 * np.pi)
     x, y = anchor_pose[:2, 3] + distance * np.array([np.cos(bearing), np.sin(bearing)])
     return anchor_pose, _yaw_pose(rng.uniform(0, 2 * np.pi), x, y)
+
+
+def _place_obstacle(rng: np.random.Generator, anchor_pose: np.ndarray, anchor, function_pose: np.ndarray, obstacle) -> np.ndarray:
+    """The pose of an obstacle beside A (footprints :data:`OBSTACLE_GAP` apart), at a bearing
+    at least 90 degrees from F's, so that it stands in the way of a pour or a placing that comes
+    from its side but never where F stands."""
+    towards_f = function_pose[:2, 3] - anchor_pose[:2, 3]
+    bearing = np.arctan2(towards_f[1], towards_f[0]) + rng.uniform(np.pi / 2, 3 * np.pi / 2)
+    distance = _footprint(anchor.vertices) + _footprint(obstacle.vertices) + rng.uniform(*OBSTACLE_GAP)
+    x, y = anchor_pose[:2, 3] + distance * np.array([np.cos(bearing), np.sin(bearing)])
+    return _yaw_pose(rng.uniform(0, 2 * np.pi), x, y)
 
 
 def _cameras(session, rng: np.random.Generator, centre: np.ndarray, span: float, count: int) -> list[Camera]:
@@ -175,6 +188,7 @@ def make_scene(
     num_cameras: int = 3,
     noise: float = 0.0,
     dropout: float = 0.0,
+    obstacle: str | None = None,
 ) -> Scene:
     """A procedural scene: F and A on a table, observed as partial, part-labelled point clouds.
 
@@ -184,6 +198,10 @@ def make_scene(
         num_cameras: depth cameras around the pair.
         noise: standard deviation (m) of Gaussian noise on each pixel's depth.
         dropout: fraction of the points removed at random (after the point budget).
+        obstacle: a category for a third object standing beside A (:func:`_place_obstacle`), in
+            ``scene.extras`` under the role :data:`OBSTACLE_ROLE`; F, A and their placement
+            are those of the same seed without it (it takes its own random draws); the
+            cameras frame all three, so F's and A's points differ.
 
     Returns:
         A :class:`Scene` with points, part masks (parts with at least one point), categories,
@@ -201,9 +219,14 @@ def make_scene(
     seeds = _object_seeds(rng)
     objs = {"anchor": generated(anchor_category, seeds["anchor"]), "function": generated(function_category, seeds["function"])}
     poses = dict(zip(("anchor", "function"), _place(rng, objs["anchor"], objs["function"])))
+    if obstacle is not None:
+        own = np.random.default_rng([seed, 2027])  # the obstacle's draws leave F's and A's alone
+        seeds[OBSTACLE_ROLE] = int(own.integers(2**31 - 1))
+        objs[OBSTACLE_ROLE] = generated(obstacle, seeds[OBSTACLE_ROLE])
+        poses[OBSTACLE_ROLE] = _place_obstacle(own, poses["anchor"], objs["anchor"], poses["function"], objs[OBSTACLE_ROLE])
     world = {role: transform_points(poses[role], objs[role].vertices) for role in objs}
-    low = np.minimum(world["anchor"].min(0), world["function"].min(0))
-    high = np.maximum(world["anchor"].max(0), world["function"].max(0))
+    low = np.min([w.min(0) for w in world.values()], axis=0)
+    high = np.max([w.max(0) for w in world.values()], axis=0)
     with session() as sim:
         # No table is drawn: it would only be background (the objects stand on it and none of
         # their faces below z = 0 can face a camera above it), and a full-frame quad is the most
@@ -215,7 +238,7 @@ def make_scene(
         cameras = _cameras(sim, rng, (low + high) / 2, float(np.linalg.norm((high - low)[:2])), num_cameras)
         seen = render_points(sim, bodies, cameras)
     observations = {}
-    for role in ("anchor", "function"):
+    for role in objs:
         points, eyes, masks = seen[role]
         if len(points) == 0:
             raise CpmError(f"no camera saw the {role} object (seed {seed}); try another seed")
@@ -242,4 +265,5 @@ def make_scene(
             seed=seeds[role],
             pose=poses[role],
         )
-    return Scene(anchor=observations["anchor"], function=observations["function"])
+    extras = {role: observations[role] for role in objs if role not in ("anchor", "function")}
+    return Scene(anchor=observations["anchor"], function=observations["function"], extras=extras)

@@ -136,6 +136,8 @@ class TaskSimulator:
         self.centre = scene.function.centroid
         self._anchor_shape = Compound(self.anchor.pieces)
         self._function_shape = Compound([p - self.centre for p in self.function.pieces])
+        # Other objects that stay (scene.extras): obstacles F must not touch.
+        self.extras: dict[str, ObjectModel] = {role: object_model(obs, f"extra_{role}") for role, obs in scene.extras.items()}
         # What a task may compute once per scene and reuse in every trial (e.g. pour's settled
         # particles); a trial's result must not depend on which trials ran before it.
         self.cache: dict = {}
@@ -179,6 +181,22 @@ class TaskSimulator:
         """Trajectory transforms (len(fractions), 4, 4) at ``fractions`` of the path from
         ``poses[0]`` to ``poses[1]``, turning about F's observed centroid."""
         return interpolate(poses[0], poses[1], fractions, center=self.centre)
+
+    def extra_contact(self, poses: np.ndarray, step: float = 0.005, angle: float = np.radians(2.0)):
+        """``(role, fraction)`` of the first other object (scene.extras, in their order) that F
+        interpenetrates along the path of ``poses``, with the last free fraction before it;
+        None when F touches none (or the scene has none)."""
+        if not self.extras:
+            return None
+        from cpmlang.sim.bullet import session
+
+        with session() as sim:
+            function = self.function_body(sim, 0.0)
+            for role, model in self.extras.items():
+                fraction = self.first_contact(sim, sim.convex_body(Compound(model.pieces)), function, poses, step, angle)
+                if fraction is not None:
+                    return role, fraction
+        return None
 
     def first_contact(self, sim, anchor: int, function: int, poses: np.ndarray, step: float, angle: float):
         """The last collision-free fraction of the path before F first interpenetrates A, checked

@@ -1,10 +1,15 @@
-"""Simulate and score trajectories of a task (docs/formats.md, Task scores)."""
+"""Simulate and score trajectories of a task (docs/formats.md, Task scores).
+
+A scene with other objects beside F and A (``scene.extras``: obstacles) scores every
+trajectory as its task does, then 0 (a failure) when F touches one of them anywhere along the
+path; the particles of a pour do not see them.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["score_trajectories", "score_trajectory"]
+__all__ = ["score_on", "score_trajectories", "score_trajectory", "obstacle_summary"]
 
 
 def score_trajectory(scene, task, poses, max_travel: float | None = None):
@@ -16,7 +21,7 @@ def score_trajectory(scene, task, poses, max_travel: float | None = None):
     from cpmlang.tasks import get_task
 
     task = get_task(task)
-    return task.score(TaskSimulator(scene, max_travel=max_travel), poses)
+    return score_on(TaskSimulator(scene, max_travel=max_travel), task, poses)
 
 
 def score_trajectories(scene, task, poses, max_travel: float | None = None) -> list:
@@ -28,4 +33,31 @@ def score_trajectories(scene, task, poses, max_travel: float | None = None) -> l
     task = get_task(task)
     simulator = TaskSimulator(scene, max_travel=max_travel)
     checked = [simulator.check_poses(p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
-    return [task.score(simulator, p) for p in checked]
+    return [score_on(simulator, task, p) for p in checked]
+
+
+def score_on(simulator, task, poses):
+    """One trajectory (2, 4, 4) of ``task`` (a :class:`~cpmlang.tasks.Task`) scored with a
+    scene's :class:`~cpmlang.sim.trials.TaskSimulator`: the task's result, unless F touches
+    another object of the scene (``scene.extras``) along the path; then score 0 and failure,
+    ``contact_with`` naming the object's role and ``contact_fraction`` the last free fraction
+    of the path (docs/formats.md, Task scores)."""
+    result = task.score(simulator, poses)
+    if not simulator.extras:
+        return result
+    contact = simulator.extra_contact(simulator.check_poses(poses))
+    details = dict(result.details)
+    if contact is None:
+        details["contact_with"] = None
+        return type(result)(result.score, result.success, details)
+    role, fraction = contact
+    details |= {"contact_with": role, "contact_fraction": round(float(fraction), 4), "task_score": result.score}
+    return type(result)(0.0, False, details)
+
+
+def obstacle_summary(details: dict) -> str:
+    """`` F touches B at 43% of the path`` (or nothing) for a result's one-line summary."""
+    role = details.get("contact_with")
+    if not role:
+        return ""
+    return f"; F touches {role} at {100 * details['contact_fraction']:.0f}% of the path (task score {details['task_score']:.1f})"
