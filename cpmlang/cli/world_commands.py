@@ -35,6 +35,12 @@ def register(subparsers) -> None:
     make.add_argument("--noise", type=float, default=0.0, metavar="S", help="depth noise standard deviation (m)")
     make.add_argument("--dropout", type=float, default=0.0, metavar="P", help="fraction of points removed at random")
     make.add_argument("--cameras", type=positive_int, default=3, help="number of depth cameras (default 3)")
+    make.add_argument(
+        "--obstacle",
+        default=None,
+        metavar="CATEGORY",
+        help="a third object standing beside A, role B (scene.extras; for skills such as pour_past), e.g. wine_glass",
+    )
     make.add_argument("-o", "--out", required=True, help="scene file to write (.npz)")
     make.add_argument(
         "--raw",
@@ -172,12 +178,17 @@ def _size_ranges(count: int) -> dict[str, dict[str, tuple[float, float]]]:
 
 
 def _scene_make(args) -> int:
+    from cpmlang.errors import CpmError
     from cpmlang.scene import save_scene
     from cpmlang.sim import make_scene
 
-    scene = make_scene(args.function, args.anchor, args.seed, num_cameras=args.cameras, noise=args.noise, dropout=args.dropout)
+    scene = make_scene(
+        args.function, args.anchor, args.seed, num_cameras=args.cameras, noise=args.noise, dropout=args.dropout, obstacle=args.obstacle
+    )
+    if args.raw and scene.extras:
+        raise CpmError("--raw writes two-object table clouds only (run --cloud finds F and A); leave out --obstacle or --raw")
     save_scene(scene, args.out)
-    for role in ("function", "anchor"):
+    for role in ("function", "anchor", *scene.extras):
         o = scene.role(role)
         counts = ", ".join(f"{name} {int(o.part_masks[:, j].sum())}" for j, name in enumerate(o.part_names))
         print(f"{role:<8} {o.category:<12} {len(o.points):5d} points ({counts})")

@@ -302,7 +302,8 @@ def _check_modifiers(statement: Require | Override, spec, result: Resolved, erro
             ok = False
             error(
                 SkillCheckError,
-                f"{spec.name} applies at {', '.join(spec.phases)}, not at '{phase}'",
+                f"{spec.name} applies at {', '.join(spec.phases)}, not at '{phase}'"
+                + (f"; did you mean '{close_matches(phase, spec.phases)[0]}'?" if close_matches(phase, spec.phases) else ""),
                 statement.phase.span,
             )
     options = dict(spec.options)

@@ -196,3 +196,22 @@ def test_the_expert_starts_upright_and_where_its_parameters_say(pour_scene):
         c = np.append(pour_scene.function.centroid, 1)
         shift = (start @ c)[:2] - (above @ c)[:2]
         assert np.linalg.norm(shift) == pytest.approx(params["start_shift"], abs=1e-9)
+
+
+@pytest.mark.slow  # renders a three-object scene (~9 s)
+def test_touching_an_obstacle_fails_and_says_where():
+    from cpmlang.geometry.poses import pose_from
+    from cpmlang.sim import make_scene
+    from cpmlang.tasks import score_trajectories
+
+    scene = make_scene("knife", "mug", 4, obstacle="cup")
+    assert list(scene.extras) == ["B"] and scene.extras["B"].category == "cup"
+    f, b = scene.function.centroid, scene.extras["B"].centroid
+    lift = pose_from(np.eye(3), [0.0, 0.0, 0.3])  # straight up, far above everything
+    through_b = pose_from(np.eye(3), b - f)  # F's centroid onto B's
+    still, touching = score_trajectories(
+        scene, "safe_place", np.stack([np.stack([np.eye(4), lift]), np.stack([np.eye(4), through_b])])
+    )
+    assert still.details["contact_with"] is None
+    assert touching.details["contact_with"] == "B" and touching.score == 0 and not touching.success
+    assert 0.0 <= touching.details["contact_fraction"] < 1.0 and "task_score" in touching.details
