@@ -183,7 +183,13 @@ def _scene_make(args) -> int:
     from cpmlang.sim import make_scene
 
     scene = make_scene(
-        args.function, args.anchor, args.seed, num_cameras=args.cameras, noise=args.noise, dropout=args.dropout, obstacle=args.obstacle
+        args.function,
+        args.anchor,
+        args.seed,
+        num_cameras=args.cameras,
+        noise=args.noise,
+        dropout=args.dropout,
+        obstacle=args.obstacle,
     )
     if args.raw and scene.extras:
         raise CpmError("--raw writes two-object table clouds only (run --cloud finds F and A); leave out --obstacle or --raw")

@@ -84,6 +84,7 @@ def build_guidance(used, scene, registry=None, scale: float | None = None, seed:
     :data:`~cpmlang.compose.analytic.OBJECT_POINTS` of the other's)."""
     from cpmlang.compose import analytic
     from cpmlang.geometry.points import resample_indices
+    from cpmlang.lang.graph import WHOLE
     from cpmlang.registry import Registry
 
     chosen = [c for c in used if c.is_analytic]
@@ -93,7 +94,7 @@ def build_guidance(used, scene, registry=None, scale: float | None = None, seed:
     rng = np.random.default_rng(seed)
 
     def points(observation, part: str, most: int) -> torch.Tensor:
-        cloud = observation.part_points(part).astype(np.float64)
+        cloud = (observation.points if part == WHOLE else observation.part_points(part)).astype(np.float64)
         if len(cloud) > most:
             cloud = cloud[np.sort(resample_indices(len(cloud), most, rng))]
         return torch.from_numpy(cloud)

@@ -158,13 +158,30 @@ def _check_constraint(
             relation.span,
         )
     for arg in constraint.args:
-        if arg.part.name not in part_names:
+        if arg.whole:
+            if spec is not None and not spec.is_analytic and arg.role.name in role_kind:
+                ok = False
+                error(
+                    SkillCheckError,
+                    f"{spec.name} relates parts: write a part of {arg.role.name}, such as body({arg.role.name}); "
+                    "a whole object is an argument of analytic relations only",
+                    arg.span,
+                )
+        elif arg.part.name not in part_names:
             ok = False
             error(
                 SkillNameError,
                 f"unknown part '{arg.part.name}'" + did_you_mean(arg.part.name, part_names, what="parts"),
                 arg.part.span,
             )
+        if role_kind and arg.whole and arg.role.name not in role_kind and arg.role.name in part_names:
+            ok = False
+            error(
+                SkillNameError,
+                f"'{arg.role.name}' is a part, not a role: write it with the role of its object, e.g. {arg.role.name}({role_names[FUNCTION]})",
+                arg.role.span,
+            )
+            continue
         if role_kind and arg.role.name not in role_kind:
             ok = False
             each = [f"{name} ({_ROLE_WORDS[kind]})" for name, kind in role_kind.items()]
@@ -259,7 +276,7 @@ def _check_analytic(constraint: ConstraintExpr, spec, ok: bool, role_kind, role_
         )
         return None
     if len(signature) == 1:
-        return Resolved(spec.name, first.part.name, "", signature, kind=spec.kind)
+        return Resolved(spec.name, _part_name(first), "", signature, kind=spec.kind)
     second = constraint.args[1]
     kind = role_kind[second.role.name]
     allowed = (ANCHOR, EXTRA) if signature[1] == STATIC else (ANCHOR,)
@@ -272,7 +289,14 @@ def _check_analytic(constraint: ConstraintExpr, spec, ok: bool, role_kind, role_
         )
         return None
     object_role = None if kind == ANCHOR else second.role.name
-    return Resolved(spec.name, first.part.name, second.part.name, signature, kind=spec.kind, object_role=object_role)
+    return Resolved(spec.name, _part_name(first), _part_name(second), signature, kind=spec.kind, object_role=object_role)
+
+
+def _part_name(arg) -> str:
+    """The part an argument names, :data:`~cpmlang.lang.graph.WHOLE` for a whole object."""
+    from cpmlang.lang.graph import WHOLE
+
+    return WHOLE if arg.whole else arg.part.name
 
 
 def _check_modifiers(statement: Require | Override, spec, result: Resolved, error) -> Resolved | None:

@@ -73,7 +73,7 @@ def format_statement(statement: Statement) -> str:
 
 def format_constraint(constraint: ConstraintExpr) -> str:
     """``relation(part(role), part(role))``."""
-    args = ", ".join(f"{a.part.name}({a.role.name})" for a in constraint.args)
+    args = ", ".join(a.role.name if a.whole else f"{a.part.name}({a.role.name})" for a in constraint.args)
     return f"{constraint.relation.name}({args})"
 
 

@@ -20,6 +20,8 @@ from cpmlang.lang.syntax import Span
 
 FUNCTION = "function"
 ANCHOR = "anchor"
+WHOLE = "*"
+"""The part name of a whole-object argument (``clear(F, B)``): every point of the object."""
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,11 @@ class Constraint:
     def expression(self, function_role: str = "F", anchor_role: str = "A") -> str:
         """The constraint as written in a skill: ``align(rim(F), rim(A))``."""
         other = self.object_role or anchor_role
-        parts = {FUNCTION: f"{self.function_part}({function_role})", ANCHOR: f"{self.anchor_part}({other})"}
+
+        def argument(part: str, role: str) -> str:
+            return role if part == WHOLE else f"{part}({role})"
+
+        parts = {FUNCTION: argument(self.function_part, function_role), ANCHOR: argument(self.anchor_part, other)}
         parts["static"] = parts[ANCHOR]
         return f"{self.relation}({', '.join(parts[role] for role in self.signature)})"
 
@@ -220,14 +226,14 @@ def select_constraints(
     extras = {role: {str(p) for p in parts} for role, parts in (extra_parts or {}).items()}
     for constraint in graph.constraints:
         missing = []
-        if constraint.function_part not in have_f:
+        if constraint.function_part not in have_f | {WHOLE}:
             missing.append(f"function object has no part '{constraint.function_part}'")
         if constraint.object_role is not None:
             if constraint.object_role not in extras:
                 missing.append(f"the scene has no object for role '{constraint.object_role}'")
-            elif constraint.anchor_part not in extras[constraint.object_role]:
+            elif constraint.anchor_part not in extras[constraint.object_role] | {WHOLE}:
                 missing.append(f"object {constraint.object_role} has no part '{constraint.anchor_part}'")
-        elif constraint.anchor_part and constraint.anchor_part not in have_a:
+        elif constraint.anchor_part and constraint.anchor_part not in have_a | {WHOLE}:
             missing.append(f"anchor object has no part '{constraint.anchor_part}'")
         if not missing:
             used.append(constraint)

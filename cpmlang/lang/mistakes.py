@@ -108,9 +108,9 @@ MISTAKES: tuple[Mistake, ...] = (
     ),
     Mistake(
         "part_without_role",
-        "each argument is a part with its role in parentheses, e.g. rim(F); found {token}",
+        "each argument is a part with its role in parentheses, e.g. rim(F) (or, for an analytic relation, a whole role, F); found {token}",
         "auto",
-        (_P + "align(rim, rim(A))\n}", _P + "align(rim(F), rim)\n}", _P + "align(F A)\n}"),
+        (_P + "align(F A)\n}", _P + "align(rim F)\n}"),
     ),
     Mistake(
         "missing_role",

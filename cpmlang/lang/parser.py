@@ -141,6 +141,8 @@ class _ToAst(Transformer):
         return ConstraintExpr(self._ident(children[0]), args, self._span(meta))
 
     def part(self, meta: Any, children: list) -> PartRef:
+        if len(children) == 1:  # a bare role: the whole object
+            return PartRef(None, self._ident(children[0]), self._span(meta))
         return PartRef(self._ident(children[0]), self._ident(children[2]), self._span(meta))
 
     def weight(self, meta: Any, children: list) -> Weight:

@@ -66,11 +66,16 @@ class Identifier:
 
 @dataclass(frozen=True)
 class PartRef:
-    """``part(ROLE)``: the part named ``part`` of the object playing ``role``."""
+    """``part(ROLE)``: the part named ``part`` of the object playing ``role``; ``part`` is
+    ``None`` for a bare ``ROLE``, the whole object (which only analytic relations take)."""
 
-    part: Identifier
+    part: Identifier | None
     role: Identifier
     span: Span = _span()
+
+    @property
+    def whole(self) -> bool:
+        return self.part is None
 
 
 @dataclass(frozen=True)

@@ -80,3 +80,22 @@ def test_selection_binds_extra_roles_by_name(registry):
     optional = load_skill_source(POUR_PAST.replace("    clear", "    optional clear"), "p.cpm", registry)
     used, dropped = select_constraints(optional, ["rim", "body", "bottom"], ["rim", "body"], {"B": ["rim"]})
     assert [(c.relation, reason) for c, reason in dropped] == [("clear", "object B has no part 'body'")]
+
+
+def test_whole_objects_are_arguments_of_analytic_relations(registry):
+    from cpmlang.lang.graph import WHOLE
+
+    graph = load_skill_source(
+        "skill s(F, A, B) {\n    align(rim(F), rim(A))\n    clear(F, B)\n    upright(F)\n}\n", "s.cpm", registry
+    )
+    clear, upright = graph.constraints[1:]
+    assert (clear.function_part, clear.anchor_part, clear.object_role) == (WHOLE, WHOLE, "B")
+    assert clear.expression() == "clear(F, B)" and upright.expression() == "upright(F)"
+    used, _ = select_constraints(graph, ["rim"], ["rim"], {"B": ["body"]})
+    assert len(used) == 3
+    assert (
+        format_skill(parse("skill s(F, A, B) {\n    clear(F, B) margin 0.02\n}\n")).splitlines()[1]
+        == "    clear(F, B) margin 0.02"
+    )
+    with pytest.raises(SkillCheckError, match="align relates parts: write a part of F"):
+        load_skill_source("skill s(F, A) {\n    align(F, rim(A))\n}\n", "s.cpm", registry)
