@@ -298,7 +298,7 @@ def skill_probes() -> list[Probe]:
     check("bad-weight", "skill s(F, A) {\n    align(rim(F), rim(A)) weight lots\n}\n", r"skill\.cpm:2:\d+:")
     check("negative-weight", "skill s(F, A) {\n    align(rim(F), rim(A)) weight -1\n}\n", r"skill\.cpm:2:\d+:")
     check("huge-weight", "skill s(F, A) {\n    align(rim(F), rim(A)) weight 1e400\n}\n", r"skill\.cpm:2:\d+:")
-    check("three-roles", "skill s(F, A, B) {\n    align(rim(F), rim(A))\n}\n", r"skill\.cpm")
+    check("learned-extra-role", "skill s(F, A, B) {\n    align(rim(F), rim(B))\n}\n", r"skill\.cpm:2:\d+: .*only analytic")
     check("missing-brace", "skill s(F, A) {\n    align(rim(F), rim(A))\n", r"skill\.cpm:\d+:\d+:")
     check("extends-missing-parent", "skill s(F, A) extends nothing_here {\n}\n", r"skill\.cpm:1:\d+: .*nothing_here")
     check("extends-itself", "skill skill(F, A) extends skill {\n}\n", r"skill\.cpm")

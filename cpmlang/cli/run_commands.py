@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 
 from cpmlang.cli.arguments import MAX_SAMPLES, positive_int, samples_int, seed_int
@@ -33,6 +34,14 @@ def register(subparsers) -> None:
         default=None,
         metavar="N",
         help="denoising steps, replacing the sampler's own (1 to the primitives' training steps, 200)",
+    )
+    run.add_argument(
+        "--guidance-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="scale of the analytic constraints' guidance (clear, above, upright), >= 0; 0 turns it off "
+        "(default: cpmlang.compose.analytic.GUIDANCE_SCALE)",
     )
     run.add_argument("--out", default=None, help="trajectory file (default: <skill>-traj.json)")
     run.add_argument(
@@ -141,7 +150,12 @@ def _run(args) -> int:
 
     torch.set_num_threads(args.threads)
     try:
-        result = run_skill(graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps)
+        if args.guidance_scale is not None and not (math.isfinite(args.guidance_scale) and args.guidance_scale >= 0):
+            raise CpmError(f"--guidance-scale: expected a finite number >= 0, got {args.guidance_scale:g}")
+        result = run_skill(
+            graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps,
+            guidance_scale=args.guidance_scale,
+        )  # fmt: skip
     except (MissingPartError, SkillErrors) as error:
         if not segmented:
             raise
