@@ -167,6 +167,12 @@ def run_skill(
     poses = composed.sample(num_samples * spec.oversample, seed=seed, sampler=spec, naive=naive)
     if rank or spec.oversample > 1:  # an oversampling sampler keeps the best ranked
         order, scores = rank_samples(composed, poses, scene.function.points, scene.anchor.points, seed=seed, contact=ranking)
+        if guidance is not None and guidance.active:
+            # Samples that break an analytic relation (F touching B) go after those that keep
+            # them all, each group in the learned ranking's order.
+            with torch.no_grad():
+                breaks = (guidance.energy(poses.double()) > 0).numpy()
+            order = np.array(sorted(order, key=lambda k: bool(breaks[k])))
         order = order[:num_samples]
     else:
         order, scores = np.arange(num_samples), np.zeros(num_samples)

@@ -95,3 +95,19 @@ def test_guidance_lowers_the_energy():
     plain = ComposedSampler([term]).sample(16, seed=2, steps=10)
     guided = ComposedSampler([term], guidance=_guidance(1.0)).sample(16, seed=2, steps=10)
     assert float(guidance.energy(guided).mean()) < 0.5 * float(guidance.energy(plain).mean())
+
+
+@pytest.mark.slow  # the shipped primitives on a rendered three-object scene (~10 s)
+def test_run_ranks_samples_that_keep_the_analytic_relations_first():
+    from cpmlang.compose.pipeline import run_skill
+    from cpmlang.lang import load_skill
+    from cpmlang.paths import skills_dir
+    from cpmlang.sim import make_scene
+
+    scene = make_scene("pan", "mug", 870002, obstacle="wine_glass")
+    result = run_skill(load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=2, guidance_scale=10.0)
+    assert result.sampler.guidance is not None and result.sampler.guidance.active
+    breaks = (result.sampler.guidance.energy(torch.from_numpy(result.poses)) > 0).tolist()
+    assert breaks == sorted(breaks) and False in breaks and True in breaks  # keepers first (this seed has both)
+    plain = run_skill(load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=1, guidance_scale=0.0)
+    assert plain.sampler.guidance is None or not plain.sampler.guidance.active
