@@ -195,7 +195,7 @@ def _run(args) -> int:
             seed=args.seed,
             sampler=args.sampler,
             steps=args.steps,
-            constraints=result.used,
+            constraints=[c for c in result.used if not c.is_analytic],  # a panel per learned primitive
             skill=graph.skill,
         )
         print(f"wrote {args.explain}")

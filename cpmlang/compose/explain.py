@@ -48,6 +48,9 @@ def explain(
             constraint as written (``align(rim(F), rim(A))``) and its two parts are drawn in
             black: A's part, and F's part at the end poses.
         skill: the skill's name, for the figure title and the composition panel's caption.
+
+    Analytic constraints (``clear``, ...) have no panel, and the composition panel composes the
+    learned primitives without their guidance.
     """
     import matplotlib
 
