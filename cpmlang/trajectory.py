@@ -70,6 +70,11 @@ class ConstraintRecord:
     weight: float = 1.0
     used: bool = True
     reason: str | None = None  # why an optional constraint was dropped
+    # An analytic relation's record (docs/formats.md, Trajectory file); None for a learned one.
+    kind: str | None = None
+    object_role: str | None = None
+    phase: str | None = None
+    options: dict | None = None
 
 
 @dataclass
@@ -132,6 +137,9 @@ class TrajectoryFile:
             }
             if c.reason is not None:
                 entry["reason"] = c.reason
+            for key in ("kind", "object_role", "phase", "options"):
+                if getattr(c, key) is not None:
+                    entry[key] = getattr(c, key)
             constraints.append(entry)
         document = {"format_version": self.format_version}
         if self.format_version >= 2:
@@ -247,6 +255,10 @@ def _parse(document: Any, where: str) -> TrajectoryFile:
                 weight=float(weight),
                 used=_field(where, entry, "used", f"{path}.used", (bool,), "true or false", True),
                 reason=_field(where, entry, "reason", f"{path}.reason", (str,), "a string", None),
+                kind=_field(where, entry, "kind", f"{path}.kind", (str,), "a string", None),
+                object_role=_field(where, entry, "object_role", f"{path}.object_role", (str,), "a string", None),
+                phase=_field(where, entry, "phase", f"{path}.phase", (str,), "a string", None),
+                options=_options(where, entry, f"{path}.options"),
             )
         )
     raw_samples = _field(where, document, "samples", "samples", (list,), "a non-empty list")
@@ -346,3 +358,14 @@ def load_trajectory(path: str | Path, max_bytes: int | None = None) -> Trajector
     if deep or _too_deep(document, MAX_JSON_DEPTH):
         raise TrajectoryError(f"{path}: JSON nested more than {MAX_JSON_DEPTH} levels deep, not a trajectory file (see {_DOC})")
     return _parse(document, str(path))
+
+
+def _options(where: str, entry: dict, path: str) -> dict | None:
+    """An analytic constraint's ``options``: names to finite numbers, or None when absent."""
+    options = _field(where, entry, "options", path, (dict,), "an object of option names to numbers", None)
+    if options is None:
+        return None
+    for name, value in options.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise _fail(where, f"{path}.{name}", "a finite number", value)
+    return {str(name): float(value) for name, value in options.items()}

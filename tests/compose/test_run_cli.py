@@ -365,3 +365,37 @@ def test_a_raw_table_cloud_made_from_a_scene_runs_and_scores(capsys, monkeypatch
     assert main(["eval", "--scene", str(tmp_path / "s.npz"), "--traj", str(tmp_path / "t.json"), "--json"]) == 0
     scores = json.loads(capsys.readouterr().out)
     assert scores["task"] == "pour" and len(scores["samples"]) == 2
+
+
+@pytest.mark.slow  # renders a three-object scene
+def test_a_three_object_skill_runs_records_its_analytic_constraint_and_explains(capsys, monkeypatch, registry, tmp_path):
+    scene = tmp_path / "three.npz"
+    save_scene(make_scene("mug", "bowl", 3, obstacle="wine_glass"), scene)
+    out, picture = tmp_path / "traj.json", tmp_path / "explain.png"
+    status, captured = run(
+        capsys,
+        monkeypatch,
+        registry,
+        REPO_ROOT / "skills/pour_past.cpm",
+        "--scene",
+        scene,
+        "--samples",
+        2,
+        "--out",
+        out,
+        "--explain",
+        picture,
+    )
+    assert status == 0, captured.err
+    clear = json.loads(out.read_text())["constraints"][-1]
+    assert clear == {
+        "relation": "clear", "function_part": "*", "anchor_part": "*", "weight": 1.0, "used": True,
+        "kind": "analytic", "object_role": "B", "phase": "path", "options": {"margin": 0.02},
+    }  # fmt: skip
+    assert picture.stat().st_size > 0 and len(load_trajectory(out).samples) == 2
+    two = tmp_path / "two.npz"
+    save_scene(make_scene("mug", "bowl", 3), two)
+    status, captured = run(
+        capsys, monkeypatch, registry, REPO_ROOT / "skills/pour_past.cpm", "--scene", two, "--out", tmp_path / "t2.json"
+    )
+    assert status == 1 and "the scene has no object for role 'B'" in captured.err
