@@ -36,8 +36,18 @@ def parse_point(text: str | None, option: str | None = None):
     return values
 
 
-def scene_from_input(scene_path=None, cloud_path=None, function_near=None, anchor_near=None, weights=None, force=False):
-    """A scene with part masks: as loaded, segmented when it lacks part keys (or ``force``), or from a raw cloud.
+def scene_from_input(
+    scene_path=None,
+    cloud_path=None,
+    function_near=None,
+    anchor_near=None,
+    weights=None,
+    force=False,
+    extra_roles=(),
+    extra_near=None,
+):
+    """A scene with part masks: as loaded, segmented when it lacks part keys (or ``force``), or
+    from a raw cloud (with an object for each of ``extra_roles``, hinted by ``extra_near``).
 
     Returns:
         ``(scene, predictions)``: ``predictions`` (role -> the segmenter's
@@ -51,16 +61,17 @@ def scene_from_input(scene_path=None, cloud_path=None, function_near=None, ancho
         scene = load_scene(scene_path, require_parts=False)
         if not force and scene.anchor.part_names and scene.function.part_names:
             return scene, None  # nothing to segment: neither torch nor the segmenter is loaded
-    from cpmlang.perception.raw_scene import label_scene, load_cloud, relabel_scene, split_scene_cloud
+    from cpmlang.perception.raw_scene import label_scene, load_cloud, relabel_scene, split_scene_objects
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY, load_segmenter
 
     if cloud_path is not None:
         points = load_cloud(cloud_path)
         try:
-            function, anchor = split_scene_cloud(points, function_near, anchor_near)
+            objects = split_scene_objects(points, function_near, anchor_near, tuple(extra_roles), extra_near)
         except CpmError as error:  # the objects could not be found: say in which cloud
             raise CpmError(f"{cloud_path}: {error}") from None
-        return label_scene(function, anchor, load_segmenter(weights or DEFAULT_DIRECTORY))
+        extras = {role: objects[role] for role in extra_roles}
+        return label_scene(objects["function"], objects["anchor"], load_segmenter(weights or DEFAULT_DIRECTORY), extras)
     return scene, relabel_scene(scene, load_segmenter(weights or DEFAULT_DIRECTORY))
 
 
@@ -70,7 +81,8 @@ def describe_parts(scene, predictions: dict | None = None) -> str:
     from cpmlang.objects.catalog import PART_NAMES
 
     lines = []
-    for role, label in (("function", "function object F"), ("anchor", "anchor A")):
+    labels = [("function", "function object F"), ("anchor", "anchor A")] + [(r, f"object {r}") for r in scene.extras]
+    for role, label in labels:
         observation = scene.role(role)
         centre = ", ".join(f"{v:.3f}" for v in observation.centroid)
         parts = []

@@ -19,6 +19,13 @@ def register(subparsers) -> None:
     run.add_argument("--function-near", default=None, help="with --cloud: x,y,z near the function object")
     run.add_argument("--anchor-near", default=None, help="with --cloud: x,y,z near the anchor object")
     run.add_argument(
+        "--near",
+        action="append",
+        default=[],
+        metavar="ROLE=X,Y,Z",
+        help="with --cloud: a point near the object of one of the skill's further roles (B=0.1,0,0.05); repeatable",
+    )
+    run.add_argument(
         "--samples", type=samples_int, default=5, metavar="K", help=f"the number of trajectories, 1 to {MAX_SAMPLES} (default 5)"
     )
     run.add_argument("--seed", type=seed_int, default=0)
@@ -104,6 +111,20 @@ def _report_dropped(result) -> None:
         )
 
 
+def _role_hints(values: list[str]) -> dict:
+    """``--near ROLE=X,Y,Z`` options as role -> point (a clear error for a malformed one)."""
+    from cpmlang.cli.perception_commands import parse_point
+    from cpmlang.errors import CpmError
+
+    hints = {}
+    for value in values:
+        role, sep, point = value.partition("=")
+        if not sep or not role.strip():
+            raise CpmError(f"--near {value}: expected ROLE=X,Y,Z, e.g. B=0.1,0,0.05")
+        hints[role.strip()] = parse_point(point, f"--near {role.strip()}")
+    return hints
+
+
 def _run(args) -> int:
     # Every input is checked before torch and the models load, so a bad one fails at once.
     from cpmlang.cli.perception_commands import describe_parts, parse_point, scene_from_input
@@ -133,6 +154,8 @@ def _run(args) -> int:
         parse_point(args.function_near, "--function-near"),
         parse_point(args.anchor_near, "--anchor-near"),
         args.segmenter,
+        extra_roles=graph.extra_roles if args.cloud else (),
+        extra_near=_role_hints(args.near),
     )
     scene_file = args.scene or args.cloud
     segmented = predictions is not None

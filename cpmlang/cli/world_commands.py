@@ -46,7 +46,7 @@ def register(subparsers) -> None:
         "--raw",
         default=None,
         metavar="TABLE.ply",
-        help="also write the raw cloud a depth camera would give: both objects on a sampled table plane, "
+        help="also write the raw cloud a depth camera would give: the objects on a sampled table plane, "
         "no part labels (.ply or .npz), for `cpmlang run --cloud`",
     )
     make.set_defaults(func=_scene_make)
@@ -178,7 +178,6 @@ def _size_ranges(count: int) -> dict[str, dict[str, tuple[float, float]]]:
 
 
 def _scene_make(args) -> int:
-    from cpmlang.errors import CpmError
     from cpmlang.scene import save_scene
     from cpmlang.sim import make_scene
 
@@ -191,8 +190,6 @@ def _scene_make(args) -> int:
         dropout=args.dropout,
         obstacle=args.obstacle,
     )
-    if args.raw and scene.extras:
-        raise CpmError("--raw writes two-object table clouds only (run --cloud finds F and A); leave out --obstacle or --raw")
     save_scene(scene, args.out)
     for role in ("function", "anchor", *scene.extras):
         o = scene.role(role)
@@ -204,7 +201,7 @@ def _scene_make(args) -> int:
 
         cloud = table_cloud(scene, seed=args.seed)
         save_cloud(cloud, args.raw)
-        print(f"wrote {args.raw} ({len(cloud)} points: the table and both objects, unlabelled)")
+        print(f"wrote {args.raw} ({len(cloud)} points: the table and the objects, unlabelled)")
     return 0
 
 

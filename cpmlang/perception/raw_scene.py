@@ -21,7 +21,10 @@ cluster what is left into objects, segment each object's parts with g_phi. Steps
 3. **F and A**: with hints, the object with the point nearest ``function_near`` is F and the one
    nearest ``anchor_near`` is A. Without hints, the two largest objects are taken and A is the
    one with the larger axis-aligned bounding-box volume (anchors are the bowls, pots and holders
-   that receive; a pan poured into a small bowl needs a hint).
+   that receive; a pan poured into a small bowl needs a hint). A skill with more roles
+   (``pour_past(F, A, B)``) binds each further role to the object nearest its hint, else to the
+   largest object left (:func:`split_scene_objects`); with more than two objects on the table,
+   give F's and A's hints too, as the two largest objects need not be F and A.
 4. **Parts**: the segmenter labels each object's points.
 
 :func:`table_cloud` goes the other way: a cpmlang scene's two clouds on a sampled table plane,
@@ -270,8 +273,23 @@ def split_touching(points: np.ndarray, normal: np.ndarray) -> list[np.ndarray] |
 
 def split_scene_cloud(points: np.ndarray, function_near=None, anchor_near=None) -> tuple[np.ndarray, np.ndarray]:
     """(function_points, anchor_points) of a whole-scene cloud, by the rules of this module."""
+    objects = split_scene_objects(points, function_near, anchor_near)
+    return objects["function"], objects["anchor"]
+
+
+def split_scene_objects(
+    points: np.ndarray, function_near=None, anchor_near=None, extra_roles=(), extra_near: dict | None = None
+) -> dict[str, np.ndarray]:
+    """The objects of a whole-scene cloud by role: ``function``, ``anchor`` and each of
+    ``extra_roles`` (a skill's roles after F and A), by the rules of this module; an extra role
+    takes the object nearest its hint in ``extra_near`` (role -> x, y, z), else the largest
+    object left."""
     function_near = None if function_near is None else _hint(function_near)  # checked before any work
     anchor_near = None if anchor_near is None else _hint(anchor_near)
+    extra_near = {role: _hint(point) for role, point in (extra_near or {}).items()}
+    unknown = sorted(set(extra_near) - set(extra_roles))
+    if unknown:
+        raise CpmError(f"a hint for role {', '.join(map(repr, unknown))}, which the skill does not declare")
     points = clean_cloud(points)
     normal, offset, inliers = fit_support_plane(points)
     height = points @ normal - offset
@@ -305,7 +323,21 @@ def split_scene_cloud(points: np.ndarray, function_near=None, anchor_near=None) 
         volumes = [np.prod(np.ptp(objects[c], axis=0)) for c in clusters[:2]]
         a = int(np.argmax(volumes))
         f = 1 - a
-    return objects[clusters[f]].astype(np.float32), objects[clusters[a]].astype(np.float32)
+    found = {"function": f, "anchor": a}
+    for role in extra_roles:
+        left = [i for i in range(len(clusters)) if i not in found.values()]
+        if not left:
+            raise CpmError(
+                f"found {len(clusters)} objects above the support plane; the skill's roles need "
+                f"{2 + len(extra_roles)} (F, A and {', '.join(extra_roles)})"
+            )
+        # Clusters come largest first (cluster_objects), so without a hint the largest left.
+        found[role] = (
+            min(left, key=lambda i: np.linalg.norm(objects[clusters[i]] - extra_near[role], axis=1).min())
+            if role in extra_near
+            else left[0]
+        )
+    return {role: objects[clusters[index]].astype(np.float32) for role, index in found.items()}
 
 
 def _hint(value) -> np.ndarray:
@@ -320,11 +352,12 @@ def _hint(value) -> np.ndarray:
 
 
 def table_cloud(scene, seed: int = 0, spacing: float = 0.006, noise: float = 0.0005, margin: float = 0.1) -> np.ndarray:
-    """A raw table-scene cloud (N, 3) float32 from a cpmlang scene: both objects' points on a
-    table plane (z = 0) sampled every ``spacing`` over their footprint plus ``margin``, with
+    """A raw table-scene cloud (N, 3) float32 from a cpmlang scene: its objects' points (F, A
+    and any others) on a table plane (z = 0) sampled every ``spacing`` over their footprint plus ``margin``, with
     Gaussian height noise ``noise`` (m) on the table points."""
     rng = np.random.default_rng(seed)
-    everything = np.concatenate([scene.function.points, scene.anchor.points]).astype(np.float64)
+    clouds = [scene.function.points, scene.anchor.points, *(o.points for o in scene.extras.values())]
+    everything = np.concatenate(clouds).astype(np.float64)
     low, high = everything[:, :2].min(0) - margin, everything[:, :2].max(0) + margin
     xs, ys = np.meshgrid(np.arange(low[0], high[0], spacing), np.arange(low[1], high[1], spacing))
     table = np.stack([xs.ravel(), ys.ravel(), rng.normal(0, noise, xs.size)], axis=1)
@@ -348,22 +381,25 @@ def save_cloud(points: np.ndarray, path: str | Path) -> None:
         raise CpmError(f"{path}: a raw cloud is written as .ply or .npz")
 
 
-def label_scene(function_points: np.ndarray, anchor_points: np.ndarray, segmenter=None):
-    """A :class:`cpmlang.scene.Scene` of two unlabelled clouds with parts predicted by the
-    segmenter, and the predictions (as :func:`relabel_scene`)."""
+def label_scene(function_points: np.ndarray, anchor_points: np.ndarray, segmenter=None, extras: dict | None = None):
+    """A :class:`cpmlang.scene.Scene` of unlabelled clouds (F, A and ``extras``, role ->
+    points) with parts predicted by the segmenter, and the predictions (as :func:`relabel_scene`)."""
     from cpmlang.perception.segmenter import load_segmenter
     from cpmlang.scene import ObjectObservation, Scene
 
-    empty = np.zeros((0, 0), bool)
+    def unlabelled(points: np.ndarray) -> ObjectObservation:
+        return ObjectObservation(points=points.astype(np.float32), part_names=[], part_masks=np.zeros((0, 0), bool))
+
     scene = Scene(
-        anchor=ObjectObservation(points=anchor_points.astype(np.float32), part_names=[], part_masks=empty),
-        function=ObjectObservation(points=function_points.astype(np.float32), part_names=[], part_masks=empty),
+        anchor=unlabelled(anchor_points),
+        function=unlabelled(function_points),
+        extras={role: unlabelled(points) for role, points in (extras or {}).items()},
     )
     return scene, relabel_scene(scene, segmenter or load_segmenter())
 
 
 def relabel_scene(scene, segmenter) -> dict:
-    """Replace both objects' part names and masks with the segmenter's, keeping everything else.
+    """Replace every object's part names and masks with the segmenter's, keeping everything else.
 
     Returns:
         role -> :class:`cpmlang.perception.segmenter.PartPrediction` (confidences, centroids).
@@ -371,7 +407,7 @@ def relabel_scene(scene, segmenter) -> dict:
     from cpmlang.perception.segmenter import segment_object
 
     predictions = {}
-    for role in ("anchor", "function"):
+    for role in scene.roles:
         observation = scene.role(role)
         predictions[role] = segment_object(segmenter, observation.points)
         observation.part_names, observation.part_masks = predictions[role].part_names, predictions[role].masks

@@ -72,10 +72,14 @@ def test_every_shipped_skill_checks(registry):
 
 
 def test_every_shipped_part_is_a_catalogue_part(registry):
+    from cpmlang.lang.graph import WHOLE
+
     all_parts = {p for c in CATEGORIES.values() for p in c.parts}
     for path in SHIPPED:
         for constraint in load_skill(path, registry).constraints:
-            assert {constraint.function_part, constraint.anchor_part} <= all_parts
+            # an analytic relation may take a whole object (WHOLE) instead of a part
+            allowed = all_parts | {WHOLE} if constraint.is_analytic else all_parts
+            assert {constraint.function_part, constraint.anchor_part} <= allowed
 
 
 def test_roles_may_have_any_names(registry):

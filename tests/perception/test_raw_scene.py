@@ -136,3 +136,22 @@ def test_saved_raw_clouds_load_back(tmp_path, scene):
         np.testing.assert_allclose(load_cloud(tmp_path / name), cloud, atol=1e-6)
     with pytest.raises(CpmError, match=".ply or .npz"):
         save_cloud(cloud, tmp_path / "t.xyz")
+
+
+@pytest.mark.slow  # renders a three-object scene
+def test_a_further_role_takes_the_object_nearest_its_hint_or_the_largest_left():
+    from cpmlang.perception.raw_scene import split_scene_objects
+
+    scene = make_scene("mug", "bowl", 3, obstacle="wine_glass")
+    cloud = table_cloud(scene, seed=0)
+    centre = {role: scene.role(role).points.mean(0) for role in scene.roles}
+    hints = {"function_near": centre["function"], "anchor_near": centre["anchor"]}
+    for extra_near in ({"B": centre["B"]}, None):  # by its hint, and as the only object left
+        objects = split_scene_objects(cloud, **hints, extra_roles=("B",), extra_near=extra_near)
+        for role in ("function", "anchor", "B"):
+            assert np.linalg.norm(objects[role].mean(0) - centre[role]) < 0.03, role
+    two = make_scene("mug", "bowl", 0)  # two objects only
+    with pytest.raises(CpmError, match="the skill's roles need 3"):
+        split_scene_objects(table_cloud(two, seed=0), extra_roles=("B",))
+    with pytest.raises(CpmError, match="a hint for role 'C', which the skill does not declare"):
+        split_scene_objects(cloud, **hints, extra_roles=("B",), extra_near={"C": centre["B"]})
