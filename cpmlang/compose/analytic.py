@@ -199,6 +199,7 @@ class Guidance:
         self.terms = [term for term in terms if term.weight != 0]
         self.centre = centre.double()
         self.scale = float(scale)
+        self._all_violated = False  # at the last step: then the next skips its check
 
     @property
     def active(self) -> bool:
@@ -216,16 +217,23 @@ class Guidance:
         alpha_bar = torch.as_tensor(alpha_bar, dtype=torch.float64)
         sigma = (1.0 - alpha_bar).sqrt()
         u, eps = u.detach().double(), eps.detach().double()
-        # Samples that already satisfy every relation have zero gradient: only the others go
-        # through autograd (late in sampling, usually none).
-        with torch.no_grad():
-            violating = self.energy(to_world((u - sigma * eps) / alpha_bar.sqrt())) > 0
-        if not bool(violating.any()):
-            return eps
+        # Samples that already satisfy every relation have zero gradient (the energies are
+        # hinges), so only the others need go through autograd: late in sampling, usually none.
+        # While every sample broke a relation at the last step (early in sampling), the check
+        # is skipped and all go through; the gradient is the same either way.
+        if self._all_violated:
+            violating = torch.ones(len(u), dtype=torch.bool)
+        else:
+            with torch.no_grad():
+                violating = self.energy(to_world((u - sigma * eps) / alpha_bar.sqrt())) > 0
+            if not bool(violating.any()):
+                return eps
         with torch.enable_grad():
             state = u[violating].requires_grad_(True)
             denoised = (state - sigma * eps[violating]) / alpha_bar.sqrt()
-            (gradient,) = torch.autograd.grad(self.energy(to_world(denoised)).sum(), state)
+            energy = self.energy(to_world(denoised))
+            (gradient,) = torch.autograd.grad(energy.sum(), state)
+        self._all_violated = bool(violating.all()) and bool((energy > 0).all())
         guided = eps.clone()
         guided[violating] += self.scale * sigma * torch.nan_to_num(gradient)
         return guided
