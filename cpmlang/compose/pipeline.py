@@ -158,11 +158,16 @@ def run_skill(
             f"skill '{graph.skill}' uses only analytic relations on this scene: at least one learned primitive "
             "(align, tilt, ...) must propose the poses that the analytic ones guide"
         )
-    primitives = primitives or load_primitives([c.relation for c in used if not c.is_analytic])
+    registry = None
+    if primitives is None or any(c.is_analytic for c in used):  # the specs, read once
+        from cpmlang.registry import Registry
+
+        registry = Registry.discover()
+    primitives = primitives or load_primitives([c.relation for c in used if not c.is_analytic], registry)
     torch.manual_seed(seed)
     start = time.perf_counter()
     spec = get_sampler(sampler, steps)
-    guidance = build_guidance(used, scene, scale=guidance_scale, seed=seed)
+    guidance = build_guidance(used, scene, registry, scale=guidance_scale, seed=seed)
     composed = ComposedSampler(build_terms(used, scene, primitives, seed), composition=composition, guidance=guidance)
     poses = composed.sample(num_samples * spec.oversample, seed=seed, sampler=spec, naive=naive)
     if rank or spec.oversample > 1:  # an oversampling sampler keeps the best ranked

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from cpmlang.lang.errors import SkillCheckError, SkillError, SkillNameError, close_matches, did_you_mean
+from cpmlang.lang.graph import WHOLE, constraint_key
 from cpmlang.lang.parser import KEYWORDS
 from cpmlang.lang.syntax import ConstraintExpr, Override, Require, SkillFile, Span
 from cpmlang.registry import ANCHOR, FUNCTION, STATIC, Registry
@@ -47,8 +48,7 @@ class Resolved:
     @property
     def key(self) -> tuple[str, ...]:
         """As :attr:`Constraint.key`."""
-        base = (self.relation, self.function_part, self.anchor_part)
-        return base + (self.object_role,) if self.object_role is not None else base
+        return constraint_key(self.relation, self.function_part, self.anchor_part, self.object_role)
 
 
 @dataclass(frozen=True)
@@ -294,16 +294,12 @@ def _check_analytic(constraint: ConstraintExpr, spec, ok: bool, role_kind, role_
 
 def _part_name(arg) -> str:
     """The part an argument names, :data:`~cpmlang.lang.graph.WHOLE` for a whole object."""
-    from cpmlang.lang.graph import WHOLE
-
     return WHOLE if arg.whole else arg.part.name
 
 
 def _check_modifiers(statement: Require | Override, spec, result: Resolved, error) -> Resolved | None:
     """``at PHASE`` and the options: only on an analytic relation that declares them, each once;
     the result gains the phase (default the relation's) and every option (defaults filled in)."""
-    import dataclasses
-
     ok = True
     for extra in statement.extra_phases:
         ok = False
@@ -349,7 +345,7 @@ def _check_modifiers(statement: Require | Override, spec, result: Resolved, erro
         written.add(name)
     if not ok:
         return None
-    return dataclasses.replace(result, phase=phase, options=tuple(sorted(options.items())))
+    return replace(result, phase=phase, options=tuple(sorted(options.items())))
 
 
 def _cover(spans: Sequence[Span]) -> Span:

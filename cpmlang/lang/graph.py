@@ -24,6 +24,13 @@ WHOLE = "*"
 """The part name of a whole-object argument (``clear(F, B)``): every point of the object."""
 
 
+def constraint_key(relation: str, function_part: str, anchor_part: str, object_role: str | None) -> tuple[str, ...]:
+    """What makes two constraints the same: ``(relation, function_part, anchor_part)``, and the
+    other object's role when it is not A."""
+    base = (relation, function_part, anchor_part)
+    return base + (object_role,) if object_role is not None else base
+
+
 @dataclass(frozen=True)
 class Constraint:
     """One part-to-part correspondence <relation, part of F, part of A> (paper, section 3.1).
@@ -63,10 +70,8 @@ class Constraint:
 
     @property
     def key(self) -> tuple[str, ...]:
-        """``(relation, function_part, anchor_part)`` (and the object's role when it is not A):
-        what makes two constraints the same."""
-        base = (self.relation, self.function_part, self.anchor_part)
-        return base + (self.object_role,) if self.object_role is not None else base
+        """:func:`constraint_key`: what makes two constraints the same."""
+        return constraint_key(self.relation, self.function_part, self.anchor_part, self.object_role)
 
     def expression(self, function_role: str = "F", anchor_role: str = "A") -> str:
         """The constraint as written in a skill: ``align(rim(F), rim(A))``."""

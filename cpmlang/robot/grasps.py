@@ -121,15 +121,21 @@ def _unit(v) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _pinch(points: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> tuple[float, float] | None:
-    """Where two parallel pads closing along ``axis`` from either side of ``origin`` (a surface
-    point whose inward normal is ``axis``) touch F: the range of ``t`` of the surface points
-    within :data:`PAD_RADIUS` of the line ``origin + t axis`` that are connected to ``origin``
-    (no gap wider than :data:`PINCH_GAP`: a mug's wall, not the wall across its cavity)."""
+def _line(points: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For the line ``origin + t axis``: each surface point's ``t`` (n,) and whether it lies
+    within :data:`PAD_RADIUS` of the line (n,), what a pad closing along it can touch."""
     offset = points - origin
     along = offset @ axis
-    across = np.linalg.norm(offset - along[:, None] * axis, axis=1)
-    t = np.sort(along[across <= PAD_RADIUS])
+    near = np.linalg.norm(offset - along[:, None] * axis, axis=1) <= PAD_RADIUS
+    return along, near
+
+
+def _pinch(along: np.ndarray, near: np.ndarray) -> tuple[float, float] | None:
+    """Where two parallel pads closing along a line (:func:`_line`, from a surface point whose
+    inward normal is the line) touch F: the range of ``t`` of the surface points near the line
+    that are connected to its origin (no gap wider than :data:`PINCH_GAP`: a mug's wall, not
+    the wall across its cavity)."""
+    t = np.sort(along[near])
     if not len(t):
         return None
     gaps = np.flatnonzero(np.diff(t) > PINCH_GAP)
@@ -140,13 +146,10 @@ def _pinch(points: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> tuple[fl
     return float(low), float(high)
 
 
-def _antipodal(points: np.ndarray, normals: np.ndarray, origin: np.ndarray, axis: np.ndarray, pinch: tuple[float, float]) -> bool:
-    """Whether F's outward normals at both ends of ``pinch`` (from :func:`_pinch`) are within
-    :data:`ANTIPODAL_ANGLE` of the closing line: ``-axis`` where the first pad touches, ``axis``
-    at the other (module docstring)."""
-    offset = points - origin
-    along = offset @ axis
-    near = np.linalg.norm(offset - along[:, None] * axis, axis=1) <= PAD_RADIUS
+def _antipodal(normals: np.ndarray, along: np.ndarray, near: np.ndarray, axis: np.ndarray, pinch: tuple[float, float]) -> bool:
+    """Whether F's outward normals at both ends of ``pinch`` (from :func:`_pinch`, on the same
+    line) are within :data:`ANTIPODAL_ANGLE` of the closing line: ``-axis`` where the first pad
+    touches, ``axis`` at the other (module docstring)."""
     low, high = pinch
     depth = min(CONTACT_DEPTH, (high - low) / 3)  # a thin wall's two faces stay apart
     cosine = np.cos(ANTIPODAL_ANGLE)
@@ -193,11 +196,12 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
         if abs(normal[2]) < 0.8
     ]
     for index, point, closing in pairs:
-        pinch = _pinch(cloud, point, closing)
+        along, near = _line(cloud, point, closing)
+        pinch = _pinch(along, near)
         if pinch is None:
             continue
         width = pinch[1] - pinch[0]
-        if not (MIN_WIDTH <= width <= PAD_GAP - OPEN_CLEARANCE) or not _antipodal(cloud, cloud_normals, point, closing, pinch):
+        if not (MIN_WIDTH <= width <= PAD_GAP - OPEN_CLEARANCE) or not _antipodal(cloud_normals, along, near, closing, pinch):
             continue
         contacts = np.stack([point + pinch[0] * closing, point + pinch[1] * closing])
         labels = [_part_of(c, model.parts, kind) for c in contacts]

@@ -138,6 +138,7 @@ class TaskSimulator:
         self._function_shape = Compound([p - self.centre for p in self.function.pieces])
         # Other objects that stay (scene.extras): obstacles F must not touch.
         self.extras: dict[str, ObjectModel] = {role: object_model(obs, f"extra_{role}") for role, obs in scene.extras.items()}
+        self._extra_shapes = {role: Compound(model.pieces) for role, model in self.extras.items()}
         # What a task may compute once per scene and reuse in every trial (e.g. pour's settled
         # particles); a trial's result must not depend on which trials ran before it.
         self.cache: dict = {}
@@ -192,8 +193,8 @@ class TaskSimulator:
 
         with session() as sim:
             function = self.function_body(sim, 0.0)
-            for role, model in self.extras.items():
-                fraction = self.first_contact(sim, sim.convex_body(Compound(model.pieces)), function, poses, step, angle)
+            for role, shape in self._extra_shapes.items():
+                fraction = self.first_contact(sim, sim.convex_body(shape), function, poses, step, angle)
                 if fraction is not None:
                     return role, fraction
         return None
