@@ -56,6 +56,7 @@ splitting the reader from the search path would separate each message from the r
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import re
 from collections.abc import Iterable, Iterator
@@ -347,6 +348,15 @@ def load_spec(directory: str | os.PathLike[str]) -> PrimitiveSpec:
         raise RegistryError("missing spec.yaml in primitive folder", path=directory) from None
     except (OSError, UnicodeDecodeError) as error:
         raise RegistryError(f"cannot read the file: {_reason(error)}", path=path) from None
+    return _parse_spec(directory, text)
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_spec(directory: Path, text: str) -> PrimitiveSpec:
+    """The spec of ``directory`` whose ``spec.yaml`` reads ``text``. Cached on both: parsing
+    YAML is most of a discovery's cost, and every run discovers (a changed file is reparsed;
+    the spec is frozen, so sharing it is safe)."""
+    path = directory / SPEC_FILE
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
         data = yaml.safe_load(text)

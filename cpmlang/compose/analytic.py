@@ -19,7 +19,10 @@ options) -> (K,)`` of
 
 Energies are written to be about 1 at a violation of one length scale (:data:`LENGTH_SCALE`),
 so one guidance scale fits them all. The shipped ones: :func:`clear`, :func:`above`,
-:func:`upright`.
+:func:`upright`. An energy may carry a ``reach``, ``energy.reach(options) -> metres`` (clear's
+is its margin): it promises to be 0 wherever every point of F's part is farther than that from
+the other part's bounding box, and the guidance then skips, before interpolating any path, the
+samples that cannot come that near (:meth:`GuidanceTerm.may_violate`).
 
 **Guidance** (:class:`Guidance`). The composed sampler's state ``u`` (K, 2, 6) is noisy; the
 energy is taken at its denoised estimate ``x0(u) = (u - sqrt(1 - abar_t) eps) / sqrt(abar_t)``
@@ -78,18 +81,10 @@ def phase_fractions(phase: str) -> Tensor:
 
 def interpolate_transforms(poses: Tensor, fractions: Tensor, centre: Tensor) -> Tensor:
     """Differentiable waypoints (K, M, 4, 4) between the key poses ``poses`` (K, 2, 4, 4), as
-    :func:`cpmlang.geometry.interpolate` places them: the rotation slerped, F's observed
-    centroid ``centre`` (3,) on a straight line."""
-    from cpmlang.geometry import so3_exp, so3_log, to_matrix
+    the trajectory file's waypoints are placed (:func:`cpmlang.geometry.geodesic_path`)."""
+    from cpmlang.geometry import geodesic_path
 
-    r0, r1 = poses[:, 0, :3, :3], poses[:, 1, :3, :3]
-    w = so3_log(r0.transpose(-1, -2) @ r1)  # (K, 3)
-    f = fractions.to(poses)[None, :, None]  # (1, M, 1)
-    rotations = r0[:, None] @ so3_exp(f * w[:, None])  # (K, M, 3, 3)
-    p0 = (r0 @ centre + poses[:, 0, :3, 3])[:, None]
-    p1 = (r1 @ centre + poses[:, 1, :3, 3])[:, None]
-    translation = p0 + f * (p1 - p0) - rotations @ centre
-    return to_matrix(rotations, translation)
+    return geodesic_path(poses, fractions, centre)
 
 
 def _moved(transforms: Tensor, points: Tensor) -> Tensor:
@@ -105,21 +100,27 @@ def clear(transforms: Tensor, function_points: Tensor, object_points: Tensor | N
     if object_points is None:
         raise CpmError("clear needs a part of the other object")
     margin = float(options.get("margin", 0.01))
-    moved = _moved(transforms, function_points)  # (K, M, P, 3)
-    flat = moved.reshape(-1, 3)
-    # Only F's points inside the other part's box widened by the margin can be too close.
-    low, high = object_points.amin(dim=0) - margin, object_points.amax(dim=0) + margin
-    near = ((flat >= low) & (flat <= high)).all(dim=-1).nonzero()[:, 0]
-    violation = flat.new_zeros(len(flat))
-    if len(near):
-        candidates = flat[near]
-        # The nearest point is found without the graph: the distance to it has the gradient of
-        # the distance to the part (almost everywhere), at a fraction of cdist's backward pass.
-        with torch.no_grad():
-            nearest = torch.cdist(candidates[None].float(), object_points[None].float())[0].argmin(dim=-1)
-        distance = (candidates - object_points[nearest]).norm(dim=-1)
-        violation = violation.index_put((near,), torch.relu(margin - distance) / LENGTH_SCALE)
-    return (violation.reshape(moved.shape[:3]) ** 2).sum(dim=-1).mean(dim=-1)
+    with torch.no_grad():
+        # Which of F's points are too close, and to which point of the other part, found without
+        # the graph: only F's points inside the other part's box widened by the margin can be,
+        # and the distance to the nearest point has the gradient of the distance to the part
+        # (almost everywhere). Only those points then enter the graph, few once sampling is under way.
+        moved = _moved(transforms.detach(), function_points).reshape(-1, 3)  # (K M P, 3)
+        low, high = object_points.amin(dim=0) - margin, object_points.amax(dim=0) + margin
+        near = ((moved >= low) & (moved <= high)).all(dim=-1).nonzero()[:, 0]
+        nearest = torch.cdist(moved[near][None].float(), object_points[None].float())[0].argmin(dim=-1)
+        close = (moved[near] - object_points[nearest]).norm(dim=-1) < margin
+        near, nearest = near[close], nearest[close]
+    num_poses, num_points = transforms.shape[1], len(function_points)
+    sample, pose = near // (num_poses * num_points), near // num_points % num_poses
+    points = function_points[near % num_points]
+    chosen = transforms[sample, pose]  # (n, 4, 4)
+    distance = ((chosen[:, :3, :3] @ points[:, :, None])[..., 0] + chosen[:, :3, 3] - object_points[nearest]).norm(dim=-1)
+    violation = (torch.relu(margin - distance) / LENGTH_SCALE) ** 2
+    return transforms.new_zeros(len(transforms)).index_add(0, sample, violation) / num_poses
+
+
+clear.reach = lambda options: float(options.get("margin", 0.01))
 
 
 def above(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
@@ -185,6 +186,24 @@ class GuidanceTerm:
         transforms = interpolate_transforms(poses, self.fractions, centre)
         return self.energy(transforms, self.function_points, self.object_points, self.options)
 
+    def may_violate(self, poses: Tensor, centre: Tensor) -> Tensor:
+        """Which samples (K,) of world key poses (K, 2, 4, 4) can have a positive energy.
+
+        Only an energy with a ``reach`` (module docstring) rules any out: F's part lies within
+        its radius about the observed centre, which the path moves on a straight line, so a
+        sample whose centre stays farther than radius + reach from the other part's bounding
+        box at every evaluated fraction has energy exactly 0."""
+        reach = getattr(self.energy, "reach", None)
+        if reach is None or self.object_points is None:
+            return torch.ones(len(poses), dtype=torch.bool)
+        radius = (self.function_points - centre).norm(dim=-1).max()
+        ends = poses[:, :, :3, :3] @ centre + poses[:, :, :3, 3]  # (K, 2, 3): the centre at start, end
+        f = self.fractions.to(poses)[None, :, None]
+        path = ends[:, :1] + f * (ends[:, 1:] - ends[:, :1])  # (K, M, 3)
+        low, high = self.object_points.amin(dim=0), self.object_points.amax(dim=0)
+        outside = torch.maximum(low - path, path - high).clamp(min=0.0).norm(dim=-1)  # distance to the box
+        return (outside < radius + reach(self.options)).any(dim=-1)
+
 
 class Guidance:
     """The analytic constraints of a run, as a correction of the composed noise (module docstring).
@@ -199,7 +218,6 @@ class Guidance:
         self.terms = [term for term in terms if term.weight != 0]
         self.centre = centre.double()
         self.scale = float(scale)
-        self._all_violated = False  # at the last step: then the next skips its check
 
     @property
     def active(self) -> bool:
@@ -209,6 +227,18 @@ class Guidance:
         """The weighted energy (K,) of world key poses (K, 2, 4, 4)."""
         return sum(term.weight * term(poses, self.centre) for term in self.terms)
 
+    def _energy_where_possible(self, poses: Tensor) -> Tensor:
+        """:meth:`energy`, evaluated only for the samples that some term may violate (the
+        others' energy is exactly 0, and so is its gradient)."""
+        total = poses.new_zeros(len(poses))
+        for term in self.terms:
+            possible = term.may_violate(poses.detach(), self.centre)
+            if bool(possible.all()):
+                total = total + term.weight * term(poses, self.centre)
+            elif bool(possible.any()):
+                total = total.index_add(0, possible.nonzero()[:, 0], term.weight * term(poses[possible], self.centre))
+        return total
+
     def correct(self, u: Tensor, eps: Tensor, alpha_bar: Tensor, to_world: Callable[[Tensor], Tensor]) -> Tensor:
         """The guided noise at state ``u`` (K, 2, 6) with composed noise ``eps`` and the
         schedule's ``abar_t``; ``to_world`` maps a state to world key poses, differentiably."""
@@ -217,23 +247,14 @@ class Guidance:
         alpha_bar = torch.as_tensor(alpha_bar, dtype=torch.float64)
         sigma = (1.0 - alpha_bar).sqrt()
         u, eps = u.detach().double(), eps.detach().double()
-        # Samples that already satisfy every relation have zero gradient (the energies are
-        # hinges), so only the others need go through autograd: late in sampling, usually none.
-        # While every sample broke a relation at the last step (early in sampling), the check
-        # is skipped and all go through; the gradient is the same either way.
-        if self._all_violated:
-            violating = torch.ones(len(u), dtype=torch.bool)
-        else:
-            with torch.no_grad():
-                violating = self.energy(to_world((u - sigma * eps) / alpha_bar.sqrt())) > 0
-            if not bool(violating.any()):
-                return eps
+        # One pass with the graph: the energies are hinges, so samples that satisfy every
+        # relation have zero gradient; a term with a reach (clear) skips, before any path is
+        # interpolated, the samples whose F cannot come near the other part; and when no
+        # energy is positive (late in sampling, usually) there is no backward pass at all.
         with torch.enable_grad():
-            state = u[violating].requires_grad_(True)
-            denoised = (state - sigma * eps[violating]) / alpha_bar.sqrt()
-            energy = self.energy(to_world(denoised))
+            state = u.requires_grad_(True)
+            energy = self._energy_where_possible(to_world((state - sigma * eps) / alpha_bar.sqrt()))
+            if not bool((energy > 0).any()):
+                return eps
             (gradient,) = torch.autograd.grad(energy.sum(), state)
-        self._all_violated = bool(violating.all()) and bool((energy > 0).all())
-        guided = eps.clone()
-        guided[violating] += self.scale * sigma * torch.nan_to_num(gradient)
-        return guided
+        return eps + self.scale * sigma * torch.nan_to_num(gradient)

@@ -18,6 +18,7 @@ import importlib
 _SE3 = (
     "compose",
     "from_matrix",
+    "geodesic_path",
     "interpolate",
     "invert",
     "se3_exp",

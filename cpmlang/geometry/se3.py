@@ -57,11 +57,21 @@ def _small(dtype: torch.dtype) -> float:
     return 1e-2 if dtype == torch.float32 else 1e-3
 
 
+# [w]x = sum_i w_i G_i with the generators G_i of so(3): one product instead of a stack of
+# nine selected entries (the sampler and its guidance build skew matrices every step).
+_GENERATORS = torch.tensor(
+    [
+        [0, 0, 0, 0, 0, -1, 0, 1, 0],
+        [0, 0, 1, 0, 0, 0, -1, 0, 0],
+        [0, -1, 0, 1, 0, 0, 0, 0, 0],
+    ],
+    dtype=torch.float64,
+)
+
+
 def _hat(w: Tensor) -> Tensor:
     """Skew matrices ``[w]x`` of shape (*B, 3, 3) for rotation vectors (*B, 3)."""
-    zero = torch.zeros_like(w[..., 0])
-    wx, wy, wz = w.unbind(-1)
-    return torch.stack([zero, -wz, wy, wz, zero, -wx, -wy, wx, zero], dim=-1).reshape(*w.shape[:-1], 3, 3)
+    return (w @ _GENERATORS.to(w)).reshape(*w.shape[:-1], 3, 3)
 
 
 def _coefficients(theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -110,27 +120,36 @@ def so3_exp(w: Tensor) -> Tensor:
     return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
 
 
+# Shepperd's four candidate quaternions (each scaled by 4 q_i for its own largest component i)
+# are linear in the matrix entries: candidates = r.flatten() @ _SHEPPERD + _SHEPPERD_ONES,
+# rows r00, r01, r02, r10, r11, r12, r20, r21, r22 of the flattened matrix.
+_SHEPPERD = torch.tensor(
+    [
+        # candidate 0:   (1 + tr,  r21 - r12, r02 - r20, r10 - r01)
+        # candidate 1:   (r21 - r12, 1 + r00 - r11 - r22, r01 + r10, r02 + r20)
+        # candidate 2:   (r02 - r20, r01 + r10, 1 - r00 + r11 - r22, r12 + r21)
+        # candidate 3:   (r10 - r01, r02 + r20, r12 + r21, 1 - r00 - r11 + r22)
+        [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, -1, 0, 0, 0, 0, -1],  # r00
+        [0, 0, 0, -1, 0, 0, 1, 0, 0, 1, 0, 0, -1, 0, 0, 0],  # r01
+        [0, 0, 1, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 1, 0, 0],  # r02
+        [0, 0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 0],  # r10
+        [1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, -1],  # r11
+        [0, -1, 0, 0, -1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 1, 0],  # r12
+        [0, 0, -1, 0, 0, 0, 0, 1, -1, 0, 0, 0, 0, 1, 0, 0],  # r20
+        [0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 1, 0],  # r21
+        [1, 0, 0, 0, 0, -1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1],  # r22
+    ],
+    dtype=torch.float64,
+)
+_SHEPPERD_ONES = torch.tensor([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], dtype=torch.float64)
+
+
 def _matrix_to_quaternion(r: Tensor) -> Tensor:
     """Unit quaternions (*B, 4) as (w, x, y, z) with w >= 0, by Shepperd's method."""
-    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
-    trace = m00 + m11 + m22
-    candidates = torch.stack(
-        [
-            torch.stack([1 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1),
-            torch.stack(
-                [r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1
-            ),
-            torch.stack(
-                [r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], 1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]], -1
-            ),
-            torch.stack(
-                [r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22], -1
-            ),
-        ],
-        dim=-2,
-    )  # (*B, 4 candidates, 4); candidate i has 4 q_i^2 at position i
-    diag = torch.stack([1 + trace, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    best = diag.argmax(-1)
+    flat = r.reshape(*r.shape[:-2], 9)
+    candidates = (flat @ _SHEPPERD.to(r) + _SHEPPERD_ONES.to(r)).reshape(*r.shape[:-2], 4, 4)
+    # candidate i has 4 q_i^2 at position i; the largest is the best conditioned
+    best = candidates.diagonal(dim1=-2, dim2=-1).argmax(-1)
     q = torch.gather(candidates, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
     q = q / torch.linalg.norm(q, dim=-1, keepdim=True)
     return torch.where(q[..., :1] < 0, -q, q)
@@ -385,6 +404,28 @@ def invert(T: Tensor) -> Tensor:
     return to_matrix(rot_t, -(rot_t @ t[..., None]).squeeze(-1))
 
 
+def geodesic_path(poses: Tensor, fractions: Tensor, center: Tensor) -> Tensor:
+    """Waypoints (*B, M, 4, 4) at ``fractions`` (M,) between key poses ``poses`` (*B, 2, 4, 4),
+    batched and differentiable: the rotation slerped, ``center`` (3,) moved on a straight line
+    (:func:`interpolate`'s geodesic, which calls this).
+
+    The rotations share one axis per pair, so the slerp is one log and a Rodrigues formula
+    per fraction, ``R0 (I + sin(f t)/t K + (1 - cos(f t))/t^2 K^2)`` with ``K = [w]x`` and
+    ``t = |w|``, rather than an exponential per fraction.
+    """
+    r0, r1 = poses[..., 0, :3, :3], poses[..., 1, :3, :3]
+    w = so3_log(r0.transpose(-1, -2) @ r1)  # (*B, 3)
+    f = fractions.to(poses)  # (M,)
+    a, b, _ = _coefficients(f * _theta(w)[..., None])  # (*B, M): sin x / x, (1 - cos x) / x^2 at x = f t
+    a, b = (f * a)[..., None, None], (f * f * b)[..., None, None]
+    r0k = r0 @ _hat(w)
+    r0kk = r0k @ _hat(w)
+    rotations = r0[..., None, :, :] + a * r0k[..., None, :, :] + b * r0kk[..., None, :, :]
+    ends = poses[..., :3, :3] @ center + poses[..., :3, 3]  # (*B, 2, 3): the centre at start and end
+    points = ends[..., :1, :] + f[:, None] * (ends[..., 1:, :] - ends[..., :1, :])
+    return to_matrix(rotations, points - rotations @ center)
+
+
 def interpolate(start, end, fractions, center=None):
     """Geodesic waypoints between two poses (docs/formats.md, Conventions).
 
@@ -406,14 +447,7 @@ def interpolate(start, end, fractions, center=None):
     e = torch.as_tensor(np.asarray(end) if as_numpy else end, dtype=torch.float64)
     f = torch.as_tensor(np.asarray(fractions), dtype=torch.float64).reshape(-1)
     c = torch.zeros(3, dtype=torch.float64) if center is None else torch.as_tensor(np.asarray(center), dtype=torch.float64)
-    r0, r1 = s[:3, :3], e[:3, :3]
-    w = so3_log(r0.T @ r1)
-    rots = r0 @ so3_exp(f[:, None] * w)
-    p0 = r0 @ c + s[:3, 3]
-    p1 = r1 @ c + e[:3, 3]
-    points = p0 + f[:, None] * (p1 - p0)
-    t = points - (rots @ c)
-    out = to_matrix(rots, t)
+    out = geodesic_path(torch.stack([s, e]), f, c)
     # Exact end points, free of round-off from the exp/log round trip.
     out[f == 0] = s
     out[f == 1] = e

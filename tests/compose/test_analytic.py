@@ -64,6 +64,22 @@ def test_energy_gradient_matches_finite_differences(relation, options, phase):
     torch.testing.assert_close(gradient, numeric, atol=1e-4 * max(1.0, float(numeric.abs().max())), rtol=1e-4)
 
 
+def test_reach_rules_out_only_samples_whose_clear_energy_is_zero():
+    generator = torch.Generator().manual_seed(4)
+    function_points = 0.03 * torch.randn(40, 3, generator=generator, dtype=torch.float64)
+    object_points = 0.03 * torch.randn(60, 3, generator=generator, dtype=torch.float64)
+    term = analytic.GuidanceTerm(
+        "clear", 1.0, analytic.clear, analytic.phase_fractions("path"), function_points, object_points, {"margin": 0.02}
+    )
+    centre = function_points.mean(dim=0)
+    xi = torch.randn(64, 2, 6, generator=generator, dtype=torch.float64)
+    xi[..., :3] *= 0.15  # some paths pass the other part, some stay far from it
+    poses = se3_exp(xi)
+    possible, energy = term.may_violate(poses, centre), term(poses, centre)
+    assert bool((energy[~possible] == 0).all())  # ruled out: exactly zero
+    assert bool((~possible).any()) and bool((energy[possible] > 0).any())  # the test means something
+
+
 def _guidance(scale: float, weight: float = 1.0) -> analytic.Guidance:
     generator = torch.Generator().manual_seed(5)
     term = analytic.GuidanceTerm(
@@ -105,9 +121,15 @@ def test_run_ranks_samples_that_keep_the_analytic_relations_first():
     from cpmlang.sim import make_scene
 
     scene = make_scene("pan", "mug", 870002, obstacle="wine_glass")
-    result = run_skill(load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=2, guidance_scale=10.0)
-    assert result.sampler.guidance is not None and result.sampler.guidance.active
-    breaks = (result.sampler.guidance.energy(torch.from_numpy(result.poses)) > 0).tolist()
-    assert breaks == sorted(breaks) and False in breaks and True in breaks  # keepers first (this seed has both)
+    both = False  # some seed gives keepers and breakers (which one moves with round-off)
+    for seed in range(2, 14):
+        result = run_skill(load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=seed, guidance_scale=10.0)
+        assert result.sampler.guidance is not None and result.sampler.guidance.active
+        breaks = (result.sampler.guidance.energy(torch.from_numpy(result.poses)) > 0).tolist()
+        assert breaks == sorted(breaks)  # keepers first
+        both = False in breaks and True in breaks
+        if both:
+            break
+    assert both
     plain = run_skill(load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=1, guidance_scale=0.0)
     assert plain.sampler.guidance is None or not plain.sampler.guidance.active
