@@ -14,14 +14,16 @@ Protocol (fixed before the run):
   index, both skills alike;
 * **the guidance scale**: per task, the one of :data:`SCALES` with the highest mean score on
   the validation scenes (a touch of B scores 0), the smaller on a tie; the test scenes are run
-  at that scale only;
+  at that scale only. Every ``clear`` run also projects its samples after sampling (the default
+  :data:`cpmlang.compose.analytic.PROJECTION_STEPS`), so scale 0 is the projection alone;
 * **scores**: ``cpmlang eval``'s, on the scene with B: F touching B anywhere along the path
   scores 0 and fails (``contact_with``); the *task score* is the task's own score, B aside;
 * **measures**: the share of samples that touch B (plain and with ``clear``; the relative
   reduction), the success rate, the task score on the scenes where no plain sample touches B
   (paired per scene: what ``clear`` costs where it is not needed), with 95% bootstrap intervals
   over scenes (:mod:`cpmlang.bench.intervals`), and the median seconds of a run (sampling and
-  ranking, not scoring) in one process.
+  ranking, not scoring) in one process; each also for the rank-0 sample (the one ``cpmlang
+  run`` puts first), and the differences with ``clear`` - plain paired per scene.
 
 Per-scene results are kept in ``cache`` (one JSON file per scene, skill and scale), so a
 killed run resumes.
@@ -29,6 +31,7 @@ killed run resumes.
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -43,7 +46,7 @@ SEED_BASE = 800_000
 VALIDATION_SEED_BASE = 850_000
 OBSTACLES = {"pour": "wine_glass", "safe_place": "cup"}
 SKILLS = {"pour": ("pour", "pour_past"), "safe_place": ("safe_place", "safe_place_past")}
-SCALES = (0.3, 1.0, 3.0, 10.0)
+SCALES = (0.0, 0.3, 1.0, 3.0, 10.0)  # 0: no guidance while sampling, the projection after it only
 
 
 def _scenes(task, count: int, seed_base: int):
@@ -72,12 +75,26 @@ def _run_scene(task, graph, scene, index: int, samples: int, scale: float) -> di
     }
 
 
+@functools.lru_cache(maxsize=1)
+def _commit() -> str:
+    """The code's commit (``-dirty`` marked), read once per process."""
+    from cpmlang.paths import REPO_ROOT
+    from cpmlang.provenance import git_commit
+
+    return git_commit(REPO_ROOT, mark_dirty=True) or "unknown"
+
+
 def _cached(path: Path, compute: Callable[[], dict]) -> dict:
+    """The row at ``path`` if this commit wrote it, else computed and written (a row of other
+    code is never reused: its samples would differ)."""
     from cpmlang.files import atomic_write_text
 
+    commit = _commit()
     if path.exists():
-        return json.loads(path.read_text())
-    row = compute()
+        row = json.loads(path.read_text())
+        if row.get("commit") == commit:
+            return row
+    row = compute() | {"commit": commit}
     atomic_write_text(path, json.dumps(row) + "\n")
     return row
 
@@ -115,13 +132,31 @@ def _summary(rows: list[dict]) -> dict:
     def per_scene(skill: str, key: str) -> np.ndarray:
         return np.array([np.mean(row[skill][key]) for row in rows], float)
 
+    def first(skill: str, key: str) -> np.ndarray:  # the rank-0 sample, what `cpmlang run` puts first
+        return np.array([float(row[skill][key][0]) for row in rows], float)
+
     summary = {"scenes": len(rows)}
     for skill in ("plain", "past"):
         for key in ("contact", "success", "scores"):
             values = per_scene(skill, key)
             summary[f"{skill}_{key}"] = float(values.mean())
             summary[f"{skill}_{key}_interval"] = bootstrap_interval(values)
+        for key in ("contact", "success"):
+            values = first(skill, key)
+            summary[f"{skill}_rank0_{key}"] = float(values.mean())
+            summary[f"{skill}_rank0_{key}_interval"] = bootstrap_interval(values)
         summary[f"{skill}_seconds_median"] = float(np.median([row[skill]["seconds"] for row in rows]))
+    # with clear - plain, paired per scene (all samples, and the rank-0 sample)
+    for key in ("contact", "success"):
+        for label, values in (("", per_scene), ("rank0_", first)):
+            difference = values("past", key) - values("plain", key)
+            summary[f"{label}{key}_difference"] = float(difference.mean())
+            summary[f"{label}{key}_difference_interval"] = bootstrap_interval(difference)
+            low, high = summary[f"{label}{key}_difference_interval"]
+            # "ahead" reads as better with clear: fewer touches, more successes
+            summary[f"{label}{key}_difference_verdict"] = verdict((-high, -low) if key == "contact" else (low, high))
+    rank0_plain = summary["plain_rank0_contact"]
+    summary["rank0_contact_reduction"] = (1 - summary["past_rank0_contact"] / rank0_plain) if rank0_plain > 0 else None
     plain_contact = summary["plain_contact"]
     summary["contact_reduction"] = (1 - summary["past_contact"] / plain_contact) if plain_contact > 0 else None
     free = [row for row in rows if not any(row["plain"]["contact"])]
@@ -142,7 +177,7 @@ def _summary(rows: list[dict]) -> dict:
 def run_obstacle_benchmark(
     tasks: tuple[str, ...] = ("pour", "safe_place"),
     cases: int = 30,
-    validation_cases: int = 8,
+    validation_cases: int = 20,
     samples: int = 5,
     out_dir=None,
     cache: str | Path = "runs/obstacles",
@@ -207,6 +242,37 @@ def _markdown(data: dict) -> str:
             f"| {name} | {entry['obstacle']} | {entry['scale']:g} | {s['scenes']} | {_percent(s, 'plain_contact')} | "
             f"{_percent(s, 'past_contact')} | {reduction} | {_percent(s, 'plain_success')} | {_percent(s, 'past_success')} | "
             f"{s['plain_seconds_median']:.1f} | {s['past_seconds_median']:.1f} ({s['time_ratio']:.2f}x) |"
+        )
+    lines += [
+        "",
+        "The rank-0 sample (the trajectory `cpmlang run` puts first; with `clear`, samples that keep it go first):",
+        "",
+        "| task | touches B: plain | with clear | reduction | success: plain | with clear |",
+        "|---|---|---|---:|---|---|",
+    ]
+    for name, entry in data["tasks"].items():
+        s = entry["summary"]
+        reduction = f"{100 * s['rank0_contact_reduction']:.0f}%" if s["rank0_contact_reduction"] is not None else "n/a"
+        lines.append(
+            f"| {name} | {_percent(s, 'plain_rank0_contact')} | {_percent(s, 'past_rank0_contact')} | {reduction} | "
+            f"{_percent(s, 'plain_rank0_success')} | {_percent(s, 'past_rank0_success')} |"
+        )
+    lines += [
+        "",
+        "With clear - plain, paired per scene (points; 95% bootstrap interval over scenes; *ahead* when the interval says clear is better, fewer touches or more successes, *behind* when worse, else *tie*):",
+        "",
+        "| task | touches B, all samples | touches B, rank 0 | success, all samples | success, rank 0 |",
+        "|---|---|---|---|---|",
+    ]
+    for name, entry in data["tasks"].items():
+        s = entry["summary"]
+
+        def paired(key: str) -> str:
+            low, high = s[f"{key}_difference_interval"]
+            return f"{100 * s[f'{key}_difference']:+.1f} [{100 * low:+.1f}, {100 * high:+.1f}] ({s[f'{key}_difference_verdict']})"
+
+        lines.append(
+            f"| {name} | {paired('contact')} | {paired('rank0_contact')} | {paired('success')} | {paired('rank0_success')} |"
         )
     lines += [
         "",

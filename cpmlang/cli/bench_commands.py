@@ -46,10 +46,10 @@ def register(subparsers) -> None:
     obstacles.add_argument("--tasks", nargs="+", choices=("pour", "safe_place"), default=["pour", "safe_place"])
     obstacles.add_argument("--cases", type=positive_int, default=30, help="test scenes per task")
     obstacles.add_argument(
-        "--validation-cases", type=positive_int, default=8, help="scenes per task the guidance scale is chosen on"
+        "--validation-cases", type=positive_int, default=20, help="scenes per task the guidance scale is chosen on"
     )
     obstacles.add_argument("--samples", type=positive_int, default=5)
-    obstacles.add_argument("--cache", default="runs/obstacles", help="per-scene results, so a killed run resumes")
+    obstacles.add_argument("--cache", default="runs/obstacles", help="per-scene results of this commit, so a killed run resumes")
     obstacles.add_argument("--out", default=None, help="results folder (default results/)")
     obstacles.set_defaults(func=_obstacles)
 

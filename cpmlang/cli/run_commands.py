@@ -47,8 +47,16 @@ def register(subparsers) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="scale of the analytic constraints' guidance (clear, above, upright), >= 0; 0 turns it off "
-        "(default: cpmlang.compose.analytic.GUIDANCE_SCALE)",
+        help="scale of the analytic constraints' guidance during sampling (clear, above, upright, level), >= 0; "
+        "0 turns it off (default: cpmlang.compose.analytic.GUIDANCE_SCALE)",
+    )
+    run.add_argument(
+        "--projection-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="at most N steps that move a sample still breaking an analytic constraint out of it after sampling, "
+        ">= 0; 0 turns the projection off (default: cpmlang.compose.analytic.PROJECTION_STEPS)",
     )
     run.add_argument("--out", default=None, help="trajectory file (default: <skill>-traj.json)")
     run.add_argument(
@@ -175,9 +183,11 @@ def _run(args) -> int:
     try:
         if args.guidance_scale is not None and not (math.isfinite(args.guidance_scale) and args.guidance_scale >= 0):
             raise CpmError(f"--guidance-scale: expected a finite number >= 0, got {args.guidance_scale:g}")
+        if args.projection_steps is not None and args.projection_steps < 0:
+            raise CpmError(f"--projection-steps: expected a whole number >= 0, got {args.projection_steps}")
         result = run_skill(
             graph, scene, num_samples=args.samples, seed=args.seed, sampler=args.sampler, steps=args.steps,
-            guidance_scale=args.guidance_scale,
+            guidance_scale=args.guidance_scale, projection_steps=args.projection_steps,
         )  # fmt: skip
     except (MissingPartError, SkillErrors) as error:
         if not segmented:

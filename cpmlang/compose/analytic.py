@@ -19,10 +19,12 @@ options) -> (K,)`` of
 
 Energies are written to be about 1 at a violation of one length scale (:data:`LENGTH_SCALE`),
 so one guidance scale fits them all. The shipped ones: :func:`clear`, :func:`above`,
-:func:`upright`. An energy may carry a ``reach``, ``energy.reach(options) -> metres`` (clear's
+:func:`upright`, :func:`level`. An energy may carry a ``reach``, ``energy.reach(options) -> metres`` (clear's
 is its margin): it promises to be 0 wherever every point of F's part is farther than that from
 the other part's bounding box, and the guidance then skips, before interpolating any path, the
-samples that cannot come that near (:meth:`GuidanceTerm.may_violate`).
+samples that cannot come that near (:meth:`GuidanceTerm.may_violate`). An energy may also carry a
+``prepare``, ``energy.prepare(object_points) -> object``, run once per run; the energy then
+receives that object in place of the points (clear's is the other part's convex hull).
 
 **Guidance** (:class:`Guidance`). The composed sampler's state ``u`` (K, 2, 6) is noisy; the
 energy is taken at its denoised estimate ``x0(u) = (u - sqrt(1 - abar_t) eps) / sqrt(abar_t)``
@@ -34,6 +36,15 @@ gradient, as classifier guidance moves it along a classifier's log-likelihood:
 so each step of any sampler built on the noise prediction (DDPM, DDIM) also descends the
 energy, by an amount that shrinks with the noise level as the score's own scale does. A scale
 (or every weight) of 0 leaves the noise, and so the samples, exactly unchanged.
+
+**Projection** (:func:`project`). Because the push fades with the noise, the last denoising
+steps can leave a sample a few millimetres inside B; after sampling, each sample that still
+breaks a relation takes up to :data:`PROJECTION_STEPS` steps of :data:`PROJECTION_STEP` down
+the energy's gradient. Samples that keep every relation are not moved. Chosen on the obstacle
+benchmark's 20 validation pour scenes (`studies/clear_validation.py`): of 100 samples, 26 of
+the plain skill's touched B; with ``clear`` as guidance alone (scale 1) 11, guidance and 8
+projection steps 3, 8 projection steps alone 7, 16 steps alone on 256 of F's points 1, at the
+best mean score of them all.
 """
 
 from __future__ import annotations
@@ -56,8 +67,11 @@ __all__ = [
     "above",
     "clear",
     "interpolate_transforms",
+    "level",
     "load_energy",
     "phase_fractions",
+    "project",
+    "solid_hull",
     "upright",
 ]
 
@@ -65,17 +79,20 @@ LENGTH_SCALE = 0.01  # m: an energy is ~1 at a violation of this size
 PATH_FRACTIONS = 8  # fractions of the path where a ``path`` energy is evaluated
 GUIDANCE_SCALE = 1.0  # the default scale of every analytic constraint's guidance
 OBJECT_POINTS = 256  # at most this many points of the other object's part enter a distance
-FUNCTION_POINTS = 64  # ... and of F's part
+FUNCTION_POINTS = 256  # ... and of F's part
+PROJECTION_STEPS = 16  # at most this many steps of the final projection (Guidance.project)
+PROJECTION_STEP = 0.005  # m: how far one projection step moves F's farthest point
 
 
-def phase_fractions(phase: str) -> Tensor:
-    """The fractions (M,) of the path where an energy of ``phase`` is evaluated."""
+def phase_fractions(phase: str, until: float = 1.0) -> Tensor:
+    """The fractions (M,) of the path where an energy of ``phase`` is evaluated; ``until`` ends
+    a ``path`` phase early (``level(F) until 0.5``: the first half of the path)."""
     if phase == "start":
         return torch.zeros(1, dtype=torch.float64)
     if phase == "end":
         return torch.ones(1, dtype=torch.float64)
     if phase == "path":
-        return torch.linspace(0.0, 1.0, PATH_FRACTIONS, dtype=torch.float64)
+        return torch.linspace(0.0, float(until), PATH_FRACTIONS, dtype=torch.float64)
     raise CpmError(f"unknown phase '{phase}': expected start, end or path")
 
 
@@ -92,34 +109,44 @@ def _moved(transforms: Tensor, points: Tensor) -> Tensor:
     return torch.einsum("kmij,pj->kmpi", transforms[..., :3, :3], points) + transforms[..., None, :3, 3]
 
 
+def solid_hull(object_points: Tensor) -> Tensor:
+    """The facet planes (H, 4) of the convex hull of ``object_points`` (Q, 3): rows ``(n, b)``
+    with unit outward normals ``n``, so ``max_h (n_h . p + b_h)`` is negative inside the hull
+    and, outside, a lower bound on the distance to it (:func:`clear`'s ``prepare``)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    points = object_points.detach().double().numpy()
+    try:
+        equations = ConvexHull(points).equations
+    except (QhullError, ValueError):  # flat or too few points: joggled, still a hull
+        try:
+            equations = ConvexHull(points, qhull_options="QJ").equations
+        except (QhullError, ValueError) as error:
+            raise CpmError(f"clear: cannot build a solid from {len(points)} points of the other part ({error})") from None
+    return torch.from_numpy(equations).to(object_points)
+
+
 def clear(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
     """``clear(part(F), part(B)) margin M``: every point of F's part stays at least ``margin``
-    from the other part's points. Energy: the mean over evaluated poses of the sum over F's
-    points of ``(max(0, margin - d) / LENGTH_SCALE)^2``, ``d`` the distance to the nearest point
-    of the other part."""
+    outside the other part, taken as a solid: the convex hull of its points (so F may not
+    pass through a glass's bowl, nor under it beside the stem; a cloud's points alone have
+    no inside, and a point of F that got inside B would be pushed deeper by the distance to
+    B's nearest point). Energy: the mean over evaluated poses of the sum over F's points of
+    ``(max(0, margin - d) / LENGTH_SCALE)^2``, ``d`` the signed distance to the hull (negative
+    inside; outside, a lower bound on the distance, exact beside a facet).
+
+    ``object_points`` here are the hull's planes (H, 4), :func:`solid_hull` of the part's
+    points, computed once per run (``clear.prepare``)."""
     if object_points is None:
         raise CpmError("clear needs a part of the other object")
     margin = float(options.get("margin", 0.01))
-    with torch.no_grad():
-        # Which of F's points are too close, and to which point of the other part, found without
-        # the graph: only F's points inside the other part's box widened by the margin can be,
-        # and the distance to the nearest point has the gradient of the distance to the part
-        # (almost everywhere). Only those points then enter the graph, few once sampling is under way.
-        moved = _moved(transforms.detach(), function_points).reshape(-1, 3)  # (K M P, 3)
-        low, high = object_points.amin(dim=0) - margin, object_points.amax(dim=0) + margin
-        near = ((moved >= low) & (moved <= high)).all(dim=-1).nonzero()[:, 0]
-        nearest = torch.cdist(moved[near][None].float(), object_points[None].float())[0].argmin(dim=-1)
-        close = (moved[near] - object_points[nearest]).norm(dim=-1) < margin
-        near, nearest = near[close], nearest[close]
-    num_poses, num_points = transforms.shape[1], len(function_points)
-    sample, pose = near // (num_poses * num_points), near // num_points % num_poses
-    points = function_points[near % num_points]
-    chosen = transforms[sample, pose]  # (n, 4, 4)
-    distance = ((chosen[:, :3, :3] @ points[:, :, None])[..., 0] + chosen[:, :3, 3] - object_points[nearest]).norm(dim=-1)
-    violation = (torch.relu(margin - distance) / LENGTH_SCALE) ** 2
-    return transforms.new_zeros(len(transforms)).index_add(0, sample, violation) / num_poses
+    normals, offsets = object_points[:, :3], object_points[:, 3]
+    moved = _moved(transforms, function_points)  # (K, M, P, 3)
+    distance = (moved @ normals.T + offsets).amax(dim=-1)  # (K, M, P)
+    return ((torch.relu(margin - distance) / LENGTH_SCALE) ** 2).sum(dim=-1).mean(dim=-1)
 
 
+clear.prepare = solid_hull
 clear.reach = lambda options: float(options.get("margin", 0.01))
 
 
@@ -144,6 +171,22 @@ def upright(transforms: Tensor, function_points: Tensor, object_points: Tensor |
 
     cosine = transforms[..., 2, 2]  # the vertical's image, projected on the vertical
     return ((1.0 - cosine) / (1.0 - math.cos(math.radians(10.0)))).mean(dim=-1)
+
+
+LEVEL_TOLERANCE_DEG = 10.0  # level(F): the tilt F may take before the energy rises
+
+
+def level(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
+    """``level(F) until U``: F tilts at most :data:`LEVEL_TOLERANCE_DEG` from the orientation
+    it was observed in (it may turn about the vertical), e.g. over the first part of a pour's
+    path so nothing spills on the way. A hinge, unlike :func:`upright`: zero within the
+    tolerance. Energy: ``(max(0, c_tol - cos(tilt)) / (1 - c_tol))^2`` averaged over the
+    evaluated poses, ``c_tol`` the tolerance's cosine: 1 at a ~14-degree tilt."""
+    import math
+
+    tolerance = math.cos(math.radians(LEVEL_TOLERANCE_DEG))
+    cosine = transforms[..., 2, 2]
+    return ((torch.relu(tolerance - cosine) / (1.0 - tolerance)) ** 2).mean(dim=-1)
 
 
 def load_energy(entry: str) -> Callable:
@@ -181,10 +224,15 @@ class GuidanceTerm:
     object_points: Tensor | None
     options: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        prepare = getattr(self.energy, "prepare", None)
+        self._prepared = prepare(self.object_points) if prepare is not None and self.object_points is not None else None
+
     def __call__(self, poses: Tensor, centre: Tensor) -> Tensor:
         """The energy (K,) of world key poses ``poses`` (K, 2, 4, 4), differentiable."""
         transforms = interpolate_transforms(poses, self.fractions, centre)
-        return self.energy(transforms, self.function_points, self.object_points, self.options)
+        other = self.object_points if self._prepared is None else self._prepared
+        return self.energy(transforms, self.function_points, other, self.options)
 
     def may_violate(self, poses: Tensor, centre: Tensor) -> Tensor:
         """Which samples (K,) of world key poses (K, 2, 4, 4) can have a positive energy.
@@ -214,20 +262,29 @@ class Guidance:
         scale: the guidance scale (0: no guidance, exactly).
     """
 
-    def __init__(self, terms: list[GuidanceTerm], centre: Tensor, scale: float = GUIDANCE_SCALE):
+    def __init__(
+        self, terms: list[GuidanceTerm], centre: Tensor, scale: float = GUIDANCE_SCALE, projection_steps: int = PROJECTION_STEPS
+    ):
         self.terms = [term for term in terms if term.weight != 0]
         self.centre = centre.double()
         self.scale = float(scale)
+        self.projection_steps = int(projection_steps)
 
     @property
     def active(self) -> bool:
+        """Whether the guidance moves the sampler's noise (terms and a scale other than 0)."""
         return bool(self.terms) and self.scale != 0
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the analytic constraints act at all: by guidance, by projection or both."""
+        return bool(self.terms) and (self.scale != 0 or self.projection_steps > 0)
 
     def energy(self, poses: Tensor) -> Tensor:
         """The weighted energy (K,) of world key poses (K, 2, 4, 4)."""
         return sum(term.weight * term(poses, self.centre) for term in self.terms)
 
-    def _energy_where_possible(self, poses: Tensor) -> Tensor:
+    def energy_where_possible(self, poses: Tensor) -> Tensor:
         """:meth:`energy`, evaluated only for the samples that some term may violate (the
         others' energy is exactly 0, and so is its gradient)."""
         total = poses.new_zeros(len(poses))
@@ -253,8 +310,53 @@ class Guidance:
         # energy is positive (late in sampling, usually) there is no backward pass at all.
         with torch.enable_grad():
             state = u.requires_grad_(True)
-            energy = self._energy_where_possible(to_world((state - sigma * eps) / alpha_bar.sqrt()))
+            energy = self.energy_where_possible(to_world((state - sigma * eps) / alpha_bar.sqrt()))
             if not bool((energy > 0).any()):
                 return eps
             (gradient,) = torch.autograd.grad(energy.sum(), state)
         return eps + self.scale * sigma * torch.nan_to_num(gradient)
+
+    def project(self, poses: Tensor) -> Tensor:
+        """:func:`project` of sampled key poses (K, 2, 4, 4) with this run's ``projection_steps``."""
+        return project(self, poses, self.projection_steps)
+
+
+def _about_centres(delta: Tensor, poses: Tensor, centre: Tensor) -> Tensor:
+    """Key poses (K, 2, 4, 4) moved by world twists ``delta`` (K, 2, 6) = (translation,
+    rotation) taken about F's observed centre where each key pose puts it."""
+    from cpmlang.geometry import se3_exp, translation
+
+    where = poses[..., :3, :3] @ centre + poses[..., :3, 3]
+    return translation(where) @ se3_exp(delta) @ translation(-where) @ poses
+
+
+def project(guidance: Guidance, poses: Tensor, steps: int = PROJECTION_STEPS, step: float = PROJECTION_STEP) -> Tensor:
+    """Samples moved out of violation after sampling: key poses (K, 2, 4, 4) float64.
+
+    Guidance fades with the noise (its push is ``scale * sqrt(1 - abar_t)``), so the last
+    denoising steps can leave a sample slightly inside B. Each projection step moves every
+    sample that still breaks a relation against the energy's gradient, by ``step`` at F's
+    farthest point (a twist about F's centre; a rotation counted by the arc it sweeps at F's
+    radius), until no energy is positive or ``steps`` are done. Samples that keep every
+    relation are returned unchanged, exactly."""
+    if not guidance.terms or steps <= 0:
+        return poses
+    radius = max(float((term.function_points - guidance.centre).norm(dim=-1).max()) for term in guidance.terms)
+    radius = max(radius, step)
+    current = poses.detach().double().clone()
+    for _ in range(steps):
+        with torch.enable_grad():
+            delta = torch.zeros(*current.shape[:2], 6, dtype=torch.float64, requires_grad=True)
+            energy = guidance.energy_where_possible(_about_centres(delta, current, guidance.centre))
+            violating = energy.detach() > 0
+            if not bool(violating.any()):
+                break
+            (gradient,) = torch.autograd.grad(energy.sum(), delta)
+        # one step of length `step` (at F's farthest point) along the steepest descent
+        scaled = torch.cat([gradient[..., :3], gradient[..., 3:] / radius], dim=-1)
+        length = scaled.norm(dim=-1).amax(dim=-1).clamp(min=1e-12)[:, None, None]  # (K, 1, 1)
+        move = -step * scaled / length
+        move = torch.cat([move[..., :3], move[..., 3:] / radius], dim=-1)
+        moved = _about_centres(move[violating], current[violating], guidance.centre)
+        current[violating] = moved
+    return current

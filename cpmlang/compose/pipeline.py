@@ -77,14 +77,14 @@ def build_terms(used, scene, primitives: dict, seed: int = 0) -> list[Constraint
     return terms
 
 
-def build_guidance(used, scene, registry=None, scale: float | None = None, seed: int = 0):
+def build_guidance(used, scene, registry=None, scale: float | None = None, seed: int = 0, projection_steps: int | None = None):
     """The :class:`~cpmlang.compose.analytic.Guidance` of the used analytic constraints (``None``
     when there are none): each one's energy, phase and part points (at most
     :data:`~cpmlang.compose.analytic.FUNCTION_POINTS` of F's part and
     :data:`~cpmlang.compose.analytic.OBJECT_POINTS` of the other's)."""
     from cpmlang.compose import analytic
     from cpmlang.geometry.points import resample_indices
-    from cpmlang.lang.graph import WHOLE
+    from cpmlang.lang.graph import UNTIL, WHOLE
     from cpmlang.registry import Registry
 
     chosen = [c for c in used if c.is_analytic]
@@ -111,14 +111,19 @@ def build_guidance(used, scene, registry=None, scale: float | None = None, seed:
                 constraint.relation,
                 constraint.weight,
                 analytic.load_energy(spec.energy),
-                analytic.phase_fractions(constraint.phase),
+                analytic.phase_fractions(constraint.phase, dict(constraint.options).get(UNTIL, 1.0)),
                 points(scene.function, constraint.function_part, analytic.FUNCTION_POINTS),
                 other,
                 dict(constraint.options),
             )
         )
     centre = torch.from_numpy(scene.function.points.astype(np.float64).mean(axis=0))
-    return analytic.Guidance(terms, centre, analytic.GUIDANCE_SCALE if scale is None else scale)
+    return analytic.Guidance(
+        terms,
+        centre,
+        analytic.GUIDANCE_SCALE if scale is None else scale,
+        analytic.PROJECTION_STEPS if projection_steps is None else projection_steps,
+    )
 
 
 def select_for_scene(graph, scene):
@@ -143,6 +148,7 @@ def run_skill(
     composition: str = "pullback",
     ranking: str = "start",
     guidance_scale: float | None = None,
+    projection_steps: int | None = None,
 ) -> RunResult:
     """Sample ``num_samples`` trajectories of a compiled skill in a scene, best first.
 
@@ -150,7 +156,9 @@ def run_skill(
     ``steps`` replaces its step count. ``composition="sum"`` is the paper's direct sum (ablation); ``ranking`` is the contact
     term of :func:`cpmlang.compose.ranking.rank_samples` (``"start"`` or ``"path"``).
     ``guidance_scale`` scales the analytic constraints' guidance (default
-    :data:`cpmlang.compose.analytic.GUIDANCE_SCALE`; 0 turns it off exactly).
+    :data:`cpmlang.compose.analytic.GUIDANCE_SCALE`; 0 turns it off exactly) and
+    ``projection_steps`` bounds the projection after sampling (default
+    :data:`cpmlang.compose.analytic.PROJECTION_STEPS`; 0 turns it off).
     """
     used, dropped = select_for_scene(graph, scene)
     if all(c.is_analytic for c in used):
@@ -167,12 +175,14 @@ def run_skill(
     torch.manual_seed(seed)
     start = time.perf_counter()
     spec = get_sampler(sampler, steps)
-    guidance = build_guidance(used, scene, registry, scale=guidance_scale, seed=seed)
+    guidance = build_guidance(used, scene, registry, scale=guidance_scale, seed=seed, projection_steps=projection_steps)
     composed = ComposedSampler(build_terms(used, scene, primitives, seed), composition=composition, guidance=guidance)
     poses = composed.sample(num_samples * spec.oversample, seed=seed, sampler=spec, naive=naive)
+    if guidance is not None:
+        poses = guidance.project(poses)
     if rank or spec.oversample > 1:  # an oversampling sampler keeps the best ranked
         order, scores = rank_samples(composed, poses, scene.function.points, scene.anchor.points, seed=seed, contact=ranking)
-        if guidance is not None and guidance.active:
+        if guidance is not None and guidance.enabled:
             # Samples that break an analytic relation (F touching B) go after those that keep
             # them all, each group in the learned ranking's order.
             with torch.no_grad():

@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from cpmlang.lang.errors import SkillCheckError, SkillError, SkillNameError, close_matches, did_you_mean
-from cpmlang.lang.graph import WHOLE, constraint_key
+from cpmlang.lang.graph import UNTIL, WHOLE, constraint_key
 from cpmlang.lang.parser import KEYWORDS
 from cpmlang.lang.syntax import ConstraintExpr, Override, Require, SkillFile, Span
 from cpmlang.registry import ANCHOR, FUNCTION, STATIC, Registry
@@ -330,6 +330,28 @@ def _check_modifiers(statement: Require | Override, spec, result: Resolved, erro
     written: set[str] = set()
     for option in statement.options:
         name = option.name.name
+        if name == UNTIL:  # a phase's end, not a relation's number: any relation with a path takes it
+            if "path" not in spec.phases:
+                ok = False
+                error(SkillCheckError, f"'until' limits a path; {spec.name} applies at {', '.join(spec.phases)}", option.span)
+            elif phase != "path":
+                ok = False
+                error(
+                    SkillCheckError,
+                    f"'until' limits the path, but this constraint applies at {phase}",
+                    option.span,
+                    hint="delete 'until' or write 'at path'",
+                )
+            elif name in written:
+                ok = False
+                error(SkillCheckError, "option 'until' is written twice", option.span, hint="delete one of them")
+            elif not math.isfinite(option.value) or not 0 < option.value <= 1:
+                ok = False
+                error(SkillCheckError, f"'until' must be a fraction of the path in (0, 1], got {option.value:g}", option.span)
+            else:
+                options[name] = option.value
+            written.add(name)
+            continue
         if name not in spec.options:
             ok = False
             takes = f"it takes {', '.join(spec.options)}" if spec.options else "it takes no options"

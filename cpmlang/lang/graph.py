@@ -21,6 +21,7 @@ from cpmlang.lang.syntax import Span
 FUNCTION = "function"
 ANCHOR = "anchor"
 WHOLE = "*"
+UNTIL = "until"  # the option that ends a path phase early, ``level(F) until 0.5``: a fraction of the path
 """The part name of a whole-object argument (``clear(F, B)``): every point of the object."""
 
 

@@ -98,7 +98,7 @@ class Weight:
 
 @dataclass(frozen=True)
 class Option:
-    """``margin NUMBER`` or ``by NUMBER`` after an analytic constraint."""
+    """``margin NUMBER``, ``by NUMBER`` or ``until NUMBER`` after an analytic constraint."""
 
     name: Identifier
     value: float
@@ -109,7 +109,7 @@ class Option:
 @dataclass(frozen=True)
 class Require:
     """A constraint the skill adds: ``[optional] relation(...)`` and its modifiers:
-    ``[weight W]``, ``[at PHASE]`` and options (``margin M``, ``by D``), in any order.
+    ``[weight W]``, ``[at PHASE]`` and options (``margin M``, ``by D``, ``until F``), in any order.
 
     ``weights``, ``phases`` and ``options`` keep everything written (the checker refuses a
     modifier written twice); :attr:`weight` and :attr:`phase` are the first of each.

@@ -30,6 +30,7 @@ _TERMINALS = {
     "AT": "'at'",
     "MARGIN": "'margin'",
     "BY": "'by'",
+    "UNTIL": "'until'",
     "LPAR": "'('",
     "RPAR": "')'",
     "COMMA": "','",
@@ -43,7 +44,7 @@ _TERMINALS = {
 }
 
 _STATEMENT_FORMS = (
-    "a statement is '[optional] CONSTRAINT [weight W] [at PHASE] [margin M] [by D]', 'drop CONSTRAINT' or "
+    "a statement is '[optional] CONSTRAINT [weight W] [at PHASE] [margin M] [by D] [until F]', 'drop CONSTRAINT' or "
     "'override [optional|required] CONSTRAINT [weight W] ...'"
 )
 

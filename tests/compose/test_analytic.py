@@ -32,7 +32,7 @@ def _energy_of_tangent(term, xi, centre):
 
 @pytest.mark.parametrize(
     "relation,options,phase",
-    [("clear", {"margin": 0.05}, "path"), ("above", {"by": 0.1}, "start"), ("upright", {}, "end")],
+    [("clear", {"margin": 0.05}, "path"), ("above", {"by": 0.1}, "start"), ("upright", {}, "end"), ("level", {}, "path")],
 )
 def test_energy_gradient_matches_finite_differences(relation, options, phase):
     generator = torch.Generator().manual_seed(1)
@@ -44,7 +44,7 @@ def test_energy_gradient_matches_finite_differences(relation, options, phase):
         getattr(analytic, relation),
         analytic.phase_fractions(phase),
         function_points,
-        None if relation == "upright" else object_points,
+        None if relation in ("upright", "level") else object_points,
         options,
     )
     centre = function_points.mean(dim=0)
@@ -78,6 +78,49 @@ def test_reach_rules_out_only_samples_whose_clear_energy_is_zero():
     possible, energy = term.may_violate(poses, centre), term(poses, centre)
     assert bool((energy[~possible] == 0).all())  # ruled out: exactly zero
     assert bool((~possible).any()) and bool((energy[possible] > 0).any())  # the test means something
+
+
+def _sphere(radius: float, count: int = 200) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(7)
+    directions = torch.randn(count, 3, generator=generator, dtype=torch.float64)
+    return radius * directions / directions.norm(dim=-1, keepdim=True)
+
+
+def test_clear_takes_the_other_part_as_a_solid():
+    shell = _sphere(0.05)  # a hollow ball's surface: its centre is 5 cm from every point
+    term = analytic.GuidanceTerm(
+        "clear",
+        1.0,
+        analytic.clear,
+        analytic.phase_fractions("start"),
+        torch.zeros(1, 3, dtype=torch.float64),
+        shell,
+        {"margin": 0.02},
+    )
+    poses = torch.eye(4, dtype=torch.float64).repeat(2, 2, 1, 1)
+    poses[1, :, 0, 3] = 0.08  # 3 cm outside the ball: clear by more than the margin
+    energy = term(poses, torch.zeros(3, dtype=torch.float64))
+    assert float(energy[0]) > 40  # inside the solid: 7 cm short of the margin, (7 cm / 1 cm)^2 = 49
+    assert float(energy[1]) == 0.0
+
+
+def test_projection_moves_breakers_out_and_keepers_not_at_all():
+    generator = torch.Generator().manual_seed(8)
+    function_points = 0.02 * torch.randn(30, 3, generator=generator, dtype=torch.float64)
+    term = analytic.GuidanceTerm(
+        "clear", 1.0, analytic.clear, analytic.phase_fractions("path"), function_points, _sphere(0.04), {"margin": 0.01}
+    )
+    guidance = analytic.Guidance([term], function_points.mean(dim=0), 1.0)
+    poses = torch.eye(4, dtype=torch.float64).repeat(4, 2, 1, 1)
+    poses[:, :, 0, 3] = torch.tensor([0.06, 0.07, 0.2, 0.3], dtype=torch.float64)[:, None]  # the first two graze the ball
+    before = guidance.energy(poses)
+    assert bool((before[:2] > 0).all()) and bool((before[2:] == 0).all())
+    projected = guidance.project(poses)
+    assert bool((guidance.energy(projected) == 0).all())
+    torch.testing.assert_close(projected[2:], poses[2:], atol=0, rtol=0)
+    centre = guidance.centre
+    moved = (projected[:2, :, :3, :3] @ centre + projected[:2, :, :3, 3]) - (poses[:2, :, :3, :3] @ centre + poses[:2, :, :3, 3])
+    assert float(moved.norm(dim=-1).max()) <= analytic.PROJECTION_STEPS * analytic.PROJECTION_STEP + 1e-9  # F's centre
 
 
 def _guidance(scale: float, weight: float = 1.0) -> analytic.Guidance:

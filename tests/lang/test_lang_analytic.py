@@ -63,6 +63,11 @@ def test_modifiers_format_and_parse_back():
         ("clear(body(F), body(B)) margin 0.1 margin 0.2", "option 'margin' is written twice"),
         ("clear(body(F), body(B)) at start at end", "a constraint has one phase"),
         ("tilt(body(F), body(A)) at start", "'at' applies to analytic relations only"),
+        ("level(F) until 1.5", "'until' must be a fraction of the path in (0, 1], got 1.5"),
+        ("level(F) until 0", "'until' must be a fraction of the path in (0, 1], got 0"),
+        ("level(F) at start until 0.5", "'until' limits the path, but this constraint applies at start"),
+        ("level(F) until 0.5 until 0.3", "option 'until' is written twice"),
+        ("tilt(body(F), body(A)) until 0.5", "'until' applies to analytic relations only"),
     ],
 )
 def test_analytic_errors(registry, body, message):
@@ -99,3 +104,16 @@ def test_whole_objects_are_arguments_of_analytic_relations(registry):
     )
     with pytest.raises(SkillCheckError, match="align relates parts: write a part of F"):
         load_skill_source("skill s(F, A) {\n    align(F, rim(A))\n}\n", "s.cpm", registry)
+
+
+def test_until_ends_a_path_phase(registry):
+    from cpmlang.compose.analytic import PATH_FRACTIONS, phase_fractions
+
+    graph = load_skill_source("skill s(F, A) {\n    align(rim(F), rim(A))\n    level(F) until 0.5\n}\n", "s.cpm", registry)
+    level = graph.constraints[1]
+    assert (level.relation, level.phase, level.options) == ("level", "path", (("until", 0.5),))
+    assert level.to_dict()["options"] == {"until": 0.5}
+    text = format_skill(parse("skill s(F, A) {\n    level(F) until 0.5\n}\n"))
+    assert text.splitlines()[1] == "    level(F) until 0.5"
+    fractions = phase_fractions("path", 0.5)
+    assert len(fractions) == PATH_FRACTIONS and float(fractions[0]) == 0.0 and float(fractions[-1]) == 0.5

@@ -135,6 +135,7 @@ def test_primitives(capsys):
         "clear",
         "contain",
         "facing_up",
+        "level",
         "place",
         "tilt",
         "touch",

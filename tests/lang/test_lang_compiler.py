@@ -162,7 +162,7 @@ def test_all_name_errors_at_once(registry):
 def test_unknown_name_lists_known_names_when_nothing_is_close(registry):
     with pytest.raises(SkillNameError) as caught:
         load_skill_source("skill s(F, A) { zzzzz(rim(F), rim(A)) }", registry=registry)
-    assert "known relations: above, align, clear, contain, facing_up, place, tilt, touch, upright" in caught.value.message
+    assert "known relations: above, align, clear, contain, facing_up, level, place, tilt, touch, upright" in caught.value.message
 
 
 @pytest.mark.parametrize(

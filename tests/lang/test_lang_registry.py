@@ -16,7 +16,7 @@ from cpmlang.registry import PrimitiveSpec, Registry, RegistryError, UnknownPrim
 from .conftest import PRIMITIVES, REPO
 
 PAPER_RELATIONS = ["align", "contain", "facing_up", "place", "tilt", "touch"]
-ANALYTIC_RELATIONS = ["above", "clear", "upright"]
+ANALYTIC_RELATIONS = ["above", "clear", "level", "upright"]
 SHIPPED_RELATIONS = sorted(PAPER_RELATIONS + ANALYTIC_RELATIONS)
 
 GOOD = """\
