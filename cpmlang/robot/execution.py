@@ -15,14 +15,15 @@ poses, docs/formats.md) and does what a robot would:
    start (:func:`~cpmlang.robot.motion.plan_grasp`).
 4. **Physics**: the arm follows the plan under position control and holds F by friction
    (:mod:`cpmlang.robot.physics`).
-5. **The score**: F's executed key poses (where the arm really took F) are scored by the
-   task's own score, as ``cpmlang eval`` scores them, beside the score of the trajectory as
-   sampled (``teleported_score``). A pour's particles see F along the path between its
+5. **The score**: F's executed key poses (where the arm really took F) are scored as
+   ``cpmlang eval`` scores them (the task's score, and 0 when F touches another object of the
+   scene along the path), beside the score of the trajectory as sampled (``teleported_score``). A pour's particles see F along the path between its
    executed key poses; the gripper is not an obstacle for them.
 
 Every execution ends as one outcome of :data:`OUTCOMES`, never a traceback: ``executed`` with
 its score, or ``no_grasp``, ``unreachable`` (waypoint k), ``collision`` (the arm with A, the
-table or F, at waypoint k), ``no_path``, ``dropped`` or ``slipped``. Waypoints are numbered as
+table, F or another object that stays, or F held with another object on the way to the
+trajectory, at waypoint k), ``no_path``, ``dropped`` or ``slipped``. Waypoints are numbered as
 in the trajectory file (k = 0 is the start pose, 19 the end). When no grasp works, the failure
 reported is that of the grasp that got farthest along the trajectory.
 
@@ -116,6 +117,7 @@ def execute_trajectory(
     from cpmlang.sim import TaskSimulator
     from cpmlang.sim.bullet import session
     from cpmlang.tasks import get_task, task_of
+    from cpmlang.tasks.scoring import score_on
 
     if hold not in HOLDS:
         raise CpmError(f"hold: expected one of {', '.join(HOLDS)}, got {hold!r}")
@@ -170,7 +172,7 @@ def execute_trajectory(
     except PlanFailure as failure:
         return Execution(failure.outcome, failure.message, failure.waypoint, **where, seconds=clock.lap("physics"))
     clock.lap("physics")
-    executed, teleported = task.score(simulator, executed_poses), task.score(simulator, poses)
+    executed, teleported = score_on(simulator, task, executed_poses), score_on(simulator, task, poses)
     return Execution(
         "executed",
         "the arm executed the trajectory",

@@ -81,12 +81,14 @@ def trajectory_path(simulator, poses: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 class KinematicWorld:
-    """The table, A, F (placed by hand) and the arm, in the session ``sim``, for checks."""
+    """The table, A, the other objects that stay (the scene's extras, by role), F (placed by
+    hand) and the arm, in the session ``sim``, for checks."""
 
     def __init__(self, sim, simulator, base_pose: np.ndarray):
         self.sim, self.simulator = sim, simulator
         self.table = sim.createMultiBody(0, sim.createCollisionShape(sim.p.GEOM_PLANE))
         self.anchor, self.function = simulator.bodies(sim, function_mass=0.0)
+        self.obstacles = simulator.extra_bodies(sim)
         self.place_function(np.eye(4))
         self.arm = Panda(sim, base_pose)
 
@@ -94,9 +96,13 @@ class KinematicWorld:
         """Put F where the trajectory transform ``transform`` takes it."""
         self.sim.set_pose(self.function, self.simulator.body_pose(transform))
 
-    def collision(self, q: np.ndarray, holding: Grasp | None = None, fingers_may_touch_f: bool = False) -> str | None:
+    def collision(
+        self, q: np.ndarray, holding: Grasp | None = None, fingers_may_touch_f: bool = False, on_trajectory: bool = False
+    ) -> str | None:
         """What the arm at ``q`` collides with, in words, or None. When ``holding``, F moves
-        with the hand (and may touch the hand and fingers that hold it)."""
+        with the hand (and may touch the hand and fingers that hold it) and must not touch the
+        other objects, except ``on_trajectory``: F touching one along the sampled trajectory is
+        the trajectory's failure, scored 0 as ``cpmlang eval`` scores it, not the arm's."""
         arm = self.arm
         arm.set_joints(q)
         pair = arm.self_collision()
@@ -105,6 +111,10 @@ class KinematicWorld:
         link = arm.touches(self.anchor)
         if link is not None:
             return f"the arm ({arm.link_name(link)}) collides with A"
+        for role, body in self.obstacles.items():
+            link = arm.touches(body)
+            if link is not None:
+                return f"the arm ({arm.link_name(link)}) collides with {role}"
         link = arm.touches(self.table, links=range(1, 11))  # the base and first link stand on it
         if link is not None:
             return f"the arm ({arm.link_name(link)}) collides with the table"
@@ -112,6 +122,9 @@ class KinematicWorld:
             self.place_function(arm.tool_pose() @ np.linalg.inv(holding.pose))
             if self.sim.interpenetrate(self.function, self.table):
                 return "F, held, collides with the table"
+            for role, body in self.obstacles.items() if not on_trajectory else ():
+                if self.sim.interpenetrate(self.function, body):
+                    return f"F, held, collides with {role}"
             link = arm.touches(self.function, links=range(-1, HAND_LINK))
             if link is not None:
                 return f"the arm ({arm.link_name(link)}) collides with the F it holds"
@@ -128,7 +141,10 @@ def usable_grasps(
     """The first ``limit`` (default all) of ``grasps`` whose gripper is free at the table pose
     and along the path, in their order, and how many were rejected on the way, for what."""
     sim = world.sim
-    rejected = {"F at the table pose": 0, "A or the table at the table pose": 0, "A or the table along the trajectory": 0}
+    stays = "A or the table" if not world.obstacles else f"A, {', '.join(world.obstacles)} or the table"
+    at_table, along = f"{stays} at the table pose", f"{stays} along the trajectory"
+    rejected = {"F at the table pose": 0, at_table: 0, along: 0}
+    others = [world.anchor, *world.obstacles.values()]
     usable, grippers = [], {}
     world.place_function(np.eye(4))
     order = [0, len(transforms) - 1, *range(1, len(transforms) - 1)]  # the key poses first: cheap rejections
@@ -146,10 +162,10 @@ def usable_grasps(
             gripper = grippers[key]
             if encloses_f or gripper.touches(grasp.pose, world.function):
                 rejected["F at the table pose"] += 1
-            elif Gripper.lowest(grasp.pose, grasp.opening) < -1e-3 or gripper.touches(grasp.pose, world.anchor):
-                rejected["A or the table at the table pose"] += 1
-            elif _blocked_along(gripper, grasp, [transforms[i] for i in order], world.anchor):
-                rejected["A or the table along the trajectory"] += 1
+            elif Gripper.lowest(grasp.pose, grasp.opening) < -1e-3 or any(gripper.touches(grasp.pose, b) for b in others):
+                rejected[at_table] += 1
+            elif _blocked_along(gripper, grasp, [transforms[i] for i in order], others):
+                rejected[along] += 1
             else:
                 usable.append(grasp)
         if limit is not None and len(usable) >= limit:
@@ -160,10 +176,13 @@ def usable_grasps(
     return usable, rejected
 
 
-def _blocked_along(gripper: Gripper, grasp: Grasp, transforms: list[np.ndarray], anchor: int) -> bool:
-    """Whether the gripper meets the table or A at any of the trajectory's ``transforms``."""
+def _blocked_along(gripper: Gripper, grasp: Grasp, transforms: list[np.ndarray], bodies: list[int]) -> bool:
+    """Whether the gripper meets the table or one of ``bodies`` (A and the other objects that
+    stay) at any of the trajectory's ``transforms``."""
     along = [grasp.at(t) for t in transforms]
-    return any(Gripper.lowest(p, grasp.opening) < -1e-3 for p in along) or any(gripper.touches(p, anchor) for p in along)
+    return any(Gripper.lowest(p, grasp.opening) < -1e-3 for p in along) or any(
+        gripper.touches(p, body) for p in along for body in bodies
+    )
 
 
 def _base_candidates(scene, poses: np.ndarray) -> list[np.ndarray]:
@@ -236,7 +255,12 @@ def plan_grasp(world: KinematicWorld, grasp: Grasp, transforms: np.ndarray, numb
     lifted = [_translation([0, 0, LIFT * f]) @ grasp.pose for f in fractions]
     lift = _chain(world, lifted, q_grasp, grasp, lambda k: ("lifting F", None))
     trajectory = _chain(
-        world, [grasp.at(t) for t in transforms], lift[-1], grasp, lambda k: (f"at waypoint {numbers[k]}", int(numbers[k]))
+        world,
+        [grasp.at(t) for t in transforms],
+        lift[-1],
+        grasp,
+        lambda k: (f"at waypoint {numbers[k]}", int(numbers[k])),
+        on_trajectory=True,
     )
     to_pregrasp = plan_motion(HOME, approach[0], lambda q: world.collision(q) is None, arm.lower, arm.upper, seed)
     if to_pregrasp is None:

@@ -69,6 +69,7 @@ class _Run:
         table = sim.createMultiBody(0, sim.createCollisionShape(sim.p.GEOM_PLANE))
         sim.changeDynamics(table, -1, lateralFriction=0.5)
         self.anchor, self.function = simulator.bodies(sim, function_mass=MASS[kind])
+        simulator.extra_bodies(sim)  # the other objects that stay: static, in the arm's and F's way
         self.observed = simulator.body_pose(np.eye(4))
         sim.set_pose(self.function, self.observed)
         # Bullet multiplies the two bodies' coefficients: F's are 1, so the fingers' are the pair's.
@@ -220,6 +221,8 @@ class _Recorder:
     def __init__(self, sim, simulator, function: int):
         self.sim, self.function, self.frames = sim, function, []
         _mesh_visual(sim, simulator.anchor.vertices, simulator.anchor.faces, [0.8, 0.5, 0.3, 1])
+        for extra in simulator.extras.values():
+            _mesh_visual(sim, extra.vertices, extra.faces, [0.6, 0.6, 0.6, 1])
         self.visual = _mesh_visual(
             sim, simulator.function.vertices - simulator.centre, simulator.function.faces, [0.3, 0.5, 0.9, 1]
         )

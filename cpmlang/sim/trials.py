@@ -170,6 +170,10 @@ class TaskSimulator:
         anchor = sim.convex_body(self._anchor_shape)
         return anchor, self.function_body(sim, function_mass)
 
+    def extra_bodies(self, sim) -> dict[str, int]:
+        """The other objects that stay (scene.extras) as static bodies of ``sim``, by role."""
+        return {role: sim.convex_body(shape) for role, shape in self._extra_shapes.items()}
+
     def function_body(self, sim, mass: float, pose: np.ndarray | None = None) -> int:
         """F alone as a body of ``sim`` (``mass`` kg, 0 for static) at the body pose ``pose``."""
         return sim.convex_body(self._function_shape, mass=mass, pose=pose)

@@ -169,3 +169,30 @@ def test_inverse_kinematics_from_afar_falls_back_on_ikpy(monkeypatch):
             if q is not None:
                 arm.set_joints(q)
                 assert arm.pose_error(target) is None and arm.within_limits(q)
+
+
+@pytest.mark.slow  # plans and executes a pour beside a wine glass (~50 s)
+def test_other_objects_are_obstacles_for_the_arm_and_scored_as_eval_scores():
+    from cpmlang.robot import OUTCOMES, execute_trajectory
+    from cpmlang.robot.motion import HOME, KinematicWorld
+    from cpmlang.sim import TaskSimulator, make_scene
+    from cpmlang.sim.bullet import session
+
+    scene = make_scene("mug", "bowl", 0, obstacle="wine_glass")
+    simulator = TaskSimulator(scene)
+    with session() as sim:
+        world = KinematicWorld(sim, simulator, pose_from(np.eye(3), np.array([1.0, 1.0, 0.0])))  # far from the objects
+        assert set(world.obstacles) == {"B"}
+        assert world.collision(HOME) is None
+        world.arm.set_joints(HOME)
+        hand = world.arm.tool_pose()
+        sim.set_pose(world.obstacles["B"], pose_from(np.eye(3), hand[:3, 3] + np.array([0.0, 0.0, 0.05])))  # on the wrist
+        problem = world.collision(HOME)
+        assert problem is not None and "collides with B" in problem, problem
+    from cpmlang.bench.world import reference_poses
+    from cpmlang.tasks import get_task
+
+    result = execute_trajectory(scene, reference_poses(get_task("pour"), scene, 0), "pour", seed=0)
+    assert result.outcome in OUTCOMES, result.summary()  # an outcome, never a traceback
+    if result.executable:  # scored as eval scores a scene with B: contact with B is looked for
+        assert "contact_with" in result.details["executed"]
