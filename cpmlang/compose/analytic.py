@@ -6,25 +6,13 @@ margin 0.02``: no point of F's body within 2 cm of B's along the path). Both kin
 registered alike (``primitives/<name>/spec.yaml``, ``kind: analytic``, :mod:`cpmlang.registry`)
 and written alike in a ``.cpm`` file.
 
-**The energies.** Each is a function ``energy(transforms, function_points, object_points,
-options) -> (K,)`` of
-
-* ``transforms`` (K, M, 4, 4): F's trajectory transforms (docs/formats.md, Poses) at the M
-  fractions of its phase: 0 for ``start``, 1 for ``end``, :data:`PATH_FRACTIONS` evenly
-  spaced fractions from 0 to 1 for ``path``, interpolated as the trajectory file's waypoints
-  are (:func:`interpolate_transforms`);
-* ``function_points`` (P, 3): the observed points of F's part (world frame, float64);
-* ``object_points`` (Q, 3) or ``None``: the points of the other object's part;
-* ``options``: the relation's numbers (``margin``, ``by``), defaults filled in.
-
-Energies are written to be about 1 at a violation of one length scale (:data:`LENGTH_SCALE`),
-so one guidance scale fits them all. The shipped ones: :func:`clear`, :func:`above`,
-:func:`upright`, :func:`level`. An energy may carry a ``reach``, ``energy.reach(options) -> metres`` (clear's
-is its margin): it promises to be 0 wherever every point of F's part is farther than that from
-the other part's bounding box, and the guidance then skips, before interpolating any path, the
-samples that cannot come that near (:meth:`GuidanceTerm.may_violate`). An energy may also carry a
-``prepare``, ``energy.prepare(object_points) -> object``, run once per run; the energy then
-receives that object in place of the points (clear's is the other part's convex hull).
+**The energies** live in :mod:`cpmlang.compose.energies` (their signature, units and the
+shipped ones); a spec names one as ``module:function`` (:func:`load_energy`). The path they
+see: :data:`PATH_FRACTIONS` evenly spaced fractions for ``path`` (up to ``until``), 0 for
+``start``, 1 for ``end``, interpolated as the trajectory file's waypoints are
+(:func:`interpolate_transforms`). An energy's optional ``reach`` lets the guidance skip the
+samples far from the other part (:meth:`GuidanceTerm.may_violate`); its optional ``prepare``
+runs once per run on the other part's points.
 
 **Guidance** (:class:`Guidance`). The composed sampler's state ``u`` (K, 2, 6) is noisy; the
 energy is taken at its denoised estimate ``x0(u) = (u - sqrt(1 - abar_t) eps) / sqrt(abar_t)``
@@ -56,6 +44,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from cpmlang.compose.energies import LENGTH_SCALE, above, clear, level, solid_hull, upright
 from cpmlang.errors import CpmError
 
 __all__ = [
@@ -75,7 +64,6 @@ __all__ = [
     "upright",
 ]
 
-LENGTH_SCALE = 0.01  # m: an energy is ~1 at a violation of this size
 PATH_FRACTIONS = 8  # fractions of the path where a ``path`` energy is evaluated
 GUIDANCE_SCALE = 1.0  # the default scale of every analytic constraint's guidance
 OBJECT_POINTS = 256  # at most this many points of the other object's part enter a distance
@@ -102,91 +90,6 @@ def interpolate_transforms(poses: Tensor, fractions: Tensor, centre: Tensor) -> 
     from cpmlang.geometry import geodesic_path
 
     return geodesic_path(poses, fractions, centre)
-
-
-def _moved(transforms: Tensor, points: Tensor) -> Tensor:
-    """``points`` (P, 3) moved by each transform: (K, M, P, 3)."""
-    return torch.einsum("kmij,pj->kmpi", transforms[..., :3, :3], points) + transforms[..., None, :3, 3]
-
-
-def solid_hull(object_points: Tensor) -> Tensor:
-    """The facet planes (H, 4) of the convex hull of ``object_points`` (Q, 3): rows ``(n, b)``
-    with unit outward normals ``n``, so ``max_h (n_h . p + b_h)`` is negative inside the hull
-    and, outside, a lower bound on the distance to it (:func:`clear`'s ``prepare``)."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    points = object_points.detach().double().numpy()
-    try:
-        equations = ConvexHull(points).equations
-    except (QhullError, ValueError):  # flat or too few points: joggled, still a hull
-        try:
-            equations = ConvexHull(points, qhull_options="QJ").equations
-        except (QhullError, ValueError) as error:
-            raise CpmError(f"clear: cannot build a solid from {len(points)} points of the other part ({error})") from None
-    return torch.from_numpy(equations).to(object_points)
-
-
-def clear(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
-    """``clear(part(F), part(B)) margin M``: every point of F's part stays at least ``margin``
-    outside the other part, taken as a solid: the convex hull of its points (so F may not
-    pass through a glass's bowl, nor under it beside the stem; a cloud's points alone have
-    no inside, and a point of F that got inside B would be pushed deeper by the distance to
-    B's nearest point). Energy: the mean over evaluated poses of the sum over F's points of
-    ``(max(0, margin - d) / LENGTH_SCALE)^2``, ``d`` the signed distance to the hull (negative
-    inside; outside, a lower bound on the distance, exact beside a facet).
-
-    ``object_points`` here are the hull's planes (H, 4), :func:`solid_hull` of the part's
-    points, computed once per run (``clear.prepare``)."""
-    if object_points is None:
-        raise CpmError("clear needs a part of the other object")
-    margin = float(options.get("margin", 0.01))
-    normals, offsets = object_points[:, :3], object_points[:, 3]
-    moved = _moved(transforms, function_points)  # (K, M, P, 3)
-    distance = (moved @ normals.T + offsets).amax(dim=-1)  # (K, M, P)
-    return ((torch.relu(margin - distance) / LENGTH_SCALE) ** 2).sum(dim=-1).mean(dim=-1)
-
-
-clear.prepare = solid_hull
-clear.reach = lambda options: float(options.get("margin", 0.01))
-
-
-def above(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
-    """``above(part(F), part(A)) by H``: the lowest point of F's part is at least ``by`` higher
-    than the highest point of the other part. Energy: ``(max(0, by - gap) / LENGTH_SCALE)^2``
-    averaged over the evaluated poses."""
-    if object_points is None:
-        raise CpmError("above needs a part of the other object")
-    height = float(options.get("by", 0.0))
-    lowest = _moved(transforms, function_points)[..., 2].amin(dim=-1)  # (K, M)
-    gap = lowest - object_points[:, 2].max()
-    return ((torch.relu(height - gap) / LENGTH_SCALE) ** 2).mean(dim=-1)
-
-
-def upright(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
-    """``upright(part(F))``: F keeps the orientation it was observed in about the vertical (its
-    observed up stays up; it may turn about the vertical). Energy: ``(1 - cos(tilt)) / (1 -
-    cos(10 degrees))``, the tilt of the transform's rotation away from the vertical, averaged
-    over the evaluated poses: 1 at a 10-degree tilt."""
-    import math
-
-    cosine = transforms[..., 2, 2]  # the vertical's image, projected on the vertical
-    return ((1.0 - cosine) / (1.0 - math.cos(math.radians(10.0)))).mean(dim=-1)
-
-
-LEVEL_TOLERANCE_DEG = 10.0  # level(F): the tilt F may take before the energy rises
-
-
-def level(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
-    """``level(F) until U``: F tilts at most :data:`LEVEL_TOLERANCE_DEG` from the orientation
-    it was observed in (it may turn about the vertical), e.g. over the first part of a pour's
-    path so nothing spills on the way. A hinge, unlike :func:`upright`: zero within the
-    tolerance. Energy: ``(max(0, c_tol - cos(tilt)) / (1 - c_tol))^2`` averaged over the
-    evaluated poses, ``c_tol`` the tolerance's cosine: 1 at a ~14-degree tilt."""
-    import math
-
-    tolerance = math.cos(math.radians(LEVEL_TOLERANCE_DEG))
-    cosine = transforms[..., 2, 2]
-    return ((torch.relu(tolerance - cosine) / (1.0 - tolerance)) ** 2).mean(dim=-1)
 
 
 def load_energy(entry: str) -> Callable:
