@@ -26,7 +26,8 @@ energy, by an amount that shrinks with the noise level as the score's own scale 
 (or every weight) of 0 leaves the noise, and so the samples, exactly unchanged.
 
 **Projection** (:func:`project`). Because the push fades with the noise, the last denoising
-steps can leave a sample a few millimetres inside B; after sampling, each sample that still
+steps can leave a sample a few millimetres inside B (and with the default scale, 0, there is
+no push at all); after sampling, each sample that still
 breaks a relation takes up to :data:`PROJECTION_STEPS` steps of :data:`PROJECTION_STEP` down
 the energy's gradient. Samples that keep every relation are not moved. Chosen on the obstacle
 benchmark's 20 validation pour scenes (`studies/clear_validation.py`): of 100 samples, 26 of
@@ -65,7 +66,11 @@ __all__ = [
 ]
 
 PATH_FRACTIONS = 8  # fractions of the path where a ``path`` energy is evaluated
-GUIDANCE_SCALE = 1.0  # the default scale of every analytic constraint's guidance
+# The default scale of every analytic constraint's guidance while sampling: 0, chosen on the
+# obstacle benchmark's validation scenes (results/obstacles.md): with the projection after
+# sampling, every scale above 0 lowered the mean score on both tasks (pour 86.4 at 0 against
+# 77.3 at 0.3 and 70.8 at 1; placing 78.9 against 61.5 and 53.6). `run --guidance-scale S` turns it on.
+GUIDANCE_SCALE = 0.0
 OBJECT_POINTS = 256  # at most this many points of the other object's part enter a distance
 FUNCTION_POINTS = 256  # ... and of F's part
 PROJECTION_STEPS = 16  # at most this many steps of the final projection (Guidance.project)

@@ -176,3 +176,8 @@ def test_run_ranks_samples_that_keep_the_analytic_relations_first():
     assert both
     plain = run_skill(load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=1, guidance_scale=0.0)
     assert plain.sampler.guidance is None or not plain.sampler.guidance.active
+
+
+def test_specs_written_before_the_energies_module_still_load():
+    old, new = analytic.load_energy("cpmlang.compose.analytic:clear"), analytic.load_energy("cpmlang.compose.energies:clear")
+    assert old is new and new.prepare is analytic.solid_hull

@@ -43,7 +43,7 @@ def test_the_six_paper_relations_are_registered(registry):
         assert spec.description and "\n" not in spec.description
         assert spec.directory == PRIMITIVES / spec.name
         if spec.is_analytic:
-            assert spec.energy.startswith("cpmlang.compose.analytic:") and spec.phases and spec.is_trained
+            assert spec.energy.startswith("cpmlang.compose.energies:") and spec.phases and spec.is_trained
         else:
             assert spec.signature == ("function", "anchor")
             assert spec.model_config.get("config") == "small"
