@@ -1,12 +1,12 @@
-"""What the analytic guidance costs per run, measured alone (issue 19's time target).
+"""What an analytic constraint costs per run, measured alone (issue 19's time target).
 
 Protocol (fixed before the run):
 
 * scenes: the first 12 pour test scenes of ``cpmlang bench obstacles`` (seeds
   :data:`cpmlang.bench.obstacles.SEED_BASE` + i, a wine glass beside A);
 * runs: ``run_skill`` of ``skills/pour.cpm`` (three learned constraints for a mug or pan,
-  two otherwise) and of ``skills/pour_past.cpm`` (the same and ``clear(F, B)``) at the
-  default guidance scale, 5 samples, seed = the scene's index, the default sampler, one
+  two otherwise) and of ``skills/pour_past.cpm`` (the same and ``clear(F, B)``) with the
+  analytic constraints' defaults (guidance scale, projection steps), 5 samples, seed = the scene's index, the default sampler, one
   torch thread, in one process with nothing else running; each pair run 3 times after a
   warm-up run, the fastest of the 3 kept;
 * measures: seconds per run (median over scenes) of each skill, and the median over scenes of
