@@ -17,7 +17,7 @@ so one guidance scale fits them all. An energy may carry two attributes:
 * ``reach(options) -> metres`` (clear's: its margin): a promise that the energy is 0 wherever
   every point of F's part is farther than that from the other part's bounding box, so the
   guidance may skip such samples before interpolating any path;
-* ``prepare(object_points) -> object`` (clear's: :func:`solid_hull`), run once per run; the
+* ``prepare(object_points) -> object`` (clear's: :func:`solid_hull`, a :class:`Solid`), run once per run; the
   energy then receives that object in place of the points.
 
 A spec names its energy as ``module:function``: ``cpmlang.compose.energies:clear`` (the names
@@ -28,13 +28,14 @@ module existed point).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
 
 from cpmlang.errors import CpmError
 
-__all__ = ["LENGTH_SCALE", "LEVEL_TOLERANCE_DEG", "above", "clear", "level", "solid_hull", "upright"]
+__all__ = ["LENGTH_SCALE", "LEVEL_TOLERANCE_DEG", "Solid", "above", "clear", "level", "solid_hull", "upright"]
 
 LENGTH_SCALE = 0.01  # m: an energy is ~1 at a violation of this size
 
@@ -44,10 +45,18 @@ def _moved(transforms: Tensor, points: Tensor) -> Tensor:
     return torch.einsum("kmij,pj->kmpi", transforms[..., :3, :3], points) + transforms[..., None, :3, 3]
 
 
-def solid_hull(object_points: Tensor) -> Tensor:
-    """The facet planes (H, 4) of the convex hull of ``object_points`` (Q, 3): rows ``(n, b)``
-    with unit outward normals ``n``, so ``max_h (n_h . p + b_h)`` is negative inside the hull
-    and, outside, a lower bound on the distance to it (:func:`clear`'s ``prepare``)."""
+class Solid(NamedTuple):
+    """The other part as a solid (:func:`solid_hull`): its convex hull's facet planes (H, 4),
+    rows ``(n, b)`` with unit outward normals ``n``, so ``max_h (n_h . p + b_h)`` is negative
+    inside and, outside, a lower bound on the distance to it; and its bounding box."""
+
+    planes: Tensor
+    low: Tensor  # (3,)
+    high: Tensor  # (3,)
+
+
+def solid_hull(object_points: Tensor) -> Solid:
+    """The convex hull of ``object_points`` (Q, 3) as a :class:`Solid` (:func:`clear`'s ``prepare``)."""
     from scipy.spatial import ConvexHull, QhullError
 
     points = object_points.detach().double().numpy()
@@ -58,10 +67,10 @@ def solid_hull(object_points: Tensor) -> Tensor:
             equations = ConvexHull(points, qhull_options="QJ").equations
         except (QhullError, ValueError) as error:
             raise CpmError(f"clear: cannot build a solid from {len(points)} points of the other part ({error})") from None
-    return torch.from_numpy(equations).to(object_points)
+    return Solid(torch.from_numpy(equations).to(object_points), object_points.amin(dim=0), object_points.amax(dim=0))
 
 
-def clear(transforms: Tensor, function_points: Tensor, object_points: Tensor | None, options: dict) -> Tensor:
+def clear(transforms: Tensor, function_points: Tensor, object_points: Solid | None, options: dict) -> Tensor:
     """``clear(part(F), part(B)) margin M``: every point of F's part stays at least ``margin``
     outside the other part, taken as a solid: the convex hull of its points (so F may not
     pass through a glass's bowl, nor under it beside the stem; a cloud's points alone have
@@ -70,15 +79,23 @@ def clear(transforms: Tensor, function_points: Tensor, object_points: Tensor | N
     ``(max(0, margin - d) / LENGTH_SCALE)^2``, ``d`` the signed distance to the hull (negative
     inside; outside, a lower bound on the distance, exact beside a facet).
 
-    ``object_points`` here are the hull's planes (H, 4), :func:`solid_hull` of the part's
-    points, computed once per run (``clear.prepare``)."""
+    ``object_points`` here is the :class:`Solid` of the part's points, made once per run
+    (``clear.prepare``)."""
     if object_points is None:
         raise CpmError("clear needs a part of the other object")
     margin = float(options.get("margin", 0.01))
-    normals, offsets = object_points[:, :3], object_points[:, 3]
-    moved = _moved(transforms, function_points)  # (K, M, P, 3)
-    distance = (moved @ normals.T + offsets).amax(dim=-1)  # (K, M, P)
-    return ((torch.relu(margin - distance) / LENGTH_SCALE) ** 2).sum(dim=-1).mean(dim=-1)
+    normals, offsets = object_points.planes[:, :3], object_points.planes[:, 3]
+    moved = _moved(transforms, function_points).reshape(-1, 3)  # (K M P, 3)
+    with torch.no_grad():
+        # Only F's points inside the solid's box widened by the margin can be too close (the
+        # hull lies in its box); of those, only the ones that are enter the graph.
+        low, high = object_points.low - margin, object_points.high + margin
+        near = ((moved >= low) & (moved <= high)).all(dim=-1).nonzero()[:, 0]
+        near = near[(moved[near] @ normals.T + offsets).amax(dim=-1) < margin]
+    distance = (moved[near] @ normals.T + offsets).amax(dim=-1)
+    violation = (torch.relu(margin - distance) / LENGTH_SCALE) ** 2
+    num_poses, num_points = transforms.shape[1], len(function_points)
+    return transforms.new_zeros(len(transforms)).index_add(0, near // (num_poses * num_points), violation) / num_poses
 
 
 clear.prepare = solid_hull

@@ -166,7 +166,9 @@ def test_run_ranks_samples_that_keep_the_analytic_relations_first():
     scene = make_scene("pan", "mug", 870002, obstacle="wine_glass")
     both = False  # some seed gives keepers and breakers (which one moves with round-off)
     for seed in range(2, 14):
-        result = run_skill(load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=seed, guidance_scale=10.0)
+        result = run_skill(
+            load_skill(str(skills_dir() / "pour_past.cpm")), scene, 8, seed=seed, guidance_scale=10.0, projection_steps=0
+        )
         assert result.sampler.guidance is not None and result.sampler.guidance.active
         breaks = (result.sampler.guidance.energy(torch.from_numpy(result.poses)) > 0).tolist()
         assert breaks == sorted(breaks)  # keepers first
