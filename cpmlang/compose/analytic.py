@@ -68,8 +68,8 @@ __all__ = [
 PATH_FRACTIONS = 8  # fractions of the path where a ``path`` energy is evaluated
 # The default scale of every analytic constraint's guidance while sampling: 0, chosen on the
 # obstacle benchmark's validation scenes (results/obstacles.md): with the projection after
-# sampling, every scale above 0 lowered the mean score on both tasks (pour 86.4 at 0 against
-# 77.3 at 0.3 and 70.8 at 1; placing 78.9 against 61.5 and 53.6). `run --guidance-scale S` turns it on.
+# sampling, every scale above 0 lowered the mean score on both tasks (pour 86.5 at 0 against
+# 77.4 at 0.3 and 70.9 at 1; placing 78.9 against 61.3 and 54.6). `run --guidance-scale S` turns it on.
 GUIDANCE_SCALE = 0.0
 OBJECT_POINTS = 256  # at most this many points of the other object's part enter a distance
 FUNCTION_POINTS = 256  # ... and of F's part
