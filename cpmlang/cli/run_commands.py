@@ -206,6 +206,7 @@ def _run(args) -> int:
     print(
         f"{graph.skill}: {len(result.poses)} samples in {result.seconds:.2f} s ({result.settings['name']}, {result.settings['steps']} steps); wrote {out}"
     )
+    _report_analytic(result)
     if args.render:
         from cpmlang.sim.pictures import draw_trajectory
 
@@ -233,6 +234,22 @@ def _run(args) -> int:
         )
         print(f"wrote {args.explain}")
     return 0
+
+
+def _report_analytic(result) -> None:
+    """One line per analytic constraint: how many samples keep it (those that break it are
+    ranked after those that keep them all)."""
+    guidance = result.sampler.guidance
+    if guidance is None or not guidance.enabled:
+        return
+    import torch
+
+    poses = torch.from_numpy(result.poses)
+    with torch.no_grad():
+        for term in guidance.terms:
+            kept = int((term(poses, guidance.centre) <= 0).sum())
+            note = "" if kept == len(poses) else " (the others are ranked last)"
+            print(f"{term.relation}: {kept} of {len(poses)} samples keep it{note}")
 
 
 def _rank_on_robot(result, scene, seed: int) -> list[dict]:

@@ -6,6 +6,7 @@ checks the pipeline and the file contract, not the shipped weights' quality.
 
 import hashlib
 import json
+import re
 import shutil
 
 import numpy as np
@@ -393,6 +394,7 @@ def test_a_three_object_skill_runs_records_its_analytic_constraint_and_explains(
         "kind": "analytic", "object_role": "B", "phase": "path", "options": {"margin": 0.02},
     }  # fmt: skip
     assert picture.stat().st_size > 0 and len(load_trajectory(out).samples) == 2
+    assert re.search(r"^clear: [0-2] of 2 samples keep it", captured.out, re.M), captured.out
     two = tmp_path / "two.npz"
     save_scene(make_scene("mug", "bowl", 3), two)
     status, captured = run(
