@@ -183,3 +183,13 @@ def test_run_ranks_samples_that_keep_the_analytic_relations_first():
 def test_specs_written_before_the_energies_module_still_load():
     old, new = analytic.load_energy("cpmlang.compose.analytic:clear"), analytic.load_energy("cpmlang.compose.energies:clear")
     assert old is new and new.prepare is analytic.solid_hull
+
+
+def test_a_flat_part_still_makes_a_solid():
+    generator = torch.Generator().manual_seed(9)
+    flat = torch.randn(50, 3, generator=generator, dtype=torch.float64) * torch.tensor([0.05, 0.05, 0.0], dtype=torch.float64)
+    solid = analytic.solid_hull(flat)  # coplanar points: Qhull joggles them into a thin solid
+    assert solid.planes.shape[1] == 4 and bool(torch.isfinite(solid.planes).all())
+    above, on = torch.tensor([[0.0, 0.0, 0.1]], dtype=torch.float64), torch.zeros(1, 3, dtype=torch.float64)
+    distance = lambda p: float((p @ solid.planes[:, :3].T + solid.planes[:, 3]).amax())  # noqa: E731
+    assert distance(on) < 1e-6 and distance(above) > 0.08  # inside (on the plane); 10 cm above it
