@@ -21,13 +21,13 @@ only: nothing here reads weights or imports torch.
 
 An *analytic* relation is registered the same way, with no weights: a hand-written energy of
 the key poses that the composed sampler adds as guidance beside the learned primitives
-(:mod:`cpmlang.compose.analytic`)::
+(:mod:`cpmlang.compose.analytic`; the shipped energies are in :mod:`cpmlang.compose.energies`)::
 
     name: clear
     kind: analytic
     description: No point of F's part comes within the margin of the other part along the path.
     signature: [function, static]   # clear(<part of F>, <part of A or of another role>)
-    energy: cpmlang.compose.analytic:clear   # module:function
+    energy: cpmlang.compose.energies:clear   # module:function
     options: {margin: 0.01}         # the numbers a skill may write after it, with defaults
     phases: [path, start, end]      # where it may apply ("at PHASE"); the first is the default
 

@@ -135,6 +135,8 @@ class GuidanceTerm:
     def __post_init__(self):
         prepare = getattr(self.energy, "prepare", None)
         self._prepared = prepare(self.object_points) if prepare is not None and self.object_points is not None else None
+        # The other part's bounding box, for may_violate at every step
+        self._box = None if self.object_points is None else (self.object_points.amin(dim=0), self.object_points.amax(dim=0))
 
     def __call__(self, poses: Tensor, centre: Tensor) -> Tensor:
         """The energy (K,) of world key poses ``poses`` (K, 2, 4, 4), differentiable."""
@@ -156,7 +158,7 @@ class GuidanceTerm:
         ends = poses[:, :, :3, :3] @ centre + poses[:, :, :3, 3]  # (K, 2, 3): the centre at start, end
         f = self.fractions.to(poses)[None, :, None]
         path = ends[:, :1] + f * (ends[:, 1:] - ends[:, :1])  # (K, M, 3)
-        low, high = self.object_points.amin(dim=0), self.object_points.amax(dim=0)
+        low, high = self._box
         outside = torch.maximum(low - path, path - high).clamp(min=0.0).norm(dim=-1)  # distance to the box
         return (outside < radius + reach(self.options)).any(dim=-1)
 

@@ -17,7 +17,8 @@ poses, docs/formats.md) and does what a robot would:
    (:mod:`cpmlang.robot.physics`).
 5. **The score**: F's executed key poses (where the arm really took F) are scored as
    ``cpmlang eval`` scores them (the task's score, and 0 when F touches another object of the
-   scene along the path), beside the score of the trajectory as sampled (``teleported_score``). A pour's particles see F along the path between its
+   scene along the path), beside the score of the trajectory as sampled
+   (``teleported_score``). A pour's particles see F along the path between its
    executed key poses; the gripper is not an obstacle for them.
 
 Every execution ends as one outcome of :data:`OUTCOMES`, never a traceback: ``executed`` with

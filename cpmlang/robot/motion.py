@@ -122,9 +122,10 @@ class KinematicWorld:
             self.place_function(arm.tool_pose() @ np.linalg.inv(holding.pose))
             if self.sim.interpenetrate(self.function, self.table):
                 return "F, held, collides with the table"
-            for role, body in self.obstacles.items() if not on_trajectory else ():
-                if self.sim.interpenetrate(self.function, body):
-                    return f"F, held, collides with {role}"
+            if not on_trajectory:
+                for role, body in self.obstacles.items():
+                    if self.sim.interpenetrate(self.function, body):
+                        return f"F, held, collides with {role}"
             link = arm.touches(self.function, links=range(-1, HAND_LINK))
             if link is not None:
                 return f"the arm ({arm.link_name(link)}) collides with the F it holds"

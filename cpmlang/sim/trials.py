@@ -197,8 +197,8 @@ class TaskSimulator:
 
         with session() as sim:
             function = self.function_body(sim, 0.0)
-            for role, shape in self._extra_shapes.items():
-                fraction = self.first_contact(sim, sim.convex_body(shape), function, poses, step, angle)
+            for role, body in self.extra_bodies(sim).items():
+                fraction = self.first_contact(sim, body, function, poses, step, angle)
                 if fraction is not None:
                     return role, fraction
         return None
