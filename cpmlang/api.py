@@ -61,8 +61,8 @@ def run(skill, scene, *, samples: int = 5, seed: int = 0, sampler: str = DEFAULT
         sampler: a name of :data:`cpmlang.models.sampling.SAMPLERS`; ``steps`` replaces its steps.
 
     Returns:
-        :class:`~cpmlang.compose.pipeline.RunResult`: ``poses`` (K, 2, 4, 4) world-frame start and
-        end poses of F (docs/formats.md, Conventions), ``waypoints(k, scene)``, the used and
+        :class:`~cpmlang.compose.pipeline.RunResult`: ``poses`` (K, N, 4, 4) world-frame key
+        poses of F, start to end (N = 2 unless the skill says ``keyposes N``; docs/formats.md, Conventions), ``waypoints(k, scene)``, the used and
         dropped constraints, the sampler's settings and the sampling time.
     """
     from cpmlang.compose.pipeline import run_skill
@@ -79,7 +79,7 @@ def evaluate(scene, trajectories, task: str | None = None) -> list:
         scene: a Scene or a scene file's path; it needs the objects' meshes (procedural scenes
             have them).
         trajectories: a :func:`run` result, a loaded trajectory file
-            (:func:`cpmlang.trajectory.load_trajectory`), or key poses (K, 2, 4, 4) or (2, 4, 4).
+            (:func:`cpmlang.trajectory.load_trajectory`), or key poses (K, N, 4, 4) or (N, 4, 4).
         task: a task's name (``"pour"``, ``"safe_place"``: :func:`cpmlang.tasks.task_names`);
             default: the task whose skill made the trajectories, else the task the scene's
             categories take part in (:func:`cpmlang.tasks.task_of`).
@@ -89,7 +89,7 @@ def evaluate(scene, trajectories, task: str | None = None) -> list:
     """
     from cpmlang.sim.trials import TaskSimulator
     from cpmlang.tasks import get_task, task_of
-    from cpmlang.tasks.scoring import score_on
+    from cpmlang.tasks.scoring import as_trajectories, score_on
 
     scene = _scene(scene, require_parts=False)
     skill = None
@@ -101,7 +101,7 @@ def evaluate(scene, trajectories, task: str | None = None) -> list:
         poses = np.asarray(trajectories, dtype=np.float64)
     task = get_task(task or task_of(skill, scene))
     simulator = TaskSimulator(scene)
-    return [score_on(simulator, task, p) for p in np.asarray(poses, dtype=np.float64).reshape(-1, 2, 4, 4)]
+    return [score_on(simulator, task, p) for p in as_trajectories(poses)]
 
 
 def _scene(scene, require_parts: bool = True):

@@ -96,9 +96,10 @@ ROLES = (FUNCTION, ANCHOR)
 LEARNED = "learned"
 ANALYTIC = "analytic"
 KINDS = (LEARNED, ANALYTIC)
-PHASES = ("start", "end", "path")
-"""Where an analytic relation can apply: the start key pose, the end key pose, or the path
-interpolated between them (docs/formats.md, Conventions)."""
+PHASES = ("start", "end", "path", "middle")
+"""Where an analytic relation can apply: the start key pose, the end key pose, the path
+interpolated through the key poses, or the key poses between start and end (a skill of
+``keyposes 3`` or more; docs/formats.md, Conventions)."""
 OPTION_NAMES = ("margin", "by")
 """The numbers a skill may write after an analytic constraint (``margin 0.02``); keywords of
 the skill language."""
@@ -309,6 +310,24 @@ class Registry:
         except KeyError:
             raise UnknownPrimitiveError(f"unknown primitive '{name}'{_suggest(name, self.names())}") from None
 
+    def keyposes_model(self, name: str, keyposes: int) -> Path | None:
+        """The folder of primitive ``name``'s model of ``keyposes`` key poses, or None when it
+        has none (then its two-pose model serves, on the start and end).
+
+        It is the sub-folder :func:`keyposes_folder` of the first of: the user's folder
+        ``$CPMLANG_HOME/primitives/<name>``, the primitive's registry folder and the folders
+        it shadows, that holds a ``model.safetensors``.
+        """
+        from cpmlang.paths import user_primitives_dir
+
+        spec = self.get(name)
+        folders = [user_primitives_dir() / name, spec.directory, *(s.directory for s in self.shadowed if s.name == name)]
+        for folder in folders:
+            candidate = Path(folder) / keyposes_folder(keyposes)
+            if (candidate / "model.safetensors").is_file():
+                return candidate
+        return None
+
     def names(self) -> list[str]:
         """The primitive names, sorted."""
         return sorted(self._specs)
@@ -324,6 +343,12 @@ class Registry:
 
     def __repr__(self) -> str:
         return f"Registry({', '.join(self.names())})"
+
+
+def keyposes_folder(keyposes: int) -> str:
+    """The sub-folder of a primitive's folder that holds its model of ``keyposes`` key poses
+    (``keyposes-3``); the folder itself holds the two-pose model."""
+    return f"keyposes-{int(keyposes)}"
 
 
 def default_root() -> Path:

@@ -97,7 +97,7 @@ class PrimitiveRecord:
 
 @dataclass
 class TrajectorySample:
-    """One sampled trajectory: key poses (2, 4, 4) and interpolated waypoints (K, 4, 4); and,
+    """One sampled trajectory: key poses (N, 4, 4) and interpolated waypoints (K, 4, 4); and,
     from ``cpmlang run --robot``, how a simulated arm executed it (None otherwise)."""
 
     rank: int
@@ -184,8 +184,8 @@ def _field(where: str, obj: dict, key: str, path: str, types: tuple, expected: s
     return value
 
 
-def _poses(where: str, value: Any, path: str, count: int | None) -> np.ndarray:
-    expected = f"({count}, 4, 4) rigid transforms" if count else "(K, 4, 4) rigid transforms with K >= 2"
+def _poses(where: str, value: Any, path: str, count: int | None, letter: str = "K") -> np.ndarray:
+    expected = f"({count}, 4, 4) rigid transforms" if count else f"({letter}, 4, 4) rigid transforms with {letter} >= 2"
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -265,6 +265,7 @@ def _parse(document: Any, where: str) -> TrajectoryFile:
     if not raw_samples:
         raise _fail(where, "samples", "a non-empty list", "[]")
     samples = []
+    keyposes = None  # every sample has the first one's number of key poses
     for i, entry in enumerate(raw_samples):
         path = f"samples[{i}]"
         if not isinstance(entry, dict):
@@ -272,7 +273,10 @@ def _parse(document: Any, where: str) -> TrajectoryFile:
         rank = _field(where, entry, "rank", f"{path}.rank", (int,), "an integer")
         if rank != i:
             raise _fail(where, f"{path}.rank", f"{i} (samples ordered best first)", rank)
-        poses = _poses(where, _field(where, entry, "poses", f"{path}.poses", (list,), "(2, 4, 4) numbers"), f"{path}.poses", 2)
+        poses = _poses(
+            where, _field(where, entry, "poses", f"{path}.poses", (list,), "(N, 4, 4) numbers"), f"{path}.poses", keyposes, "N"
+        )
+        keyposes = len(poses)
         waypoints = _poses(
             where, _field(where, entry, "waypoints", f"{path}.waypoints", (list,), "(K, 4, 4) numbers"), f"{path}.waypoints", None
         )

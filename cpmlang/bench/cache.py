@@ -37,13 +37,49 @@ if TYPE_CHECKING:
     from cpmlang.bench.experiments import Experiment
     from cpmlang.bench.scales import Scale
 
-__all__ = ["EVALUATION_VERSION", "HARNESS_VERSION", "Cache", "data_fingerprint", "file_digest", "skill_digest", "split_digest"]
+__all__ = [
+    "EVALUATION_VERSION",
+    "HARNESS_VERSION",
+    "Cache",
+    "code_commit",
+    "commit_cached",
+    "data_fingerprint",
+    "file_digest",
+    "skill_digest",
+    "split_digest",
+]
 
 HARNESS_VERSION = 1
 EVALUATION_VERSION = 1
 
 
 # -- fingerprints ------------------------------------------------------------------------------------
+
+
+@lru_cache(maxsize=1)
+def code_commit() -> str:
+    """The code's commit (``-dirty`` marked), read once per process: the tag of a per-case row
+    of the smaller benchmarks (:func:`commit_cached`)."""
+    from cpmlang.paths import REPO_ROOT
+    from cpmlang.provenance import git_commit
+
+    return git_commit(REPO_ROOT, mark_dirty=True) or "unknown"
+
+
+def commit_cached(path: Path, compute) -> dict:
+    """The JSON row at ``path`` if this commit wrote it, else ``compute()`` written there with
+    the commit (a row of other code is never reused: its samples would differ); a killed run
+    resumes at the rows it lacks."""
+    from cpmlang.files import atomic_write_text
+
+    commit = code_commit()
+    if path.exists():
+        row = json.loads(path.read_text())
+        if row.get("commit") == commit:
+            return row
+    row = compute() | {"commit": commit}
+    atomic_write_text(path, json.dumps(row) + "\n")
+    return row
 
 
 def _sha(text: str) -> str:

@@ -31,14 +31,14 @@ killed run resumes.
 
 from __future__ import annotations
 
-import functools
-import json
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from cpmlang.bench.cache import commit_cached
 
 __all__ = ["OBSTACLES", "SCALES", "SEED_BASE", "VALIDATION_SEED_BASE", "run_obstacle_benchmark"]
 
@@ -75,30 +75,6 @@ def _run_scene(task, graph, scene, index: int, samples: int, scale: float) -> di
     }
 
 
-@functools.lru_cache(maxsize=1)
-def _commit() -> str:
-    """The code's commit (``-dirty`` marked), read once per process."""
-    from cpmlang.paths import REPO_ROOT
-    from cpmlang.provenance import git_commit
-
-    return git_commit(REPO_ROOT, mark_dirty=True) or "unknown"
-
-
-def _cached(path: Path, compute: Callable[[], dict]) -> dict:
-    """The row at ``path`` if this commit wrote it, else computed and written (a row of other
-    code is never reused: its samples would differ)."""
-    from cpmlang.files import atomic_write_text
-
-    commit = _commit()
-    if path.exists():
-        row = json.loads(path.read_text())
-        if row.get("commit") == commit:
-            return row
-    row = compute() | {"commit": commit}
-    atomic_write_text(path, json.dumps(row) + "\n")
-    return row
-
-
 def _rows(task, graphs, count: int, seed_base: int, samples: int, scale: float, cache: Path, tag: str, log) -> list[dict]:
     """Per scene: the plain skill's run and the ``clear`` skill's at ``scale``."""
     plain, past = graphs
@@ -109,10 +85,10 @@ def _rows(task, graphs, count: int, seed_base: int, samples: int, scale: float, 
             "index": index,
             "function": function,
             "anchor": anchor,
-            "plain": _cached(
+            "plain": commit_cached(
                 base.with_name(base.name + "-plain.json"), lambda: _run_scene(task, plain, scene, index, samples, 0.0)
             ),
-            "past": _cached(
+            "past": commit_cached(
                 base.with_name(base.name + f"-past-{scale:g}.json"), lambda: _run_scene(task, past, scene, index, samples, scale)
             ),
         }

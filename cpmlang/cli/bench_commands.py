@@ -53,6 +53,17 @@ def register(subparsers) -> None:
     obstacles.add_argument("--out", default=None, help="results folder (default results/)")
     obstacles.set_defaults(func=_obstacles)
 
+    keyposes = verbs.add_parser(
+        "keyposes", help="pour with a three-pose tilt against a two-pose one, trained alike (results/keyposes.md)"
+    )
+    keyposes.add_argument("--data", required=True, help="a pour dataset of three key poses (data generate --keyposes 3)")
+    keyposes.add_argument("--models", default="runs/keyposes", help="where the two tilt models are trained (resumed)")
+    keyposes.add_argument("--cases", type=positive_int, default=30, help="test scenes")
+    keyposes.add_argument("--samples", type=positive_int, default=5)
+    keyposes.add_argument("--cache", default="runs/keyposes/rows", help="per-scene results of this commit")
+    keyposes.add_argument("--out", default=None, help="results folder (default results/)")
+    keyposes.set_defaults(func=_keyposes)
+
     sampler = verbs.add_parser(
         "sampler", help="sampler variants (naive, DDPM-200, few-step, correctors, direct sum): score and time"
     )
@@ -311,6 +322,15 @@ def _obstacles(args) -> int:
         args.out,
         args.cache,
         log=lambda line: print(line, flush=True),
+    )
+    return 0
+
+
+def _keyposes(args) -> int:
+    from cpmlang.bench.keyposes import run_keyposes_benchmark
+
+    run_keyposes_benchmark(
+        args.data, args.models, args.cases, args.samples, args.out, args.cache, log=lambda line: print(line, flush=True)
     )
     return 0
 

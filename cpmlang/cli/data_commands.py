@@ -38,6 +38,14 @@ def register(subparsers) -> None:
         metavar="ADDR",
         help="with --backend ray: the Ray cluster to join (default: $RAY_ADDRESS, else a new local instance)",
     )
+    generate.add_argument(
+        "--keyposes",
+        type=int,
+        choices=[2, 3],
+        default=2,
+        help="key poses per demonstration: 2 (start, end; default) or 3 (with the expert's middle waypoint); "
+        "a dataset folder holds one kind, and its examples train the primitives' models of that many",
+    )
     generate.add_argument("--no-examples", action="store_true", help="do not rebuild splits and training examples")
     generate.set_defaults(func=_generate)
 
@@ -117,6 +125,7 @@ def _generate(args) -> int:
         base_seed=args.seed,
         backend=args.backend,
         ray_address=args.ray_address,
+        keyposes=args.keyposes,
     )
     stats = dataset_statistics(args.out)[args.task]
     print(

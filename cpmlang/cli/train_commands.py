@@ -63,6 +63,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="export folder, named NAME to be found by the registry (default: your own primitives folder, see above)",
     )
     p.add_argument("--force", action="store_true", help="allow replacing the shipped primitives/NAME")
+    p.add_argument(
+        "--keyposes",
+        type=int,
+        choices=[2],
+        default=None,
+        help="2: a two-pose model from the start and end of examples with more (default: the examples' own "
+        "number; N-pose examples train the N-pose model, exported to the sub-folder keyposes-N)",
+    )
     p.add_argument("--run-dir", default=None, metavar="DIR", help="logs and checkpoints (default: runs/NAME-SPLIT)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train_primitive)
@@ -176,6 +184,7 @@ def run_train_primitive(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         command=command,
         force=args.force,
+        keyposes=args.keyposes,
     )
     if result.is_global_zero:
         val = f"{result.best_val_loss:.4f}" if result.best_val_loss is not None else "n/a"

@@ -8,13 +8,13 @@ and written alike in a ``.cpm`` file.
 
 **The energies** live in :mod:`cpmlang.compose.energies` (their signature, units and the
 shipped ones); a spec names one as ``module:function`` (:func:`load_energy`). The path they
-see: :data:`PATH_FRACTIONS` evenly spaced fractions for ``path`` (up to ``until``), 0 for
-``start``, 1 for ``end``, interpolated as the trajectory file's waypoints are
-(:func:`interpolate_transforms`). An energy's optional ``reach`` lets the guidance skip the
+see: :data:`PATH_FRACTIONS` evenly spaced fractions per segment between key poses for ``path``
+(up to ``until``), 0 for ``start``, 1 for ``end``, the middle key poses' fractions for
+``middle``, interpolated as the trajectory file's waypoints are (:func:`interpolate_transforms`). An energy's optional ``reach`` lets the guidance skip the
 samples far from the other part (:meth:`GuidanceTerm.may_violate`); its optional ``prepare``
 runs once per run on the other part's points.
 
-**Guidance** (:class:`Guidance`). The composed sampler's state ``u`` (K, 2, 6) is noisy; the
+**Guidance** (:class:`Guidance`). The composed sampler's state ``u`` (K, D, 6) is noisy; the
 energy is taken at its denoised estimate ``x0(u) = (u - sqrt(1 - abar_t) eps) / sqrt(abar_t)``
 (``eps`` the composed noise prediction, held fixed), and the noise is moved along the energy's
 gradient, as classifier guidance moves it along a classifier's log-likelihood:
@@ -65,7 +65,7 @@ __all__ = [
     "upright",
 ]
 
-PATH_FRACTIONS = 8  # fractions of the path where a ``path`` energy is evaluated
+PATH_FRACTIONS = 8  # fractions of each segment of the path where a ``path`` energy is evaluated
 # The default scale of every analytic constraint's guidance while sampling: 0, chosen on the
 # obstacle benchmark's validation scenes (results/obstacles.md): with the projection after
 # sampling, every scale above 0 lowered the mean score on both tasks (pour 86.5 at 0 against
@@ -77,20 +77,26 @@ PROJECTION_STEPS = 16  # at most this many steps of the final projection (Guidan
 PROJECTION_STEP = 0.005  # m: how far one projection step moves F's farthest point
 
 
-def phase_fractions(phase: str, until: float = 1.0) -> Tensor:
-    """The fractions (M,) of the path where an energy of ``phase`` is evaluated; ``until`` ends
-    a ``path`` phase early (``level(F) until 0.5``: the first half of the path)."""
+def phase_fractions(phase: str, until: float = 1.0, keyposes: int = 2) -> Tensor:
+    """The fractions (M,) of the path through ``keyposes`` key poses where an energy of
+    ``phase`` is evaluated; ``until`` ends a ``path`` phase early (``level(F) until 0.5``: the
+    first half of the path). ``path`` takes :data:`PATH_FRACTIONS` per segment (the key poses
+    among them), ``middle`` the key poses between start and end."""
     if phase == "start":
         return torch.zeros(1, dtype=torch.float64)
     if phase == "end":
         return torch.ones(1, dtype=torch.float64)
     if phase == "path":
-        return torch.linspace(0.0, float(until), PATH_FRACTIONS, dtype=torch.float64)
-    raise CpmError(f"unknown phase '{phase}': expected start, end or path")
+        return torch.linspace(0.0, float(until), (PATH_FRACTIONS - 1) * (keyposes - 1) + 1, dtype=torch.float64)
+    if phase == "middle":
+        if keyposes < 3:
+            raise CpmError("the phase 'middle' needs a skill of 3 or more key poses (keyposes 3)")
+        return torch.linspace(0.0, 1.0, keyposes, dtype=torch.float64)[1:-1]
+    raise CpmError(f"unknown phase '{phase}': expected start, end, path or middle")
 
 
 def interpolate_transforms(poses: Tensor, fractions: Tensor, centre: Tensor) -> Tensor:
-    """Differentiable waypoints (K, M, 4, 4) between the key poses ``poses`` (K, 2, 4, 4), as
+    """Differentiable waypoints (K, M, 4, 4) through the key poses ``poses`` (K, N, 4, 4), as
     the trajectory file's waypoints are placed (:func:`cpmlang.geometry.geodesic_path`)."""
     from cpmlang.geometry import geodesic_path
 
@@ -139,25 +145,27 @@ class GuidanceTerm:
         self._box = None if self.object_points is None else (self.object_points.amin(dim=0), self.object_points.amax(dim=0))
 
     def __call__(self, poses: Tensor, centre: Tensor) -> Tensor:
-        """The energy (K,) of world key poses ``poses`` (K, 2, 4, 4), differentiable."""
+        """The energy (K,) of world key poses ``poses`` (K, N, 4, 4), differentiable."""
         transforms = interpolate_transforms(poses, self.fractions, centre)
         other = self.object_points if self._prepared is None else self._prepared
         return self.energy(transforms, self.function_points, other, self.options)
 
     def may_violate(self, poses: Tensor, centre: Tensor) -> Tensor:
-        """Which samples (K,) of world key poses (K, 2, 4, 4) can have a positive energy.
+        """Which samples (K,) of world key poses (K, N, 4, 4) can have a positive energy.
 
         Only an energy with a ``reach`` (module docstring) rules any out: F's part lies within
-        its radius about the observed centre, which the path moves on a straight line, so a
+        its radius about the observed centre, which each segment of the path moves on a straight line, so a
         sample whose centre stays farther than radius + reach from the other part's bounding
         box at every evaluated fraction has energy exactly 0."""
         reach = getattr(self.energy, "reach", None)
         if reach is None or self.object_points is None:
             return torch.ones(len(poses), dtype=torch.bool)
         radius = (self.function_points - centre).norm(dim=-1).max()
-        ends = poses[:, :, :3, :3] @ centre + poses[:, :, :3, 3]  # (K, 2, 3): the centre at start, end
-        f = self.fractions.to(poses)[None, :, None]
-        path = ends[:, :1] + f * (ends[:, 1:] - ends[:, :1])  # (K, M, 3)
+        from cpmlang.geometry import path_segments
+
+        ends = poses[:, :, :3, :3] @ centre + poses[:, :, :3, 3]  # (K, N, 3): the centre at each key pose
+        segment, local = path_segments(poses.shape[1], self.fractions.to(poses))
+        path = ends[:, segment] + local[None, :, None] * (ends[:, segment + 1] - ends[:, segment])  # (K, M, 3)
         low, high = self._box
         outside = torch.maximum(low - path, path - high).clamp(min=0.0).norm(dim=-1)  # distance to the box
         return (outside < radius + reach(self.options)).any(dim=-1)
@@ -191,7 +199,7 @@ class Guidance:
         return bool(self.terms) and (self.scale != 0 or self.projection_steps > 0)
 
     def energy(self, poses: Tensor) -> Tensor:
-        """The weighted energy (K,) of world key poses (K, 2, 4, 4)."""
+        """The weighted energy (K,) of world key poses (K, N, 4, 4)."""
         return sum(term.weight * term(poses, self.centre) for term in self.terms)
 
     def energy_where_possible(self, poses: Tensor) -> Tensor:
@@ -207,7 +215,7 @@ class Guidance:
         return total
 
     def correct(self, u: Tensor, eps: Tensor, alpha_bar: Tensor, to_world: Callable[[Tensor], Tensor]) -> Tensor:
-        """The guided noise at state ``u`` (K, 2, 6) with composed noise ``eps`` and the
+        """The guided noise at state ``u`` (K, D, 6) with composed noise ``eps`` and the
         schedule's ``abar_t``; ``to_world`` maps a state to world key poses, differentiably."""
         if not self.active:
             return eps
@@ -227,12 +235,12 @@ class Guidance:
         return eps + self.scale * sigma * torch.nan_to_num(gradient)
 
     def project(self, poses: Tensor) -> Tensor:
-        """:func:`project` of sampled key poses (K, 2, 4, 4) with this run's ``projection_steps``."""
+        """:func:`project` of sampled key poses (K, N, 4, 4) with this run's ``projection_steps``."""
         return project(self, poses, self.projection_steps)
 
 
 def _about_centres(delta: Tensor, poses: Tensor, centre: Tensor) -> Tensor:
-    """Key poses (K, 2, 4, 4) moved by world twists ``delta`` (K, 2, 6) = (translation,
+    """Key poses (K, N, 4, 4) moved by world twists ``delta`` (K, N, 6) = (translation,
     rotation) taken about F's observed centre where each key pose puts it."""
     from cpmlang.geometry import se3_exp, translation
 
@@ -241,7 +249,7 @@ def _about_centres(delta: Tensor, poses: Tensor, centre: Tensor) -> Tensor:
 
 
 def project(guidance: Guidance, poses: Tensor, steps: int = PROJECTION_STEPS, step: float = PROJECTION_STEP) -> Tensor:
-    """Samples moved out of violation after sampling: key poses (K, 2, 4, 4) float64.
+    """Samples moved out of violation after sampling: key poses (K, N, 4, 4) float64.
 
     Guidance fades with the noise (its push is ``scale * sqrt(1 - abar_t)``), so the last
     denoising steps can leave a sample slightly inside B. Each projection step moves every

@@ -13,10 +13,10 @@ import cpmlang
 from cpmlang.compose.ranking import rank_samples
 from cpmlang.compose.sampler import ComposedSampler, ConstraintTerm, centred_part_points
 from cpmlang.errors import CpmError
-from cpmlang.geometry import interpolate
+from cpmlang.geometry import keypose_path, waypoint_fractions
 from cpmlang.models.sampling import DEFAULT_SAMPLER, get_sampler
 
-NUM_WAYPOINTS = 20
+NUM_WAYPOINTS = 20  # of a two-key-pose trajectory; 19 more per further key pose (waypoint_fractions)
 
 
 @dataclass
@@ -27,19 +27,26 @@ class RunResult:
     used: list
     dropped: list  # (constraint, reason)
     sampler: ComposedSampler
-    poses: np.ndarray  # (K, 2, 4, 4) world frame, best first
+    poses: np.ndarray  # (K, N, 4, 4) world frame, best first
     rank_scores: np.ndarray  # (K,) lower is better
     seconds: float
     settings: dict = field(default_factory=dict)
 
     def waypoints(self, index: int, scene) -> np.ndarray:
-        """Interpolated trajectory (NUM_WAYPOINTS, 4, 4) of sample ``index``."""
+        """Interpolated trajectory (W, 4, 4) of sample ``index`` through its key poses, every key
+        pose one of the waypoints (W = 20 for two key poses, :func:`~cpmlang.geometry.waypoint_fractions`)."""
         centre = scene.function.points.astype(np.float64).mean(axis=0)
-        return interpolate(self.poses[index, 0], self.poses[index, 1], np.linspace(0, 1, NUM_WAYPOINTS), center=centre)
+        fractions = waypoint_fractions(self.poses.shape[1], NUM_WAYPOINTS - 1)
+        return keypose_path(self.poses[index], fractions, center=centre)
 
 
-def load_primitives(relations, registry=None) -> dict:
-    """Load the trained primitives for ``relations``; a clear error for one that is not trained."""
+def load_primitives(relations, registry=None, keyposes: int = 2) -> dict:
+    """Load the trained primitives for ``relations``; a clear error for one that is not trained.
+
+    For a skill of ``keyposes`` N > 2, a primitive with an N-pose model
+    (:meth:`cpmlang.registry.Registry.keyposes_model`; ``cpmlang train primitive NAME --data DIR``
+    on N-pose demonstrations writes one) loads that one; else its two-pose model, which then
+    constrains the start and end (:mod:`cpmlang.compose.sampler`)."""
     from cpmlang.models.io import load_primitive
     from cpmlang.registry import Registry
 
@@ -54,7 +61,8 @@ def load_primitives(relations, registry=None) -> dict:
                 f"primitive '{relation}' is not trained (no weights in {spec.directory}); "
                 f"train it with `cpmlang train primitive {relation}`"
             )
-        loaded[relation] = load_primitive(spec.directory)
+        variant = registry.keyposes_model(relation, keyposes) if keyposes > 2 else None
+        loaded[relation] = load_primitive(variant or spec.directory)
     return loaded
 
 
@@ -77,7 +85,15 @@ def build_terms(used, scene, primitives: dict, seed: int = 0) -> list[Constraint
     return terms
 
 
-def build_guidance(used, scene, registry=None, scale: float | None = None, seed: int = 0, projection_steps: int | None = None):
+def build_guidance(
+    used,
+    scene,
+    registry=None,
+    scale: float | None = None,
+    seed: int = 0,
+    projection_steps: int | None = None,
+    keyposes: int = 2,
+):
     """The :class:`~cpmlang.compose.analytic.Guidance` of the used analytic constraints (``None``
     when there are none): each one's energy, phase and part points (at most
     :data:`~cpmlang.compose.analytic.FUNCTION_POINTS` of F's part and
@@ -111,7 +127,7 @@ def build_guidance(used, scene, registry=None, scale: float | None = None, seed:
                 constraint.relation,
                 constraint.weight,
                 analytic.load_energy(spec.energy),
-                analytic.phase_fractions(constraint.phase, dict(constraint.options).get(UNTIL, 1.0)),
+                analytic.phase_fractions(constraint.phase, dict(constraint.options).get(UNTIL, 1.0), keyposes),
                 points(scene.function, constraint.function_part, analytic.FUNCTION_POINTS),
                 other,
                 dict(constraint.options),
@@ -171,12 +187,18 @@ def run_skill(
         from cpmlang.registry import Registry
 
         registry = Registry.discover()
-    primitives = primitives or load_primitives([c.relation for c in used if not c.is_analytic], registry)
+    keyposes = getattr(graph, "keyposes", 2)
+    primitives = primitives or load_primitives([c.relation for c in used if not c.is_analytic], registry, keyposes)
     torch.manual_seed(seed)
     start = time.perf_counter()
     spec = get_sampler(sampler, steps)
-    guidance = build_guidance(used, scene, registry, scale=guidance_scale, seed=seed, projection_steps=projection_steps)
-    composed = ComposedSampler(build_terms(used, scene, primitives, seed), composition=composition, guidance=guidance)
+    guidance = build_guidance(
+        used, scene, registry, scale=guidance_scale, seed=seed, projection_steps=projection_steps, keyposes=keyposes
+    )
+    centre = torch.from_numpy(scene.function.points.astype(np.float64).mean(axis=0))
+    composed = ComposedSampler(
+        build_terms(used, scene, primitives, seed), composition=composition, guidance=guidance, keyposes=keyposes, centre=centre
+    )
     poses = composed.sample(num_samples * spec.oversample, seed=seed, sampler=spec, naive=naive)
     if guidance is not None:
         poses = guidance.project(poses)

@@ -51,8 +51,8 @@ def primitive_quality(primitive, examples, num_cases: int = 40, samples: int = 5
         with torch.no_grad():
             poses = ComposedSampler([term]).sample(samples, seed=int(index), sampler="ddim", steps=steps).numpy()
         truth = examples.poses[index]
-        t_error = np.linalg.norm(poses[:, :, :3, 3] - truth[None, :, :3, 3], axis=-1) * 100  # (K, 2) cm
-        r_error = _rotation_angle_deg(poses[:, :, :3, :3], truth[None, :, :3, :3])  # (K, 2) deg
+        t_error = np.linalg.norm(poses[:, :, :3, 3] - truth[None, :, :3, 3], axis=-1) * 100  # (K, N) cm
+        r_error = _rotation_angle_deg(poses[:, :, :3, :3], truth[None, :, :3, :3])  # (K, N) deg
         rows["best_t"].append(t_error.min(0))
         rows["best_r"].append(r_error.min(0))
         rows["mean_t"].append(t_error.mean(0))
@@ -68,11 +68,13 @@ def primitive_quality(primitive, examples, num_cases: int = 40, samples: int = 5
         "spread_t": "spread_translation_cm",
         "spread_r": "spread_rotation_deg",
     }
+    from cpmlang.sim.trials import keypose_names
+
     result = {"cases": int(len(chosen)), "samples": samples, "sampler": f"ddim-{steps}"}
     for key, name in names.items():
-        values = np.stack(rows[key])  # (cases, 2)
+        values = np.stack(rows[key])  # (cases, N)
         reduce = np.median if key.startswith("best") else np.mean
-        result[name] = {"start": float(reduce(values[:, 0])), "end": float(reduce(values[:, 1]))}
+        result[name] = {pose: float(reduce(values[:, k])) for k, pose in enumerate(keypose_names(values.shape[1]))}
     return result
 
 
@@ -85,7 +87,7 @@ def quality_markdown(quality: dict) -> str:
         "| key pose | best-of-K translation (cm, median) | best-of-K rotation (deg, median) | mean translation (cm) | mean rotation (deg) | spread translation (cm) | spread rotation (deg) |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for pose in ("start", "end"):
+    for pose in quality["best_translation_cm"]:  # start, the middle ones, end
         lines.append(
             f"| {pose} | {quality['best_translation_cm'][pose]:.2f} | {quality['best_rotation_deg'][pose]:.1f} | "
             f"{quality['mean_translation_cm'][pose]:.2f} | {quality['mean_rotation_deg'][pose]:.1f} | "

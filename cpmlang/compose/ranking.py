@@ -25,7 +25,7 @@ from scipy.spatial import cKDTree
 
 from cpmlang.compose.sampler import ComposedSampler
 from cpmlang.errors import CpmError
-from cpmlang.geometry import interpolate
+from cpmlang.geometry import keypose_path
 
 RANKING_STEP = 10  # of 200: a small t, where the error measures the sample itself
 COLLISION_WEIGHT = 10.0
@@ -54,7 +54,7 @@ def path_collision(world_poses: np.ndarray, function_points: np.ndarray, anchor_
     tree = cKDTree(anchor_points)
     fractions = []
     for pose in world_poses:
-        path = interpolate(pose[0], pose[1], np.asarray(PATH_FRACTIONS), center=centre)
+        path = keypose_path(pose, np.asarray(PATH_FRACTIONS), center=centre)
         fractions.append(float(np.mean([_touching(tree, function_points, waypoint) for waypoint in path])))
     return np.asarray(fractions)
 

@@ -4,9 +4,9 @@ Paper, section 3.3: at every step each constraint's primitive predicts the noise
 expressed in *its own* pair of part frames, and the predictions are summed. How a prediction
 made in one frame is brought back to the common frame (our derivation, see also the README):
 
-* The sampler's state ``u`` (K, 2, 6) is the normalised tangent vector of the poses between the
-  part frames of a *reference* constraint (the first with a non-zero weight), in that
-  primitive's normalisation. For constraint j the same poses are
+* The sampler's state ``u`` (K, D, 6) is the normalised tangent vector of the poses between the
+  part frames of a *reference* constraint (the first with a non-zero weight that models all D
+  diffused key poses), in that primitive's normalisation. For constraint j the same poses are
   ``z_j(u) = normalise_j(log(Trans(-a_j) exp(denormalise_ref(u)) Trans(f_j)))``
   (:func:`cpmlang.compose.frames.change_part_frame`), a smooth map that is *not* the identity:
   the translation offsets ``a_j, f_j`` between part centroids couple with the rotation in
@@ -29,6 +29,14 @@ made in one frame is brought back to the common frame (our derivation, see also 
   exactly that primitive alone, and a weight of 0 removes a constraint exactly.
 * ``composition="sum"`` is the paper's literal update for the ablation: the predictions are
   added as they are, with no pull-back (each in its own constraint's coordinates).
+
+Key poses (a skill's ``keyposes N``, docs/formats.md). A primitive models 2 key poses (start,
+end) or N. The sampler diffuses D = N key poses when some learned constraint models N, else
+D = 2; a two-pose primitive in an N-pose skill reads and scores the start and end only (its
+noise has no component on the middle ones). When D = 2 < N, the middle key poses are filled in
+after sampling (and inside the guidance) on the geodesic from start to end, at their shares of
+the path, about F's observed centre; the analytic constraints (guidance, projection) then move
+them like any key pose.
 
 Speed (beyond the paper's 200-step DDPM): every part cloud is encoded once per call, all K
 samples and every constraint that shares a primitive go through one forward pass per step, the
@@ -57,7 +65,8 @@ from cpmlang.models.sampling import DEFAULT_SAMPLER, SamplerSpec, get_sampler, r
 
 @dataclass
 class ConstraintTerm:
-    """One used constraint of a skill, ready for sampling.
+    """One used constraint of a skill, ready for sampling (its primitive models
+    ``primitive.config.num_poses`` key poses).
 
     Attributes:
         relation: the primitive's name.
@@ -93,7 +102,14 @@ class ComposedSampler:
             which move every step's noise along their energies' gradient; ``None`` for none.
     """
 
-    def __init__(self, terms: list[ConstraintTerm], composition: str = "pullback", guidance=None):
+    def __init__(
+        self,
+        terms: list[ConstraintTerm],
+        composition: str = "pullback",
+        guidance=None,
+        keyposes: int | None = None,
+        centre: Tensor | None = None,
+    ):
         if composition not in COMPOSITIONS:
             raise CpmError(f"unknown composition '{composition}': expected one of {', '.join(COMPOSITIONS)}")
         self.composition = composition
@@ -102,6 +118,23 @@ class ComposedSampler:
         active = [term for term in terms if term.weight != 0]
         if not active:
             raise CpmError("nothing to sample: every used constraint has weight 0")
+        counts = [_num_poses(term) for term in active]
+        self.keyposes = int(keyposes) if keyposes is not None else max(counts)
+        bad = [term.relation for term, n in zip(active, counts) if n not in (2, self.keyposes)]
+        if self.keyposes < 2 or bad:
+            raise CpmError(
+                f"a skill of {self.keyposes} key poses composes primitives of 2 or {self.keyposes} key poses; "
+                f"{', '.join(repr(b) for b in bad) or 'none'} model{'s' if len(bad) == 1 else ''} another number"
+            )
+        self.diffused = self.keyposes if self.keyposes in counts else 2
+        if self.diffused < self.keyposes and centre is None:
+            raise CpmError("the middle key poses are filled about F's observed centre: pass centre=")
+        self.centre = None if centre is None else torch.as_tensor(centre, dtype=torch.float64)
+        # The reference models every diffused key pose: the first such term goes first.
+        first = counts.index(self.diffused)
+        active = [active[first], *active[:first], *active[first + 1 :]]
+        # Which diffused tokens each term reads: all, or the start and end only.
+        self._tokens = [None if _num_poses(term) == self.diffused else [0, self.diffused - 1] for term in active]
         self.terms = active
         self.guidance = guidance
         self.reference = active[0]
@@ -129,9 +162,33 @@ class ComposedSampler:
             self._anchor_offsets = torch.stack([offset[0] for offset in self._offsets[1:]])[:, None, None]  # (C-1, 1, 1, 3)
             self._function_offsets = torch.stack([offset[1] for offset in self._offsets[1:]])[:, None, None]
             self._weights = torch.tensor([term.weight for term in others], dtype=torch.float64)[:, None, None, None]
-            self._stds = torch.stack([term.primitive.normalizer.std for term in others])[:, None]  # (C-1, 1, 2, 6)
+            self._stds = torch.stack([self._full_std(j) for j in range(1, len(active))])[:, None]  # (C-1, 1, D, 6)
 
     # -- the composed noise ------------------------------------------------------------------
+
+    def _full_std(self, index: int) -> Tensor:
+        """Term ``index``'s normaliser std over the D diffused tokens (1 where it reads none)."""
+        std = self.terms[index].primitive.normalizer.std
+        tokens = self._tokens[index]
+        if tokens is None:
+            return std
+        full = torch.ones(self.diffused, 6, dtype=std.dtype)
+        full[tokens] = std
+        return full
+
+    def _read(self, index: int, tangents: Tensor) -> Tensor:
+        """Term ``index``'s normalised input (K, P_j, 6) from its principal tangents (K, D, 6)."""
+        tokens = self._tokens[index]
+        return self.terms[index].primitive.normalizer.normalize(tangents if tokens is None else tangents[:, tokens])
+
+    def _spread(self, index: int, eps: Tensor) -> Tensor:
+        """Term ``index``'s covector (K, P_j, 6) over the D diffused tokens (zero where it reads none)."""
+        tokens = self._tokens[index]
+        if tokens is None:
+            return eps
+        full = eps.new_zeros(eps.shape[0], self.diffused, 6)
+        full[:, tokens] = eps
+        return full
 
     def _encode(self, index: int) -> tuple[Tensor, Tensor]:
         term = self.terms[index]
@@ -142,8 +199,8 @@ class ComposedSampler:
         )
 
     def _constraint_tangents(self, u: Tensor, matrices: bool = False) -> tuple[Tensor, Tensor | None]:
-        """The reference tangents ``xi`` (K, 2, 6) and, stacked, every other constraint's
-        principal tangents (C - 1, K, 2, 6) (``None`` for a single constraint).
+        """The reference tangents ``xi`` (K, D, 6) and, stacked, every other constraint's
+        principal tangents (C - 1, K, D, 6) (``None`` for a single constraint).
 
         ``matrices=True`` takes the long way, through 4x4 matrices (exp, the frame change,
         log): the autograd oracle's and the paper-style loop's, independent of the closed form.
@@ -156,13 +213,10 @@ class ComposedSampler:
         return xi, change_part_frame_tangent(xi, self._anchor_offsets, self._function_offsets)
 
     def _constraint_inputs(self, u: Tensor) -> list[Tensor]:
-        """Each constraint's normalised tangent vectors (K, 2, 6) as functions of ``u``, the
+        """Each constraint's normalised tangent vectors (K, P_j, 6) as functions of ``u``, the
         long way (:meth:`_constraint_tangents` with ``matrices=True``), differentiable."""
         _, others = self._constraint_tangents(u, matrices=True)
-        inputs = [u]
-        for index, term in enumerate(self.terms[1:]):
-            inputs.append(term.primitive.normalizer.normalize(others[index]))
-        return inputs
+        return [u] + [self._read(j, others[j - 1]) for j in range(1, len(self.terms))]
 
     def _prepare(self) -> None:
         """Encode every part cloud once; stack the denoisers when they share an architecture."""
@@ -178,7 +232,7 @@ class ComposedSampler:
                 )
 
     def _predict_all(self, inputs: list[Tensor], t: int) -> list[Tensor]:
-        """Each constraint's noise prediction (float64) for its inputs (B, 2, 6), equal B."""
+        """Each constraint's noise prediction (float64) for its inputs (B, P_j, 6), equal B."""
         if self._stacked is not None:
             return list(self._stacked.denoise(torch.stack(inputs), t).double().unbind(0))
         return [self._predict(i, z, t, naive=False).double() for i, z in enumerate(inputs)]
@@ -199,13 +253,13 @@ class ComposedSampler:
         return denoiser.denoise(z.float(), steps, anchor.expand(num, -1), function.expand(num, -1))
 
     def composed_noise(self, u: Tensor, t: int, naive: bool = False) -> tuple[Tensor, list[Tensor]]:
-        """The composed noise prediction at state ``u`` (K, 2, 6) and step ``t``.
+        """The composed noise prediction at state ``u`` (K, D, 6) and step ``t``.
 
         The pull-back is closed-form; ``naive=True`` runs the paper-style loop, whose pull-back
         is :meth:`composed_noise_autograd`'s.
 
         Returns:
-            ``sum_j w_j J_j^T eps_j`` (K, 2, 6) float64, and each constraint's own prediction.
+            ``sum_j w_j J_j^T eps_j`` (K, D, 6) float64, and each constraint's own prediction.
         """
         if naive:
             return self.composed_noise_autograd(u, t, naive=True)
@@ -213,19 +267,21 @@ class ComposedSampler:
         with torch.no_grad():
             xi, others = self._constraint_tangents(u)
             ref = self.reference.primitive.normalizer
-            inputs = [u] + [term.primitive.normalizer.normalize(others[j]) for j, term in enumerate(self.terms[1:])]
+            inputs = [u] + [self._read(j, others[j - 1]) for j in range(1, len(self.terms))]
             predictions = self._predict_all(inputs, t)
             own = self.reference.weight * predictions[0]
             if others is None:
                 return own, predictions
-            eps = torch.stack(predictions[1:])  # (C - 1, K, 2, 6)
+            prior = self._prior_scale(t)
+            # "ratio": each constraint's prior noise out (one prior's back in, below)
+            eps = torch.stack(
+                [self._spread(j, predictions[j] - prior * inputs[j]) for j in range(1, len(self.terms))]
+            )  # (C - 1, K, D, 6)
             if self.composition == "sum":
                 return own + (self._weights * eps).sum(0), predictions
-            prior = self._prior_scale(t)
             noise = own
-            if prior:  # "ratio": each constraint's prior noise out, one prior's back in
+            if prior:
                 noise = own + (1.0 - self.reference.weight) * prior * u
-                eps = eps - prior * torch.stack(inputs[1:])
             # z_j = (xi_j - mean_j) / std_j and xi = std_ref u + mean_ref: the chain rule scales
             # the covector by 1 / std_j before and by std_ref after the SE(3) part.
             pulled = pull_back_covector(xi, others, self._anchor_offsets, eps / self._stds)
@@ -282,7 +338,8 @@ class ComposedSampler:
                 pull-back (for benchmarks).
 
         Returns:
-            World-frame key poses (K, 2, 4, 4) float64 (docs/formats.md, Conventions).
+            World-frame key poses (K, N, 4, 4) float64 (docs/formats.md, Conventions), N the
+            skill's key poses.
         """
         spec = get_sampler(sampler, steps)
         if not naive:
@@ -290,11 +347,13 @@ class ComposedSampler:
         # Start from unit noise in the reference constraint's normalised tangent space; at each
         # step compose the primitives' predictions, each made in its own part frames, and let
         # the analytic constraints correct them (cpmlang.compose.analytic, Guidance).
-        u = reverse_diffusion(self.schedule, lambda x, t: self.guided_noise(x, t, naive=naive), (num_samples, 2, 6), seed, spec)
+        u = reverse_diffusion(
+            self.schedule, lambda x, t: self.guided_noise(x, t, naive=naive), (num_samples, self.diffused, 6), seed, spec
+        )
         return self.to_world(u)
 
     def guided_noise(self, u: Tensor, t: int, naive: bool = False) -> Tensor:
-        """The composed noise at ``u`` (K, 2, 6) and step ``t``, corrected by the guidance of the
+        """The composed noise at ``u`` (K, D, 6) and step ``t``, corrected by the guidance of the
         analytic constraints when there are any (exactly the composed noise otherwise)."""
         noise = self.composed_noise(u, t, naive=naive)[0]
         if self.guidance is None or not self.guidance.active:
@@ -302,20 +361,29 @@ class ComposedSampler:
         return self.guidance.correct(u, noise, self.schedule.alpha_bars[t], self.world_poses)
 
     def world_poses(self, u: Tensor) -> Tensor:
-        """World-frame poses (K, 2, 4, 4) float64 from reference-frame states (K, 2, 6),
-        differentiable in ``u``."""
+        """World-frame key poses (K, N, 4, 4) float64 from reference-frame states (K, D, 6),
+        differentiable in ``u`` (the middle ones filled in when D < N: module docstring)."""
         ref = self.reference
         pose = se3_exp(ref.primitive.normalizer.denormalize(u.double()).double())
-        return part_to_world(pose, ref.anchor_centroid.double(), ref.function_centroid.double())
+        world = part_to_world(pose, ref.anchor_centroid.double(), ref.function_centroid.double())
+        if self.diffused == self.keyposes:
+            return world
+        from cpmlang.geometry import geodesic_path
+
+        middles = geodesic_path(world, torch.linspace(0, 1, self.keyposes, dtype=torch.float64)[1:-1], self.centre)
+        return torch.cat([world[:, :1], middles, world[:, 1:]], dim=1)
 
     def to_world(self, u: Tensor) -> Tensor:
-        """World-frame poses (K, 2, 4, 4) float64 from reference-frame states (K, 2, 6)."""
+        """World-frame key poses (K, N, 4, 4) float64 from reference-frame states (K, D, 6)."""
         with torch.no_grad():
             return self.world_poses(u)
 
     def to_state(self, world_poses: Tensor) -> Tensor:
-        """Reference-frame states (K, 2, 6) from world-frame poses (K, 2, 4, 4)."""
+        """Reference-frame states (K, D, 6) from world-frame key poses (K, N, 4, 4) (the diffused
+        ones: all, or the start and end)."""
         ref = self.reference
+        if self.diffused < world_poses.shape[1]:
+            world_poses = world_poses[:, [0, -1]]
         pose = world_to_part(world_poses.double(), ref.anchor_centroid.double(), ref.function_centroid.double())
         return ref.primitive.normalizer.normalize(se3_log(pose))
 
@@ -341,6 +409,10 @@ class ComposedSampler:
             for term, eps, predicted in zip(self.terms, noises, self._predict_all(noised, t)):
                 total += abs(term.weight) * ((predicted.reshape(eps.shape) - eps) ** 2).mean(dim=(2, 3)).mean(dim=0)
         return total
+
+
+def _num_poses(term: ConstraintTerm) -> int:
+    return int(term.primitive.config.num_poses)
 
 
 def centred_part_points(points: np.ndarray, num_points: int, generator: np.random.Generator) -> tuple[Tensor, Tensor]:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cpmlang.errors import CpmError
 from cpmlang.tasks import get_task
 
 
@@ -46,6 +47,13 @@ def plan_case(task: str, index: int, base_seed: int = 0) -> Case:
     return Case(task, index, function_category, anchor_category, scene_seed, params)
 
 
-def expert_poses(case: Case, scene) -> np.ndarray:
-    """The expert's world-frame key poses (2, 4, 4) for ``case`` in its scene."""
-    return get_task(case.task).expert_poses(scene, **case.params)
+def expert_poses(case: Case, scene, keyposes: int = 2) -> np.ndarray:
+    """The expert's world-frame key poses (``keyposes``, 4, 4) for ``case`` in its scene."""
+    import inspect
+
+    task = get_task(case.task)
+    if keyposes == 2:  # a task written before key poses beyond two needs no keyposes argument
+        return task.expert_poses(scene, **case.params)
+    if "keyposes" not in inspect.signature(task.expert_poses).parameters:
+        raise CpmError(f"task '{case.task}': its expert_poses takes no keyposes argument, so it demonstrates 2 key poses only")
+    return task.expert_poses(scene, keyposes=keyposes, **case.params)

@@ -34,8 +34,11 @@ def shard_path(task_dir: Path, shard: int) -> Path:
     return task_dir / f"shard-{shard:05d}.npz"
 
 
-def simulate_shard(task: str, shard: int, shard_size: int, base_seed: int, task_dir: str) -> tuple[int, int, int]:
-    """Simulate one shard's candidates and write the shard; returns (shard, simulated, kept)."""
+def simulate_shard(
+    task: str, shard: int, shard_size: int, base_seed: int, task_dir: str, keyposes: int = 2
+) -> tuple[int, int, int]:
+    """Simulate one shard's candidates (each with the expert's ``keyposes`` key poses) and write
+    the shard; returns (shard, simulated, kept)."""
     import torch
 
     from cpmlang.sim import make_scene
@@ -47,7 +50,7 @@ def simulate_shard(task: str, shard: int, shard_size: int, base_seed: int, task_
     for index in range(shard * shard_size, (shard + 1) * shard_size):
         case = plan_case(task, index, base_seed)
         scene = make_scene(case.function_category, case.anchor_category, case.scene_seed)
-        poses = expert_poses(case, scene)
+        poses = expert_poses(case, scene, keyposes)
         result = score_trajectory(scene, task, poses)
         attempts.append(
             {
@@ -60,7 +63,7 @@ def simulate_shard(task: str, shard: int, shard_size: int, base_seed: int, task_
         )
         if result.success:
             kept.append((f"{task}-{index:06d}", case, scene, poses, result.score))
-    write_shard(shard_path(Path(task_dir), shard), kept, attempts)
+    write_shard(shard_path(Path(task_dir), shard), kept, attempts, keyposes)
     # Wall time is kept beside the shard for the statistics (demonstrations per minute).
     atomic_save_npz(Path(task_dir) / f".time-{shard:05d}.npz", seconds=np.array(time.perf_counter() - start))
     return shard, len(attempts), len(kept)
@@ -80,8 +83,12 @@ def generate_dataset(
     progress: bool = True,
     backend: str = "local",
     ray_address: str | None = None,
+    keyposes: int = 2,
 ) -> dict:
     """Generate (or resume) the demonstrations of ``task``; returns a summary dict.
+
+    ``keyposes`` 3 records the expert's middle waypoint as well (:mod:`cpmlang.sim.reference_poses`)
+    and scores the path through it; the manifest records it, and a dataset holds one kind.
 
     ``backend`` runs the shards here (``local``: ``workers`` forked processes) or as Ray tasks
     (``ray``: ``workers`` caps the tasks in flight, None for no cap; ``ray_address`` as in
@@ -92,13 +99,18 @@ def generate_dataset(
     from cpmlang.parallel import make_executor
 
     get_task(task)  # an unknown task's clear error before any work
+    if keyposes not in (2, 3):
+        raise CpmError(f"--keyposes: the experts demonstrate 2 or 3 key poses, not {keyposes}")
     executor = make_executor(backend, workers, ray_address=ray_address, start_method="fork", max_tasks_per_child=20)
     task_dir = Path(out_dir) / task
     task_dir.mkdir(parents=True, exist_ok=True)
-    start_or_resume(task_dir, {"task": task, "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}, "dataset")
+    manifest = {"task": task, "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}
+    if keyposes != 2:  # absent means 2, so the manifests written before still match
+        manifest["keyposes"] = keyposes
+    start_or_resume(task_dir, manifest, "dataset")
     num_shards = -(-num // shard_size)
     pending = [s for s in range(num_shards) if not shard_path(task_dir, s).exists()]
-    jobs = [(task, s, shard_size, base_seed, str(task_dir.resolve())) for s in pending]
+    jobs = [(task, s, shard_size, base_seed, str(task_dir.resolve()), keyposes) for s in pending]
     start = time.perf_counter()
     bar = tqdm(total=len(pending) * shard_size, desc=f"{task} candidates", unit="sim", disable=not progress, mininterval=5)
     results = executor.map_unordered(_simulate_shard_args, jobs)

@@ -36,7 +36,7 @@ class Demonstration:
     anchor_masks: np.ndarray  # (N_A, len(PART_NAMES)) bool
     function_pose: np.ndarray  # (4, 4) canonical-to-world pose of F as observed
     anchor_pose: np.ndarray  # (4, 4)
-    poses: np.ndarray  # (2, 4, 4) expert key poses (docs/formats.md, Conventions)
+    poses: np.ndarray  # (N, 4, 4) expert key poses, N = the dataset's keyposes (docs/formats.md, Conventions)
     score: float
 
     def part_points(self, role: str, part: str) -> np.ndarray:
@@ -79,12 +79,13 @@ def _masks_in_catalogue_order(observation) -> np.ndarray:
     return masks
 
 
-def write_shard(path: Path, kept: list[tuple], attempts: list[dict]) -> None:
+def write_shard(path: Path, kept: list[tuple], attempts: list[dict], keyposes: int = 2) -> None:
     """Write one shard.
 
     Args:
         kept: (demo_id, case, scene, poses, score) of each successful candidate.
         attempts: one dict per candidate: index, function_category, anchor_category, score, success.
+        keyposes: the number of key poses of each demonstration (its poses are (keyposes, 4, 4)).
     """
     arrays: dict[str, np.ndarray] = {
         "attempt_index": np.array([a["index"] for a in attempts], dtype=np.int64),
@@ -95,7 +96,7 @@ def write_shard(path: Path, kept: list[tuple], attempts: list[dict]) -> None:
         "demo_ids": np.array([k[0] for k in kept], dtype=str).reshape(-1),
         "task": np.array([k[1].task for k in kept], dtype=str).reshape(-1),
         "scene_seed": np.array([k[1].scene_seed for k in kept], dtype=np.int64),
-        "poses": np.array([k[3] for k in kept], dtype=np.float64).reshape(-1, 2, 4, 4),
+        "poses": np.array([k[3] for k in kept], dtype=np.float64).reshape(-1, keyposes, 4, 4),
         "score": np.array([k[4] for k in kept], dtype=np.float64),
     }
     for role in ("function", "anchor"):
@@ -203,7 +204,8 @@ def read_manifest(path: str | Path, required: tuple[str, ...] = ("shard_size", "
 
 def start_or_resume(folder: Path, manifest: dict, what: str) -> None:
     """Write ``folder/manifest.json`` for a new sharded dataset, or check that the one there was
-    made with the same ``shard_size`` and ``base_seed`` (so resuming adds matching shards).
+    made with the same ``shard_size``, ``base_seed`` and ``keyposes`` (2 where a manifest has
+    none), so resuming adds matching shards.
 
     Raises:
         CpmError: the existing manifest records other settings, naming the file, the key and both
@@ -214,9 +216,10 @@ def start_or_resume(folder: Path, manifest: dict, what: str) -> None:
         write_manifest(manifest_file, manifest)
         return
     existing = read_manifest(manifest_file)
-    for key in ("shard_size", "base_seed"):
-        if existing.get(key) != manifest[key]:
+    defaults = {"keyposes": 2}
+    for key in ("shard_size", "base_seed", "keyposes"):
+        if existing.get(key, defaults.get(key)) != manifest.get(key, defaults.get(key)):
             raise CpmError(
-                f"{manifest_file}: the existing {what} was made with {key}={existing.get(key)}, this run asks for "
-                f"{manifest[key]}; use another --out or the same settings"
+                f"{manifest_file}: the existing {what} was made with {key}={existing.get(key, defaults.get(key))}, "
+                f"this run asks for {manifest.get(key, defaults.get(key))}; use another --out or the same settings"
             )

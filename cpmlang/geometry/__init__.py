@@ -20,6 +20,8 @@ _SE3 = (
     "from_matrix",
     "geodesic_path",
     "interpolate",
+    "keypose_path",
+    "path_segments",
     "invert",
     "se3_exp",
     "se3_left_jacobian",
@@ -33,6 +35,7 @@ _SE3 = (
     "to_matrix",
     "translation",
     "translation_adjoint",
+    "waypoint_fractions",
 )
 
 __all__ = list(_SE3)

@@ -404,51 +404,82 @@ def invert(T: Tensor) -> Tensor:
     return to_matrix(rot_t, -(rot_t @ t[..., None]).squeeze(-1))
 
 
-def geodesic_path(poses: Tensor, fractions: Tensor, center: Tensor) -> Tensor:
-    """Waypoints (*B, M, 4, 4) at ``fractions`` (M,) between key poses ``poses`` (*B, 2, 4, 4),
-    batched and differentiable: the rotation slerped, ``center`` (3,) moved on a straight line
-    (:func:`interpolate`'s geodesic, which calls this).
+def path_segments(num_keyposes: int, fractions: Tensor) -> tuple[Tensor, Tensor]:
+    """Where ``fractions`` (M,) of a path through ``num_keyposes`` key poses fall: the segment
+    (M,) long, between key pose ``s`` and ``s + 1``, and the fraction (M,) along it.
 
-    The rotations share one axis per pair, so the slerp is one log and a Rodrigues formula
-    per fraction, ``R0 (I + sin(f t)/t K + (1 - cos(f t))/t^2 K^2)`` with ``K = [w]x`` and
-    ``t = |w|``, rather than an exponential per fraction.
+    Every segment gets an equal share of the path (docs/formats.md, Key poses and waypoints):
+    key pose ``k`` sits at fraction ``k / (N - 1)``.
     """
-    r0, r1 = poses[..., 0, :3, :3], poses[..., 1, :3, :3]
-    w = so3_log(r0.transpose(-1, -2) @ r1)  # (*B, 3)
+    scaled = fractions * (num_keyposes - 1)
+    segment = scaled.floor().clamp(0, num_keyposes - 2).long()
+    return segment, scaled - segment.to(scaled)
+
+
+def geodesic_path(poses: Tensor, fractions: Tensor, center: Tensor) -> Tensor:
+    """Waypoints (*B, M, 4, 4) at ``fractions`` (M,) of the path through key poses ``poses``
+    (*B, N, 4, 4), N >= 2, batched and differentiable: between consecutive key poses the
+    rotation is slerped and ``center`` (3,) moves on a straight line, each segment an equal
+    share of the path (:func:`path_segments`; :func:`interpolate` and :func:`keypose_path` call
+    this).
+
+    The rotations of one segment share one axis, so the slerp is one log per segment and a
+    Rodrigues formula per fraction, ``R0 (I + sin(f t)/t K + (1 - cos(f t))/t^2 K^2)`` with
+    ``K = [w]x`` and ``t = |w|``, rather than an exponential per fraction.
+    """
     f = fractions.to(poses)  # (M,)
-    a, b, _ = _coefficients(f * _theta(w)[..., None])  # (*B, M): sin x / x, (1 - cos x) / x^2 at x = f t
-    a, b = (f * a)[..., None, None], (f * f * b)[..., None, None]
-    r0k = r0 @ _hat(w)
+    segment, local = path_segments(poses.shape[-3], f)
+    r = poses[..., :3, :3]
+    w = so3_log(r[..., :-1, :, :].transpose(-1, -2) @ r[..., 1:, :, :])  # (*B, N-1, 3): each segment's turn
+    r0k = r[..., :-1, :, :] @ _hat(w)
     r0kk = r0k @ _hat(w)
-    rotations = r0[..., None, :, :] + a * r0k[..., None, :, :] + b * r0kk[..., None, :, :]
-    ends = poses[..., :3, :3] @ center + poses[..., :3, 3]  # (*B, 2, 3): the centre at start and end
-    points = ends[..., :1, :] + f[:, None] * (ends[..., 1:, :] - ends[..., :1, :])
+    a, b, _ = _coefficients(local * _theta(w)[..., segment])  # (*B, M): sin x / x, (1 - cos x) / x^2 at x = f t
+    a, b = (local * a)[..., None, None], (local * local * b)[..., None, None]
+    rotations = r[..., segment, :, :] + a * r0k[..., segment, :, :] + b * r0kk[..., segment, :, :]
+    ends = poses[..., :3, :3] @ center + poses[..., :3, 3]  # (*B, N, 3): the centre at each key pose
+    points = ends[..., segment, :] + local[:, None] * (ends[..., segment + 1, :] - ends[..., segment, :])
     return to_matrix(rotations, points - rotations @ center)
 
 
-def interpolate(start, end, fractions, center=None):
-    """Geodesic waypoints between two poses (docs/formats.md, Conventions).
+def keypose_path(poses, fractions, center=None):
+    """Geodesic waypoints through key poses (docs/formats.md, Key poses and waypoints).
 
-    Rotation is slerped and the moved object's reference point (``center``, its observed
-    centroid in the scene, default the origin) travels on a straight line, so the object turns
-    about itself rather than swinging about the world origin.
+    Between consecutive key poses the rotation is slerped and the moved object's reference
+    point (``center``, its observed centroid in the scene, default the origin) travels on a
+    straight line, so the object turns about itself rather than swinging about the world
+    origin; each segment is an equal share of the path.
 
     Args:
-        start, end: poses (4, 4), numpy or torch.
-        fractions: (K,) values in [0, 1].
+        poses: key poses (N, 4, 4), N >= 2, numpy or torch.
+        fractions: (M,) values in [0, 1].
         center: (3,) point about which the object rotates, in the frame the poses act on.
 
     Returns:
-        Poses (K, 4, 4) of the input's kind (numpy float64 for numpy inputs); the first equals
-        ``start`` at fraction 0 and the last ``end`` at fraction 1.
+        Poses (M, 4, 4) of the input's kind (numpy float64 for numpy inputs), equal to key pose
+        ``k`` exactly at fraction ``k / (N - 1)``.
     """
-    as_numpy = isinstance(start, np.ndarray)
-    s = torch.as_tensor(np.asarray(start) if as_numpy else start, dtype=torch.float64)
-    e = torch.as_tensor(np.asarray(end) if as_numpy else end, dtype=torch.float64)
+    as_numpy = isinstance(poses, np.ndarray)
+    keys = torch.as_tensor(poses, dtype=torch.float64)
+    if keys.ndim != 3 or keys.shape[0] < 2 or keys.shape[1:] != (4, 4):
+        raise ValueError(f"expected key poses (N >= 2, 4, 4), got {tuple(keys.shape)}")
     f = torch.as_tensor(np.asarray(fractions), dtype=torch.float64).reshape(-1)
     c = torch.zeros(3, dtype=torch.float64) if center is None else torch.as_tensor(np.asarray(center), dtype=torch.float64)
-    out = geodesic_path(torch.stack([s, e]), f, c)
-    # Exact end points, free of round-off from the exp/log round trip.
-    out[f == 0] = s
-    out[f == 1] = e
+    out = geodesic_path(keys, f, c)
+    # Exact key poses, free of round-off from the exp/log round trip.
+    for k, at in enumerate(np.linspace(0.0, 1.0, len(keys))):
+        out[f == float(at)] = keys[k]
     return out.numpy() if as_numpy else out
+
+
+def interpolate(start, end, fractions, center=None):
+    """Geodesic waypoints between two poses (4, 4): :func:`keypose_path` of ``[start, end]``;
+    the first equals ``start`` at fraction 0 and the last ``end`` at fraction 1."""
+    if isinstance(start, np.ndarray):
+        return keypose_path(np.stack([np.asarray(start, np.float64), np.asarray(end, np.float64)]), fractions, center)
+    return keypose_path(torch.stack([torch.as_tensor(start), torch.as_tensor(end)]), fractions, center)
+
+
+def waypoint_fractions(num_keyposes: int, per_segment: int = 19) -> np.ndarray:
+    """The fractions of a trajectory file's waypoints: ``per_segment`` steps between consecutive
+    key poses, so every key pose is a waypoint (20 waypoints for two key poses)."""
+    return np.linspace(0.0, 1.0, per_segment * (num_keyposes - 1) + 1)

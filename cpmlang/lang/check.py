@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from cpmlang.lang.errors import SkillCheckError, SkillError, SkillNameError, close_matches, did_you_mean
-from cpmlang.lang.graph import UNTIL, WHOLE, constraint_key
+from cpmlang.lang.graph import MAX_KEYPOSES, UNTIL, WHOLE, constraint_key
 from cpmlang.lang.parser import KEYWORDS
 from cpmlang.lang.syntax import ConstraintExpr, Override, Require, SkillFile, Span
 from cpmlang.registry import ANCHOR, FUNCTION, STATIC, Registry
@@ -110,6 +110,15 @@ def check_names(file: SkillFile, registry: Registry, part_names: Sequence[str] |
     for role in roles:
         if role.name in KEYWORDS:
             error(SkillNameError, f"'{role.name}' is a keyword and cannot name a role", role.span)
+    if skill.keyposes is not None:
+        count = skill.keyposes.value
+        if not (math.isfinite(count) and count.is_integer() and 2 <= count <= MAX_KEYPOSES):
+            error(
+                SkillCheckError,
+                f"keyposes takes a whole number from 2 to {MAX_KEYPOSES}, got {skill.keyposes.text or count}",
+                skill.keyposes.span,
+                hint="keyposes 3 samples a start, a middle and an end pose",
+            )
     role_kind = {roles[0].name: FUNCTION, roles[1].name: ANCHOR} | {r.name: EXTRA for r in roles[2:]} if roles_ok else {}
     role_names = {FUNCTION: roles[0].name, ANCHOR: roles[1].name} if roles_ok else {}
 

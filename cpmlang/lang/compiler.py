@@ -8,11 +8,12 @@ raised, like the name checks before.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from cpmlang.lang.check import NameCheck, Resolved
 from cpmlang.lang.errors import SkillCheckError, SkillError, close_matches
-from cpmlang.lang.graph import CompositionGraph, Constraint
+from cpmlang.lang.graph import DEFAULT_KEYPOSES, MIDDLE, CompositionGraph, Constraint
 from cpmlang.lang.syntax import Drop, Override, Require, SkillFile, Span
 
 DEFAULT_WEIGHT = 1.0
@@ -138,6 +139,19 @@ def compile_skill(file: SkillFile, names: NameCheck, parent: CompositionGraph | 
         fail(message, skill.name.span, hint="add a constraint such as align(rim(F), rim(A))")
         return Compiled(None, tuple(errors))
 
+    keyposes = parent.keyposes if parent else DEFAULT_KEYPOSES
+    if skill.keyposes is not None and math.isfinite(skill.keyposes.value):  # the checker reports a bad number
+        keyposes = int(skill.keyposes.value)
+    for constraint in constraints.values():
+        if constraint.phase == MIDDLE and keyposes < 3:
+            fail(
+                f"{constraint.expression(function_role, anchor_role)} applies at the middle key poses, "
+                f"but skill '{skill.name.name}' samples {keyposes} (start and end)",
+                constraint.span,
+                hint="write 'keyposes 3' after the description, or another phase (start, end, path)",
+            )
+    if errors:
+        return Compiled(None, tuple(errors))
     description = skill.description.text if skill.description else (parent.description if parent else None)
     graph = CompositionGraph(
         skill=skill.name.name,
@@ -148,6 +162,7 @@ def compile_skill(file: SkillFile, names: NameCheck, parent: CompositionGraph | 
         constraints=tuple(constraints.values()),
         extends=extends,
         extra_roles=tuple(role.name for role in skill.roles[2:]),
+        keyposes=keyposes,
     )
     return Compiled(graph, ())
 

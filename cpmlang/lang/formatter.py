@@ -39,6 +39,10 @@ def format_skill(ast: SkillFile | SkillDecl) -> str:
 
     if skill.description is not None:
         _emit(lines, encode_string(skill.description.text), skill.description.trivia)
+    if skill.keyposes is not None:
+        value = skill.keyposes.value
+        count = str(int(value)) if math.isfinite(value) and value.is_integer() else format_weight(skill.keyposes)
+        _emit(lines, f"keyposes {count}", skill.keyposes.trivia)
     for statement in skill.statements:
         _emit(lines, format_statement(statement), statement.trivia)
 

@@ -15,7 +15,7 @@ from lark import Lark, Token
 from cpmlang.lang.syntax import Span
 
 KEYWORDS: frozenset[str] = frozenset(
-    {"skill", "extends", "optional", "required", "drop", "override", "weight", "at", "margin", "by", "until"}
+    {"skill", "extends", "optional", "required", "drop", "override", "weight", "at", "margin", "by", "until", "keyposes"}
 )
 """Words the grammar reserves; no relation, part or skill may be named so."""
 

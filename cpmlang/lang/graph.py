@@ -21,6 +21,9 @@ from cpmlang.lang.syntax import Span
 FUNCTION = "function"
 ANCHOR = "anchor"
 WHOLE = "*"
+MAX_KEYPOSES = 8  # the most key poses a skill may sample (``keyposes N``)
+DEFAULT_KEYPOSES = 2  # start and end, the paper's
+MIDDLE = "middle"  # the phase of the key poses between start and end
 UNTIL = "until"  # the option that ends a path phase early, ``level(F) until 0.5``: a fraction of the path
 """The part name of a whole-object argument (``clear(F, B)``): every point of the object."""
 
@@ -122,6 +125,8 @@ class CompositionGraph:
         extends: the parent skill's name, if the skill extends one.
         extra_roles: the roles declared after F and A: other objects that stay, which only
             analytic relations name (a scene supplies them by these names).
+        keyposes: how many key poses the skill samples (``keyposes N``; 2, start and end, by
+            default; a derived skill inherits its parent's).
     """
 
     skill: str
@@ -132,6 +137,7 @@ class CompositionGraph:
     constraints: tuple[Constraint, ...]
     extends: str | None = None
     extra_roles: tuple[str, ...] = ()
+    keyposes: int = DEFAULT_KEYPOSES
 
     @property
     def relations(self) -> tuple[str, ...]:
@@ -160,15 +166,19 @@ class CompositionGraph:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready form (``cpmlang check --json``; the golden files of the tests)."""
-        return {
-            "skill": self.skill,
-            "description": self.description,
-            "source": self.source,
-            "extends": self.extends,
-            "function_role": self.function_role,
-            "anchor_role": self.anchor_role,
-            "constraints": [c.to_dict() for c in self.constraints],
-        } | ({"extra_roles": list(self.extra_roles)} if self.extra_roles else {})
+        return (
+            {
+                "skill": self.skill,
+                "description": self.description,
+                "source": self.source,
+                "extends": self.extends,
+                "function_role": self.function_role,
+                "anchor_role": self.anchor_role,
+                "constraints": [c.to_dict() for c in self.constraints],
+            }
+            | ({"extra_roles": list(self.extra_roles)} if self.extra_roles else {})
+            | ({"keyposes": self.keyposes} if self.keyposes != DEFAULT_KEYPOSES else {})
+        )
 
     def render(self) -> str:
         """A readable summary, as ``cpmlang check`` prints it."""
@@ -178,6 +188,8 @@ class CompositionGraph:
         lines = [f"{head}    [{self.source}]"]
         if self.description:
             lines.append(f"  {self.description}")
+        if self.keyposes != DEFAULT_KEYPOSES:
+            lines.append(f"  {self.keyposes} key poses: start, {self.keyposes - 2} middle, end")
         roles = f"  {self.function_role}: function object (moves)    {self.anchor_role}: anchor object (stays)"
         for role in self.extra_roles:
             roles += f"    {role}: another object (stays)"

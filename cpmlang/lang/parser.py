@@ -23,6 +23,7 @@ from cpmlang.lang.syntax import (
     Description,
     Drop,
     Identifier,
+    KeyPoses,
     Option,
     Override,
     PartRef,
@@ -102,6 +103,7 @@ class _ToAst(Transformer):
         lbrace = rest.pop(0)
         rbrace = rest.pop()
         description = rest.pop(0) if rest and isinstance(rest[0], Description) else None
+        keyposes = rest.pop(0) if rest and isinstance(rest[0], KeyPoses) else None
         return SkillDecl(
             name=self._ident(name_token),
             roles=roles,
@@ -111,6 +113,7 @@ class _ToAst(Transformer):
             span=self._span(meta),
             lbrace=token_span(self.path, lbrace),
             rbrace=token_span(self.path, rbrace),
+            keyposes=keyposes,
         )
 
     def roles(self, meta: Any, children: list) -> tuple[Identifier, ...]:
@@ -122,6 +125,10 @@ class _ToAst(Transformer):
     def description(self, meta: Any, children: list) -> Description:
         token = children[0]
         return Description(_decode_string(token, self.path, self.text), self._span(meta))
+
+    def keyposes(self, meta: Any, children: list) -> KeyPoses:
+        token = children[1]
+        return KeyPoses(_number(token), self._span(meta), text=str(token))
 
     def require(self, meta: Any, children: list) -> Require:
         optional, constraint, modifiers = _modifiers(children)

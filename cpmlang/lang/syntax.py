@@ -168,6 +168,17 @@ class Description:
 
 
 @dataclass(frozen=True)
+class KeyPoses:
+    """``keyposes NUMBER``: how many key poses the skill samples (the checker requires an
+    integer from 2 to :data:`cpmlang.lang.graph.MAX_KEYPOSES`)."""
+
+    value: float
+    span: Span = _span()
+    trivia: Trivia = Trivia()
+    text: str = field(default="", compare=False)
+
+
+@dataclass(frozen=True)
 class SkillDecl:
     """``skill NAME(F, A) [extends PARENT] { ... }``.
 
@@ -177,6 +188,7 @@ class SkillDecl:
             anchor object (stays). The parser accepts any number so the checker can explain.
         extends: the parent skill, if any.
         description: the description string, if any.
+        keyposes: ``keyposes N``, if written (else inherited, or 2).
         statements: constraints added, dropped or overridden, in source order.
         header: comments above the ``skill`` line and after its ``{``.
         closing: comments above the closing ``}`` and after it on its line.
@@ -195,6 +207,7 @@ class SkillDecl:
     header: Trivia = Trivia()
     closing: Trivia = Trivia()
     footer: tuple[str, ...] = ()
+    keyposes: KeyPoses | None = None
 
     @property
     def function_role(self) -> Identifier | None:

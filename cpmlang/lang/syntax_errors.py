@@ -31,6 +31,7 @@ _TERMINALS = {
     "MARGIN": "'margin'",
     "BY": "'by'",
     "UNTIL": "'until'",
+    "KEYPOSES": "'keyposes'",
     "LPAR": "'('",
     "RPAR": "')'",
     "COMMA": "','",
@@ -113,7 +114,12 @@ def syntax_error(error: UnexpectedInput, text: str, path: str) -> SkillSyntaxErr
     hint = None
 
     mistake = match_mistake(error)
-    if mistake is not None:
+    if "keyposes" in (str(token), prev_text) and not at_end:
+        word = token if str(token) == "keyposes" else previous
+        message = "'keyposes N' comes first in the skill's body (after its description), and there is at most one"
+        span = token_span(path, word)
+        hint = 'move it to the top: skill s(F, A) { "..." keyposes 3 ... }'
+    elif mistake is not None:
         fields = {"token": _describe(token), "prev": prev_text, "token_text": str(token)}
         message = _fill(mistake.message, fields)
         on_later_line = previous is not None and token.line > previous.end_line

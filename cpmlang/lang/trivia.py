@@ -16,7 +16,7 @@ from cpmlang.lang.syntax import SkillDecl, Statement, Trivia
 def attach_comments(skill: SkillDecl, comments: list[Token], text: str) -> SkillDecl:
     """Give every comment to an item so that the formatter can print it back in place.
 
-    Items are the header (``skill`` .. ``{``), the description, each statement and the closing
+    Items are the header (``skill`` .. ``{``), the description, ``keyposes``, each statement and the closing
     ``}``. A comment *inside* a multi-line item moves above it (the formatter prints items on
     one line); one after an item on the item's last line trails it; any other comment goes
     above the next item, or, after the ``}``, into the footer.
@@ -29,6 +29,8 @@ def attach_comments(skill: SkillDecl, comments: list[Token], text: str) -> Skill
     items: list[Item] = [("header", header_start, skill.lbrace.end)]
     if skill.description is not None:
         items.append((skill.description, skill.description.span.start, skill.description.span.end))
+    if skill.keyposes is not None:
+        items.append((skill.keyposes, skill.keyposes.span.start, skill.keyposes.span.end))
     for statement in skill.statements:
         items.append((statement, statement.span.start, statement.span.end))
     items.append(("closing", skill.rbrace.start, skill.rbrace.end))
@@ -71,10 +73,15 @@ def attach_comments(skill: SkillDecl, comments: list[Token], text: str) -> Skill
     if description is not None:
         description = replace(description, trivia=trivia(1))
         offset = 2
+    keyposes = skill.keyposes
+    if keyposes is not None:
+        keyposes = replace(keyposes, trivia=trivia(offset))
+        offset += 1
     statements: list[Statement] = [replace(statement, trivia=trivia(offset + k)) for k, statement in enumerate(skill.statements)]
     return replace(
         skill,
         description=description,
+        keyposes=keyposes,
         statements=tuple(statements),
         header=trivia(0),
         closing=trivia(len(items) - 1),

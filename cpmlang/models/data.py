@@ -5,7 +5,8 @@ Format (written by ``cpmlang data generate``)::
     <data_dir>/examples/<relation>.npz
         anchor_points      float32 (M, P, 3)   anchor part, centred at its centroid (part frame)
         function_points    float32 (M, P, 3)   function part, likewise
-        poses              float64 (M, 2, 4, 4) start and end: F's part frame -> A's part frame
+        poses              float64 (M, N, 4, 4) the key poses (start, ..., end; N = 2 unless the
+                                               demonstrations have more): F's part frame -> A's part frame
         demo_ids           str (M,)            the demonstration each example comes from
         function_category, anchor_category, skill   str (M,)
     <data_dir>/splits/<split>.json
@@ -25,7 +26,15 @@ import numpy as np
 
 from cpmlang.errors import CpmError
 
-__all__ = ["RelationExamples", "Split", "load_examples", "load_split", "split_file_name", "available_relations"]
+__all__ = [
+    "RelationExamples",
+    "Split",
+    "examples_keyposes",
+    "load_examples",
+    "load_split",
+    "split_file_name",
+    "available_relations",
+]
 
 # Splits have one home, cpmlang.data.splits; re-exported here for the training code.
 from cpmlang.data.splits import Split, load_split, split_file_name  # noqa: E402
@@ -126,3 +135,15 @@ def choose_validation_ids(train_ids: list[str], fraction: float, seed: int) -> l
     count = min(len(ids) - 1, max(1, int(round(fraction * len(ids)))))
     order = np.random.default_rng(seed).permutation(len(ids))
     return sorted(ids[i] for i in order[:count])
+
+
+def examples_keyposes(data_dir: str | Path, relation: str) -> int | None:
+    """How many key poses the examples of ``relation`` under ``data_dir`` have (None when there
+    is no readable examples file; :func:`load_examples` then says why)."""
+    path = Path(data_dir) / "examples" / f"{relation}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            shape = archive["poses"].shape
+    except Exception:  # noqa: BLE001 - load_examples reports the problem
+        return None
+    return int(shape[1]) if len(shape) == 4 else None

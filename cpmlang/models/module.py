@@ -126,6 +126,8 @@ class PrimitiveDataModule(pl.LightningDataModule):
         split: ``instance``, ``category:<name>`` or ``category-<name>``.
         num_points, batch_size, num_workers, val_fraction, seed: see ``ModelConfig``.
         min_std: the normaliser's floors (6,).
+        keyposes: train on this many key poses: the examples' own (None), or 2 for the start
+            and end of examples with more.
     """
 
     def __init__(
@@ -139,6 +141,7 @@ class PrimitiveDataModule(pl.LightningDataModule):
         val_fraction: float = 0.1,
         seed: int = 0,
         min_std: tuple[float, ...] = DEFAULT_MIN_STD,
+        keyposes: int | None = None,
     ) -> None:
         super().__init__()
         data_dir = str(
@@ -155,13 +158,16 @@ class PrimitiveDataModule(pl.LightningDataModule):
         self.val_fraction = val_fraction
         self.seed = seed
         self.min_std = tuple(min_std)
+        self.keyposes = keyposes
         self.train_set: PrimitiveExamples | None = None
         self.val_set: PrimitiveExamples | None = None
         self.normalizer: TangentNormalizer | None = None
         self.summary: dict = {}
 
     @classmethod
-    def from_config(cls, data_dir: str | Path, relation: str, split: str, config: ModelConfig) -> PrimitiveDataModule:
+    def from_config(
+        cls, data_dir: str | Path, relation: str, split: str, config: ModelConfig, keyposes: int | None = None
+    ) -> PrimitiveDataModule:
         return cls(
             data_dir,
             relation,
@@ -172,12 +178,21 @@ class PrimitiveDataModule(pl.LightningDataModule):
             val_fraction=config.val_fraction,
             seed=config.seed,
             min_std=list(config.min_std),
+            keyposes=keyposes,
         )
 
     def setup(self, stage: str | None = None) -> None:
         if self.train_set is not None:
             return
         examples = load_examples(self.data_dir, self.relation)
+        count = examples.poses.shape[1]
+        if self.keyposes is not None and self.keyposes != count:
+            if self.keyposes != 2:
+                raise CpmError(
+                    f"{examples.path}: its examples have {count} key poses; a model of {self.keyposes} cannot be "
+                    "trained from them (2, their start and end, can)"
+                )
+            examples.poses = examples.poses[:, [0, -1]]
         split = load_split(self.data_dir, self.split)
         present = set(examples.demo_ids.tolist())
         train_ids = [d for d in split.train if d in present]
@@ -209,6 +224,7 @@ class PrimitiveDataModule(pl.LightningDataModule):
             "val_held_out_from_train": held_out,
             "excluded_examples": int(len(examples) - train_mask.sum() - val_mask.sum()),
             "points_per_part": int(examples.anchor_points.shape[1]),
+            "keyposes": int(examples.poses.shape[1]),
         }
         for key in ("function_category", "anchor_category", "skill"):
             if key in train.extra:

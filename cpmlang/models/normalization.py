@@ -1,11 +1,12 @@
 """The tangent-space normaliser: the coordinates the diffusion model actually works in.
 
-A primitive's target is the pair of key poses (start, end) as 4x4 matrices, each mapping the
-function part's frame to the anchor part's frame. The DDPM runs on
+A primitive's target is its key poses (start, end; or N of them for a model of more key poses)
+as 4x4 matrices, each mapping the function part's frame to the anchor part's frame. The DDPM
+runs on
 
-    z = (se3_log(T) - mean) / std,        z of shape (*B, 2, 6), one row per pose,
+    z = (se3_log(T) - mean) / std,        z of shape (*B, N, 6), one row per pose,
 
-with ``mean`` and ``std`` taken per dimension over the (2, 6) pose tokens of the training
+with ``mean`` and ``std`` taken per dimension over the (N, 6) pose tokens of the training
 split. Why this choice:
 
 * The diffusion prior is N(0, I) and the schedule's signal-to-noise ratio is the same for every

@@ -258,8 +258,13 @@ def _registry_spec(relation: str):
     return spec
 
 
-def resolve_output(relation: str, out_dir: str | Path | None, force: bool = False) -> tuple[Path, object | None, dict | None]:
+def resolve_output(
+    relation: str, out_dir: str | Path | None, force: bool = False, variant: str | None = None
+) -> tuple[Path, object | None, dict | None]:
     """(export directory, the primitive's registry spec or None, its spec's model entry or None).
+
+    ``variant`` (``keyposes-3``) is the sub-folder of the chosen folder that an N-pose model
+    goes to when ``out_dir`` is not given.
 
     The export goes to ``out_dir`` if given; else to the primitive's own folder when the
     registry found it outside the shipped ``primitives/`` (``$CPMLANG_PRIMITIVES`` or the user's
@@ -286,6 +291,8 @@ def resolve_output(relation: str, out_dir: str | Path | None, force: bool = Fals
         out = Path(spec.directory)
     else:
         out = user_primitives_dir() / relation
+    if variant and out_dir is None:
+        out = out / variant
     if is_within(out, shipped_primitives_dir()) and (out / WEIGHTS_NAME).exists() and not force:
         raise CpmError(
             f"{out}: would replace the shipped primitive '{relation}'; train into your own folder "
@@ -350,6 +357,7 @@ def train_primitive(
     progress: bool = True,
     command: str | None = None,
     force: bool = False,
+    keyposes: int | None = None,
 ) -> TrainResult:
     """Train the primitive ``relation`` and export it.
 
@@ -375,19 +383,33 @@ def train_primitive(
         progress: show the progress bar.
         command: the command line, for the model card.
         force: allow replacing the shipped weights of ``primitives/<relation>/``.
+        keyposes: the key poses the model learns: the examples' own (None: N-pose examples
+            train the N-pose model, exported to the sub-folder ``keyposes-N`` of the default
+            folder), or 2 for a two-pose model from their start and end.
 
     Raises:
         CpmError: missing data or split, bad config, nothing to resume, no steps, or shipped
             weights in the way without ``force``.
     """
+    from cpmlang.models.data import examples_keyposes
+    from cpmlang.registry import keyposes_folder
+
     quiet_lightning()
-    run_dir = Path(run_dir) if run_dir is not None else default_run_dir(relation, split)
+    # Examples of more than two key poses (demonstrations made with --keyposes N) train the
+    # primitive's N-pose model, beside its two-pose one (cpmlang.registry.Registry.keyposes_model).
+    keyposes = keyposes or examples_keyposes(data_dir, relation) or 2
+    variant = keyposes_folder(keyposes) if keyposes != 2 else None
+    if run_dir is None:
+        run_dir = default_run_dir(relation, split)
+        if variant:
+            run_dir = run_dir.with_name(f"{run_dir.name}-{variant}")
+    run_dir = Path(run_dir)
     if max_steps is not None and max_steps < 1 or max_epochs is not None and max_epochs < 1:
         raise CpmError(
             f"--max-steps and --max-epochs must be at least 1 (got {max_steps if max_steps is not None else max_epochs}): "
             "a model with no training would be exported as if trained"
         )
-    out_dir, spec, model_entry = resolve_output(relation, out_dir, force)
+    out_dir, spec, model_entry = resolve_output(relation, out_dir, force, variant)
     spec_dir = Path(spec.directory) if spec is not None else None
     checkpoint_dir = run_dir / "checkpoints"
     last_ckpt = checkpoint_dir / LAST_CHECKPOINT
@@ -420,8 +442,10 @@ def train_primitive(
     pl.seed_everything(config.seed, workers=True, verbose=False)
 
     # 2. Data (raises CpmError naming the missing file) and the normaliser's statistics.
-    data = PrimitiveDataModule.from_config(data_dir, relation, split, config)
+    data = PrimitiveDataModule.from_config(data_dir, relation, split, config, keyposes=keyposes)
     data.setup("fit")
+    if data.normalizer.num_poses != config.num_poses:  # the examples say how many key poses
+        config = config.replace(num_poses=data.normalizer.num_poses)
     model = PrimitiveModule.from_parts(config, data.normalizer, relation)
     checkpoint = None
     if resume:  # read and checked here, before the Trainer exists: see load_checkpoint_safely
@@ -512,7 +536,8 @@ def train_primitive(
     card = _card(relation, config, data, trainer, result, exported, devices, strategy, command, data_dir, best)
     result.card = card
     result.weights_path = save_primitive(out_dir, denoiser.float().cpu(), data.normalizer, config, card, relation=relation)
-    write_registry_entry(out_dir, relation, spec)
+    if variant is None or out_dir.name != variant:  # an N-pose model is found through its primitive's folder
+        write_registry_entry(out_dir, relation, spec)
     return result
 
 

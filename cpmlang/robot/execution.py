@@ -103,7 +103,7 @@ def execute_trajectory(
 
     Args:
         scene: the scene (F and A as observed).
-        poses: the trajectory's key poses (2, 4, 4), world frame.
+        poses: the trajectory's key poses (N, 4, 4), world frame.
         task: a task or its name (default: the one the scene's categories take part in).
         base: the arm's base pose (4, 4) on the table (its z axis up); default: chosen.
         seed: the seed of grasp sampling and motion planning.
@@ -187,7 +187,7 @@ def execute_trajectory(
 
 
 def rank_by_execution(scene, samples: np.ndarray, task=None, seed: int = 0) -> tuple[list[int], list[Execution]]:
-    """Execute every sample (K, 2, 4, 4) on the arm; the order that puts the executable ones
+    """Execute every sample (K, N, 4, 4) on the arm; the order that puts the executable ones
     first (keeping their order otherwise, so the best executable sample leads), and each
     sample's :class:`Execution` in the samples' own order (``cpmlang run --robot``)."""
     executions = [execute_trajectory(scene, poses, task, seed=seed) for poses in samples]

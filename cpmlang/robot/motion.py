@@ -72,12 +72,14 @@ def _translation(offset) -> np.ndarray:
 
 
 def trajectory_path(simulator, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Waypoint transforms (n, 4, 4) of the trajectory, :data:`PATH_STEP` / :data:`PATH_ANGLE`
-    apart, and the trajectory file waypoint (of :data:`FILE_WAYPOINTS`) each is nearest (n,)."""
+    """Waypoint transforms (n, 4, 4) of the trajectory through key poses ``poses`` (N, 4, 4),
+    :data:`PATH_STEP` / :data:`PATH_ANGLE` apart, and the trajectory file waypoint (of
+    :data:`FILE_WAYPOINTS` for two key poses, 19 more per further one) each is nearest (n,)."""
     from cpmlang.sim.trials import path_fractions
 
-    fractions = path_fractions(poses[0], poses[1], simulator.centre, PATH_STEP, PATH_ANGLE)
-    return simulator.waypoints(poses, fractions), np.rint(fractions * (FILE_WAYPOINTS - 1)).astype(int)
+    fractions = path_fractions(poses, simulator.centre, PATH_STEP, PATH_ANGLE)
+    last = (FILE_WAYPOINTS - 1) * (len(poses) - 1)
+    return simulator.waypoints(poses, fractions), np.rint(fractions * last).astype(int)
 
 
 class KinematicWorld:
@@ -187,7 +189,7 @@ def _blocked_along(gripper: Gripper, grasp: Grasp, transforms: list[np.ndarray],
 
 
 def _base_candidates(scene, poses: np.ndarray) -> list[np.ndarray]:
-    points = np.concatenate([scene.anchor.points, scene.function.points, transform_points(poses[1], scene.function.points)])
+    points = np.concatenate([scene.anchor.points, scene.function.points, transform_points(poses[-1], scene.function.points)])
     centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
     footprint = np.concatenate([scene.anchor.points, scene.function.points])[:, :2]
     bases = []
@@ -206,12 +208,12 @@ def _reaches(arm: Panda, target: np.ndarray) -> bool:
 
 def viable_bases(world: KinematicWorld, scene, poses: np.ndarray, grasps: list[Grasp]):
     """The base poses of the ring (module docstring), in order, from which one of the first
-    :data:`GRASPS_PER_BASE` grasps reaches the table pose and both key poses; each is yielded
+    :data:`GRASPS_PER_BASE` grasps reaches the table pose and every key pose; each is yielded
     with the arm moved there."""
     for base in _base_candidates(scene, poses):
         world.arm.move_base(base)
         for grasp in grasps[:GRASPS_PER_BASE]:
-            if all(_reaches(world.arm, target) for target in (grasp.pose, grasp.at(poses[0]), grasp.at(poses[1]))):
+            if all(_reaches(world.arm, target) for target in (grasp.pose, *(grasp.at(pose) for pose in poses))):
                 yield base
                 break
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from cpmlang.geometry.poses import quaternion_xyzw, rotation_angle
 from cpmlang.robot.arm import ARM_JOINTS, FINGER_FORCE, FINGER_JOINTS, FINGER_LINKS, GRASP_LINK, HAND_LINK, Panda
-from cpmlang.robot.motion import MotionPlan, PlanFailure
+from cpmlang.robot.motion import FILE_WAYPOINTS, MotionPlan, PlanFailure
 from cpmlang.robot.planning import CHECK_RESOLUTION, interpolate_joints
 
 __all__ = ["run_physics", "MASS"]
@@ -184,10 +184,16 @@ class _Run:
         self.follow(plan.transfer, 0.0, lambda f: self.check("moving to the start"))
         start = self.executed_pose()
         numbers = plan.waypoint_numbers
+        # A middle key pose k is file waypoint k * (FILE_WAYPOINTS - 1): F's pose is taken there.
+        per_segment = FILE_WAYPOINTS - 1
+        middles = {k * per_segment: None for k in range(1, int(round(numbers[-1] / per_segment)))}
 
         def along(fraction: float) -> None:
             waypoint = int(numbers[int(round(fraction * (len(numbers) - 1)))])
             self.check(f"at waypoint {waypoint}", waypoint)
+            for number, pose in middles.items():
+                if pose is None and waypoint >= number:
+                    middles[number] = self.executed_pose()
 
         self.follow(plan.trajectory, 0.0, along)
         details = {
@@ -196,11 +202,11 @@ class _Run:
             "slip_cm": round(100 * self.drift[0], 2),
             "slip_deg": round(float(np.degrees(self.drift[1])), 1),
         }
-        return np.stack([start, self.executed_pose()]), details
+        return np.stack([start, *middles.values(), self.executed_pose()]), details
 
 
 def run_physics(simulator, plan: MotionPlan, base: np.ndarray, kind: str, hold: str, video: str | None = None):
-    """Execute ``plan`` in physics (module docstring): F's executed key poses (2, 4, 4) and a
+    """Execute ``plan`` in physics (module docstring): F's executed key poses (N, 4, 4) and a
     dict of what happened; a :class:`~cpmlang.robot.motion.PlanFailure` if it ended early.
     The video, when asked for, is written whatever the outcome."""
     from cpmlang.sim.bullet import session

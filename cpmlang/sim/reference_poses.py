@@ -13,6 +13,11 @@ as in docs/formats.md, Conventions, parametrised by the task's natural spread:
   ``lean_direction``, turned by ``yaw`` about the vertical, its head ``offset`` from A's axis;
   the tip ends ``tip_gap`` above A's floor, and the start is the same pose lifted until the tip
   is ``start_height`` above A's rim.
+
+With ``keyposes=3`` each adds the expert's middle waypoint (docs/formats.md, Key poses and
+waypoints): a pour carries F upright to right above where it tilts (at the start's height,
+its centroid over where it ends) and then tilts it in place; a placement passes the pose at
+which the tip reaches A's rim (the straight descent, with the moment the head enters A marked).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from cpmlang.errors import CpmError
 from cpmlang.geometry.poses import pose_from, transform_points
-from cpmlang.geometry.se3 import interpolate
+from cpmlang.geometry.se3 import keypose_path
 from cpmlang.scene import Scene
 from cpmlang.sim.bodies import ObjectModel, object_model
 
@@ -46,6 +51,11 @@ def _canonical_frame(model: ObjectModel, forward_part: str, origin: np.ndarray) 
     return pose_from(np.column_stack([x, np.cross(z, x), z]), origin)
 
 
+def _check_keyposes(keyposes: int) -> None:
+    if keyposes not in (2, 3):
+        raise CpmError(f"the experts demonstrate 2 or 3 key poses (start, [middle,] end), not {keyposes}")
+
+
 def _to_trajectory(target: np.ndarray, frame: np.ndarray) -> np.ndarray:
     """Trajectory transform T (x_target = T x_scene) that puts the canonical frame at ``target``."""
     return target @ np.linalg.inv(frame)
@@ -63,8 +73,9 @@ def good_pour_poses(
     start_shift: float = 0.0,
     start_bearing: float = 0.0,
     start_rise: float = 0.0,
+    keyposes: int = 2,
 ) -> np.ndarray:
-    """Key poses (2, 4, 4) of a pour from F into A.
+    """Key poses (``keyposes``, 4, 4) of a pour from F into A (module docstring).
 
     Args:
         scene: a scene whose F and A are containers.
@@ -82,7 +93,9 @@ def good_pour_poses(
         start_bearing: ... in this direction (rad from the outward bearing ``side_angle``,
             positive anticlockwise) ...
         start_rise: ... and this much (m) higher than its lowest point's clearance needs.
+        keyposes: 2 (start, end) or 3 (start, upright over where F tilts, end).
     """
+    _check_keyposes(keyposes)
     anchor, function = object_model(scene.anchor, "anchor"), object_model(scene.function, "function")
     if anchor.cavity is None or function.cavity is None:
         raise CpmError("a pour needs two containers (F and A with cavities)")
@@ -119,14 +132,18 @@ def good_pour_poses(
     start_z = top + clearance + start_rise - canonical[:, 2].min()
     start = _to_trajectory(pose_from(yaw, [*start_xy, start_z]), frame)
 
-    # The path turns F about its centroid; lift both poses if any waypoint dips below the
+    keys = [start, end]
+    if keyposes == 3:  # upright at the start's height, the centroid right over where it ends
+        middle = start.copy()
+        middle[:2, 3] += end_centre[:2] - transform_points(start, centre[None])[0, :2]
+        keys = [start, middle, end]
+    # The path turns F about its centroid; lift every pose if any waypoint dips below the
     # clearance (F's support towards -z can dip between the two ends).
-    waypoints = interpolate(start, end, np.linspace(0, 1, 25), center=centre)
+    keys = np.stack(keys)
+    waypoints = keypose_path(keys, np.linspace(0, 1, 24 * (keyposes - 1) + 1), center=centre)
     lowest = min(transform_points(w, function.vertices)[:, 2].min() for w in waypoints)
-    lift = max(0.0, top + clearance - lowest)
-    start[2, 3] += lift
-    end[2, 3] += lift
-    return np.stack([start, end])
+    keys[:, 2, 3] += max(0.0, top + clearance - lowest)
+    return keys
 
 
 def good_place_poses(
@@ -139,8 +156,9 @@ def good_place_poses(
     start_height: float = 0.03,
     offset: float = 0.0,
     offset_direction: float = 0.0,
+    keyposes: int = 2,
 ) -> np.ndarray:
-    """Key poses (2, 4, 4) of placing the tool F head-down into the container A.
+    """Key poses (``keyposes``, 4, 4) of placing the tool F head-down into the container A.
 
     Args:
         scene: a scene whose F is a tool with a ``head`` part and A a container.
@@ -151,7 +169,9 @@ def good_place_poses(
         start_height: at the start the tip is this far (m) above A's rim.
         offset: the head's footprint ends this fraction of A's floor radius from A's axis ...
         offset_direction: ... in this direction (rad, world frame).
+        keyposes: 2 (start, end) or 3 (start, the tip at A's rim, end).
     """
+    _check_keyposes(keyposes)
     anchor, function = object_model(scene.anchor, "anchor"), object_model(scene.function, "function")
     cavity = anchor.cavity
     if cavity is None:
@@ -175,4 +195,8 @@ def good_place_poses(
     end = _to_trajectory(pose_from(rotation, translation), frame)
     start = end.copy()
     start[2, 3] += cavity.rim_height - cavity.floor_height + start_height
-    return np.stack([start, end])
+    if keyposes == 2:
+        return np.stack([start, end])
+    middle = end.copy()
+    middle[2, 3] += cavity.rim_height - cavity.floor_height
+    return np.stack([start, middle, end])

@@ -1,9 +1,9 @@
 """Trials of F moving in a scene, simulated in PyBullet: the machinery every task's score uses.
 
-A task (:mod:`cpmlang.tasks`) scores a trajectory, the two key poses ``(start, end)``
+A task (:mod:`cpmlang.tasks`) scores a trajectory, its key poses ``(start, ..., end)``
 (docs/formats.md, Conventions: ``x_target = T @ x_scene``), by running a trial in a
-:class:`TaskSimulator`: F is moved along the path interpolated by
-:func:`cpmlang.geometry.interpolate` about F's observed centroid, with exact collision geometry
+:class:`TaskSimulator`: F is moved along the path through them interpolated by
+:func:`cpmlang.geometry.keypose_path` about F's observed centroid, with exact collision geometry
 (the generator's convex pieces or a cached V-HACD decomposition) and margin 0; interpenetration
 is a penetration deeper than :data:`~cpmlang.sim.bullet.PENETRATION_TOLERANCE`. The simulator
 offers what a score needs: both objects as PyBullet bodies (:meth:`TaskSimulator.bodies`), F's
@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from cpmlang.errors import CpmError
 from cpmlang.geometry.poses import pose_from
-from cpmlang.geometry.se3 import interpolate
+from cpmlang.geometry.se3 import keypose_path
 from cpmlang.scene import Scene
 from cpmlang.sim.bodies import ObjectModel, object_model, transform_points
 from cpmlang.sim.bullet import Compound
@@ -76,9 +76,15 @@ class TrialResult:
 
 def _check_poses(poses) -> np.ndarray:
     poses = np.asarray(poses, dtype=np.float64)
-    if poses.shape != (2, 4, 4) or not np.isfinite(poses).all():
-        raise CpmError(f"a trajectory is 2 key poses (2, 4, 4) with finite values, got shape {poses.shape}")
+    if poses.ndim != 3 or len(poses) < 2 or poses.shape[1:] != (4, 4) or not np.isfinite(poses).all():
+        raise CpmError(f"a trajectory is N >= 2 key poses (N, 4, 4) with finite values, got shape {poses.shape}")
     return poses
+
+
+def keypose_names(num_keyposes: int) -> list[str]:
+    """What the messages call each key pose: ``start``, ``middle 1`` ..., ``end``."""
+    middles = [f"middle {k}" if num_keyposes > 3 else "middle" for k in range(1, num_keyposes - 1)]
+    return ["start", *middles, "end"]
 
 
 def max_travel_of(scene: Scene) -> float:
@@ -93,14 +99,24 @@ def _extent(scene: Scene) -> float:
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
 
 
-def path_fractions(start: np.ndarray, end: np.ndarray, centre: np.ndarray, step: float, angle_step: float) -> np.ndarray:
-    """Fractions in [0, 1] so that no step moves the centre more than ``step`` or turns more
-    than ``angle_step``, with at most :data:`MAX_COLLISION_CHECKS` steps."""
-    travel = np.linalg.norm(transform_points(end, centre[None])[0] - transform_points(start, centre[None])[0])
-    angle = Rotation.from_matrix(end[:3, :3] @ start[:3, :3].T).magnitude()
-    steps = max(travel / step, angle / angle_step, 1)
-    count = int(np.ceil(steps)) if steps <= MAX_COLLISION_CHECKS else MAX_COLLISION_CHECKS
-    return np.linspace(0.0, 1.0, count + 1)
+def path_fractions(poses: np.ndarray, centre: np.ndarray, step: float, angle_step: float) -> np.ndarray:
+    """Fractions in [0, 1] of the path through key poses ``poses`` (N, 4, 4) so that no step
+    moves the centre more than ``step`` or turns more than ``angle_step``, with at most
+    :data:`MAX_COLLISION_CHECKS` steps in all; every key pose is one of them."""
+    poses = np.asarray(poses, dtype=np.float64)
+    centres = np.stack([transform_points(pose, centre[None])[0] for pose in poses])
+    travel = np.linalg.norm(np.diff(centres, axis=0), axis=1)
+    angle = np.array([Rotation.from_matrix(b[:3, :3] @ a[:3, :3].T).magnitude() for a, b in zip(poses[:-1], poses[1:])])
+    steps = np.maximum.reduce([travel / step, angle / angle_step, np.ones(len(travel))])
+    if steps.sum() <= MAX_COLLISION_CHECKS:
+        counts = np.ceil(steps).astype(int)
+    else:  # spread the capped checks over the segments by their share of the work
+        counts = np.maximum(1, np.floor(MAX_COLLISION_CHECKS * steps / steps.sum())).astype(int)
+    segments = len(counts)
+    pieces = [np.linspace(k / segments, (k + 1) / segments, count + 1)[int(k > 0) :] for k, count in enumerate(counts)]
+    fractions = np.concatenate(pieces)
+    fractions[-1] = 1.0
+    return fractions
 
 
 class TaskSimulator:
@@ -144,12 +160,12 @@ class TaskSimulator:
         self.cache: dict = {}
 
     def check_poses(self, poses) -> np.ndarray:
-        """Key poses (2, 4, 4) float64, checked: finite, and neither moves F's observed centroid
+        """Key poses (N, 4, 4) float64, checked: finite, and none moves F's observed centroid
         farther than :attr:`max_travel`; a :class:`CpmError` saying which and by how much."""
         poses = _check_poses(poses)
         centre = self.centre[None]
         with np.errstate(over="ignore", invalid="ignore"):
-            for name, pose in zip(("start", "end"), poses):
+            for name, pose in zip(keypose_names(len(poses)), poses):
                 moved = float(np.linalg.norm(transform_points(pose, centre)[0] - self.centre))
                 if not moved <= self.max_travel:
                     rule = (
@@ -183,9 +199,9 @@ class TaskSimulator:
         return transform @ pose_from(np.eye(3), self.centre)
 
     def waypoints(self, poses: np.ndarray, fractions: np.ndarray) -> np.ndarray:
-        """Trajectory transforms (len(fractions), 4, 4) at ``fractions`` of the path from
-        ``poses[0]`` to ``poses[1]``, turning about F's observed centroid."""
-        return interpolate(poses[0], poses[1], fractions, center=self.centre)
+        """Trajectory transforms (len(fractions), 4, 4) at ``fractions`` of the path through
+        the key poses ``poses`` (N, 4, 4), turning about F's observed centroid."""
+        return keypose_path(poses, fractions, center=self.centre)
 
     def extra_contact(self, poses: np.ndarray, step: float = 0.005, angle: float = np.radians(2.0)):
         """``(role, fraction)`` of the first other object (scene.extras, in their order) that F
@@ -207,7 +223,7 @@ class TaskSimulator:
         """The last collision-free fraction of the path before F first interpenetrates A, checked
         every ``step`` m of F's centroid or ``angle`` rad (at most :data:`MAX_COLLISION_CHECKS`
         checks) and refined by bisection to 1/64 of a step; None if it never does."""
-        fractions = path_fractions(poses[0], poses[1], self.centre, step, angle)
+        fractions = path_fractions(poses, self.centre, step, angle)
         for previous, fraction, waypoint in zip(np.r_[0.0, fractions[:-1]], fractions, self.waypoints(poses, fractions)):
             sim.set_pose(function, self.body_pose(waypoint))
             if sim.interpenetrate(anchor, function):

@@ -52,13 +52,14 @@ class Task(ABC):
         task's natural spread (plain floats, stored with the demonstration)."""
 
     @abstractmethod
-    def expert_poses(self, scene: Scene, **params: float) -> np.ndarray:
-        """The expert's world-frame key poses (2, 4, 4) in ``scene`` for ``params``
-        (:meth:`draw_params`'s keys; every parameter has a default)."""
+    def expert_poses(self, scene: Scene, keyposes: int = 2, **params: float) -> np.ndarray:
+        """The expert's world-frame key poses (``keyposes``, 4, 4) in ``scene`` for ``params``
+        (:meth:`draw_params`'s keys; every parameter has a default); with 3, the expert's
+        middle waypoint between start and end (its module says which)."""
 
     @abstractmethod
     def score(self, simulator: TaskSimulator, poses) -> TrialResult:
-        """Simulate one trajectory (key poses (2, 4, 4), world frame) in ``simulator``'s scene
+        """Simulate one trajectory (key poses (N, 4, 4), world frame) in ``simulator``'s scene
         and score it (0-100, success, details); poses are checked first
         (:meth:`~cpmlang.sim.trials.TaskSimulator.check_poses`)."""
 

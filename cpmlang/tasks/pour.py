@@ -120,10 +120,10 @@ class Pour(Task):
             "start_rise": float(rng.uniform(0, 0.05)),
         }
 
-    def expert_poses(self, scene, **params: float) -> np.ndarray:
+    def expert_poses(self, scene, keyposes: int = 2, **params: float) -> np.ndarray:
         from cpmlang.sim.reference_poses import good_pour_poses
 
-        return good_pour_poses(scene, **params)
+        return good_pour_poses(scene, keyposes=keyposes, **params)
 
     def summary(self, details: dict) -> str:
         if not details.get("start_upright", True):
@@ -155,7 +155,7 @@ class Pour(Task):
                 )
             settled = _settled_particles(simulator, self.physics, sim if not self.physics.settle_once else None)
             positions, held = _simulate(simulator, self.physics, sim, anchor, function, poses, settled)
-        left = simulator.function.cavity.moved(poses[1]).contains(positions, radial_margin=RADIAL_SLACK)
+        left = simulator.function.cavity.moved(poses[-1]).contains(positions, radial_margin=RADIAL_SLACK)
         # A particle still in F does not count even where F itself sits inside A's cavity.
         inside = simulator.anchor.cavity.contains(positions, radial_margin=RADIAL_SLACK, above_rim=ABOVE_RIM) & ~left
         score = 100.0 * inside.mean()
@@ -265,10 +265,34 @@ def _fill(simulator, physics: PourPhysics, settled: np.ndarray) -> float:
     return float(np.clip((z - cavity.floor_height) / (cavity.rim_height - cavity.floor_height), 0.0, 1.0))
 
 
-def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, settled) -> tuple[np.ndarray, float]:
-    """Run the physics; returns the particles' final positions (n, 3) and the hold time."""
+def _motion_fractions(body_poses: list[np.ndarray]) -> np.ndarray:
+    """The path fractions of the motion's physics steps (after the start): each segment between
+    key poses takes as long as its travel at TRANSLATION_SPEED or its turn at ROTATION_SPEED
+    needs, the whole motion within [MIN_MOTION_S, MAX_MOTION_S]."""
     from scipy.spatial.transform import Rotation
 
+    pairs = list(zip(body_poses[:-1], body_poses[1:]))
+    needs = np.array(
+        [
+            max(
+                np.linalg.norm(b[:3, 3] - a[:3, 3]) / TRANSLATION_SPEED,
+                Rotation.from_matrix(b[:3, :3] @ a[:3, :3].T).magnitude() / ROTATION_SPEED,
+            )
+            for a, b in pairs
+        ]
+    )
+    duration = min(max(needs.sum(), MIN_MOTION_S), MAX_MOTION_S)
+    motion_steps = int(np.ceil(duration / TIMESTEP))
+    if len(pairs) == 1:
+        return np.linspace(0, 1, motion_steps + 1)[1:]
+    shares = needs / needs.sum() if needs.sum() > 0 else np.full(len(pairs), 1 / len(pairs))
+    counts = np.maximum(1, np.round(motion_steps * shares)).astype(int)
+    segments = len(pairs)
+    return np.concatenate([np.linspace(k / segments, (k + 1) / segments, n + 1)[1:] for k, n in enumerate(counts)])
+
+
+def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, settled) -> tuple[np.ndarray, float]:
+    """Run the physics; returns the particles' final positions (n, 3) and the hold time."""
     from cpmlang.geometry.poses import transform_points
 
     p = sim.p
@@ -277,7 +301,7 @@ def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, set
     for body, group in [(function, _FUNCTION), (anchor, _ANCHOR), (table, _TABLE)]:
         sim.setCollisionFilterGroupMask(body, -1, group, _PARTICLES)
     sim.changeDynamics(table, -1, lateralFriction=0.5, restitution=0.0)
-    start_pose, end_pose = simulator.body_pose(poses[0]), simulator.body_pose(poses[1])
+    start_pose, end_pose = simulator.body_pose(poses[0]), simulator.body_pose(poses[-1])
     sim.set_pose(function, start_pose)
     particles = _add_particles(sim, physics, transform_points(poses[0], settled), _EVERYTHING)
     final = np.full((len(particles), 3), np.nan)  # positions of particles taken out of the world
@@ -306,11 +330,7 @@ def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, set
         speeds = np.array([np.linalg.norm(sim.getBaseVelocity(b)[0]) for b in ids]) if ids else np.zeros(0)
         return bool(np.all((speeds < REST_SPEED) | judge.deep_in_anchor(positions)))
 
-    travel = np.linalg.norm(end_pose[:3, 3] - start_pose[:3, 3])
-    angle = Rotation.from_matrix(end_pose[:3, :3] @ start_pose[:3, :3].T).magnitude()
-    duration = min(max(travel / TRANSLATION_SPEED, angle / ROTATION_SPEED, MIN_MOTION_S), MAX_MOTION_S)
-    motion_steps = int(np.ceil(duration / TIMESTEP))
-    fractions = np.linspace(0, 1, motion_steps + 1)[1:]
+    fractions = _motion_fractions([simulator.body_pose(pose) for pose in poses])
     count = 0
     for first in range(0, len(fractions), _WAYPOINT_CHUNK):  # a bounded number of targets in memory
         for waypoint in simulator.waypoints(poses, fractions[first : first + _WAYPOINT_CHUNK]):

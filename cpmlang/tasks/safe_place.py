@@ -51,10 +51,10 @@ class SafePlace(Task):
             "offset_direction": float(rng.uniform(0, 2 * np.pi)),
         }
 
-    def expert_poses(self, scene, **params: float) -> np.ndarray:
+    def expert_poses(self, scene, keyposes: int = 2, **params: float) -> np.ndarray:
         from cpmlang.sim.reference_poses import good_place_poses
 
-        return good_place_poses(scene, **params)
+        return good_place_poses(scene, keyposes=keyposes, **params)
 
     def summary(self, details: dict) -> str:
         if details.get("interpenetration"):

@@ -5,4 +5,4 @@ description: The lowest point of the part of F is at least the given height abov
 signature: [function, static]   # above(<part of F>, <part of A or of another role>)
 energy: cpmlang.compose.energies:above
 options: {by: 0.0}              # m
-phases: [start, end, path]
+phases: [start, end, path, middle]

@@ -5,4 +5,4 @@ description: Every point of the part of F stays at least the margin away from th
 signature: [function, static]   # clear(<part of F>, <part of A or of another role>)
 energy: cpmlang.compose.energies:clear
 options: {margin: 0.01}         # m
-phases: [path, start, end]      # the first is the default
+phases: [path, start, end, middle]    # the first is the default

@@ -4,4 +4,4 @@ kind: analytic
 description: F tilts at most 10 degrees from its observed orientation (it may turn about the vertical), along the path by default; 'until U' ends the path at fraction U.
 signature: [function]           # level(<part of F>), usually level(F)
 energy: cpmlang.compose.energies:level
-phases: [path, start, end]      # the first is the default
+phases: [path, start, end, middle]    # the first is the default

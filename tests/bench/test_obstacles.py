@@ -5,6 +5,7 @@ import json
 import pytest
 
 from cpmlang.bench import obstacles
+from cpmlang.bench.cache import code_commit
 
 
 @pytest.mark.slow  # real sampling and scoring of 1 + 4 validation runs and 2 test runs (~20 s)
@@ -20,7 +21,7 @@ def test_obstacle_benchmark_reports_all_samples_rank0_and_paired_differences(tmp
     report = (tmp_path / "obstacles-safe_place.md").read_text()
     assert "The rank-0 sample" in report and "paired per scene" in report
     rows = sorted(cache.glob("safe_place-test-*.json"))
-    assert len(rows) == 2 and all(json.loads(r.read_text())["commit"] == obstacles._commit() for r in rows)
+    assert len(rows) == 2 and all(json.loads(r.read_text())["commit"] == code_commit() for r in rows)
     # a row written by other code is recomputed, never reused
     stale = json.loads(rows[0].read_text()) | {"commit": "other", "scores": [-1.0, -1.0]}
     rows[0].write_text(json.dumps(stale))

@@ -11,10 +11,10 @@ from cpmlang.models.io import LoadedPrimitive
 from cpmlang.models.normalization import TangentNormalizer
 
 
-def _primitive(seed: int, relation: str = "align") -> LoadedPrimitive:
+def _primitive(seed: int, relation: str = "align", num_poses: int = 2) -> LoadedPrimitive:
     torch.manual_seed(seed)
-    config = preset("tiny")
-    poses = se3_exp(0.3 * torch.randn(64, 2, 6, dtype=torch.float64))
+    config = preset("tiny").replace(num_poses=num_poses)
+    poses = se3_exp(0.3 * torch.randn(64, num_poses, 6, dtype=torch.float64))
     return LoadedPrimitive(
         denoiser=PrimitiveDenoiser(config).eval(),
         normalizer=TangentNormalizer.from_poses(poses),

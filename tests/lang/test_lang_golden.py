@@ -84,8 +84,12 @@ CASES: dict[str, tuple[dict[str, str | bytes], str]] = {
     "learned_with_extra_role": ({"s.cpm": skill("align(rim(F), rim(B))", "skill s(F, A, B)")}, "s.cpm"),
     "analytic_unknown_option": ({"s.cpm": skill(OK + "\nclear(body(F), body(B)) by 0.02", "skill s(F, A, B)")}, "s.cpm"),
     "option_on_learned": ({"s.cpm": skill(OK + " margin 0.02")}, "s.cpm"),
-    "analytic_bad_phase": ({"s.cpm": skill(OK + "\nupright(body(F)) at middle")}, "s.cpm"),
+    "analytic_bad_phase": ({"s.cpm": skill(OK + "\nupright(body(F)) at midway")}, "s.cpm"),
     "weight_twice": ({"s.cpm": skill(OK + " weight 2 weight 3")}, "s.cpm"),
+    "middle_in_two_poses": ({"s.cpm": skill(OK + "\nupright(body(F)) at middle")}, "s.cpm"),
+    "keyposes_not_whole": ({"s.cpm": skill("keyposes 2.5\n" + OK)}, "s.cpm"),
+    "keyposes_too_few": ({"s.cpm": skill("keyposes 1\n" + OK)}, "s.cpm"),
+    "keyposes_late": ({"s.cpm": skill(OK + "\nkeyposes 3")}, "s.cpm"),
     "empty_skill": ({"s.cpm": skill('"Does nothing."')}, "s.cpm"),
     # extends
     "unknown_parent": ({"s.cpm": skill("drop " + OK, "skill s(F, A) extends pourr")}, "s.cpm"),

@@ -58,7 +58,7 @@ def test_analytic_spec_errors_name_the_key(tmp_path):
         "options: {margin: 0.01}\n": None,
         "options: {gap: 0.01}\n": "key 'options': unknown option 'gap'",
         "options: {margin: -1}\n": "expected a default number >= 0",
-        "phases: [middle]\n": "key 'phases'",
+        "phases: [midway]\n": "key 'phases'",
     }
     for extra, message in cases.items():
         (folder / "spec.yaml").write_text(base + extra)

@@ -55,12 +55,18 @@ def test_an_explicit_limit_and_bad_limits(place_scene):
 def test_the_collision_checks_are_capped(place_scene):
     start, end = _moved(good_place_poses(place_scene), 1e6)
     centre = place_scene.function.centroid
-    fractions = trials.path_fractions(start, end, centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)
+    fractions = trials.path_fractions(np.stack([start, end]), centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)
     assert len(fractions) == trials.MAX_COLLISION_CHECKS + 1 and fractions[0] == 0 and fractions[-1] == 1
     # a path within the default limit keeps its 2 mm steps: 4 m (start and end 2 m either side) is 2000
     start, end = np.eye(4), np.eye(4)
     start[0, 3], end[0, 3] = -2.0, 2.0
-    assert len(trials.path_fractions(start, end, centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)) == 2001
+    assert len(trials.path_fractions(np.stack([start, end]), centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)) == 2001
+    # through a middle key pose: every segment keeps its steps and the middle is one of them
+    middle = np.eye(4)
+    middle[1, 3] = 2.0
+    fractions = trials.path_fractions(np.stack([start, middle, end]), centre, safe_place.SWEEP_STEP, safe_place.SWEEP_ANGLE)
+    assert 0.5 in fractions and np.all(np.diff(fractions) > 0) and fractions[-1] == 1
+    assert len(fractions) == 1 + 2 * int(np.ceil(np.hypot(2, 2) / safe_place.SWEEP_STEP))
 
 
 @pytest.mark.slow  # over 2 s; CI runs it, `-m "not slow"` skips it

@@ -51,6 +51,12 @@ def test_each_task_is_complete(task):
     poses = task.expert_poses(scene, **params)
     assert poses.shape == (2, 4, 4) and is_rigid(poses).all()
     assert task.default_cases >= 1 and task.description and task.skill.endswith(".cpm")
+    # with the middle waypoint: the same start and end, one more rigid pose between them
+    three = task.expert_poses(scene, keyposes=3, **params)
+    assert three.shape == (3, 4, 4) and is_rigid(three).all()
+    np.testing.assert_allclose(three[[0, 2], :3, :3], poses[:, :3, :3], atol=1e-12)
+    with pytest.raises(CpmError, match="2 or 3 key poses"):
+        task.expert_poses(scene, keyposes=4, **params)
 
 
 def test_task_of_a_skill_or_a_scene(pour_scene, place_scene):
@@ -134,6 +140,8 @@ def test_a_new_task_is_one_module(hover_task, tmp_path, capsys):
     scene = make_scene(case.function_category, case.anchor_category, case.scene_seed)
     good = score_trajectory(scene, "hover", expert_poses(case, scene))
     assert good.success and good.score == 100.0
+    with pytest.raises(CpmError, match="demonstrates 2 key poses only"):  # written before key poses beyond two
+        expert_poses(case, scene, keyposes=3)
     still = score_trajectory(scene, "hover", np.stack([np.eye(4), np.eye(4)]))  # F stays where it lies
     assert not still.success
 
