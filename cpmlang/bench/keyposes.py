@@ -39,7 +39,7 @@ from cpmlang.bench.cache import commit_cached
 __all__ = ["MAX_MINUTES", "STEPS", "run_keyposes_benchmark", "train_tilt_models"]
 
 STEPS = 3000  # optimiser steps of each tilt model (the shipped tilt took 2766 under its 18-minute cap)
-MAX_MINUTES = 30
+MAX_MINUTES = 60  # a safety net: two trainings share the 2 cores here at ~1.6 steps/s each
 RELATION = "tilt"
 SKILLS = ("pour", "pour_carry")
 

@@ -10,7 +10,7 @@ demonstrations feed the primitives it names.
 
 File format (``DIR/examples/<relation>.npz``), read by :mod:`cpmlang.models`:
 ``anchor_points`` float32 (M, P, 3), ``function_points`` float32 (M, P, 3), ``poses`` float64
-(M, 2, 4, 4), ``demo_ids``, ``function_category``, ``anchor_category``, ``skill``,
+(M, N, 4, 4) (N the demonstrations' key poses, 2 unless made with ``--keyposes``), ``demo_ids``, ``function_category``, ``anchor_category``, ``skill``,
 ``function_part``, ``anchor_part`` str (M,).
 """
 
@@ -29,7 +29,7 @@ from cpmlang.geometry.points import resample_centred
 EXAMPLE_POINTS = 512
 
 
-part_frame_poses = frame_poses  # key poses (2, 4, 4) between part frames from world-frame ones
+part_frame_poses = frame_poses  # key poses (N, 4, 4) between part frames from world-frame ones
 
 
 def skill_graphs(skills_dir: str | Path) -> dict[str, object]:

@@ -2,7 +2,7 @@
 
 Layout of a dataset folder::
 
-    DIR/<task>/manifest.json         shard size and base seed (a rerun must match them)
+    DIR/<task>/manifest.json         shard size, base seed and key poses (a rerun must match them)
     DIR/<task>/shard-00000.npz       candidates 0 .. shard_size-1 (kept demos + attempts table)
     DIR/<task>/shard-00001.npz       ...
 
