@@ -153,7 +153,7 @@ def execute_trajectory(
             if plan is not None:
                 break
         if not failures and plan is None:
-            message = "no base position around the scene reaches a grasp at the table pose and at both key poses"
+            message = "no base position around the scene reaches a grasp at the table pose and at every key pose"
             return Execution("unreachable", message, 0, details={"grasps": len(grasps)}, seconds=clock.lap("planning"))
     seconds = clock.lap("planning")
     where = {"base": np.round(base, 6).tolist()}

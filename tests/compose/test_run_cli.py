@@ -401,3 +401,18 @@ def test_a_three_object_skill_runs_records_its_analytic_constraint_and_explains(
         capsys, monkeypatch, registry, REPO_ROOT / "skills/pour_past.cpm", "--scene", two, "--out", tmp_path / "t2.json"
     )
     assert status == 1 and "the scene has no object for role 'B'" in captured.err
+
+
+def test_a_three_pose_skill_of_two_pose_primitives_keeps_their_start_and_end(capsys, monkeypatch, registry, scenes, tmp_path):
+    files = {}
+    for skill in ("pour", "pour_carry"):
+        files[skill] = tmp_path / f"{skill}.json"
+        args = [REPO_ROOT / f"skills/{skill}.cpm", "--scene", scenes / "bowl.npz", "--samples", 3, "--seed", 2]
+        status, captured = run(capsys, monkeypatch, registry, *args, "--out", files[skill])
+        assert status == 0, captured.err
+    two, three = load_trajectory(files["pour"]), load_trajectory(files["pour_carry"])
+    for plain, carried in zip(two.samples, three.samples):
+        poses = np.asarray(carried.poses)
+        assert poses.shape == (3, 4, 4) and len(carried.waypoints) == 39
+        np.testing.assert_array_equal(poses[[0, 2]], plain.poses)  # the same samples, in the same order
+        np.testing.assert_allclose(np.asarray(carried.waypoints)[19], poses[1], atol=1e-12)  # the middle is a waypoint
