@@ -314,14 +314,16 @@ class Registry:
         """The folder of primitive ``name``'s model of ``keyposes`` key poses, or None when it
         has none (then its two-pose model serves, on the start and end).
 
-        It is the sub-folder :func:`keyposes_folder` of the first of: the user's folder
-        ``$CPMLANG_HOME/primitives/<name>``, the primitive's registry folder and the folders
-        it shadows, that holds a ``model.safetensors``.
+        It is the sub-folder :func:`keyposes_folder` of the first of: the primitive's registry
+        folder (the one whose two-pose model wins) and the user's folder
+        ``$CPMLANG_HOME/primitives/<name>`` (where ``cpmlang train primitive`` writes one by
+        default), that holds a ``model.safetensors``. The folders a winner shadows are not
+        searched: their models were trained apart from it.
         """
         from cpmlang.paths import user_primitives_dir
 
         spec = self.get(name)
-        folders = [user_primitives_dir() / name, spec.directory, *(s.directory for s in self.shadowed if s.name == name)]
+        folders = [spec.directory, user_primitives_dir() / name]
         for folder in folders:
             candidate = Path(folder) / keyposes_folder(keyposes)
             if (candidate / "model.safetensors").is_file():

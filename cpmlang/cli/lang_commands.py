@@ -136,6 +136,7 @@ def _rewrite(path: Path, text: str) -> None:
 
 def run_primitives(args: argparse.Namespace) -> int:
     """``cpmlang primitives``: one line per primitive."""
+    from cpmlang.lang.graph import MAX_KEYPOSES
     from cpmlang.registry import Registry
 
     registry = Registry.discover(args.root)
@@ -151,6 +152,13 @@ def run_primitives(args: argparse.Namespace) -> int:
     for spec in specs:
         state = "analytic" if spec.is_analytic else "trained" if spec.is_trained else "not trained"
         print(f"{spec.describe_signature():<{width}}  {state:<11}  {spec.origin:<{origin_width}}  {spec.description}")
+    for spec in specs:  # the models of more key poses beside the two-pose ones
+        if spec.is_analytic:
+            continue
+        for count in range(3, MAX_KEYPOSES + 1):
+            folder = registry.keyposes_model(spec.name, count)
+            if folder is not None:
+                print(f"{spec.name}: also a model of {count} key poses ({folder})")
     for spec in registry.shadowed:
         winner = registry.get(spec.name)
         print(f"hidden: {spec.name} ({spec.origin}, {spec.directory}) by {winner.origin} ({winner.directory})")

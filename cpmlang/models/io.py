@@ -242,8 +242,10 @@ def render_card(card: dict[str, Any], info: dict[str, Any] | None = None) -> str
         f"# Primitive `{relation}`",
         "",
     ]
+    count = int((info or {}).get("model", {}).get("num_poses", 2))
+    poses = "the two key poses (start, end)" if count == 2 else f"{count} key poses (start, {count - 2} middle, end)"
     lines.append(
-        "A part-conditioned diffusion model over the two key poses (start, end) of the function "
+        f"A part-conditioned diffusion model over {poses} of the function "
         "part relative to the anchor part (Composable Part-Based Manipulation, sec. 3.2)."
     )
     if info:

@@ -129,6 +129,8 @@ def test_primitives(capsys):
     status, out, _ = run(capsys, "primitives")
     assert status == 0
     lines = out.splitlines()
+    assert lines[-1].startswith("tilt: also a model of 3 key poses (") and lines[-1].endswith("keyposes-3)")
+    lines = lines[:-1]
     assert [line.split("(")[0] for line in lines] == [
         "above",
         "align",
