@@ -156,7 +156,7 @@ class ComposedSampler:
             for term in active
         ]
         self._features: list[tuple[Tensor, Tensor]] | None = None
-        self._stacked = None
+        self._stacked: list | None = None
         if len(active) > 1:  # what every step needs of the other constraints, stacked once
             others = active[1:]
             self._anchor_offsets = torch.stack([offset[0] for offset in self._offsets[1:]])[:, None, None]  # (C-1, 1, 1, 3)
@@ -219,23 +219,35 @@ class ComposedSampler:
         return [u] + [self._read(j, others[j - 1]) for j in range(1, len(self.terms))]
 
     def _prepare(self) -> None:
-        """Encode every part cloud once; stack the denoisers when they share an architecture."""
+        """Encode every part cloud once; stack the denoisers that share an architecture (all of
+        them, usually; a primitive of more key poses goes apart from the two-pose ones)."""
         from cpmlang.models.denoiser import StackedDenoisers
 
         with torch.no_grad():
             self._features = [self._encode(i) for i in range(len(self.terms))]
-            denoisers = [term.primitive.denoiser for term in self.terms]
-            self._stacked = None
-            if len(denoisers) > 1 and StackedDenoisers.compatible(denoisers):
-                self._stacked = StackedDenoisers(
-                    denoisers, torch.cat([f[0] for f in self._features]), torch.cat([f[1] for f in self._features])
-                )
+            self._stacked = []  # (the terms' indices, their StackedDenoisers)
+            left = list(range(len(self.terms)))
+            while left:
+                first = self.terms[left[0]].primitive.denoiser
+                group = [i for i in left if StackedDenoisers.compatible([first, self.terms[i].primitive.denoiser])]
+                left = [i for i in left if i not in group]
+                if len(group) > 1 and StackedDenoisers.compatible([self.terms[i].primitive.denoiser for i in group]):
+                    stacked = StackedDenoisers(
+                        [self.terms[i].primitive.denoiser for i in group],
+                        torch.cat([self._features[i][0] for i in group]),
+                        torch.cat([self._features[i][1] for i in group]),
+                    )
+                    self._stacked.append((group, stacked))
 
     def _predict_all(self, inputs: list[Tensor], t: int) -> list[Tensor]:
         """Each constraint's noise prediction (float64) for its inputs (B, P_j, 6), equal B."""
-        if self._stacked is not None:
-            return list(self._stacked.denoise(torch.stack(inputs), t).double().unbind(0))
-        return [self._predict(i, z, t, naive=False).double() for i, z in enumerate(inputs)]
+        predictions: list[Tensor | None] = [None] * len(inputs)
+        for group, stacked in self._stacked or []:
+            for i, eps in zip(group, stacked.denoise(torch.stack([inputs[i] for i in group]), t).double().unbind(0)):
+                predictions[i] = eps
+        return [
+            eps if eps is not None else self._predict(i, inputs[i], t, naive=False).double() for i, eps in enumerate(predictions)
+        ]
 
     def _predict(self, index: int, z: Tensor, t: int, naive: bool) -> Tensor:
         term = self.terms[index]

@@ -115,3 +115,16 @@ def test_may_violate_follows_the_path_through_the_middle():
     possible = term.may_violate(poses, function_points.mean(dim=0))
     assert possible.tolist() == [False, True]
     assert float(term(poses, function_points.mean(dim=0))[0]) == 0.0
+
+
+def test_two_pose_denoisers_are_stacked_apart_from_a_three_pose_one():
+    terms = [_term(_primitive(0), 0), _term(_primitive(2, "tilt", num_poses=3), 2), _term(_primitive(1, "facing_up"), 1)]
+    sampler = ComposedSampler(terms, keyposes=3)
+    sampler._prepare()
+    assert [group for group, _ in sampler._stacked] == [[1, 2]]  # the two-pose pair; the reference alone
+    u = torch.randn(4, 3, 6, generator=torch.Generator().manual_seed(7), dtype=torch.float64)
+    _, others = sampler._constraint_tangents(u)
+    inputs = [u] + [sampler._read(j, others[j - 1]) for j in range(1, 3)]
+    stacked = sampler._predict_all(inputs, 30)
+    for index, z in enumerate(inputs):
+        torch.testing.assert_close(stacked[index], sampler._predict(index, z, 30, naive=False).double(), atol=1e-5, rtol=1e-5)
