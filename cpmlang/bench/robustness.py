@@ -563,7 +563,12 @@ def trajectory_probes() -> list[Probe]:
     eye = np.eye(4)
     trajectory("pose-3x3", pose([np.eye(3).tolist()] * 2), r"bad\.json: .*poses")
     trajectory("one-pose", pose([eye.tolist()]), r"bad\.json: .*poses")
-    trajectory("three-poses", pose([eye.tolist()] * 3), r"bad\.json: .*poses")
+    # any number of key poses from 2 reads, but one number for every sample of a file
+    trajectory(
+        "key-poses-differ",
+        lambda d: {**d, "samples": [d["samples"][0], {**d["samples"][0], "rank": 1, "poses": [eye.tolist()] * 3}]},
+        r"bad\.json: .*samples\[1\]\.poses",
+    )
     trajectory("pose-strings", pose([[["a"] * 4] * 4] * 2), r"bad\.json: .*poses")
     trajectory("pose-nan", pose([eye.tolist(), _with(eye, (0, 3), float("nan"))]), r"bad\.json: .*poses")
     trajectory("pose-not-rigid", pose([eye.tolist(), (eye * 2).tolist()]), r"bad\.json: .*poses")
