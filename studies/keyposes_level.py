@@ -21,14 +21,13 @@ Usage: ``python studies/keyposes_level.py``; writes ``results/keyposes-level.{js
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from cpmlang.bench.intervals import bootstrap_interval, verdict
-from cpmlang.bench.report import protocol_header, write_result
+from cpmlang.bench.report import protocol_bullets, write_result
 from cpmlang.compose.pipeline import run_skill
 from cpmlang.lang import load_skill
 from cpmlang.sim import make_scene
@@ -86,9 +85,9 @@ def main() -> None:
         summary[f"{label}_difference_interval"] = bootstrap_interval(difference)
         summary[f"{label}_difference_verdict"] = verdict(summary[f"{label}_difference_interval"])
 
-    lines = protocol_header(
-        "Keeping F level over the first half of a pour: two key poses and three", sys.modules[__name__], "Usage"
-    )
+    title = "Keeping F level over the first half of a pour: two key poses and three"
+    lines = [f"# {title}", "", "Protocol (fixed before the run; `studies/keyposes_level.py`):", ""]
+    lines += protocol_bullets(__doc__, "Protocol (fixed before the run):", "Usage")
     lines += ["", "| measure | two key poses | three | three - two, paired per scene |", "|---|---|---|---|"]
     for label, text, scale in (
         ("keep_proposed", "samples that keep `level`, as proposed", 100),
