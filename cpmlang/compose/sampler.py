@@ -229,9 +229,12 @@ class ComposedSampler:
             left = list(range(len(self.terms)))
             while left:
                 first = self.terms[left[0]].primitive.denoiser
-                group = [i for i in left if StackedDenoisers.compatible([first, self.terms[i].primitive.denoiser])]
+                # the first always makes a group (alone, when it cannot be stacked at all)
+                group = [left[0]] + [
+                    i for i in left[1:] if StackedDenoisers.compatible([first, self.terms[i].primitive.denoiser])
+                ]
                 left = [i for i in left if i not in group]
-                if len(group) > 1 and StackedDenoisers.compatible([self.terms[i].primitive.denoiser for i in group]):
+                if len(group) > 1:
                     stacked = StackedDenoisers(
                         [self.terms[i].primitive.denoiser for i in group],
                         torch.cat([self._features[i][0] for i in group]),

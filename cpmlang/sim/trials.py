@@ -43,6 +43,7 @@ __all__ = [
     "TaskSimulator",
     "max_travel_of",
     "path_fractions",
+    "segment_fractions",
     "SUCCESS_SCORE",
     "RADIAL_SLACK",
     "MAX_TRAVEL_FLOOR",
@@ -112,11 +113,16 @@ def path_fractions(poses: np.ndarray, centre: np.ndarray, step: float, angle_ste
         counts = np.ceil(steps).astype(int)
     else:  # spread the capped checks over the segments by their share of the work
         counts = np.maximum(1, np.floor(MAX_COLLISION_CHECKS * steps / steps.sum())).astype(int)
+    return segment_fractions(counts)
+
+
+def segment_fractions(counts) -> np.ndarray:
+    """Fractions in [0, 1] of a path of ``len(counts)`` equal segments (the key poses' shares,
+    :func:`cpmlang.geometry.path_segments`), ``counts[k]`` even steps along segment k: 0, then
+    every step's end, so each key pose is one of them."""
     segments = len(counts)
-    pieces = [np.linspace(k / segments, (k + 1) / segments, count + 1)[int(k > 0) :] for k, count in enumerate(counts)]
-    fractions = np.concatenate(pieces)
-    fractions[-1] = 1.0
-    return fractions
+    pieces = [np.linspace(k / segments, (k + 1) / segments, int(count) + 1)[int(k > 0) :] for k, count in enumerate(counts)]
+    return np.concatenate(pieces)
 
 
 class TaskSimulator:

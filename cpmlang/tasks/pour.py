@@ -271,6 +271,8 @@ def _motion_fractions(body_poses: list[np.ndarray]) -> np.ndarray:
     needs, the whole motion within [MIN_MOTION_S, MAX_MOTION_S]."""
     from scipy.spatial.transform import Rotation
 
+    from cpmlang.sim.trials import segment_fractions
+
     pairs = list(zip(body_poses[:-1], body_poses[1:]))
     needs = np.array(
         [
@@ -283,12 +285,8 @@ def _motion_fractions(body_poses: list[np.ndarray]) -> np.ndarray:
     )
     duration = min(max(needs.sum(), MIN_MOTION_S), MAX_MOTION_S)
     motion_steps = int(np.ceil(duration / TIMESTEP))
-    if len(pairs) == 1:
-        return np.linspace(0, 1, motion_steps + 1)[1:]
     shares = needs / needs.sum() if needs.sum() > 0 else np.full(len(pairs), 1 / len(pairs))
-    counts = np.maximum(1, np.round(motion_steps * shares)).astype(int)
-    segments = len(pairs)
-    return np.concatenate([np.linspace(k / segments, (k + 1) / segments, n + 1)[1:] for k, n in enumerate(counts)])
+    return segment_fractions(np.maximum(1, np.round(motion_steps * shares)).astype(int))[1:]
 
 
 def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, settled) -> tuple[np.ndarray, float]:

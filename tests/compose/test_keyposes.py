@@ -128,3 +128,12 @@ def test_two_pose_denoisers_are_stacked_apart_from_a_three_pose_one():
     stacked = sampler._predict_all(inputs, 30)
     for index, z in enumerate(inputs):
         torch.testing.assert_close(stacked[index], sampler._predict(index, z, 30, naive=False).double(), atol=1e-5, rtol=1e-5)
+
+
+def test_a_denoiser_that_cannot_be_stacked_runs_alone():
+    terms = [_term(_primitive(0), 0), _term(_primitive(1, "tilt"), 1)]
+    terms[0].primitive.denoiser.train()  # a module in training mode is never stacked
+    sampler = ComposedSampler(terms)
+    sampler._prepare()
+    assert sampler._stacked == []
+    terms[0].primitive.denoiser.eval()
