@@ -32,14 +32,24 @@ Recipes (each one option of the recipe or the segmenter config; the default is t
   training) and ``point_features=("axial", "height", "shape")``;
 * ``aniso``: ``anisotropic_scale=(0.7, 1.4)``;
 * ``all``: frame-features, aniso and ``global_dropout=0.5`` together;
-* ``global-dropout``: ``global_dropout=0.5`` alone.
+* ``global-dropout``: ``global_dropout=0.5`` alone;
+* ``splice``: half of the tool draws are spliced tools, one tool's head on another category's
+  body (``splice=0.5``, :mod:`cpmlang.perception.splicing`; added in a second round, on world
+  v2's clouds, against a baseline retrained on them).
+
+Rules: ``--rules network-tip`` (the default, as the first round was measured) segments with the
+network's own tip; ``--rules default`` with ``segment_object``'s defaults of the time (the tip
+derived from the head, and what else became a default since), as ``run`` segments.
 
 Usage (resumable: a recipe whose trained model exists under ``--runs`` is not trained again)::
 
     nohup python studies/segmenter_heldout_val.py > logs/segval.log 2>&1 &
     python studies/segmenter_heldout_val.py --report-only      # the report from what is trained
+    # the second round (world v2 clouds; the splice recipe; run's rules):
+    python studies/segmenter_heldout_val.py --runs runs/segval-v2 --recipes baseline,splice \\
+        --rules default --name segmenter-val-splice
 
-Writes ``results/segmenter-val-heldout.{json,md}``.
+Writes ``results/<name>.{json,md}`` (default ``segmenter-val-heldout``).
 """
 
 from __future__ import annotations
@@ -64,6 +74,7 @@ RECIPES: dict[str, dict] = {
         "anisotropic_scale": (0.7, 1.4),
     },
     "global-dropout": {"config": {"global_dropout": 0.5}},
+    "splice": {"splice": 0.5},
 }
 
 
@@ -109,6 +120,7 @@ def train(name: str, recipe: dict, args) -> dict:
         progress=False,
         evaluate=False,
         anisotropic_scale=recipe.get("anisotropic_scale"),
+        splice=recipe.get("splice", 0.0),
     )
     log(f"{name}: {result['steps']} steps in {result['seconds'] / 60:.1f} min")
     return result
@@ -122,16 +134,18 @@ def measure(name: str, args, val_clouds, train_clouds) -> dict:
     from cpmlang.perception.training import evaluate_segmenter, mean_iou, segmentation_milliseconds
 
     folder = Path(args.runs) / name
-    cache = folder / "val_heldout.json"
+    cache = folder / ("val_heldout.json" if args.rules == "network-tip" else f"val_heldout-{args.rules}.json")
     if cache.exists():
         return json.loads(cache.read_text())
     model = load_segmenter(folder)
-    # The network's own tip, as when the recipes were chosen (before the tip rule of
-    # studies/segmenter_tip_rule.py became segment_object's default), so a rerun reproduces them.
-    primary = held_out_summary(model, val_clouds, VALIDATION_GROUP, tip_band=None)
-    secondary = held_out_summary(model, train_clouds, VALIDATION_GROUP, tip_band=None)
+    # network-tip: the network's own tip, as when the first recipes were chosen (before the tip
+    # rule of studies/segmenter_tip_rule.py became segment_object's default), so a rerun
+    # reproduces them; default: segment_object's defaults.
+    rules = {"tip_band": None} if args.rules == "network-tip" else {}
+    primary = held_out_summary(model, val_clouds, VALIDATION_GROUP, **rules)
+    secondary = held_out_summary(model, train_clouds, VALIDATION_GROUP, **rules)
     guard_clouds = val_clouds.select(np.isin(val_clouds.categories, list(GUARD_CATEGORIES)))
-    guard = evaluate_segmenter(model, guard_clouds, GUARD_CATEGORIES, tip_band=None)
+    guard = evaluate_segmenter(model, guard_clouds, GUARD_CATEGORIES, **rules)
     row = {
         "primary": primary,
         "secondary": secondary,
@@ -246,12 +260,14 @@ def report(names: list[str], trained: dict, rows: dict, args) -> None:
             "threads": args.threads,
             "tie_iou": TIE_IOU,
             "tie_cm": TIE_CM,
+            "rules": args.rules,
         },
         "recipes": {
             n: {
                 "options": _recipe_options(trained[n]),
                 "config": trained[n].get("config"),
                 "anisotropic_scale": trained[n].get("anisotropic_scale"),
+                "splice": trained[n].get("splice", 0.0),
                 "steps": trained[n]["steps"],
                 "seconds": trained[n]["seconds"],
                 "train_clouds": trained[n]["train_clouds"],
@@ -263,8 +279,8 @@ def report(names: list[str], trained: dict, rows: dict, args) -> None:
         "winner": ranked[0],
     }
     command = "python studies/segmenter_heldout_val.py " + " ".join(sys.argv[1:])
-    write_result("segmenter-val-heldout", data, "\n".join(lines), args.out, command=command.strip())
-    log("wrote results/segmenter-val-heldout.{json,md}")
+    write_result(args.name, data, "\n".join(lines), args.out, command=command.strip())
+    log(f"wrote results/{args.name}.{{json,md}}")
 
 
 def main() -> None:
@@ -276,7 +292,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--recipes", default=",".join(RECIPES), help="comma-separated, in order")
+    parser.add_argument("--recipes", default=",".join(r for r in RECIPES if r != "splice"), help="comma-separated, in order")
+    parser.add_argument("--rules", choices=("network-tip", "default"), default="network-tip", help="segment_object's rules")
+    parser.add_argument("--name", default="segmenter-val-heldout", help="the results' file name (without extension)")
     parser.add_argument("--report-only", action="store_true", help="no training: report the recipes already trained")
     args = parser.parse_args()
     check_group()

@@ -110,6 +110,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar=("LOW", "HIGH"),
         help="stretch x, y, z by factors in [LOW, HIGH]",
     )
+    recipe.add_argument(
+        "--splice",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="share of tool draws that are spliced tools, one tool's head on another category's body",
+    )
     seg.add_argument("--out", default=None, metavar="DIR", help="export directory (default weights/segmenter)")
     seg.add_argument("--force", action="store_true", help="allow replacing the shipped weights/segmenter")
     seg.add_argument("--no-progress", action="store_true")
@@ -147,6 +154,7 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
         balance=not args.no_balance,
         config=config,
         anisotropic_scale=args.anisotropic_scale,
+        splice=args.splice,
     )
 
     def fmt(value):

@@ -41,6 +41,7 @@ from cpmlang.perception.segmenter import (
 # One segmenter per group, each group holding out one tool of safe placing and one or two
 # containers of pouring (the benchmark's novel function categories). Mug and pan are in different
 # groups so every segmenter still sees a handle.
+SPLICED = "spliced"  # the category of spliced training tools (cpmlang.perception.splicing)
 HOLDOUT_GROUPS: dict[str, tuple[str, ...]] = {
     "fork-mug": ("fork", "mug"),
     "pen-pan": ("pen", "pan"),
@@ -75,13 +76,18 @@ def training_arrays(clouds, num_points: int, neighbours: int, seed: int = 0):
         points.append(centred(subset, subset.mean(axis=0)))
         masks.append(mask[chosen])
     points = torch.from_numpy(np.stack(points))
+    return (points, torch.from_numpy(np.stack(masks).astype(np.float32)), *neighbour_graphs(points, neighbours))
+
+
+def neighbour_graphs(points: torch.Tensor, neighbours: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The near and dilated neighbour indices (C, N, k) of clouds (C, N, 3), 64 clouds at a time."""
     near, wide = [], []
     with torch.no_grad():
         for start in range(0, len(points), 64):
             block = points[start : start + 64]
             near.append(neighbour_graph(block, neighbours))
             wide.append(neighbour_graph(block, neighbours, dilation=2))
-    return points, torch.from_numpy(np.stack(masks).astype(np.float32)), torch.cat(near), torch.cat(wide)
+    return torch.cat(near), torch.cat(wide)
 
 
 def evaluate_segmenter(model: PartSegmenter, clouds, categories: tuple[str, ...] | None = None, **rules) -> dict:
@@ -167,6 +173,7 @@ def train_segmenter(
     evaluate: bool = True,
     balance: bool = True,
     anisotropic_scale: tuple[float, float] | None = None,
+    splice: float = 0.0,
 ) -> dict:
     """Train, evaluate and export the segmenter; returns the card's numbers.
 
@@ -181,6 +188,10 @@ def train_segmenter(
             drawn independently from [low, high] (after the random yaw), so training sees
             proportions no training category has; None (the default): the uniform scale only.
             Recorded in ``metrics.json`` and the card (it changes training, not the network).
+        splice: the share, in [0, 1), of tool draws that are spliced tools, one tool's head on
+            another category's body (:mod:`cpmlang.perception.splicing`; as many are made as
+            there are training tool clouds); 0 (the default): none. Recorded like
+            ``anisotropic_scale``.
     """
     import lightning as L
 
@@ -206,13 +217,23 @@ def train_segmenter(
     test_held = clouds.select(held)
     if not len(train):
         raise CpmError(f"{data_dir}/clouds: no training clouds left after holding out {', '.join(holdout)}")
+    if not 0.0 <= splice < 1.0:
+        raise CpmError(f"splice must be a share in [0, 1), got {splice}")
     arrays = training_arrays(train, config.num_points, config.neighbours, seed)
+    categories = np.asarray(train.categories).astype(str)
+    tools = [c for c in sorted(set(categories)) if CATEGORIES[c].kind == "tool"]
+    if splice > 0:
+        arrays, categories = _with_spliced_tools(arrays, categories, config.neighbours, seed)
     dataset = torch.utils.data.TensorDataset(*arrays)
     if balance:
         # Every category equally often: tools are a quarter of the clouds, nine categories of
-        # them, and their head and tip are what the default sampling under-trains.
-        counts = {c: int((train.categories == c).sum()) for c in set(train.categories)}
-        weights = torch.tensor([1.0 / counts[c] for c in train.categories], dtype=torch.float64)
+        # them, and their head and tip are what the default sampling under-trains. Spliced
+        # tools together are drawn `splice` of the tool draws.
+        counts = {c: int((categories == c).sum()) for c in set(categories)}
+        share = {c: 1.0 for c in counts}
+        if splice > 0:
+            share[SPLICED] = splice * len(tools) / (1.0 - splice)
+        weights = torch.tensor([share[c] / counts[c] for c in categories], dtype=torch.float64)
         generator = torch.Generator().manual_seed(seed)
         sampler = torch.utils.data.WeightedRandomSampler(weights, num_samples=len(dataset), replacement=True, generator=generator)
         loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, sampler=sampler, drop_last=len(dataset) > batch_size)
@@ -239,6 +260,8 @@ def train_segmenter(
         "holdout": list(holdout),
         "balance": balance,
         "anisotropic_scale": list(anisotropic_scale) if anisotropic_scale else None,
+        "splice": splice,
+        "spliced_clouds": int((categories == SPLICED).sum()),
         "loss_curve": model.loss_curve,
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in config.__dict__.items()},
     }
@@ -259,6 +282,28 @@ def train_segmenter(
 
     atomic_write_text(out / "metrics.json", json.dumps(result, indent=1))
     return result
+
+
+def _with_spliced_tools(arrays, categories: np.ndarray, neighbours: int, seed: int):
+    """The training arrays and categories with as many spliced tools (category :data:`SPLICED`)
+    as there are tool clouds among them."""
+    from cpmlang.errors import CpmError
+    from cpmlang.perception.splicing import splice_tools
+
+    points, masks = arrays[0], arrays[1]
+    count = sum(CATEGORIES[c].kind == "tool" for c in categories)
+    spliced, spliced_masks = splice_tools(points.numpy(), masks.numpy(), categories, count, np.random.default_rng(seed + 1))
+    if not len(spliced):
+        raise CpmError("splice: the training clouds need tools of at least two categories")
+    spliced = torch.from_numpy(spliced)
+    near, wide = neighbour_graphs(spliced, neighbours)
+    joined = (
+        torch.cat([points, spliced]),
+        torch.cat([masks, torch.from_numpy(spliced_masks)]),
+        torch.cat([arrays[2], near]),
+        torch.cat([arrays[3], wide]),
+    )
+    return joined, np.concatenate([categories, np.full(len(spliced), SPLICED)])
 
 
 def _card(result: dict, data_dir: str) -> str:
@@ -328,6 +373,11 @@ def _recipe_options(result: dict) -> list[str]:
     if result.get("anisotropic_scale"):
         low, high = result["anisotropic_scale"]
         options.append(f"anisotropic scale {low}-{high} per axis")
+    if result.get("splice"):
+        options.append(
+            f"spliced tools (one tool's head on another category's body) {result['splice']:.0%} of the tool draws "
+            f"({result['spliced_clouds']} made)"
+        )
     return options
 
 
