@@ -13,7 +13,11 @@ Protocol (fixed before the run):
   group's categories;
 * **metrics**: point IoU per category and part (intersections and unions summed over clouds),
   the median distance between a part's predicted and true centroid, the clouds on which a part
-  present in the truth got no predicted point, and ms per object on one thread.
+  present in the truth got no predicted point, and ms per object on one thread;
+* **rules**: as ``run`` segments (``segment_object``'s defaults); the held-out containers are
+  also measured with the network's own handle (``handle_rule=None``), so the report shows what
+  the handle rule (``results/segmenter-handle-rule-round2.md``, chosen on validation clouds)
+  changes.
 """
 
 from __future__ import annotations
@@ -134,10 +138,15 @@ def run_segmenter_benchmark(
     test_clouds = clouds.select(clouds.parts == "test")
     novel = evaluate_segmenter(shipped_model, test_clouds)
     held_tables: dict = {}
+    network_handle: dict = {}  # the held-out containers with the network's own handle
     group_of: dict = {}
     for group, categories in HOLDOUT_GROUPS.items():
         model = load_segmenter(group_segmenter_folder(group, cache))
         table = evaluate_segmenter(model, clouds.select(np.isin(clouds.categories, list(categories))), tuple(categories))
+        containers = tuple(c for c in categories if CATEGORIES[c].kind == "container")
+        if containers:
+            chosen = clouds.select(np.isin(clouds.categories, list(containers)))
+            network_handle.update(evaluate_segmenter(model, chosen, containers, handle_rule=None))
         held_tables.update(table)
         group_of.update({category: group for category in table})
         groups[group]["mean_iou_holdout"] = mean_iou(table)
@@ -155,6 +164,7 @@ def run_segmenter_benchmark(
         },
         "novel_instances": novel,
         "held_out_categories": held_tables,
+        "held_out_containers_network_handle": network_handle,
         "group_of": group_of,
         "groups": {
             g: {
@@ -174,6 +184,7 @@ def run_segmenter_benchmark(
         "summary": {
             "mean_iou_novel_instances": mean_iou(novel),
             "mean_iou_held_out_categories": mean_iou(held_tables),
+            "mean_iou_held_out_categories_network_handle": mean_iou({**held_tables, **network_handle}),
             "tool_head_tip_centroid_error_cm_held_out": _median_centroid_error(tools),
             "ms_per_object": ms,
         },
@@ -200,6 +211,8 @@ def _markdown(data: dict) -> str:
         "|---|---:|---:|",
         f"| mean IoU, novel instances (shipped segmenter) | {fmt(s['mean_iou_novel_instances'])} | >= 0.85 |",
         f"| mean IoU, held-out categories (each by a segmenter that never saw it) | {fmt(s['mean_iou_held_out_categories'])} | >= 0.75 |",
+        f"| mean IoU, held-out categories, with the network's own handle (no handle rule) | "
+        f"{fmt(s.get('mean_iou_held_out_categories_network_handle'))} | |",
         f"| head and tip centroid error, held-out tool categories (median, cm) | {fmt(s['tool_head_tip_centroid_error_cm_held_out'], '{:.2f}')} | <= 1.5 |",
         f"| segmentation, ms per object (one thread, median) | {fmt(s['ms_per_object'], '{:.0f}')} | <= 100 |",
         "",

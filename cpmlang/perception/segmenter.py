@@ -83,6 +83,8 @@ from cpmlang.perception.point_layers import (
 
 DEFAULT_DIRECTORY = shipped_weights_dir() / "segmenter"
 THRESHOLD = 0.5
+HANDLE_RULES = ("wall", "union")  # segment_object's handle_rule: the geometry's handle, or its union with the network's
+MIN_RIM_POINTS = 10  # the handle rule applies where the network finds at least this many rim points, more than head
 SINGLE_REGION_PARTS: tuple[str, ...] = ("tip", "head")  # parts that are one connected region on every tool
 REGION_RADIUS = 0.015  # metres: points closer than this are one region
 FRAMES = ("centroid", "pca")  # the network's input frame (SegmenterConfig.frame)
@@ -324,6 +326,7 @@ def segment_object(
     nested: bool = True,
     single_region: tuple[str, ...] = SINGLE_REGION_PARTS,
     tip_band: float | None = TIP_BAND,
+    handle_rule: str | None = "wall",
 ) -> PartPrediction:
     """Segment one object's cloud (N, 3) of any size (deterministic for a seed).
 
@@ -334,7 +337,14 @@ def segment_object(
     on validation clouds (``results/segmenter-val.md``). With ``tip_band`` (metres; the default,
     chosen on validation clouds in ``results/segmenter-tip-rule.md``) the tip is not the network's
     but derived from the head as the objects define it (:func:`tip_of_head`), where the network
-    found a tip at all; ``tip_band=None`` keeps the network's tip.
+    found a tip at all; ``tip_band=None`` keeps the network's tip. With ``handle_rule`` (on an
+    object the network reads as a container: at least :data:`MIN_RIM_POINTS` rim points, more
+    rim than head) the handle is the points outside the container's wall
+    (:func:`cpmlang.perception.vessels.handle_outside_wall`; ``"wall"``, the default), or those
+    and the network's (``"union"``), and no handle point is also body, rim or bottom;
+    ``handle_rule=None`` keeps the network's handle. The default was chosen on validation
+    clouds (``results/segmenter-handle-rule-round2.md``; round 1,
+    ``results/segmenter-handle-rule.md``, chose its two lengths).
     """
     from scipy.spatial import cKDTree
 
@@ -349,6 +359,8 @@ def segment_object(
     probabilities = sampled[nearest].astype(np.float32)
     above = probabilities > threshold
     names_index = {name: j for j, name in enumerate(model.config.part_names)}
+    if handle_rule is not None:
+        _apply_handle_rule(above, points, names_index, handle_rule, seed)
     for part in single_region:
         if part in names_index:
             j = names_index[part]
@@ -365,6 +377,27 @@ def segment_object(
     masks = above[:, keep]
     centroids = {name: points[masks[:, i]].mean(axis=0) for i, name in enumerate(names)}
     return PartPrediction(part_names=names, masks=masks, probabilities=probabilities, centroids=centroids)
+
+
+def _apply_handle_rule(above: np.ndarray, points: np.ndarray, names_index: dict, rule: str, seed: int) -> None:
+    """``segment_object``'s handle rule, in place on the part masks ``above`` (N, P)."""
+    from cpmlang.perception.vessels import handle_outside_wall
+
+    if rule not in HANDLE_RULES:
+        raise CpmError(f"handle_rule must be one of {', '.join(HANDLE_RULES)} or None, got {rule!r}")
+    if "handle" not in names_index or "rim" not in names_index:
+        return
+    rim = int(above[:, names_index["rim"]].sum())
+    head = int(above[:, names_index["head"]].sum()) if "head" in names_index else 0
+    if rim < MIN_RIM_POINTS or rim <= head:
+        return
+    handle = handle_outside_wall(points, seed)
+    if rule == "union":
+        handle |= above[:, names_index["handle"]]
+    above[:, names_index["handle"]] = handle
+    for part in ("body", "rim", "bottom"):
+        if part in names_index:
+            above[:, names_index[part]] &= ~handle
 
 
 def predict_masks(model: PartSegmenter, points: np.ndarray, threshold: float = THRESHOLD) -> tuple[list[str], np.ndarray]:
