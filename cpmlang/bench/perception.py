@@ -38,8 +38,11 @@ CONDITIONS = [
 PRIMITIVE_SOURCES = ("shipped", "tables")
 
 
-def _conditions_rows(task: str, split: str, demos: list, sample: Callable, samples: int, segmenter) -> list[dict]:
-    """Score ``sample(scene, index)`` (K poses) on every demonstration under every condition."""
+def _conditions_rows(
+    task: str, split: str, demos: list, sample: Callable, samples: int, segmenter, rules: dict | None = None
+) -> list[dict]:
+    """Score ``sample(scene, index)`` (K poses) on every demonstration under every condition
+    (``rules``: ``segment_object``'s options for the predicted masks)."""
     from cpmlang.errors import CpmError
     from cpmlang.perception.raw_scene import relabel_scene
     from cpmlang.sim import make_scene
@@ -51,7 +54,7 @@ def _conditions_rows(task: str, split: str, demos: list, sample: Callable, sampl
         for index, demo in enumerate(demos):
             scene = make_scene(demo.function_category, demo.anchor_category, demo.scene_seed, noise=noise, dropout=dropout)
             if predicted:
-                relabel_scene(scene, segmenter)
+                relabel_scene(scene, segmenter, **(rules or {}))
             try:
                 poses = sample(scene, index)
             except CpmError:  # a required part the segmenter did not find: the run fails
@@ -85,7 +88,7 @@ def _only(cases: dict, tasks: tuple[str, ...] | None) -> dict:
     return cases if tasks is None else {task: count for task, count in cases.items() if task in tasks}
 
 
-def _instance_rows(data_dir: str, cases: dict, samples: int, split: str, segmenter) -> list[dict]:
+def _instance_rows(data_dir: str, cases: dict, samples: int, split: str, segmenter, rules: dict | None = None) -> list[dict]:
     from cpmlang.bench.sampler import cases as draw
     from cpmlang.compose.pipeline import load_primitives, run_skill
     from cpmlang.lang import load_skill
@@ -103,11 +106,12 @@ def _instance_rows(data_dir: str, cases: dict, samples: int, split: str, segment
             lambda scene, index: run_skill(graph, scene, samples, seed=index, primitives=primitives).poses,
             samples,
             segmenter,
+            rules,
         )
     return rows
 
 
-def _shipped_category_rows(data_dir: str, cases: dict, samples: int, segmenter_cache, log) -> list[dict]:
+def _shipped_category_rows(data_dir: str, cases: dict, samples: int, segmenter_cache, log, rules=None) -> list[dict]:
     from cpmlang.bench.experiments import get_scale
     from cpmlang.bench.segmenter import load_group_segmenter
 
@@ -119,12 +123,12 @@ def _shipped_category_rows(data_dir: str, cases: dict, samples: int, segmenter_c
             segmenter = load_group_segmenter(category, segmenter_cache)
             if log:
                 log(f"{task} category:{category}: {cases[task]} cases x {len(CONDITIONS)} conditions")
-            rows += _instance_rows(data_dir, {task: cases[task]}, samples, f"category:{category}", segmenter)
+            rows += _instance_rows(data_dir, {task: cases[task]}, samples, f"category:{category}", segmenter, rules)
     return rows
 
 
 def _tables_category_rows(
-    data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log, tasks=None
+    data_dir: str, scale_name: str, cache_dir, cases: dict | None, samples: int, segmenter_cache, log, tasks=None, rules=None
 ) -> list[dict]:
     from cpmlang.baselines import build_method
     from cpmlang.baselines.data import split_demonstrations
@@ -172,6 +176,7 @@ def _tables_category_rows(
                 lambda scene, index: method.sample(scene, samples, seed=seed * 100_003 + index),
                 samples,
                 segmenter,
+                rules,
             )
     return rows
 
@@ -189,6 +194,7 @@ def run_perception_benchmark(
     segmenter_cache: str | Path | None = None,
     log: Callable[[str], None] | None = None,
     tasks: tuple[str, ...] | None = None,
+    handle_rule: str | None = "wall",
 ) -> dict:
     """Measure CPM under the four perception conditions and write ``results/perception[-category]``.
 
@@ -204,6 +210,9 @@ def run_perception_benchmark(
         segmenter_cache: the held-out-group segmenters (default ``weights/segmenter-held-out``).
         tasks: only these tasks (default both); the result's name then ends in ``-<task>``, so
             a partial run never replaces the full report.
+        handle_rule: ``segment_object``'s handle rule for the predicted masks (default its
+            default, ``"wall"``); any other (``"union"``, or None: the network's handle) ends the
+            result's name in ``-handle-<rule>`` (``-handle-network`` for None), for an ablation.
     """
     from cpmlang.bench.intervals import bootstrap_interval
     from cpmlang.bench.report import write_result
@@ -214,8 +223,11 @@ def run_perception_benchmark(
 
     torch.set_num_threads(1)
     segmenter_cache = segmenter_cache or DEFAULT_CACHE
+    rules = {"handle_rule": handle_rule}
     if setting == "instance":
-        rows = _instance_rows(data_dir, _only(cases or {"pour": 10, "safe_place": 20}, tasks), samples, split, load_segmenter())
+        rows = _instance_rows(
+            data_dir, _only(cases or {"pour": 10, "safe_place": 20}, tasks), samples, split, load_segmenter(), rules
+        )
         name, command = "perception", f"cpmlang bench perception --data {data_dir}"
         intro = (
             "CPM (the shipped primitives) on held-out scenes (novel instances: the sampler benchmark's seed-0 test cases), "
@@ -228,7 +240,7 @@ def run_perception_benchmark(
             raise CpmError(f"unknown --primitives {primitives!r}; expected one of {', '.join(PRIMITIVE_SOURCES)}")
         if primitives == "shipped":
             rows = _shipped_category_rows(
-                data_dir, _only(cases or {"pour": 10, "safe_place": 10}, tasks), samples, segmenter_cache, log
+                data_dir, _only(cases or {"pour": 10, "safe_place": 10}, tasks), samples, segmenter_cache, log, rules
             )
             who = (
                 "the shipped primitives (trained on the instance split: they saw other instances of the category, so the "
@@ -236,7 +248,7 @@ def run_perception_benchmark(
                 "measures)"
             )
         else:
-            rows = _tables_category_rows(data_dir, scale, cache_dir, cases, samples, segmenter_cache, log, tasks)
+            rows = _tables_category_rows(data_dir, scale, cache_dir, cases, samples, segmenter_cache, log, tasks, rules)
             who = f"the CPM that `cpmlang bench tables --scale {scale}` trained without the category"
         name = "perception-category"
         command = f"cpmlang bench perception --setting category --primitives {primitives} --data {data_dir}"
@@ -251,6 +263,13 @@ def run_perception_benchmark(
     if tasks is not None and set(tasks) != {"pour", "safe_place"}:
         name += "-" + "-".join(tasks)
         command += " --tasks " + " ".join(tasks)
+    if handle_rule != "wall":
+        name += f"-handle-{handle_rule or 'network'}"
+        command += f" --handle-rule {handle_rule or 'network'}"
+        intro += (
+            f" Ablation: the predicted masks take the handle {'of the network' if handle_rule is None else 'rule ' + handle_rule}, "
+            "not `segment_object`'s default (the handle from the container's wall)."
+        )
     by_split = setting == "category"
     header = (
         "| task | held-out category | segmenter | condition | cases | task score | success | failed runs |"

@@ -124,6 +124,13 @@ def register(subparsers) -> None:
         default=None,
         help="only these tasks (default both); the result is then named perception[-category]-<task>",
     )
+    perception.add_argument(
+        "--handle-rule",
+        choices=["wall", "union", "network"],
+        default="wall",
+        help="the predicted masks' handle: from the container's wall (default, as `run`), with the network's, or the network's "
+        "alone; other than wall, the result is named ...-handle-<rule> (an ablation)",
+    )
     perception.add_argument("--out", default=None)
     perception.set_defaults(func=_perception)
 
@@ -436,4 +443,5 @@ def _perception(args) -> int:
         cache_dir=args.cache,
         segmenter_cache=args.segmenters,
         tasks=tuple(args.tasks) if args.tasks else None,
+        handle_rule=None if args.handle_rule == "network" else args.handle_rule,
     )

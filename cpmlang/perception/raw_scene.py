@@ -398,8 +398,9 @@ def label_scene(function_points: np.ndarray, anchor_points: np.ndarray, segmente
     return scene, relabel_scene(scene, segmenter or load_segmenter())
 
 
-def relabel_scene(scene, segmenter) -> dict:
-    """Replace every object's part names and masks with the segmenter's, keeping everything else.
+def relabel_scene(scene, segmenter, **rules) -> dict:
+    """Replace every object's part names and masks with the segmenter's, keeping everything else
+    (``rules``: :func:`~cpmlang.perception.segmenter.segment_object`'s post-processing options).
 
     Returns:
         role -> :class:`cpmlang.perception.segmenter.PartPrediction` (confidences, centroids).
@@ -409,6 +410,6 @@ def relabel_scene(scene, segmenter) -> dict:
     predictions = {}
     for role in scene.roles:
         observation = scene.role(role)
-        predictions[role] = segment_object(segmenter, observation.points)
+        predictions[role] = segment_object(segmenter, observation.points, **rules)
         observation.part_names, observation.part_masks = predictions[role].part_names, predictions[role].masks
     return predictions

@@ -116,3 +116,23 @@ def test_one_task_only_runs_that_task_and_leaves_the_full_report_alone(smoke_dat
     assert {r["task"] for r in data["rows"]} == {"safe_place"}
     assert (tmp_path / "perception-safe_place.md").exists() and not (tmp_path / "perception.md").exists()
     assert "--tasks safe_place" in (tmp_path / "perception-safe_place.md").read_text()
+
+
+def test_a_handle_rule_ablation_is_named_apart_and_passed_to_the_segmenter(smoke_data, tmp_path, monkeypatch):
+    import cpmlang.perception.raw_scene as raw_scene
+
+    seen = []
+    relabel = raw_scene.relabel_scene
+
+    def recording(scene, segmenter, **rules):
+        seen.append(rules)
+        return relabel(scene, segmenter, **rules)
+
+    monkeypatch.setattr(raw_scene, "relabel_scene", recording)
+    run_perception_benchmark(
+        str(smoke_data), {"pour": 1, "safe_place": 1}, samples=1, out_dir=tmp_path, tasks=("safe_place",), handle_rule=None
+    )
+    assert seen and all(rules == {"handle_rule": None} for rules in seen)
+    report = (tmp_path / "perception-safe_place-handle-network.md").read_text()
+    assert "--handle-rule network" in report and "take the handle of the network" in report
+    assert not (tmp_path / "perception-safe_place.md").exists()
