@@ -38,9 +38,7 @@ CONDITIONS = [
 PRIMITIVE_SOURCES = ("shipped", "tables")
 
 
-def _conditions_rows(
-    task: str, split: str, demos: list, sample: Callable, samples: int, segmenter, rules: dict | None = None
-) -> list[dict]:
+def _conditions_rows(task: str, split: str, demos: list, sample: Callable, samples: int, segmenter, rules=None) -> list[dict]:
     """Score ``sample(scene, index)`` (K poses) on every demonstration under every condition
     (``rules``: ``segment_object``'s options for the predicted masks)."""
     from cpmlang.errors import CpmError
@@ -210,9 +208,7 @@ def run_perception_benchmark(
         segmenter_cache: the held-out-group segmenters (default ``weights/segmenter-held-out``).
         tasks: only these tasks (default both); the result's name then ends in ``-<task>``, so
             a partial run never replaces the full report.
-        handle_rule: ``segment_object``'s handle rule for the predicted masks (default its
-            default, ``"wall"``); any other (``"union"``, or None: the network's handle) ends the
-            result's name in ``-handle-<rule>`` (``-handle-network`` for None), for an ablation.
+        handle_rule: ``segment_object``'s, for the predicted masks; not ``"wall"``: an ablation, ``-handle-<rule>``.
     """
     from cpmlang.bench.intervals import bootstrap_interval
     from cpmlang.bench.report import write_result
@@ -266,10 +262,8 @@ def run_perception_benchmark(
     if handle_rule != "wall":
         name += f"-handle-{handle_rule or 'network'}"
         command += f" --handle-rule {handle_rule or 'network'}"
-        intro += (
-            f" Ablation: the predicted masks take the handle {'of the network' if handle_rule is None else 'rule ' + handle_rule}, "
-            "not `segment_object`'s default (the handle from the container's wall)."
-        )
+        rule = "of the network" if handle_rule is None else f"rule {handle_rule}"
+        intro += f" Ablation: the predicted masks take the handle {rule}, not the default (from the container's wall)."
     by_split = setting == "category"
     header = (
         "| task | held-out category | segmenter | condition | cases | task score | success | failed runs |"
