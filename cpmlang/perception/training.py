@@ -38,10 +38,10 @@ from cpmlang.perception.segmenter import (
     segment_object,
 )
 
+SPLICED = "spliced"  # the category of spliced training tools (cpmlang.perception.splicing)
 # One segmenter per group, each group holding out one tool of safe placing and one or two
 # containers of pouring (the benchmark's novel function categories). Mug and pan are in different
 # groups so every segmenter still sees a handle.
-SPLICED = "spliced"  # the category of spliced training tools (cpmlang.perception.splicing)
 HOLDOUT_GROUPS: dict[str, tuple[str, ...]] = {
     "fork-mug": ("fork", "mug"),
     "pen-pan": ("pen", "pan"),
