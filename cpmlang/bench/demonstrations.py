@@ -63,6 +63,7 @@ def pour_openings(data_dir: str | Path) -> dict | None:
     from cpmlang.data.shards import read_manifest
     from cpmlang.objects import generate
     from cpmlang.sim.scenes import scene_object_seeds
+    from cpmlang.tasks.pour import opening_is_narrow
 
     attempts = task_attempts(data_dir, "pour")
     if attempts is None or not len(attempts["index"]):
@@ -72,9 +73,11 @@ def pour_openings(data_dir: str | Path) -> dict | None:
     for index, anchor, success in zip(attempts["index"], attempts["anchor_category"], attempts["success"]):
         case = plan_case("pour", int(index), base_seed)
         seeds = scene_object_seeds(case.scene_seed)
-        f = generate(case.function_category, seeds["function"]).info["inner_radius_top"]
-        a = generate(case.anchor_category, seeds["anchor"]).info["inner_radius_top"]
-        narrow.append(a <= f)
+        narrow.append(
+            opening_is_narrow(
+                generate(case.anchor_category, seeds["anchor"]), generate(case.function_category, seeds["function"])
+            )
+        )
         row = anchors.setdefault(str(anchor), {"simulated": 0, "kept": 0})
         row["simulated"] += 1
         row["kept"] += int(success)

@@ -160,7 +160,7 @@ def register(subparsers) -> None:
         help="the world's gates: replay, the average pose and the expert on the novel-category pour splits (results/gates.md)",
     )
     gates.add_argument("--data", default="data")
-    gates.add_argument("--cases", type=positive_int, default=20, help="test cases a split (default 20)")
+    gates.add_argument("--cases", type=positive_int, default=40, help="test cases a split (default 40)")
     gates.add_argument("--samples", type=positive_int, default=5, help="replay's trajectories a case (default 5)")
     gates.add_argument("--workers", type=positive_int, default=1)
     gates.add_argument("--out", default=None, help="results folder (default results/)")
@@ -417,7 +417,8 @@ def _gates(args) -> int:
     for split, row in data["splits"].items():
         if row["cases"]:
             print(
-                f"{split}: replay {row['replay']:.1f}, average pose {row['average_pose']:.1f}, expert {row['expert']:.1f} ({row['cases']} cases)"
+                f"{split}: narrow openings ({row['narrow']['cases']} of {row['cases']} cases): replay {row['narrow'].get('replay', float('nan')):.1f}, "
+                f"average pose {row['narrow'].get('average_pose', float('nan')):.1f}; expert {row['expert']:.1f}"
             )
     print("all gates hold" if data["passed"] else "gates failed: " + "; ".join(data["failures"]))
     return 0 if data["passed"] else 1

@@ -85,6 +85,7 @@ class PourPhysics:
     early_stop: bool = True  # stop holding once every particle is at rest or decided
     remove_spilled: bool = True  # take particles on the table outside A out of the world
     min_hold_s: float = HOLD_S[0]
+    restitution: float = 0.0  # of every contact of a particle (with F, A, the table or another)
 
     @classmethod
     def reference(cls, **changes) -> PourPhysics:
@@ -175,6 +176,14 @@ class Pour(Task):
 TASK = Pour()
 
 
+def opening_is_narrow(anchor, function) -> bool:
+    """Whether A's opening is no wider than F's: A's inner rim radius (the generator's
+    ``info["inner_radius_top"]``) at most F's. ``anchor`` and ``function`` are generated
+    objects or their :class:`~cpmlang.sim.bodies.ObjectModel`; world v2 draws about half of
+    its pour candidates narrow (``cpmlang bench data``), and the gates are judged on them."""
+    return float(anchor.info["inner_radius_top"]) <= float(function.info["inner_radius_top"])
+
+
 def _particle_starts(simulator, physics: PourPhysics) -> np.ndarray:
     """Up to ``physics.particles`` centres filling F's cavity from the floor up, no higher than
     :data:`FILL_LIMIT` of its depth (F as in the scene)."""
@@ -214,7 +223,7 @@ def _add_particles(sim, physics: PourPhysics, positions: np.ndarray, collides_wi
     bodies = []
     for position in positions:
         body = sim.createMultiBody(mass, shape, basePosition=np.asarray(position).tolist())
-        sim.changeDynamics(body, -1, lateralFriction=0.3, rollingFriction=1e-4, restitution=0.0)
+        sim.changeDynamics(body, -1, lateralFriction=0.3, rollingFriction=1e-4, restitution=np.sqrt(physics.restitution))
         sim.setCollisionFilterGroupMask(body, -1, _PARTICLES, collides_with)
         bodies.append(body)
     return bodies
@@ -299,6 +308,9 @@ def _simulate(simulator, physics: PourPhysics, sim, anchor, function, poses, set
     for body, group in [(function, _FUNCTION), (anchor, _ANCHOR), (table, _TABLE)]:
         sim.setCollisionFilterGroupMask(body, -1, group, _PARTICLES)
     sim.changeDynamics(table, -1, lateralFriction=0.5, restitution=0.0)
+    if physics.restitution:  # Bullet multiplies the two bodies' restitutions
+        for body in (function, anchor, table):
+            sim.changeDynamics(body, -1, restitution=float(np.sqrt(physics.restitution)))
     start_pose, end_pose = simulator.body_pose(poses[0]), simulator.body_pose(poses[-1])
     sim.set_pose(function, start_pose)
     particles = _add_particles(sim, physics, transform_points(poses[0], settled), _EVERYTHING)

@@ -37,12 +37,27 @@ def test_gates_score_the_references_and_report_them(smoke_data, tmp_path):
         assert row["expert"] >= 70  # ... and the scorer, deterministic, still rewards them
     assert data["passed"] == (not data["failures"])
     assert sum(e["cases"] for e in data["by_anchor"].values()) == sum(row["cases"] for row in rows.values())
+    for row in rows.values():  # every case is narrow or wide, and only narrow ones are gated
+        assert row["narrow"]["cases"] + row["wide"]["cases"] == row["cases"]
+    gated = [f for f in data["failures"] if "replay" in f or "average pose" in f]
+    assert all("on narrow openings" in f for f in gated)
     report = (tmp_path / "gates.md").read_text()
+    assert "Narrow openings (gated):" in report and "Wide openings (not gated):" in report
     assert "| split | cases | replay | average pose | expert |" in report
     assert json.loads((tmp_path / "gates.json").read_text())["splits"].keys() == data["splits"].keys()
     if not data["passed"]:  # a dozen candidates rarely pass; the failure names the numbers
         with pytest.raises(GateFailure, match="fails its gates"):
             check_gates(smoke_data, tmp_path, cases=2, samples=2)
+
+
+def test_an_opening_is_narrow_when_no_wider_than_the_pourers():
+    from types import SimpleNamespace
+
+    from cpmlang.tasks.pour import opening_is_narrow
+
+    cup, mug, pot = (SimpleNamespace(info={"inner_radius_top": r}) for r in (0.03, 0.04, 0.11))
+    assert opening_is_narrow(cup, mug) and opening_is_narrow(mug, mug)
+    assert not opening_is_narrow(pot, mug)
 
 
 def test_data_report_splits_pour_into_narrow_and_wide_openings(smoke_data, tmp_path):
