@@ -14,17 +14,13 @@ three references are scored on the test cases of every novel-category pour split
   on every split (the scorer is deterministic, so this checks that what the data generator
   kept is still what the scorer rewards, and that the kept demonstrations are clear successes).
 
-**Which cases are gated.** Every case is *narrow* (A's opening no wider than F's,
-:func:`cpmlang.tasks.pour.opening_is_narrow`) or *wide*. Replay and the average pose are gated
-on each split's narrow cases; the wide ones are measured and reported beside them, not gated.
-Pouring into an opening wider than F's succeeds from most poses above it: the average pose (F
-upside down above A's centroid) empties into it, and no physical change tried made it refuse
-that pose (``studies/world_gate_levers.py``: particles that bounce, restitution 0.3 and 0.5,
-moved no reference by more than a point on validation scenes). That is physics, not a flaw of
-the world, so a benchmark's pour scores are read per stratum: the narrow cases measure finding
-the pose, the wide ones avoiding collisions and spills. (The issue that asked for these gates
-asked for them on all cases; this stratification is the project's choice, README, "The
-simulated world".) The expert is gated on every case.
+**Where the references score** (a diagnosis beside the gates, which are judged on all of a
+split's cases): each case is *narrow* (A's opening no wider than F's,
+:func:`cpmlang.tasks.pour.opening_is_narrow`, the world's own split of the pour candidates) or
+*wide*, and the report gives both strata and each anchor category. Pouring into a wide
+opening succeeds from most poses above it, and no physical change tried made it refuse an
+average pose (``studies/world_gate_levers.py``: particles that bounce, restitution 0.3 and
+0.5, moved no reference by more than a point on validation scenes).
 
 Protocol: the test cases of a split are drawn as the benchmark draws them
 (:func:`cpmlang.bench.jobs.draw_cases`, seed 0, the first ``cases`` with the skill's parts);
@@ -140,17 +136,13 @@ def run_gates(
     }
     failures = []
     for split, row in rows.items():
-        narrow = row["narrow"]
         if not row["cases"]:
             failures.append(f"{split}: no test cases")
             continue
-        if not narrow["cases"]:
-            failures.append(f"{split}: no narrow test cases")
-        else:
-            if narrow["replay"] > REPLAY_MAX:
-                failures.append(f"{split}: replay scores {narrow['replay']:.1f} > {REPLAY_MAX:g} on narrow openings")
-            if narrow["average_pose"] > AVERAGE_MAX:
-                failures.append(f"{split}: average pose scores {narrow['average_pose']:.1f} > {AVERAGE_MAX:g} on narrow openings")
+        if row["replay"] > REPLAY_MAX:
+            failures.append(f"{split}: replay scores {row['replay']:.1f} > {REPLAY_MAX:g}")
+        if row["average_pose"] > AVERAGE_MAX:
+            failures.append(f"{split}: average pose scores {row['average_pose']:.1f} > {AVERAGE_MAX:g}")
         if row["expert"] < EXPERT_MIN:
             failures.append(f"{split}: the expert's stored poses score {row['expert']:.1f} < {EXPERT_MIN:g}")
     data = {
@@ -184,27 +176,26 @@ def run_gates(
     lines = [
         "# World gates (pour, novel categories)",
         "",
-        f"Gates: on every split's narrow openings (A's inner rim radius at most F's) replay <= {REPLAY_MAX:g} and the "
-        f"average pose <= {AVERAGE_MAX:g}; on all its cases the expert's stored poses >= {EXPERT_MIN:g}. Wide openings "
-        "are reported, not gated (`cpmlang.bench.gates`: a wide opening takes particles from most poses above it). "
+        f"Gates: replay <= {REPLAY_MAX:g}, average pose <= {AVERAGE_MAX:g}, the expert's stored poses >= {EXPERT_MIN:g}, "
+        "on every split. "
         f"Protocol: up to {cases} test cases a split drawn as the benchmark draws them (seed 0); replay K = {samples} "
         "a case; average pose and expert one trajectory a case; [a, b] = 95% bootstrap interval over cases.",
         "",
-        "Narrow openings (gated):",
-        "",
-        *table("narrow"),
+        *table(None),
         "",
         "**All gates hold.**" if not failures else "**Gates failed:** " + "; ".join(failures) + ".",
         "",
-        "Wide openings (not gated):",
+        "The same cases split by opening (a diagnosis, not a gate): narrow = A's inner rim radius at most F's.",
+        "",
+        "Narrow openings:",
+        "",
+        *table("narrow"),
+        "",
+        "Wide openings:",
         "",
         *table("wide"),
         "",
-        "All cases:",
-        "",
-        *table(None),
-        "",
-        "The same cases by anchor category (all splits together; a diagnosis):",
+        "By anchor category (all splits together; a diagnosis):",
         "",
         "| anchor | cases | replay | average pose | expert |",
         "|---|---:|---:|---:|---:|",

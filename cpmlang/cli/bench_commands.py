@@ -417,8 +417,8 @@ def _gates(args) -> int:
     for split, row in data["splits"].items():
         if row["cases"]:
             print(
-                f"{split}: narrow openings ({row['narrow']['cases']} of {row['cases']} cases): replay {row['narrow'].get('replay', float('nan')):.1f}, "
-                f"average pose {row['narrow'].get('average_pose', float('nan')):.1f}; expert {row['expert']:.1f}"
+                f"{split}: replay {row['replay']:.1f}, average pose {row['average_pose']:.1f}, expert {row['expert']:.1f} "
+                f"({row['cases']} cases, {row['narrow']['cases']} of them narrow openings)"
             )
     print("all gates hold" if data["passed"] else "gates failed: " + "; ".join(data["failures"]))
     return 0 if data["passed"] else 1

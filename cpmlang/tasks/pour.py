@@ -76,7 +76,12 @@ _WAYPOINT_CHUNK = 1024  # the servo's targets are made this many at a time
 
 @dataclass(frozen=True)
 class PourPhysics:
-    """How a pour trial spends its simulation (module docstring, "Speed")."""
+    """How a pour trial spends its simulation (module docstring, "Speed").
+
+    ``restitution`` makes particles bounce (0: they do not, the default). It was tried as a way
+    to make a wide anchor refuse a pour from high (``studies/world_gate_levers.py``): at 0.3 and
+    0.5 no reference moved by more than a point on validation scenes, so it stays 0.
+    """
 
     particles: int = NUM_PARTICLES
     particle_radius: float = PARTICLE_RADIUS
@@ -180,7 +185,7 @@ def opening_is_narrow(anchor, function) -> bool:
     """Whether A's opening is no wider than F's: A's inner rim radius (the generator's
     ``info["inner_radius_top"]``) at most F's. ``anchor`` and ``function`` are generated
     objects or their :class:`~cpmlang.sim.bodies.ObjectModel`; world v2 draws about half of
-    its pour candidates narrow (``cpmlang bench data``), and the gates are judged on them."""
+    its pour candidates narrow (``cpmlang bench data``), and the gates report both strata."""
     return float(anchor.info["inner_radius_top"]) <= float(function.info["inner_radius_top"])
 
 

@@ -37,12 +37,12 @@ def test_gates_score_the_references_and_report_them(smoke_data, tmp_path):
         assert row["expert"] >= 70  # ... and the scorer, deterministic, still rewards them
     assert data["passed"] == (not data["failures"])
     assert sum(e["cases"] for e in data["by_anchor"].values()) == sum(row["cases"] for row in rows.values())
-    for row in rows.values():  # every case is narrow or wide, and only narrow ones are gated
+    for row in rows.values():  # every case is narrow or wide
         assert row["narrow"]["cases"] + row["wide"]["cases"] == row["cases"]
-    gated = [f for f in data["failures"] if "replay" in f or "average pose" in f]
-    assert all("on narrow openings" in f for f in gated)
+    for split, row in rows.items():  # the verdict follows the numbers of all cases
+        assert (f"{split}: replay scores" in " ".join(data["failures"])) == (row["replay"] > 20)
     report = (tmp_path / "gates.md").read_text()
-    assert "Narrow openings (gated):" in report and "Wide openings (not gated):" in report
+    assert "Narrow openings:" in report and "Wide openings:" in report
     assert "| split | cases | replay | average pose | expert |" in report
     assert json.loads((tmp_path / "gates.json").read_text())["splits"].keys() == data["splits"].keys()
     if not data["passed"]:  # a dozen candidates rarely pass; the failure names the numbers
