@@ -207,7 +207,9 @@ def _render_value(value: Any, indent: str = "") -> list[str]:
     if isinstance(value, list):
         lines = []
         for v in value:
-            if isinstance(v, (dict, list)):
+            if isinstance(v, list) and not any(isinstance(x, (dict, list)) for x in v):
+                lines.append(f"{indent}- {', '.join(_scalar(x) for x in v)}")  # a row, e.g. (step, loss)
+            elif isinstance(v, (dict, list)):
                 lines.extend(_render_value(v, indent + "  "))
             else:
                 lines.append(f"{indent}- {_scalar(v)}")

@@ -196,3 +196,10 @@ def test_bf16_falls_back_to_32_bit_on_a_cpu_without_bf16(monkeypatch):
     assert training.build_trainer(precision="bf16-mixed", accelerator="cpu").precision == "32-true"
     monkeypatch.setattr(training, "cpu_has_bf16", lambda: True)
     assert training.cpu_precision("bf16-mixed") == "bf16-mixed"
+
+
+def test_card_renders_a_curve_as_rows():
+    from cpmlang.models.io import render_card
+
+    card = render_card({"relation": "align", "validation": {"best_val_loss": 0.25, "curve": [[10, 0.5], [20, 0.25]]}})
+    assert "- curve:\n  - 10, 0.5\n  - 20, 0.25" in card  # one (step, loss) row a line, not four loose numbers
