@@ -20,6 +20,7 @@ Protocol (fixed before the run):
 Usage::
 
     python studies/retrained_primitives.py --new runs/v2-primitives --out results   # results/retrained-primitives.*
+    python studies/retrained_primitives.py --tasks pour --out results   # results/retrained-primitives-pour.*
 """
 
 from __future__ import annotations
@@ -116,7 +117,8 @@ def main(argv=None) -> int:
             f"| {'yes' if row['ship'] else 'no' if row['retrained'] else '-'} |"
         )
     command = "python studies/retrained_primitives.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    write_result("retrained-primitives", {"rows": rows}, "\n".join(lines), args.out, command)
+    name = "retrained-primitives" + ("" if set(args.tasks) == set(TASK_CASES) else "-" + "-".join(args.tasks))
+    write_result(name, {"rows": rows}, "\n".join(lines), args.out, command)
     print("\n".join(lines))
     return 0
 
