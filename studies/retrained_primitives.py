@@ -71,6 +71,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="cpmlang-retrained-") as folder:
         roots = {"old": shipped, "new": _root_with(Path(args.new), shipped, Path(folder))}
         replaced = sorted(p.name for p in Path(folder).iterdir() if p.resolve().parent == Path(args.new).resolve())
+        if not replaced:
+            raise SystemExit(f"--new {args.new}: no trained primitive folder (NAME/model.safetensors) to compare")
         for task in args.tasks:
             relations = sorted(set(load_task_skill(task).relations))
             scores = {}
