@@ -16,9 +16,11 @@ def run_primitives_benchmark(
     cases: int = 40,
     out_dir: str | Path | None = None,
     log: Callable[[str], None] | None = print,
+    registry=None,
 ) -> dict[str, dict]:
-    """Measure each primitive (default: every trained one), write its card's quality and the
-    report; ``log`` gets one line per primitive. Returns the qualities by name."""
+    """Measure each primitive (default: every trained one of ``registry``, default the
+    discovered one), write its card's quality and the report; ``log`` gets one line per
+    primitive. Returns the qualities by name."""
     import numpy as np
 
     from cpmlang.bench.report import write_result
@@ -27,8 +29,9 @@ def run_primitives_benchmark(
     from cpmlang.models.data import load_examples, load_split
     from cpmlang.registry import Registry
 
-    registry = Registry.discover()
-    names = names or [n for n in registry.names() if registry.get(n).is_trained]
+    registry = registry or Registry.discover()
+    # Analytic relations count as ready but have no model to sample alone.
+    names = names or [n for n in registry.names() if registry.get(n).is_trained and not registry.get(n).is_analytic]
     split = load_split(data_dir, "instance")
     test_ids = set(split.test)
     results = {}
