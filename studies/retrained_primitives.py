@@ -35,14 +35,19 @@ import numpy as np
 TASK_CASES = {"pour": "pour_cases", "safe_place": "place_cases"}
 
 
-def _root_with(new: Path, shipped: Path, folder: Path) -> Path:
-    """A primitives folder: every shipped primitive, the trained ones of ``new`` in their place."""
+def _root_with(new: Path, shipped: Path, folder: Path) -> list[str]:
+    """Fill ``folder`` with links to every shipped primitive, the trained ones of ``new`` in
+    their place; returns the names replaced."""
+    replaced = []
     for spec in shipped.iterdir():
         if (spec / "spec.yaml").is_file():
-            replacement = new / spec.name
-            source = replacement if (replacement / "model.safetensors").is_file() else spec
+            source = new / spec.name
+            if (source / "model.safetensors").is_file():
+                replaced.append(spec.name)
+            else:
+                source = spec
             (folder / spec.name).symlink_to(source.resolve())
-    return folder
+    return sorted(replaced)
 
 
 def main(argv=None) -> int:
@@ -67,10 +72,10 @@ def main(argv=None) -> int:
 
     shipped = shipped_primitives_dir()
     variant = Variant(f"default ({DEFAULT_SAMPLER})", get_sampler(DEFAULT_SAMPLER))
-    rows, replaced = {}, []
+    rows = {}
     with tempfile.TemporaryDirectory(prefix="cpmlang-retrained-") as folder:
-        roots = {"old": shipped, "new": _root_with(Path(args.new), shipped, Path(folder))}
-        replaced = sorted(p.name for p in Path(folder).iterdir() if p.resolve().parent == Path(args.new).resolve())
+        replaced = _root_with(Path(args.new), shipped, Path(folder))
+        roots = {"old": shipped, "new": Path(folder)}
         if not replaced:
             raise SystemExit(f"--new {args.new}: no trained primitive folder (NAME/model.safetensors) to compare")
         for task in args.tasks:

@@ -59,10 +59,13 @@ def _score_case(job: tuple) -> tuple[int, list[float]]:
 
 
 def _narrow(scene) -> bool:
-    from cpmlang.sim.bodies import object_model
+    """Whether a (generated) case pours into an opening no wider than F's; the generators' info
+    is enough, no physical model is built."""
+    from cpmlang.sim.bodies import generated
     from cpmlang.tasks.pour import opening_is_narrow
 
-    return opening_is_narrow(object_model(scene.anchor, "anchor"), object_model(scene.function, "function"))
+    anchor, function = scene.anchor, scene.function
+    return opening_is_narrow(generated(anchor.category, anchor.seed), generated(function.category, function.seed))
 
 
 def run_gates(
