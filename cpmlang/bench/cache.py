@@ -210,7 +210,7 @@ class Cache:
     def evaluation_inputs(self, experiment: Experiment, seed: int) -> dict:
         s = self.scale
         record = self.trained(experiment)
-        return {
+        inputs = {
             "evaluation": EVALUATION_VERSION,
             "training": self.training_key(experiment),
             # The finished training's record (its date): a model trained again is evaluated again.
@@ -222,6 +222,9 @@ class Cache:
             "sampler": s.sampler,
             "sampler_steps": s.sampler_steps,
         }
+        if s.balance:  # only when set, so the keys of runs drawn without it still hold
+            inputs["balance"] = s.balance
+        return inputs
 
     def evaluation_path(self, experiment: Experiment, seed: int) -> Path:
         key = _key(self.evaluation_inputs(experiment, seed))
@@ -257,6 +260,7 @@ class Cache:
             "samples": s.samples,
             "sampler": s.sampler,
             "sampler_steps": s.sampler_steps,
+            "balance": s.balance,
             "path": str(self.evaluation_path(experiment, seed)),
             "inputs": self.evaluation_inputs(experiment, seed),
             "threads": threads,

@@ -22,8 +22,9 @@ opening succeeds from most poses above it, and no physical change tried made it 
 average pose (``studies/world_gate_levers.py``: particles that bounce, restitution 0.3 and
 0.5, moved no reference by more than a point on validation scenes).
 
-Protocol: the test cases of a split are drawn as the benchmark draws them
-(:func:`cpmlang.bench.jobs.draw_cases`, seed 0, the first ``cases`` with the skill's parts);
+Protocol: the test cases of a split are drawn as the ``cpu`` tables draw them
+(:func:`cpmlang.bench.jobs.draw_cases`, seed 0, the first ``cases`` with the skill's parts,
+anchor categories in turn: ``balance``);
 replay draws K = ``samples`` trajectories a case (seed = case index); the average pose and the
 expert are one trajectory a case. [a, b] is a 95% bootstrap interval over cases; a gate is
 judged on the mean.
@@ -75,10 +76,12 @@ def run_gates(
     samples: int = 5,
     workers: int = 1,
     command: str | None = None,
+    balance: str | None = "anchor_category",
 ) -> dict:
     """Score the three references on every novel-category pour split; write ``gates.json`` and
     ``gates.md`` to ``out_dir`` (default results/); return the data (``passed`` is whether every
-    gate holds). Training the references is instant (they store poses)."""
+    gate holds). Training the references is instant (they store poses). ``balance``: as the
+    scale's (:class:`~cpmlang.bench.scales.Scale`), None for the seeded order alone."""
     import tempfile
 
     from cpmlang.baselines import build_method
@@ -100,7 +103,9 @@ def run_gates(
             replay.train(data_dir, name, TASK, preset("small"), Path(folder) / split / "replay")
             average.train(data_dir, name, TASK, preset("small"), Path(folder) / split / "average")
             test = split_demonstrations(data_dir, TASK, name)["test"]
-            for index, (demo, scene) in enumerate(draw_cases(test, TASK, name, 0, cases, lambda s: skill_supported(graph, s))):
+            for index, (demo, scene) in enumerate(
+                draw_cases(test, TASK, name, 0, cases, lambda s: skill_supported(graph, s), balance)
+            ):
                 poses = np.concatenate(
                     [replay.sample(scene, samples, seed=index), average.sample(scene, 1, seed=index), demo.poses[None]]
                 )
@@ -151,6 +156,7 @@ def run_gates(
     data = {
         "task": TASK,
         "cases": cases,
+        "balance": balance,
         "samples": samples,
         "splits": rows,
         "by_anchor": by_anchor,
@@ -181,7 +187,9 @@ def run_gates(
         "",
         f"Gates: replay <= {REPLAY_MAX:g}, average pose <= {AVERAGE_MAX:g}, the expert's stored poses >= {EXPERT_MIN:g}, "
         "on every split. "
-        f"Protocol: up to {cases} test cases a split drawn as the benchmark draws them (seed 0); replay K = {samples} "
+        f"Protocol: up to {cases} test cases a split drawn as the benchmark draws them (seed 0"
+        + (f"; {balance.replace('_', ' ')} values in turn" if balance else "")
+        + f"); replay K = {samples} "
         "a case; average pose and expert one trajectory a case; [a, b] = 95% bootstrap interval over cases.",
         "",
         *table(None),

@@ -103,10 +103,25 @@ def _valid_poses(poses: np.ndarray, samples: int) -> bool:
     return bool(is_rigid(poses).all())
 
 
-def draw_cases(test_demos: list, task: str, split: str, seed: int, count: int, usable) -> list:
+def draw_cases(test_demos: list, task: str, split: str, seed: int, count: int, usable, balance: str | None = None) -> list:
     """The seed's test cases: the test demonstrations in an order fixed by (seed, task, split),
-    keeping the first ``count`` for which ``usable(scene)`` holds. Returns (demo, scene) pairs."""
+    keeping the first ``count`` for which ``usable(scene)`` holds. Returns (demo, scene) pairs.
+
+    With ``balance`` (a demonstration attribute, e.g. ``"anchor_category"``) the cases are taken
+    from its values in turn, each value's demonstrations in that same order, so every value
+    gives as many cases as it can (a value that runs out leaves its turns to the others). Kept
+    demonstrations skew towards what the expert finds easy (pour: 72% wide anchors), and an
+    unbalanced draw inherits that skew (README, "Benchmark tables", protocol).
+    """
     order = np.random.default_rng([seed, int(_sha(f"{task}/{split}")[:8], 16)]).permutation(len(test_demos))
+    if balance:
+        queues: dict[str, list[int]] = {}
+        for index in order:  # values in the order they first appear: fixed by the seed too
+            queues.setdefault(str(getattr(test_demos[index], balance)), []).append(int(index))
+        turns = [queue[::-1] for queue in queues.values()]
+        order = []
+        while any(turns):
+            order += [turn.pop() for turn in turns if turn]
     chosen = []
     for index in order:
         scene = test_demos[index].to_scene()
@@ -143,7 +158,13 @@ def eval_job(spec: dict) -> dict:
         # Validation cases are drawn in their own order (so they never coincide with test ones).
         order_split = experiment.split if part == "test" else f"{experiment.split}/{part}"
         cases = draw_cases(
-            demonstrations, task, order_split, seed, spec["cases"], lambda s: skill_supported(graph, s) and method.applicable(s)
+            demonstrations,
+            task,
+            order_split,
+            seed,
+            spec["cases"],
+            lambda s: skill_supported(graph, s) and method.applicable(s),
+            balance=spec.get("balance"),
         )
         records = []
         for index, (demo, scene) in enumerate(cases):

@@ -161,7 +161,13 @@ def _tables_category_rows(
             demos = [
                 demo
                 for demo, _ in draw_cases(
-                    test, task, experiment.split, seed, count, lambda s: skill_supported(graph, s) and method.applicable(s)
+                    test,
+                    task,
+                    experiment.split,
+                    seed,
+                    count,
+                    lambda s: skill_supported(graph, s) and method.applicable(s),
+                    scale.balance,
                 )
             ]
             if log:

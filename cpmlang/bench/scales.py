@@ -48,6 +48,9 @@ class Scale:
     model_overrides: dict[str, Any] = field(default_factory=dict)
     cost: str = ""
     gates: bool = True  # run the world's gates (cpmlang.bench.gates) before any table
+    # Test cases taken from this demonstration attribute's values in turn (bench.jobs.draw_cases);
+    # None: in the seeded order alone, as the paper drew them.
+    balance: str | None = None
     # Methods trained a second time (training seed 1) on every held-out category, per task:
     # the training-variance rows of the report.
     variance: dict[str, tuple[str, ...]] = field(default_factory=dict)
@@ -97,6 +100,9 @@ SCALES: dict[str, Scale] = {
         sampler="ddpm-fast",
         sampler_steps=None,
         categories=_PAPER_CATEGORIES,
+        # Kept pour demonstrations are 72% wide anchors (results/gates.md): balanced, the cells
+        # weigh narrow and wide openings alike.
+        balance="anchor_category",
         # CPM and the best baseline of each task on novel categories in the committed run.
         variance={"pour": ("cpm", "transformer_bc"), "safe_place": ("cpm", "part_aware_pc_ddpm")},
         cost="not yet measured with this protocol; estimated 10-14 hours with `--workers 2` (2.2 times the training "
@@ -119,6 +125,7 @@ SCALES: dict[str, Scale] = {
         sampler="ddpm",
         sampler_steps=None,
         categories=_PAPER_CATEGORIES,
+        balance="anchor_category",
         cost="a GPU job, not run here: the paper's data (`cpmlang data generate --task pour --num 8000`, "
         "`--task safe_place --num 9000`), the `paper` config (PCT, 2000 epochs per network: ~5 samples/s "
         "on this CPU), the 200-step DDPM, 100 cases x 5 samples x 3 seeds (1500 trials per experiment)",
@@ -136,6 +143,7 @@ SCALES["cpu-2x"] = SCALES["cpu"].with_changes(
     sampler="ddim",  # the study's protocol when it ran (results/bench-cpu-2x)
     sampler_steps=20,
     cases={"pour": 6, "safe_place": 30},
+    balance=None,
     variance={},
     cost="the study's selection (`--only` in README): 15 trainings at 1000 steps, about 75 minutes with `--workers 2`",
 )

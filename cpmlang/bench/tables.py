@@ -199,7 +199,7 @@ def run_tables(
         from cpmlang.bench.gates import check_gates
 
         log("world gates (results/gates.md) before any table ...")
-        check_gates(data_dir, out.parent if out_dir is None else out, workers=workers)
+        check_gates(data_dir, out.parent if out_dir is None else out, workers=workers, balance=scale.balance)
     log(
         f"{scale.name}: {len(selected)} experiments; {len(to_train)} trainings and {len(to_evaluate)} evaluations to run, the rest cached ({cache_root})"
     )
