@@ -4,7 +4,8 @@ For one relative pose T (object frame of F -> object frame of A):
 
 1. per-point embeddings of both clouds with local geometry, as the official code's DGCNN
    (Wang et al. 2019): EdgeConv layers over each point's k nearest neighbours in the previous
-   layer's feature space (the graph recomputed per layer), ``max_j h([x_i, x_j - x_i])``, their
+   layer's feature space (the graph recomputed per layer; k and the widths: :data:`DGCNN_NEIGHBOURS`,
+   :data:`DGCNN_WIDTH_SHARE`, sized for cost), ``max_j h([x_i, x_j - x_i])``, their
    outputs concatenated with the cloud's max-pooled feature (:class:`DGCNNEmbedding`;
    ``encoder_options["embedding"] = "pointnet"`` gives the shared-MLP embedding this
    project used before, without neighbourhoods),
@@ -115,18 +116,54 @@ class DGCNNEmbedding(nn.Module):
         k = min(self.k, points.shape[1])
         for edge in self.edges:
             near = neighbour_graph(x, k)  # (B, P, k), each point first
-            around = index_points(x, near)  # (B, P, k, C)
-            centre = x[:, :, None, :].expand_as(around)
-            x = edge(torch.cat([centre, around - centre], dim=-1)).amax(dim=2)
+            x = self._edge_conv(edge, x, near)
             outputs.append(x)
         local = torch.cat(outputs, dim=-1)
         return self.out(torch.cat([local, local.amax(dim=1, keepdim=True).expand_as(local)], dim=-1))
+
+    @staticmethod
+    def _edge_conv(edge: nn.Sequential, x: Tensor, near: Tensor) -> Tensor:
+        """``max_j ReLU(W [x_i, x_j - x_i] + b)`` over the neighbours ``near`` (B, P, k): (B, P, out).
+
+        Computed without a matrix product per edge: ``W [x_i, x_j - x_i] = (W_1 - W_2) x_i + W_2 x_j``,
+        and with no norm between the linear map and the ReLU, both monotone, the max over j moves
+        inside: ``ReLU((W_1 - W_2) x_i + b + max_j W_2 x_j)``. Exactly the same function (and the
+        same weights) as applying ``edge`` to every edge, without a matrix product or a gradient per
+        edge (a forward and backward pass of the ``small`` size's embedding took 7.5 s on one core).
+        """
+        linear, norm, act = edge
+        if getattr(norm, "kind", None) != "none":  # a norm between them: every edge, as written
+            around = index_points(x, near)
+            centre = x[:, :, None, :].expand_as(around)
+            return edge(torch.cat([centre, around - centre], dim=-1)).amax(dim=2)
+        width = x.shape[-1]
+        w_centre, w_offset = linear.weight[:, :width], linear.weight[:, width:]
+        own = F.linear(x, w_centre - w_offset, linear.bias)  # (B, P, out)
+        projected = F.linear(x, w_offset)  # (B, P, out)
+        # The max's argument per channel found without autograd, then gathered with it: the
+        # gradient flows to the chosen neighbour only, as through a max, without a (B, P, k, out)
+        # tensor in the graph.
+        with torch.no_grad():
+            choice = index_points(projected, near).max(dim=2).indices  # (B, P, out): which neighbour
+            chosen = near.gather(2, choice)  # (B, P, out): its point index
+        return act(own + projected.gather(1, chosen))
+
+
+# The DGCNN's size against the shared point widths (``encoder_options["widths"]``). TAX-Pose's
+# code joins each of 1024 points to its 20 nearest; with 256 points 8 neighbours cover a like
+# share of the surface. Half the widths: at the ``small`` size a training step on one core
+# takes 3.8 s so (5.8 s at the full widths, 9-10 s with 16 neighbours), and the budget is 1,100
+# steps for every network of the ``cpu`` scale.
+DGCNN_NEIGHBOURS = 8
+DGCNN_WIDTH_SHARE = 0.5
 
 
 def _embedding(config: ModelConfig, widths: list[int]) -> nn.Module:
     kind = config.encoder_options.get("embedding", "dgcnn")
     if kind == "dgcnn":
-        return DGCNNEmbedding(widths, config.feature_dim, int(config.encoder_options.get("neighbours", 16)))
+        edge_widths = [max(8, int(w * DGCNN_WIDTH_SHARE)) for w in widths]
+        neighbours = int(config.encoder_options.get("neighbours", DGCNN_NEIGHBOURS))
+        return DGCNNEmbedding(edge_widths, config.feature_dim, neighbours)
     if kind == "pointnet":
         return PointEmbedding(widths, config.feature_dim)
     raise CpmError(f"taxpose: encoder_options.embedding must be 'dgcnn' or 'pointnet', got {kind!r}")

@@ -179,3 +179,25 @@ def test_taxpose_embedding_sees_neighbourhoods_and_ignores_point_order():
         assert (embedding(moved)[0, 0] - features[0, 0]).abs().max() > 1e-4
         pointnet = PointEmbedding([8, 16], 12).eval()
         assert pointnet(points).shape == features.shape == (2, 32, 12)
+
+
+def test_taxpose_edge_convolution_equals_its_per_edge_definition_in_value_and_gradient():
+    """``max_j ReLU(W [x_i, x_j - x_i] + b)``, computed without a product per edge, against the
+    definition applied to every edge: the same features and the same weight gradients."""
+    from cpmlang.baselines.taxpose import DGCNNEmbedding
+    from cpmlang.models.encoders import index_points, neighbour_graph
+
+    torch.manual_seed(0)
+    edge = DGCNNEmbedding([8], 6, neighbours=5).edges[0]
+    x = torch.randn(3, 40, 3)
+    near = neighbour_graph(x, 5)
+    around = index_points(x, near)
+    centre = x[:, :, None, :].expand_as(around)
+    expected = edge(torch.cat([centre, around - centre], dim=-1)).amax(dim=2)
+    expected.square().sum().backward()
+    grad = edge[0].weight.grad.clone()
+    edge.zero_grad()
+    fast = DGCNNEmbedding._edge_conv(edge, x, near)
+    fast.square().sum().backward()
+    torch.testing.assert_close(fast, expected, atol=1e-6, rtol=0)
+    torch.testing.assert_close(edge[0].weight.grad, grad, atol=1e-5, rtol=1e-5)
