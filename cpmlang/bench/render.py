@@ -211,7 +211,9 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
         f"Our numbers ({spread}) beside **the paper's published numbers** (Liu et al., CoRL 2023, tables 1-4 and the appendix tables), "
         "always labelled *paper*. "
         f"Protocol: per seed, {scale.cases['pour']} pour and {scale.cases['safe_place']} safe_place test cases drawn from "
-        f"the split's held-out demonstrations (fewer where the split has fewer), K = {scale.samples} samples each, every "
+        f"the split's held-out demonstrations (fewer where the split has fewer"
+        + (f"; their {scale.balance.replace('_', ' ')} values in turn" if scale.balance else "")
+        + f"), K = {scale.samples} samples each, every "
         f"sample simulated and scored. Every network: the `{scale.model}` config, {budget}; diffusion sampler {sampler}. "
         f"Data: `{data_dir}`."
     )
@@ -222,6 +224,12 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
         "budgets are much smaller than the paper's."
     )
     lines = [f"# Benchmark tables ({scale.name} scale)", "", introduction, "", caveats, ""]
+    if summary.get("gates") == "skipped":
+        lines += [
+            "**The world's gates were not run** (`--no-gates`): these tables come from a world that may reward an "
+            "average pose; the gates' last result is `results/gates.md`.",
+            "",
+        ]
     if (out / "READING.md").is_file():
         # Written by a person after looking at the numbers (why they differ from the paper's).
         lines += [

@@ -93,7 +93,9 @@ SCALES: dict[str, Scale] = {
         # 95% of the improvement by step 531-1031, median 868; the largest, rounded up).
         train_steps=1100,
         # A safety net only: every network must reach its steps (bench.jobs.budget_shortfalls).
-        train_time="00:01:00:00",
+        # TAX-Pose's DGCNN takes ~3.8 s a step on one core (70 min for the budget; slower beside a
+        # second worker), the longest of any network.
+        train_time="00:03:00:00",
         cases={"pour": 30, "safe_place": 30},  # at least 30 a cell and seed (the paper: 100)
         samples=5,
         seeds=(0, 1, 2),
@@ -105,14 +107,11 @@ SCALES: dict[str, Scale] = {
         balance="anchor_category",
         # CPM and the best baseline of each task on novel categories in the committed run.
         variance={"pour": ("cpm", "transformer_bc"), "safe_place": ("cpm", "part_aware_pc_ddpm")},
-        cost="not yet measured with this protocol; estimated 10-14 hours with `--workers 2` (2.2 times the training "
-        "steps of the committed run; pour's 30 cases, ~1 s per simulated trial, 450 trials per experiment and seed), "
-        "so it runs across sessions through the archive; the committed run (6 pour cases, DDIM-20, a 2.5-minute cap that stopped "
-        "TAX-Pose after ~80 steps) took about 2.5 hours with `--workers 2`: 68 trainings at 500 steps, ~80 min "
-        "(PC-DDPM 80-150 s, Transformer-BC 95-150 s, CPM's three primitives 230-420 s, replay 1 s), then 89 experiments "
-        "x 3 seeds x K = 5 in ~35 min (pour 6 cases, ~1 s per simulated trial; safe_place 30 cases). TAX-Pose's full "
-        "1,100 steps take ~35 min per training at its old ~1.9 s per step, the training-variance rows 14 trainings and their "
-        "evaluations, and `ddpm-fast` costs about what DDIM-20 did",
+        cost="estimated 15-17 hours with `--workers 2` from per-step and per-trial costs measured on this machine, "
+        "so it runs across sessions through the archive (each part's time is in the report's log): 89 trainings of "
+        "1,100 steps (a CPM of three primitives ~12 min, PC-DDPM and Transformer-BC ~4-5 min, TAX-Pose ~70 min at "
+        "3.8 s a step, replay 1 s; about 17 hours on one core in all) and 351 evaluations of 30 cases x K = 5 "
+        "(pour ~2.5 min each at ~0.7 s a simulated trial, safe_place ~1 min; about 11 hours on one core)",
     ),
     "paper": Scale(
         name="paper",

@@ -194,6 +194,7 @@ def run_tables(
         return summary
 
     if scale.gates and not gates:
+        summary["gates"] = "skipped"
         log("world gates skipped (--no-gates): this world's tables may reward an average pose (results/gates.md)")
     elif scale.gates and any(e.task == "pour" for e in selected):
         from cpmlang.bench.gates import check_gates
