@@ -157,19 +157,12 @@ def _tables_category_rows(
                 cache.model_folder(experiment) / "artifacts"
             )
             test = split_demonstrations(data_dir, task, experiment.split)["test"]
+
             # The benchmark's seed-0 cases and sample seeds (bench.experiments.eval_job).
-            demos = [
-                demo
-                for demo, _ in draw_cases(
-                    test,
-                    task,
-                    experiment.split,
-                    seed,
-                    count,
-                    lambda s: skill_supported(graph, s) and method.applicable(s),
-                    scale.balance,
-                )
-            ]
+            def usable(scene, method=method):
+                return skill_supported(graph, scene) and method.applicable(scene)
+
+            demos = [demo for demo, _ in draw_cases(test, task, experiment.split, seed, count, usable, scale.balance)]
             if log:
                 log(f"{experiment.name}: {len(demos)} cases x {len(CONDITIONS)} conditions")
             segmenter = load_group_segmenter(category, segmenter_cache)
