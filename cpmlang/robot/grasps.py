@@ -63,9 +63,16 @@ CONTACT_DEPTH = 0.002  # m into the pinch from each end: the surface a pad touch
 PART_PREFERENCE = {"container": {"handle": 0, "body": 0, "rim": 1}, "tool": {"body": 0}}
 
 # The gripper as boxes in the tool frame: (centre, half extents). Hand behind the fingers; the
-# fingers' y span is set by the opening (:meth:`Gripper.boxes`).
+# fingers' y span is set by the opening (:meth:`Gripper.boxes`). A finger is its collision
+# mesh's convex hull (tool-frame x within 10.5 mm, z from -46.5 to +7.2 mm) grown by the 1 mm
+# Bullet keeps around it (a closest-point query from the fingertip reads 1 mm short). These
+# were once read off the links' AABBs, which Bullet pads by a further 3 mm: the box fingertips
+# then reached 3 mm lower than the real ones, so on a fork or spoon lying flat the fingers
+# closed above it ("closed on nothing"); on the robot benchmark's development scenes the
+# measured fingers took safe placing from 9 to 12 of 18 cases with an executable sample (3 each).
+# The hand's box keeps that padding: a hand taken too large only rejects more grasps.
 _HAND = (np.array([0.0, 0.0, -0.085]), np.array([0.036, 0.105, 0.05]))
-_FINGER_X, _FINGER_Z = 0.0145, (-0.051, 0.011)
+_FINGER_X, _FINGER_Z = 0.0115, (-0.0475, 0.0082)
 _FINGER_THICKNESS = 0.02
 
 

@@ -196,3 +196,39 @@ def test_other_objects_are_obstacles_for_the_arm_and_scored_as_eval_scores():
     assert result.outcome in OUTCOMES, result.summary()  # an outcome, never a traceback
     if result.executable:  # scored as eval scores a scene with B: contact with B is looked for
         assert "contact_with" in result.details["executed"]
+
+
+def test_the_gripper_model_s_fingertips_are_where_bullet_s_fingers_collide():
+    """The box fingers of :class:`Gripper` against the Panda's own finger shapes: a plate just
+    at the box fingertips is within a millimetre of Bullet's fingers, and one beside the box pad's
+    edge as near, so a grasp the model accepts is one the fingers can make."""
+    from cpmlang.robot.arm import FINGER_LINKS, Panda
+    from cpmlang.robot.grasps import Gripper
+    from cpmlang.sim.bullet import session
+
+    with session() as sim:
+        arm = Panda(sim, np.eye(4))
+        tool = arm.tool_pose()
+        opening = 2 * sim.getJointState(arm.body, 9)[0]
+        _, (centre, half), _ = Gripper.boxes(opening)
+        plate = sim.createMultiBody(0, sim.createCollisionShape(sim.p.GEOM_BOX, halfExtents=[0.1, 0.1, 0.002]))
+        sim.changeDynamics(plate, -1, collisionMargin=0.0)
+
+        def gap(local_point, axis):
+            world = tool[:3, :3] @ local_point + tool[:3, 3]
+            normal = tool[:3, :3] @ axis
+            sim.set_pose(plate, pose_from(_frame(normal), world + 0.002 * normal))
+            return min(c[8] for link in FINGER_LINKS for c in sim.getClosestPoints(arm.body, plate, 0.05, linkIndexA=link))
+
+        tip = centre + np.array([0.0, 0.0, half[2]])  # the box fingertip (tool z is the approach)
+        assert -3e-4 <= gap(tip, np.array([0.0, 0.0, 1.0])) <= 1e-3
+        edge = centre + np.array([half[0], 0.0, 0.0])
+        assert -3e-4 <= gap(edge, np.array([1.0, 0.0, 0.0])) <= 1e-3
+
+
+def _frame(normal: np.ndarray) -> np.ndarray:
+    """A rotation whose z axis is ``normal``."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, normal)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(normal, x), normal])
