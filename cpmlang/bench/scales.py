@@ -107,11 +107,11 @@ SCALES: dict[str, Scale] = {
         balance="anchor_category",
         # CPM and the best baseline of each task on novel categories in the committed run.
         variance={"pour": ("cpm", "transformer_bc"), "safe_place": ("cpm", "part_aware_pc_ddpm")},
-        cost="estimated 15-17 hours with `--workers 2` from per-step and per-trial costs measured on this machine, "
-        "so it runs across sessions through the archive (each part's time is in the report's log): 89 trainings of "
-        "1,100 steps (a CPM of three primitives ~12 min, PC-DDPM and Transformer-BC ~4-5 min, TAX-Pose ~70 min at "
-        "3.8 s a step, replay 1 s; about 17 hours on one core in all) and 351 evaluations of 30 cases x K = 5 "
-        "(pour ~2.5 min each at ~0.7 s a simulated trial, safe_place ~1 min; about 11 hours on one core)",
+        cost="about 22 hours with `--workers 2`, so it runs across sessions (the cache resumes it on one machine, the "
+        "archive on another); each training's and evaluation's time is in the run's log. Measured with two workers: "
+        "a CPM of three primitives ~29 min, PC-DDPM and its part-aware variant 8-12 min, Transformer-BC ~6 min, "
+        "replay 1 s, TAX-Pose ~70 min (3.8 s a step alone); 89 trainings ~33 hours of one worker, 351 evaluations of "
+        "30 cases x K = 5 ~11 hours (pour ~2.5 min each at ~0.7 s a simulated trial, safe_place ~1 min)",
     ),
     "paper": Scale(
         name="paper",
