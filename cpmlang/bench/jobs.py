@@ -27,12 +27,20 @@ from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
 from cpmlang.geometry.poses import is_rigid
 
-__all__ = ["budget_shortfalls", "draw_cases", "eval_job", "train_job"]
+__all__ = ["bench_job", "budget_shortfalls", "draw_cases", "eval_job", "train_job"]
 
 
 def _failure(error: BaseException) -> dict:
     message = error.render() if isinstance(error, CpmError) else f"{type(error).__name__}: {error}"
     return {"ok": False, "error": message, "traceback": None if isinstance(error, CpmError) else traceback.format_exc()}
+
+
+def bench_job(job: tuple[str, dict]) -> dict:
+    """``("train", spec)`` or ``("eval", spec)``: one pool runs both kinds, so evaluations of
+    experiments trained earlier use the workers a long training leaves idle. The result is
+    the job's record with ``"job"`` added."""
+    kind, spec = job
+    return {**(train_job if kind == "train" else eval_job)(spec), "job": kind}
 
 
 def train_job(spec: dict) -> dict:

@@ -32,7 +32,7 @@ from cpmlang.bench.experiments import (
     select_experiments,
     table_experiments,
 )
-from cpmlang.bench.jobs import eval_job, train_job
+from cpmlang.bench.jobs import bench_job
 from cpmlang.bench.pool import run_jobs
 from cpmlang.bench.render import write_experiment_files, write_report
 from cpmlang.bench.scales import SCALES, Scale, default_cache, default_out, get_scale, scales_markdown
@@ -213,11 +213,7 @@ def run_tables(
             summary["failed"][record["experiment"]] = record["error"]
             log(f"FAILED training {record['experiment']}: {record['error']}")
 
-    for experiment in to_train:  # a stale record must not stand while its training reruns
-        (cache.model_folder(experiment) / "done.json").unlink(missing_ok=True)
-    run_jobs(train_job, [cache.train_spec(e, threads) for e in to_train], workers, trained_one, **jobs)
-    # A training run again has a new record, hence new evaluation keys: list them afresh.
-    to_evaluate = [(e, s) for e in selected for s in scale.seeds if cache.evaluated(e, s) is None]
+    by_name = {e.name: e for e in selected}
 
     def evaluated_one(record: dict) -> None:
         name = f"{record['experiment']}@{record['seed']}"
@@ -230,14 +226,24 @@ def run_tables(
             summary["failed"][name] = record["error"]
             log(f"FAILED evaluating {name}: {record['error']}")
 
-    by_name = {e.name: e for e in selected}
     for experiment in selected:  # finished in an earlier run, not yet archived
         archive_experiment(cache, experiment, scale.seeds, archive)
+    for experiment in to_train:  # a stale record must not stand while its training reruns
+        (cache.model_folder(experiment) / "done.json").unlink(missing_ok=True)
+    # The trainings first (the long poles), then the evaluations whose training is already
+    # done, in one pool: a worker that a long training leaves idle evaluates meanwhile.
+    retraining = {cache.model_folder(e) for e in to_train}
+    early = [(e, s) for e, s in to_evaluate if cache.trained(e) and cache.model_folder(e) not in retraining]
+    first = [("train", cache.train_spec(e, threads)) for e in to_train]
+    first += [("eval", cache.eval_spec(e, s, threads)) for e, s in early]
+    run_jobs(bench_job, first, workers, lambda r: (trained_one if r["job"] == "train" else evaluated_one)(r), **jobs)
+    # A training run again has a new record, hence new evaluation keys: list them afresh.
+    to_evaluate = [(e, s) for e in selected for s in scale.seeds if cache.evaluated(e, s) is None]
     ready = [(e, s) for e, s in to_evaluate if cache.trained(e)]
     for experiment, seed in to_evaluate:
         if (experiment, seed) not in ready and experiment.training.name not in summary["failed"]:
             summary["failed"][f"{experiment.name}@{seed}"] = "its training is not available"
-    run_jobs(eval_job, [cache.eval_spec(e, s, threads) for e, s in ready], workers, evaluated_one, **jobs)
+    run_jobs(bench_job, [("eval", cache.eval_spec(e, s, threads)) for e, s in ready], workers, evaluated_one, **jobs)
 
     # 3. Results: every experiment of every table whose seeds are all cached (selected or not).
     results = collect_results(cache, data_dir, summary["skipped"])

@@ -95,17 +95,42 @@ def test_changing_a_config_value_invalidates_the_training(smoke_data, smoke_run,
     assert summary["trained"] == [experiment.name] and summary["evaluated"] == [f"{experiment.name}@0"]
 
 
-def test_a_killed_run_resumes_at_the_unfinished_experiments(smoke_data, smoke_run, tmp_path):
+def _killed_mid_run(smoke_data, smoke_run, tmp_path):
+    """A copy of the smoke run as if killed while training one experiment and before
+    evaluating another: (data, cache, the experiment, the other)."""
     data, cache = _copy(smoke_data, smoke_run, tmp_path)
     experiment = Experiment("safe_place", "instance", "pc_ddpm")
     store = Cache(cache, SCALE, data)
-    # As if killed while training one experiment and before evaluating another.
     (store.model_folder(experiment) / "done.json").unlink()
     other = Experiment("safe_place", "category:fork", "primitive:touch")
     store.evaluation_path(other, 0).unlink()
+    return data, cache, experiment, other
+
+
+def test_a_killed_run_resumes_at_the_unfinished_experiments(smoke_data, smoke_run, tmp_path):
+    data, cache, experiment, other = _killed_mid_run(smoke_data, smoke_run, tmp_path)
     summary = run_tables("smoke", data_dir=data, out_dir=tmp_path / "out", cache_dir=cache, log=None)
     assert summary["trained"] == [experiment.name]
     assert sorted(summary["evaluated"]) == sorted([f"{experiment.name}@0", f"{other.name}@0"])
+
+
+def test_evaluations_of_finished_trainings_share_the_pool_with_the_trainings(smoke_data, smoke_run, tmp_path, monkeypatch):
+    import cpmlang.bench.tables as tables
+
+    data, cache, experiment, other = _killed_mid_run(smoke_data, smoke_run, tmp_path)
+    pools = []
+
+    def recording(function, specs, *args, **kwargs):
+        pools.append([(kind, spec["experiment"]["method"], spec["experiment"]["split"]) for kind, spec in specs])
+        return real(function, specs, *args, **kwargs)
+
+    real = tables.run_jobs
+    monkeypatch.setattr(tables, "run_jobs", recording)
+    run_tables("smoke", data_dir=data, out_dir=tmp_path / "out", cache_dir=cache, log=None)
+    # The training first, the evaluation that needs no training beside it; the new training's
+    # evaluation after it.
+    assert pools[0] == [("train", "pc_ddpm", "instance"), ("eval", "primitive:touch", "category:fork")]
+    assert pools[1] == [("eval", "pc_ddpm", "instance")]
 
 
 def test_only_selects_tables_and_globs():
