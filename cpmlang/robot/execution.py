@@ -23,8 +23,9 @@ poses, docs/formats.md) and does what a robot would:
 
 Every execution ends as one outcome of :data:`OUTCOMES`, never a traceback: ``executed`` with
 its score, or ``no_grasp``, ``unreachable`` (waypoint k), ``collision`` (the arm with A, the
-table, F or another object that stays, or F held with another object on the way to the
-trajectory, at waypoint k), ``no_path``, ``dropped`` or ``slipped``. Waypoints are numbered as
+table, F or another object that stays, or F held with A or another object on the way to the
+trajectory, at waypoint k; or F pressed on A or another object until it moved in the hand: the
+trajectory took F into it), ``no_path``, ``dropped`` or ``slipped``. Waypoints are numbered as
 in the trajectory file (k = 0 is the start pose, 19 the end). When no grasp works, the failure
 reported is that of the grasp that got farthest along the trajectory.
 

@@ -12,8 +12,8 @@ F moved by hand, the arm), before any physics:
 * :func:`plan_grasp`: for one grasp, inverse kinematics for the approach (from
   :data:`PREGRASP` back along it), the lift (:data:`LIFT` up) and every waypoint, each solution
   continuing the last, with joint limits, self-collision and the arm against A, the table and F
-  checked at each; then the collision-free motions home -> pre-grasp and, with F held,
-  lift -> the trajectory's start (:func:`~cpmlang.robot.planning.plan_motion`). A failure is a
+  checked at each; then the collision-free motions home -> pre-grasp and, with F held
+  (F clear of A, the table and the other objects), lift -> the trajectory's start (:func:`~cpmlang.robot.planning.plan_motion`). A failure is a
   :class:`PlanFailure` naming its outcome and, on the trajectory, its waypoint.
 """
 
@@ -99,12 +99,18 @@ class KinematicWorld:
         self.sim.set_pose(self.function, self.simulator.body_pose(transform))
 
     def collision(
-        self, q: np.ndarray, holding: Grasp | None = None, fingers_may_touch_f: bool = False, on_trajectory: bool = False
+        self,
+        q: np.ndarray,
+        holding: Grasp | None = None,
+        fingers_may_touch_f: bool = False,
+        on_trajectory: bool = False,
+        avoid_anchor: bool = True,
     ) -> str | None:
         """What the arm at ``q`` collides with, in words, or None. When ``holding``, F moves
-        with the hand (and may touch the hand and fingers that hold it) and must not touch the
-        other objects, except ``on_trajectory``: F touching one along the sampled trajectory is
-        the trajectory's failure, scored 0 as ``cpmlang eval`` scores it, not the arm's."""
+        with the hand (and may touch the hand and fingers that hold it) and must not touch A
+        (unless not ``avoid_anchor``) or the other objects, except ``on_trajectory``: F touching
+        one along the sampled trajectory is the trajectory's failure, scored as ``cpmlang eval``
+        scores it, not the arm's."""
         arm = self.arm
         arm.set_joints(q)
         pair = arm.self_collision()
@@ -125,6 +131,8 @@ class KinematicWorld:
             if self.sim.interpenetrate(self.function, self.table):
                 return "F, held, collides with the table"
             if not on_trajectory:
+                if avoid_anchor and self.sim.interpenetrate(self.function, self.anchor):
+                    return "F, held, collides with A"
                 for role, body in self.obstacles.items():
                     if self.sim.interpenetrate(self.function, body):
                         return f"F, held, collides with {role}"
@@ -268,7 +276,15 @@ def plan_grasp(world: KinematicWorld, grasp: Grasp, transforms: np.ndarray, numb
     to_pregrasp = plan_motion(HOME, approach[0], lambda q: world.collision(q) is None, arm.lower, arm.upper, seed)
     if to_pregrasp is None:
         raise PlanFailure("no_path", "no collision-free motion from the arm's home to the pre-grasp")
-    transfer = plan_motion(lift[-1], trajectory[0], lambda q: world.collision(q, grasp) is None, arm.lower, arm.upper, seed)
+    # F carried to the trajectory's start goes around A, unless the start itself has F in A
+    # (the trajectory's failure, which the score sees): then no motion could end there.
+    world.place_function(transforms[0])
+    avoid = not world.sim.interpenetrate(world.function, world.anchor)
+
+    def free(q: np.ndarray) -> bool:
+        return world.collision(q, grasp, avoid_anchor=avoid) is None
+
+    transfer = plan_motion(lift[-1], trajectory[0], free, arm.lower, arm.upper, seed)
     if transfer is None:
         raise PlanFailure("no_path", "no collision-free motion, F held, from the lift to the trajectory's start")
     return MotionPlan(grasp, np.concatenate([to_pregrasp, approach[1:]]), lift, transfer, trajectory, numbers)

@@ -14,7 +14,11 @@ scenes neither more torsional friction nor softer finger contacts changed how of
 While it runs it watches for what ends an execution early: the gripper closing on nothing
 (``dropped``), F moving in the hand by more than :data:`SLIP_DISTANCE` or turning more than
 :data:`SLIP_ANGLE` (``slipped``: smaller drift is kept and shows in F's executed poses and so in
-the score), and the arm touching A (``collision``). It returns F's executed key poses: where F
+the score), and the arm touching A (``collision``). F moved that far in the hand while it
+touches A or another object that stays, or did within :data:`PRESS_WINDOW`, is a ``collision``
+too: the trajectory took F into that object and the arm pushed it through the fingers. On the
+robot benchmark's development scenes that was 9 of the 16 samples that had "slipped", each a
+sampled path or end pose that put F 2-27 mm into A. It returns F's executed key poses: where F
 really was when the arm reached the trajectory's start and end.
 
 A video (``video=``) is rendered by PyBullet's TinyRenderer every :data:`VIDEO_EVERY` steps,
@@ -49,6 +53,7 @@ SETTLED = 0.002  # rad from the grasp's joint angles
 SLIP_DISTANCE = 0.03  # m
 SLIP_ANGLE = np.radians(20.0)
 ARM_PENETRATION = 1e-3  # m: deeper contact of the arm with A is a collision
+PRESS_WINDOW = 0.5  # s: F lost from the hand this soon after touching A was pushed out by A
 VIDEO_EVERY = 12  # physics steps between video frames: 20 frames per simulated second
 VIDEO_SIZE = (320, 240)
 
@@ -69,7 +74,7 @@ class _Run:
         table = sim.createMultiBody(0, sim.createCollisionShape(sim.p.GEOM_PLANE))
         sim.changeDynamics(table, -1, lateralFriction=0.5)
         self.anchor, self.function = simulator.bodies(sim, function_mass=MASS[kind])
-        simulator.extra_bodies(sim)  # the other objects that stay: static, in the arm's and F's way
+        self.extras = simulator.extra_bodies(sim)  # the other objects that stay: static, in the arm's and F's way
         self.observed = simulator.body_pose(np.eye(4))
         sim.set_pose(self.function, self.observed)
         # Bullet multiplies the two bodies' coefficients: F's are 1, so the fingers' are the pair's.
@@ -95,6 +100,8 @@ class _Run:
         self.steps = 0
         self.in_hand = None
         self.drift = [0.0, 0.0]  # the most F moved (m) and turned (rad) in the hand
+        self.obstacles = {self.anchor: "A", **{body: role for role, body in self.extras.items()}}
+        self.pressed: tuple[int, str] | None = None  # (physics step, what) F last touched
 
     def step(self, count: int = 1) -> None:
         for _ in range(count):
@@ -162,9 +169,14 @@ class _Run:
         moved = float(np.linalg.norm(now[:3, 3] - self.in_hand[:3, 3]))
         turned = float(rotation_angle(now[:3, :3], self.in_hand[:3, :3]))
         self.drift = [max(self.drift[0], moved), max(self.drift[1], turned)]
+        for body, what in self.obstacles.items():
+            if self.sim.getContactPoints(self.function, body):
+                self.pressed = (self.steps, what)
         if moved > SLIP_DISTANCE or turned > SLIP_ANGLE:
-            message = f"{where}: F moved {100 * moved:.1f} cm and turned {np.degrees(turned):.0f} degrees in the hand"
-            raise PlanFailure("slipped", message, waypoint)
+            lost = f"F moved {100 * moved:.1f} cm and turned {np.degrees(turned):.0f} degrees in the hand"
+            if self.pressed is not None and (self.steps - self.pressed[0]) * TIMESTEP <= PRESS_WINDOW:
+                raise PlanFailure("collision", f"{where}: F, held, pressed on {self.pressed[1]}: {lost}", waypoint)
+            raise PlanFailure("slipped", f"{where}: {lost}", waypoint)
         for contact in self.sim.getContactPoints(self.arm.body, self.anchor):
             if contact[8] < -ARM_PENETRATION:
                 raise PlanFailure("collision", f"{where}: the arm ({self.arm.link_name(contact[3])}) collides with A", waypoint)

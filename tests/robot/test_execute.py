@@ -232,3 +232,38 @@ def _frame(normal: np.ndarray) -> np.ndarray:
     x = np.cross(helper, normal)
     x /= np.linalg.norm(x)
     return np.column_stack([x, np.cross(normal, x), normal])
+
+
+def test_f_carried_by_the_arm_must_clear_a():
+    from cpmlang.robot.arm import HOME, base_pose_facing
+    from cpmlang.robot.grasps import Grasp
+    from cpmlang.robot.motion import KinematicWorld
+    from cpmlang.sim import TaskSimulator, make_scene
+    from cpmlang.sim.bullet import session
+
+    scene = make_scene("marker", "cup", 0)
+    simulator = TaskSimulator(scene)
+    into = pose_from(np.eye(3), scene.anchor.centroid - scene.function.centroid)  # F's centre at A's
+    with session() as sim:
+        world = KinematicWorld(sim, simulator, base_pose_facing(np.array([0.0, -0.55]), scene.anchor.centroid[:2]))
+        world.arm.set_joints(HOME)
+        # A grasp that holds F, with the arm at home, where ``into`` puts it: across A's walls.
+        held = Grasp(np.linalg.inv(into) @ world.arm.tool_pose(), 0.01, "body", np.zeros((2, 3)))
+        assert world.collision(HOME, held) == "F, held, collides with A"
+        assert world.collision(HOME, held, avoid_anchor=False) is None
+        assert world.collision(HOME, held, on_trajectory=True) is None  # the trajectory's failure, scored
+
+
+def test_a_trajectory_that_takes_f_into_a_is_a_collision_not_a_slip():
+    from cpmlang.bench.world import reference_poses
+    from cpmlang.robot import execute_trajectory
+    from cpmlang.sim import make_scene
+    from cpmlang.tasks import get_task
+
+    scene = make_scene("marker", "cup", 0)
+    poses = reference_poses(get_task("safe_place"), scene, 0)
+    poses[-1] = pose_from(np.eye(3), [0.035, 0.0, 0.0]) @ poses[-1]  # the end 3.5 cm aside: into the cup's wall
+    result = execute_trajectory(scene, poses, "safe_place", seed=0)
+    assert result.outcome == "collision", result.summary()
+    assert "F, held, pressed on A" in result.message and result.waypoint is not None
+    assert f"at waypoint {result.waypoint}:" in result.message
