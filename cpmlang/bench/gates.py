@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cpmlang.bench.jobs import balance_phrase
+from cpmlang.bench.scales import SCALES
 from cpmlang.errors import CpmError
 
 __all__ = ["AVERAGE_MAX", "EXPERT_MIN", "REPLAY_MAX", "GateFailure", "check_gates", "run_gates"]
@@ -76,12 +78,13 @@ def run_gates(
     samples: int = 5,
     workers: int = 1,
     command: str | None = None,
-    balance: str | None = "anchor_category",
+    balance: str | None = SCALES["cpu"].balance,
 ) -> dict:
     """Score the three references on every novel-category pour split; write ``gates.json`` and
     ``gates.md`` to ``out_dir`` (default results/); return the data (``passed`` is whether every
     gate holds). Training the references is instant (they store poses). ``balance``: as the
-    scale's (:class:`~cpmlang.bench.scales.Scale`), None for the seeded order alone."""
+    scale's (:class:`~cpmlang.bench.scales.Scale`; default the ``cpu`` tables' draw, which the
+    gates stand for), None for the seeded order alone."""
     import tempfile
 
     from cpmlang.baselines import build_method
@@ -188,7 +191,7 @@ def run_gates(
         f"Gates: replay <= {REPLAY_MAX:g}, average pose <= {AVERAGE_MAX:g}, the expert's stored poses >= {EXPERT_MIN:g}, "
         "on every split. "
         f"Protocol: up to {cases} test cases a split drawn as the benchmark draws them (seed 0"
-        + (f"; {balance.replace('_', ' ')} values in turn" if balance else "")
+        + (f"; {balance_phrase(balance)}" if balance else "")
         + f"); replay K = {samples} "
         "a case; average pose and expert one trajectory a case; [a, b] = 95% bootstrap interval over cases.",
         "",

@@ -27,7 +27,7 @@ from cpmlang.errors import CpmError
 from cpmlang.files import atomic_write_text
 from cpmlang.geometry.poses import is_rigid
 
-__all__ = ["bench_job", "budget_shortfalls", "draw_cases", "eval_job", "train_job"]
+__all__ = ["balance_phrase", "bench_job", "budget_shortfalls", "draw_cases", "eval_job", "train_job"]
 
 
 def _failure(error: BaseException) -> dict:
@@ -109,6 +109,11 @@ def _valid_poses(poses: np.ndarray, samples: int) -> bool:
     if poses.shape != (samples, 2, 4, 4) or not np.isfinite(poses).all():
         return False
     return bool(is_rigid(poses).all())
+
+
+def balance_phrase(balance: str) -> str:
+    """How a report says :func:`draw_cases` balanced its cases: ``"anchor category values in turn"``."""
+    return f"{balance.replace('_', ' ')} values in turn"
 
 
 def draw_cases(test_demos: list, task: str, split: str, seed: int, count: int, usable, balance: str | None = None) -> list:

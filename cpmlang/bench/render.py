@@ -10,6 +10,7 @@ import numpy as np
 
 from cpmlang.bench.aggregate import cell_interval, cell_value, measured_costs, paired_between, paired_difference
 from cpmlang.bench.experiments import PAPER_TASKS, TABLES, Experiment, Table, all_experiments, variance_experiments
+from cpmlang.bench.jobs import balance_phrase
 from cpmlang.bench.paper_numbers import paper_value
 from cpmlang.bench.scales import Scale
 from cpmlang.files import atomic_write_text
@@ -212,7 +213,7 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
         "always labelled *paper*. "
         f"Protocol: per seed, {scale.cases['pour']} pour and {scale.cases['safe_place']} safe_place test cases drawn from "
         f"the split's held-out demonstrations (fewer where the split has fewer"
-        + (f"; their {scale.balance.replace('_', ' ')} values in turn" if scale.balance else "")
+        + (f"; their {balance_phrase(scale.balance)}" if scale.balance else "")
         + f"), K = {scale.samples} samples each, every "
         f"sample simulated and scored. Every network: the `{scale.model}` config, {budget}; diffusion sampler {sampler}. "
         f"Data: `{data_dir}`."
