@@ -5,7 +5,11 @@ closing direction) on F as observed, with the opening it needs and the part it h
 :func:`grasp_candidates` samples them from F's surface mesh: a surface point, its inward normal
 as the closing direction, and the pinch two flat parallel pads closing along it would make,
 the extent along that line of F's surface within a pad's radius of it, as far as it is
-connected to the point (:func:`_pinch`: a mug's wall, not its whole cavity). A pinch must be
+connected to the point through surface or through F's material (:func:`_pinch`: a mug's wall,
+not its whole cavity; a solid round handle across its diameter, where the line meets no surface
+between its two faces). Before material counted, 4 of the 20 screwdrivers of the robot
+benchmark's development scenes had no usable grasp at the table pose (their handles, wider than
+a pad, were pinched only across their edges); all 20 have hundreds now. A pinch must be
 narrower than the open gripper and antipodal: F's outward normals where the pads touch, averaged
 over a pad's patch (so a rounded handle, touched at its extremes, qualifies), within
 :data:`ANTIPODAL_ANGLE` of the closing line; on the robot benchmark's development scenes this
@@ -137,19 +141,32 @@ def _line(points: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> tuple[np.
     return along, near
 
 
-def _pinch(along: np.ndarray, near: np.ndarray) -> tuple[float, float] | None:
+def _pinch(along: np.ndarray, near: np.ndarray, facing: np.ndarray | None = None) -> tuple[float, float] | None:
     """Where two parallel pads closing along a line (:func:`_line`, from a surface point whose
     inward normal is the line) touch F: the range of ``t`` of the surface points near the line
-    that are connected to its origin (no gap wider than :data:`PINCH_GAP`: a mug's wall, not
-    the wall across its cavity)."""
-    t = np.sort(along[near])
+    that are connected to its origin: no gap wider than :data:`PINCH_GAP` between them, unless
+    the gap is F's material (a solid handle between its two faces) rather than air (a mug's
+    cavity). With ``facing`` (each point's outward normal along the line), a gap is material
+    when the surface just before it, coming from the origin, faces back towards the origin:
+    the line enters F there. Without it every wide gap is air."""
+    order = np.argsort(along[near], kind="stable")
+    t = along[near][order]
     if not len(t):
         return None
+    f = facing[near][order] if facing is not None else None
+
+    def material(edge: int, upwards: bool) -> bool:
+        if f is None:
+            return False
+        band = (t >= t[edge] - CONTACT_DEPTH) & (t <= t[edge]) if upwards else (t <= t[edge] + CONTACT_DEPTH) & (t >= t[edge])
+        return bool(f[band].mean() < 0) if upwards else bool(f[band].mean() > 0)
+
     gaps = np.flatnonzero(np.diff(t) > PINCH_GAP)
     start = int(np.searchsorted(t, -PINCH_GAP))  # the samples about the origin itself
-    low_gaps, high_gaps = gaps[gaps < start], gaps[gaps >= start]
-    low = t[low_gaps[-1] + 1] if len(low_gaps) else t[0]
-    high = t[high_gaps[0]] if len(high_gaps) else t[-1]
+    low_gaps = [g for g in gaps[gaps < start][::-1] if not material(g + 1, upwards=False)]
+    high_gaps = [g for g in gaps[gaps >= start] if not material(g, upwards=True)]
+    low = t[low_gaps[0] + 1] if low_gaps else t[0]
+    high = t[high_gaps[0]] if high_gaps else t[-1]
     return float(low), float(high)
 
 
@@ -204,7 +221,7 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
     ]
     for index, point, closing in pairs:
         along, near = _line(cloud, point, closing)
-        pinch = _pinch(along, near)
+        pinch = _pinch(along, near, cloud_normals @ closing)
         if pinch is None:
             continue
         width = pinch[1] - pinch[0]
