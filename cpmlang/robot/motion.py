@@ -12,9 +12,10 @@ F moved by hand, the arm), before any physics:
 * :func:`plan_grasp`: for one grasp, inverse kinematics for the approach (from
   :data:`PREGRASP` back along it), the lift (:data:`LIFT` up) and every waypoint, each solution
   continuing the last, with joint limits, self-collision and the arm against A, the table and F
-  checked at each; then the collision-free motions home -> pre-grasp and, with F held
-  (F clear of A, the table and the other objects), lift -> the trajectory's start (:func:`~cpmlang.robot.planning.plan_motion`). A failure is a
-  :class:`PlanFailure` naming its outcome and, on the trajectory, its waypoint.
+  checked at each; then the collision-free motions home -> pre-grasp and, with F held (F clear
+  of A, the table and the other objects), lift -> the trajectory's start
+  (:func:`~cpmlang.robot.planning.plan_motion`). A failure is a :class:`PlanFailure` naming its
+  outcome and, on the trajectory, its waypoint.
 """
 
 from __future__ import annotations
