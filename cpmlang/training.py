@@ -8,14 +8,18 @@ one another (:mod:`cpmlang.models.train`, :mod:`cpmlang.baselines.training`,
 * :class:`BestWeights`: the weights at the lowest validation loss, the export rule of all three;
 * :func:`quiet_lightning`: the logging and warnings set-up of a training run;
 * :func:`parse_max_time` and :func:`format_duration`: ``--max-time`` values;
-* :func:`trainer_accelerator`: which accelerator training uses.
+* :func:`trainer_accelerator`: which accelerator training uses;
+* resuming safely: :func:`load_checkpoint_safely` and :class:`SafeCheckpointIO` (tensors and
+  plain values only, never an arbitrary pickle), :class:`FinalCheckpoint`.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import inspect
 import logging
 import os
+import pickle
 import re
 import warnings
 from collections.abc import Iterable
@@ -25,6 +29,7 @@ from typing import Any
 import lightning.pytorch as pl
 import numpy as np
 import torch
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from cpmlang.errors import CpmError
 
@@ -35,6 +40,10 @@ __all__ = [
     "parse_max_time",
     "format_duration",
     "trainer_accelerator",
+    "load_checkpoint_safely",
+    "SafeCheckpointIO",
+    "FinalCheckpoint",
+    "fit_accepts_weights_only",
     "ACCELERATOR_VARIABLE",
     "ACCELERATORS",
 ]
@@ -237,3 +246,82 @@ def cpu_precision(precision: str) -> str:
         stacklevel=3,
     )
     return "32-true"
+
+
+def load_checkpoint_safely(path: str | Path, advice: str = "delete it, or start a new run without --resume") -> dict[str, Any]:
+    """A Lightning checkpoint, read with ``torch.load(path, weights_only=True)`` onto the CPU.
+
+    ``weights_only=True`` is passed explicitly, so torch's environment variable
+    ``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD`` (which only overrides an unset ``weights_only``) cannot
+    turn it off, and ``TORCH_FORCE_WEIGHTS_ONLY_LOAD`` only forces what is already asked. The
+    unpickler then builds tensors, containers and plain values only: what ``cpmlang train``
+    writes. Lightning's own classes that some of its versions store (``AttributeDict``) are
+    allowed for this one load, not process-wide.
+
+    Raises:
+        CpmError: naming the checkpoint, when it holds any other object (a pickle that would run
+            code), or is not a readable checkpoint; its last words are ``advice``.
+    """
+    path = Path(path)
+    try:
+        with torch.serialization.safe_globals(_checkpoint_safe_globals()):
+            checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        detail = next((line.strip() for line in str(error).splitlines() if "Unsupported" in line or "global" in line.lower()), "")
+        raise CpmError(
+            f"{path}: refused to load this checkpoint: it holds Python objects other than tensors and plain "
+            "values, which could run code when unpickled (a checkpoint written by `cpmlang train` never does"
+            + (f"; {detail}" if detail else "")
+            + f"). {advice[:1].upper()}{advice[1:]}"
+        ) from None
+    except Exception as error:  # noqa: BLE001 - zip, EOF, storage errors: all one user-facing problem
+        raise CpmError(
+            f"{path}: not a readable checkpoint ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}); "
+            + advice
+        ) from None
+    if not isinstance(checkpoint, dict) or not isinstance(checkpoint.get("state_dict"), dict):
+        raise CpmError(f"{path}: not a Lightning checkpoint (no state_dict); {advice}")
+    return checkpoint
+
+
+def _checkpoint_safe_globals() -> list:
+    """Classes Lightning may store in a checkpoint that are safe to rebuild (plain dict subclasses)."""
+    classes = []
+    try:
+        from lightning.fabric.utilities.data import AttributeDict
+
+        classes.append(AttributeDict)
+    except ImportError:  # pragma: no cover - other Lightning layouts
+        pass
+    return classes
+
+
+class SafeCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint IO whose loading is always :func:`load_checkpoint_safely`,
+    whatever ``weights_only`` Lightning passes (it defaults to unpickling everything in some
+    versions). ``preloaded`` maps a checkpoint path to the dict already read from it, so the
+    file is read (and checked) once, before the Trainer starts."""
+
+    def __init__(self, preloaded: dict[str, dict] | None = None) -> None:
+        super().__init__()
+        self._preloaded = {os.path.abspath(k): v for k, v in (preloaded or {}).items()}
+
+    def load_checkpoint(self, path, map_location=None, weights_only=None, **kwargs) -> dict[str, Any]:  # noqa: ARG002
+        preloaded = self._preloaded.pop(os.path.abspath(os.fspath(path)), None)
+        return preloaded if preloaded is not None else load_checkpoint_safely(path)
+
+
+def fit_accepts_weights_only() -> bool:
+    """Whether this Lightning's ``Trainer.fit`` takes ``weights_only``."""
+    return "weights_only" in inspect.signature(pl.Trainer.fit).parameters
+
+
+class FinalCheckpoint(pl.Callback):
+    """Writes ``last.ckpt`` when training ends, whatever stopped it (steps, epochs, time), so
+    ``--resume`` continues from the very end."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        trainer.save_checkpoint(self.path, weights_only=False)

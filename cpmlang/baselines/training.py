@@ -4,8 +4,12 @@
 ``train_loss``/``val_loss`` under the config's optimiser settings, precision, gradient clip and
 a step/time budget, then restores the weights with the lowest validation loss, as
 ``cpmlang train primitive`` exports its primitives (so CPM and the baselines are selected by
-the same rule). There is no mid-training checkpoint: the benchmark caches finished models, and
-a model killed while training is retrained from scratch.
+the same rule). A training killed part-way resumes: ``<run_dir>/checkpoints/last.ckpt`` is
+written every :data:`CHECKPOINT_EVERY` steps (weights, optimiser, the best weights so far, the
+clock), read back with :func:`~cpmlang.training.load_checkpoint_safely` by the next
+:func:`fit` in the same ``run_dir`` (the benchmark's folder of the experiment, keyed by its
+inputs), and deleted once the training is done. A resumed training reaches the same step budget
+but is not bit-identical to an uninterrupted one: the data order after the resume differs.
 
 :func:`save_network` / :func:`load_network` store a network that is not a
 :class:`~cpmlang.models.denoiser.PrimitiveDenoiser` as ``model.safetensors`` + ``config.json``
@@ -18,6 +22,7 @@ renamed into place, ``config.json`` last.
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -31,6 +36,8 @@ from cpmlang.errors import CpmError
 
 __all__ = ["fit", "load_network", "save_network"]
 
+CHECKPOINT_EVERY = 50  # optimiser steps between resume checkpoints (TAX-Pose on the cpu scale: ~3 minutes)
+LAST_CHECKPOINT = "last.ckpt"
 VALIDATIONS_PER_RUN = 10
 # How config.json records a baseline's network: as a primitive's ("_class_name", "weights.sha256").
 # The class is the network's own (written, not checked: ``build`` decides what is built).
@@ -69,12 +76,21 @@ def fit(
         module: a LightningModule (its ``configure_optimizers`` decides the optimiser).
         train_set, val_set: datasets of dict items; ``val_set`` may be None or empty.
         config: the ModelConfig (batch size, precision, gradient clip, default stopping rule).
-        run_dir: where the CSV logs go.
+        run_dir: where the CSV logs and the resume checkpoint go.
         max_steps, max_time: the budget; either replaces the config's rule.
     """
     import lightning.pytorch as pl
+    from lightning.pytorch.callbacks import ModelCheckpoint
 
-    from cpmlang.training import BestWeights, build_trainer, parse_max_time, quiet_lightning
+    from cpmlang.training import (
+        BestWeights,
+        SafeCheckpointIO,
+        build_trainer,
+        fit_accepts_weights_only,
+        load_checkpoint_safely,
+        parse_max_time,
+        quiet_lightning,
+    )
 
     quiet_lightning()
 
@@ -93,25 +109,42 @@ def fit(
     total = max_steps if max_steps and max_steps > 0 else batches * max(1, max_epochs or 1)
     every = max(1, total // VALIDATIONS_PER_RUN // batches)
     best = BestWeights()
+    checkpoints = Path(run_dir) / "checkpoints"
+    last = checkpoints / LAST_CHECKPOINT
+    advice = f"delete {checkpoints} to train from the first step"
+    resumed = load_checkpoint_safely(last, advice) if last.is_file() else None
+    saver = ModelCheckpoint(
+        dirpath=checkpoints, save_last=True, save_top_k=0, every_n_train_steps=CHECKPOINT_EVERY, enable_version_counter=False
+    )
     trainer = build_trainer(
         run_dir,
         max_steps=max_steps,
         max_epochs=max_epochs if max_epochs is not None else -1,
         max_time=limit,
-        callbacks=[best],
+        callbacks=[best, saver],
         validation=has_val,
         batches_per_epoch=batches,
         devices=1,
         precision=config.precision,
         gradient_clip_val=config.grad_clip or None,
         check_val_every_n_epoch=every,
-        enable_checkpointing=False,
+        plugins=[SafeCheckpointIO({str(last): resumed} if resumed is not None else None)],
         inference_mode=False,  # validation of the training-time composition needs autograd
     )
     val_loader = DataLoader(val_set, batch_size=config.batch_size) if has_val else None
     start = time.perf_counter()
-    trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader)
+    options = {"weights_only": True} if fit_accepts_weights_only() else {}
+    resumed_at = int(resumed.get("global_step", 0)) if resumed is not None else None
+    try:
+        trainer.fit(
+            module, train_dataloaders=loader, val_dataloaders=val_loader, ckpt_path=str(last) if resumed else None, **options
+        )
+    except RuntimeError as error:
+        if resumed is not None and any(words in str(error) for words in ("size mismatch", "Missing key", "Unexpected key")):
+            raise CpmError(f"{last}: the checkpoint does not fit this network; {advice}") from None
+        raise
     seconds = time.perf_counter() - start
+    shutil.rmtree(checkpoints, ignore_errors=True)  # the exported network is the result
     if best.weights is not None:
         module.load_state_dict(best.weights)
     return {
@@ -123,6 +156,7 @@ def fit(
         "best_step": best.best_step,
         "final_val_loss": best.last_val,
         "exported": f"lowest validation loss (step {best.best_step})" if best.weights is not None else "final weights",
+        **({"resumed_at_step": resumed_at} if resumed_at is not None else {}),
     }
 
 

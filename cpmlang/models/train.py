@@ -27,10 +27,8 @@ from __future__ import annotations
 import copy
 import datetime as dt
 import functools
-import inspect
 import json
 import os
-import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,7 +38,6 @@ import lightning.pytorch as pl
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.callbacks.progress.tqdm_progress import Tqdm
-from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from cpmlang.errors import CpmError
 from cpmlang.models.config import ModelConfig, resolve_config
@@ -48,9 +45,21 @@ from cpmlang.models.data import split_file_name
 from cpmlang.models.io import WEIGHTS_NAME, save_primitive
 from cpmlang.models.module import PrimitiveDataModule, PrimitiveModule
 from cpmlang.provenance import git_commit, machine
-from cpmlang.training import BestWeights, build_trainer, format_duration, parse_max_time, quiet_lightning, trainer_accelerator
+from cpmlang.training import (
+    BestWeights,
+    FinalCheckpoint,
+    SafeCheckpointIO,
+    build_trainer,
+    fit_accepts_weights_only,
+    format_duration,
+    load_checkpoint_safely,
+    parse_max_time,
+    quiet_lightning,
+    trainer_accelerator,
+)
 
-# parse_max_time and trainer_accelerator are cpmlang.training's, re-exported here for the CLI.
+# parse_max_time, trainer_accelerator and the safe checkpoint loading are cpmlang.training's,
+# re-exported here for the CLI and older imports.
 __all__ = [
     "TrainResult",
     "train_primitive",
@@ -88,69 +97,6 @@ def default_run_dir(relation: str, split: str) -> Path:
     return Path("runs") / f"{relation}-{split_file_name(split)}"
 
 
-def load_checkpoint_safely(path: str | Path) -> dict[str, Any]:
-    """A Lightning checkpoint, read with ``torch.load(path, weights_only=True)`` onto the CPU.
-
-    ``weights_only=True`` is passed explicitly, so torch's environment variable
-    ``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD`` (which only overrides an unset ``weights_only``) cannot
-    turn it off, and ``TORCH_FORCE_WEIGHTS_ONLY_LOAD`` only forces what is already asked. The
-    unpickler then builds tensors, containers and plain values only: what ``cpmlang train``
-    writes. Lightning's own classes that some of its versions store (``AttributeDict``) are
-    allowed for this one load, not process-wide.
-
-    Raises:
-        CpmError: naming the checkpoint, when it holds any other object (a pickle that would run
-            code), or is not a readable checkpoint.
-    """
-    path = Path(path)
-    try:
-        with torch.serialization.safe_globals(_checkpoint_safe_globals()):
-            checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as error:
-        detail = next((line.strip() for line in str(error).splitlines() if "Unsupported" in line or "global" in line.lower()), "")
-        raise CpmError(
-            f"{path}: refused to load this checkpoint: it holds Python objects other than tensors and plain "
-            "values, which could run code when unpickled (a checkpoint written by `cpmlang train` never does"
-            + (f"; {detail}" if detail else "")
-            + "). Delete it, or start a new run without --resume"
-        ) from None
-    except Exception as error:  # noqa: BLE001 - zip, EOF, storage errors: all one user-facing problem
-        raise CpmError(
-            f"{path}: not a readable checkpoint ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}); "
-            "delete it, or start a new run without --resume"
-        ) from None
-    if not isinstance(checkpoint, dict) or not isinstance(checkpoint.get("state_dict"), dict):
-        raise CpmError(f"{path}: not a Lightning checkpoint (no state_dict); delete it, or start a new run without --resume")
-    return checkpoint
-
-
-def _checkpoint_safe_globals() -> list:
-    """Classes Lightning may store in a checkpoint that are safe to rebuild (plain dict subclasses)."""
-    classes = []
-    try:
-        from lightning.fabric.utilities.data import AttributeDict
-
-        classes.append(AttributeDict)
-    except ImportError:  # pragma: no cover - other Lightning layouts
-        pass
-    return classes
-
-
-class SafeCheckpointIO(TorchCheckpointIO):
-    """Lightning's checkpoint IO whose loading is always :func:`load_checkpoint_safely`,
-    whatever ``weights_only`` Lightning passes (it defaults to unpickling everything in some
-    versions). ``preloaded`` maps a checkpoint path to the dict already read from it, so the
-    file is read (and checked) once, before the Trainer starts."""
-
-    def __init__(self, preloaded: dict[str, dict] | None = None) -> None:
-        super().__init__()
-        self._preloaded = {os.path.abspath(k): v for k, v in (preloaded or {}).items()}
-
-    def load_checkpoint(self, path, map_location=None, weights_only=None, **kwargs) -> dict[str, Any]:  # noqa: ARG002
-        preloaded = self._preloaded.pop(os.path.abspath(os.fspath(path)), None)
-        return preloaded if preloaded is not None else load_checkpoint_safely(path)
-
-
 def _check_checkpoint_fits(path: Path, checkpoint: dict, model: pl.LightningModule) -> None:
     """Refuse a checkpoint whose tensors do not fit ``model``, before the Trainer starts (a
     failure inside ``fit`` can make ``ModelCheckpoint(save_on_exception=True)`` write a fresh
@@ -171,10 +117,6 @@ def _check_checkpoint_fits(path: Path, checkpoint: dict, model: pl.LightningModu
         )
 
 
-def _fit_accepts_weights_only() -> bool:
-    return "weights_only" in inspect.signature(pl.Trainer.fit).parameters
-
-
 class Timing(pl.Callback):
     """Wall time and examples seen while training (this process), for the card."""
 
@@ -192,17 +134,6 @@ class Timing(pl.Callback):
     def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         if self._start is not None:
             self.seconds = time.perf_counter() - self._start
-
-
-class FinalCheckpoint(pl.Callback):
-    """Writes ``last.ckpt`` when training ends, whatever stopped it (steps, epochs, time), so
-    ``--resume`` continues from the very end."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = Path(path)
-
-    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        trainer.save_checkpoint(self.path, weights_only=False)
 
 
 class RunProgressBar(TQDMProgressBar):
@@ -499,7 +430,7 @@ def train_primitive(
     )
 
     # 4. Fit.
-    fit_options = {"weights_only": True} if _fit_accepts_weights_only() else {}
+    fit_options = {"weights_only": True} if fit_accepts_weights_only() else {}
     try:
         trainer.fit(model, datamodule=data, ckpt_path=str(last_ckpt) if resume else None, **fit_options)
     except RuntimeError as error:
