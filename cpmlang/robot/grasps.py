@@ -15,7 +15,13 @@ over a pad's patch (so a rounded handle, touched at its extremes, qualifies), wi
 :data:`ANTIPODAL_ANGLE` of the closing line; on the robot benchmark's development scenes this
 test took the expert's pours from 11 to 16 executed of 20, most of the rest having slipped off
 sloped walls. Each pinch is tried with :data:`APPROACHES` approach directions about its closing
-axis.
+axis. The first contacts are drawn by area, topped up on F's steep faces until they make
+:data:`STEEP_SHARE` of them: a fork or scissors lying flat is nearly all top and bottom, and its
+few side contacts are the only pinches the fingers can reach from above. On the robot
+benchmark's development scenes this took safe placing from 13 to 14 of 18 cases with an
+executable sample (a pair of scissors that had no usable grasp got three) and 28 to 29 of 54
+samples executed; pouring, on 12 development cases x 2 samples, kept every outcome (22
+executed) and its mean executed score (80.5 against 81.7: two pours held elsewhere).
 
 Which part a grasp holds is a rule on the part names, not a model: a contact within
 :data:`HEAD_CLEARANCE` of a tool's ``head`` rejects the grasp (a knife is never held by its
@@ -53,6 +59,11 @@ OPEN_CLEARANCE = (
 HEAD_CLEARANCE = 0.01  # m: a contact this near a head sample holds the head
 PART_RADIUS = 0.006  # m: a contact this near a part's samples is on that part
 APPROACHES = 12  # approach directions tried about each closing axis
+# At least this share of the first contacts lies on F's steep faces (normal within 60 degrees
+# of level), the rest drawn by area: a thin tool lying flat is nearly all top and bottom, whose
+# pinches close vertically with a finger under F, so area alone gives its sides, where the
+# fingers can close from above, a few contacts (module docstring).
+STEEP_SHARE = 0.5
 DEPTHS = (-0.016, -0.012, -0.008, 0.0, 0.008, 0.016)  # m the tool frame sits beyond the contacts' middle along the approach
 MIN_COVER = 0.004  # m of F along the approach that the pads must press on
 # Antipodal: at each end of the pinch F's outward normal (averaged over what a pad touches)
@@ -194,7 +205,8 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
     Args:
         model: F's physical model; its surface mesh is sampled.
         seed: the surface samples' seed (the same seed gives the same candidates).
-        samples: surface points tried as the first contact.
+        samples: surface points tried as the first contact, by area (more are added on steep
+            faces up to :data:`STEEP_SHARE` of them).
     """
     from cpmlang.geometry.points import sample_surface
 
@@ -208,6 +220,11 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
     points, hit = sample_surface(vertices, faces, samples, rng, return_faces=True)
     face_normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
     face_normals /= np.maximum(np.linalg.norm(face_normals, axis=1, keepdims=True), 1e-12)
+    steep = np.flatnonzero(np.abs(face_normals[:, 2]) < 0.5)
+    missing = int(STEEP_SHARE * samples) - int(np.isin(hit, steep).sum())
+    if missing > 0 and len(steep):
+        more, more_hit = sample_surface(vertices, faces[steep], missing, rng, return_faces=True)
+        points, hit = np.concatenate([points, more]), np.concatenate([hit, steep[more_hit]])
     cloud_normals, normals = face_normals[cloud_faces], face_normals[hit]
     centre = cloud.mean(axis=0)
     up = np.array([0.0, 0.0, 1.0])
@@ -216,7 +233,7 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
     # Flat pads close on a slanted or rounded side level as well: the horizontal closing too.
     pairs += [
         (index, point, _unit([-normal[0], -normal[1], 0.0]))
-        for index, point, normal in zip(range(samples), points, normals)
+        for index, point, normal in zip(range(len(points)), points, normals)
         if abs(normal[2]) < 0.8
     ]
     for index, point, closing in pairs:
