@@ -123,7 +123,12 @@ def main() -> None:
         f"python studies/diagnose_heldout_pour.py --categories {' '.join(args.categories)} "
         f"--scenes {args.scenes} --samples {args.samples}"
     )
-    data = {"protocol": protocol_bullets(__doc__, "Protocol (fixed before the run; nothing here is chosen or fed back into the tables):", "Usage:"), "categories": categories}
+    data = {
+        "protocol": protocol_bullets(
+            __doc__, "Protocol (fixed before the run; nothing here is chosen or fed back into the tables):", "Usage:"
+        ),
+        "categories": categories,
+    }
     write_result("diagnose-heldout-pour", data, _markdown(data), args.out, command=command)
 
 
