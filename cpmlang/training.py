@@ -11,6 +11,10 @@ one another (:mod:`cpmlang.models.train`, :mod:`cpmlang.baselines.training`,
 * :func:`trainer_accelerator`: which accelerator training uses;
 * resuming safely: :func:`load_checkpoint_safely` and :class:`SafeCheckpointIO` (tensors and
   plain values only, never an arbitrary pickle), :class:`FinalCheckpoint`.
+
+Length (~330 lines, a little over the project's ~300): the safe resume moved here from
+:mod:`cpmlang.models.train` when the baselines' trainings became resumable, since the three
+training layers may not import one another and both need one implementation of it.
 """
 
 from __future__ import annotations
