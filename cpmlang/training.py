@@ -12,7 +12,7 @@ one another (:mod:`cpmlang.models.train`, :mod:`cpmlang.baselines.training`,
 * resuming safely: :func:`load_checkpoint_safely` and :class:`SafeCheckpointIO` (tensors and
   plain values only, never an arbitrary pickle), :class:`FinalCheckpoint`.
 
-Length (~330 lines, a little over the project's ~300): the safe resume moved here from
+Length (~340 lines, a little over the project's ~300): the safe resume moved here from
 :mod:`cpmlang.models.train` when the baselines' trainings became resumable, since the three
 training layers may not import one another and both need one implementation of it.
 """
@@ -48,6 +48,8 @@ __all__ = [
     "SafeCheckpointIO",
     "FinalCheckpoint",
     "fit_accepts_weights_only",
+    "checkpoint_mismatch",
+    "LAST_CHECKPOINT",
     "ACCELERATOR_VARIABLE",
     "ACCELERATORS",
 ]
@@ -313,6 +315,15 @@ class SafeCheckpointIO(TorchCheckpointIO):
     def load_checkpoint(self, path, map_location=None, weights_only=None, **kwargs) -> dict[str, Any]:  # noqa: ARG002
         preloaded = self._preloaded.pop(os.path.abspath(os.fspath(path)), None)
         return preloaded if preloaded is not None else load_checkpoint_safely(path)
+
+
+LAST_CHECKPOINT = "last.ckpt"  # the resume checkpoint's name in a run's checkpoints folder
+
+
+def checkpoint_mismatch(error: RuntimeError) -> bool:
+    """Whether ``error``, raised by ``Trainer.fit`` on a resume, says the checkpoint's tensors do
+    not fit the network (torch's ``load_state_dict`` wording)."""
+    return any(words in str(error) for words in ("size mismatch", "Missing key", "Unexpected key"))
 
 
 def fit_accepts_weights_only() -> bool:

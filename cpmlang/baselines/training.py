@@ -37,7 +37,6 @@ from cpmlang.errors import CpmError
 __all__ = ["fit", "load_network", "save_network"]
 
 CHECKPOINT_EVERY = 50  # optimiser steps between resume checkpoints (TAX-Pose on the cpu scale: ~3 minutes)
-LAST_CHECKPOINT = "last.ckpt"
 VALIDATIONS_PER_RUN = 10
 # How config.json records a baseline's network: as a primitive's ("_class_name", "weights.sha256").
 # The class is the network's own (written, not checked: ``build`` decides what is built).
@@ -83,9 +82,11 @@ def fit(
     from lightning.pytorch.callbacks import ModelCheckpoint
 
     from cpmlang.training import (
+        LAST_CHECKPOINT,
         BestWeights,
         SafeCheckpointIO,
         build_trainer,
+        checkpoint_mismatch,
         fit_accepts_weights_only,
         load_checkpoint_safely,
         parse_max_time,
@@ -140,7 +141,7 @@ def fit(
             module, train_dataloaders=loader, val_dataloaders=val_loader, ckpt_path=str(last) if resumed else None, **options
         )
     except RuntimeError as error:
-        if resumed is not None and any(words in str(error) for words in ("size mismatch", "Missing key", "Unexpected key")):
+        if resumed is not None and checkpoint_mismatch(error):
             raise CpmError(f"{last}: the checkpoint does not fit this network; {advice}") from None
         raise
     seconds = time.perf_counter() - start

@@ -46,10 +46,12 @@ from cpmlang.models.io import WEIGHTS_NAME, save_primitive
 from cpmlang.models.module import PrimitiveDataModule, PrimitiveModule
 from cpmlang.provenance import git_commit, machine
 from cpmlang.training import (
+    LAST_CHECKPOINT,
     BestWeights,
     FinalCheckpoint,
     SafeCheckpointIO,
     build_trainer,
+    checkpoint_mismatch,
     fit_accepts_weights_only,
     format_duration,
     load_checkpoint_safely,
@@ -70,7 +72,6 @@ __all__ = [
     "SafeCheckpointIO",
 ]
 
-LAST_CHECKPOINT = "last.ckpt"
 RUN_CONFIG = "model_config.json"
 
 
@@ -434,7 +435,7 @@ def train_primitive(
     try:
         trainer.fit(model, datamodule=data, ckpt_path=str(last_ckpt) if resume else None, **fit_options)
     except RuntimeError as error:
-        if resume and ("size mismatch" in str(error) or "Missing key" in str(error) or "Unexpected key" in str(error)):
+        if resume and checkpoint_mismatch(error):
             raise CpmError(
                 f"{last_ckpt}: the checkpoint was trained with a different model config; "
                 "resume with the run's own config (omit --config) or start a new run"

@@ -236,7 +236,7 @@ def grasp_candidates(model, seed: int = 0, samples: int = 300) -> list[Grasp]:
     # Flat pads close on a slanted or rounded side level as well: the horizontal closing too.
     pairs += [
         (index, point, _unit([-normal[0], -normal[1], 0.0]))
-        for index, point, normal in zip(range(len(points)), points, normals)
+        for index, (point, normal) in enumerate(zip(points, normals))
         if abs(normal[2]) < 0.8
     ]
     for index, point, closing in pairs:
