@@ -15,9 +15,15 @@ Protocol (fixed before the run):
   per category; 0.5 is a coin, below 0.5 means the category's head sits where the other
   categories' bodies do.
 
+With ``--extra DIR`` the tool clouds of ``DIR`` whose categories the renders lack (the
+segmenter-only spatula and ladle, ``cpmlang data clouds --function-categories spatula ladle``)
+join every training set and are never left out: would more tools whose head is their wide end
+move a left-out fork or spoon? Its result is ``results/segmenter-head-end-wide.{json,md}``.
+
 Usage::
 
     python studies/head_end_profiles.py        # results/segmenter-head-end.{json,md}
+    python studies/head_end_profiles.py --extra data/clouds-wide-val
 """
 
 from __future__ import annotations
@@ -75,18 +81,28 @@ def accuracy(train_x, train_y, test_x, test_y, hidden: bool) -> float:
 
 
 def main() -> None:
+    import argparse
+
     from cpmlang.bench.report import protocol_bullets, write_result
     from cpmlang.data.clouds import load_clouds
     from cpmlang.objects.catalog import CATEGORIES, PART_NAMES
 
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--extra", default=None, help="a cloud set whose other tool categories join every training set")
+    args = parser.parse_args()
     head_column = PART_NAMES.index("head")
     features, labels, categories = [], [], []
-    for render in RENDERS:
+    renders = list(RENDERS) + ([args.extra] if args.extra else [])
+    seen: set[str] = set()
+    for render in renders:
         clouds = load_clouds(render)
+        extra = render == args.extra
         for c in range(len(clouds)):
             category = str(clouds.categories[c])
-            if CATEGORIES[category].kind != "tool":
+            if CATEGORIES[category].kind != "tool" or (extra and category in seen):
                 continue
+            if not extra:
+                seen.add(category)
             points, truth = clouds.cloud(c)
             if truth[:, head_column].sum() < 5:
                 continue
@@ -96,15 +112,24 @@ def main() -> None:
             categories += [category, category]
     x, y, categories = np.array(features), np.array(labels), np.array(categories)
     rows = {}
-    for category in sorted(set(categories)):
+    for category in sorted(seen):
         out = categories == category
         rows[category] = {
             "clouds": int(out.sum() // 2),
             "logistic": accuracy(x[~out], y[~out], x[out], y[out], hidden=False),
             "hidden_layer": accuracy(x[~out], y[~out], x[out], y[out], hidden=True),
         }
+    added = sorted(set(categories) - seen)
     lines = [
         "# Which end is a tool's head, from its profile, on a category never seen (issue 14, diagnosis)",
+        "",
+        *(
+            [
+                f"Every training set also has the tool clouds of `{args.extra}` ({', '.join(added)}: {int(np.isin(categories, added).sum() // 2)} clouds)."
+            ]
+            if added
+            else []
+        ),
         "",
         "Protocol (fixed before the run):",
         "",
@@ -116,8 +141,8 @@ def main() -> None:
     for category, row in rows.items():
         lines.append(f"| {category} | {row['clouds']} | {row['logistic']:.2f} | {row['hidden_layer']:.2f} |")
     write_result(
-        "segmenter-head-end",
-        {"renders": list(RENDERS), "bins": BINS, "categories": rows},
+        "segmenter-head-end-wide" if added else "segmenter-head-end",
+        {"renders": list(RENDERS), "extra": args.extra, "extra_categories": added, "bins": BINS, "categories": rows},
         "\n".join(lines),
         command="python studies/head_end_profiles.py " + " ".join(sys.argv[1:]),
     )

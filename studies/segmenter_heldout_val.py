@@ -35,7 +35,11 @@ Recipes (each one option of the recipe or the segmenter config; the default is t
 * ``global-dropout``: ``global_dropout=0.5`` alone;
 * ``splice``: half of the tool draws are spliced tools, one tool's head on another category's
   body (``splice=0.5``, :mod:`cpmlang.perception.splicing`; added in a second round, on world
-  v2's clouds, against a baseline retrained on them).
+  v2's clouds, against a baseline retrained on them);
+* ``wide-tools``: the clouds of two tools no task plays, whose head is their wide end
+  (spatula, ladle; :mod:`cpmlang.objects.wide_tools`), added from ``data/wide`` (``cpmlang data
+  clouds --num 800 --seed 21 --function-categories spatula ladle --out data/wide``; a third
+  round, against the second round's baseline, with run's rules).
 
 Rules: ``--rules network-tip`` (the default, as the first round was measured) segments with the
 network's own tip; ``--rules default`` with ``segment_object``'s defaults of the time (the tip
@@ -48,6 +52,9 @@ Usage (resumable: a recipe whose trained model exists under ``--runs`` is not tr
     # the second round (world v2 clouds; the splice recipe; run's rules):
     python studies/segmenter_heldout_val.py --runs runs/segval-v2 --recipes baseline,splice \\
         --rules default --name segmenter-val-splice
+    # the third round (the wide-headed tools added; run's rules; the second round's baseline):
+    python studies/segmenter_heldout_val.py --runs runs/segval-v2 --recipes baseline,wide-tools \
+        --rules default --name segmenter-val-wide
 
 Writes ``results/<name>.{json,md}`` (default ``segmenter-val-heldout``).
 """
@@ -75,6 +82,7 @@ RECIPES: dict[str, dict] = {
     },
     "global-dropout": {"config": {"global_dropout": 0.5}},
     "splice": {"splice": 0.5},
+    "wide-tools": {"extra_clouds": "data/wide"},
 }
 
 
@@ -121,6 +129,7 @@ def train(name: str, recipe: dict, args) -> dict:
         evaluate=False,
         anisotropic_scale=recipe.get("anisotropic_scale"),
         splice=recipe.get("splice", 0.0),
+        extra_clouds=recipe.get("extra_clouds"),
     )
     log(f"{name}: {result['steps']} steps in {result['seconds'] / 60:.1f} min")
     return result
@@ -292,7 +301,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--recipes", default=",".join(r for r in RECIPES if r != "splice"), help="comma-separated, in order")
+    parser.add_argument(
+        "--recipes", default=",".join(r for r in RECIPES if r not in ("splice", "wide-tools")), help="comma-separated, in order"
+    )
     parser.add_argument("--rules", choices=("network-tip", "default"), default="network-tip", help="segment_object's rules")
     parser.add_argument("--name", default="segmenter-val-heldout", help="the results' file name (without extension)")
     parser.add_argument("--report-only", action="store_true", help="no training: report the recipes already trained")

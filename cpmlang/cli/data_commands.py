@@ -59,6 +59,14 @@ def register(subparsers) -> None:
     clouds.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: 2)")
     clouds.add_argument("--out", default="data", help="dataset folder (default: data)")
     clouds.add_argument("--seed", type=seed_int, default=0, help="base seed of the scenes")
+    clouds.add_argument(
+        "--function-categories",
+        nargs="+",
+        default=(),
+        metavar="CATEGORY",
+        help="draw F from these categories instead of the tasks' (e.g. the segmenter-only spatula ladle); "
+        "`cpmlang train segmenter --extra-clouds` adds such a set to the training clouds",
+    )
     clouds.set_defaults(func=_clouds)
 
     stats = verbs.add_parser("stats", help="candidates simulated and kept per category")
@@ -103,7 +111,13 @@ def _clouds(args) -> int:
     from cpmlang.data.clouds import generate_clouds, load_clouds
     from cpmlang.data.generate import default_workers
 
-    summary = generate_clouds(args.num, args.out, workers=args.workers or default_workers(), base_seed=args.seed)
+    summary = generate_clouds(
+        args.num,
+        args.out,
+        workers=args.workers or default_workers(),
+        base_seed=args.seed,
+        function_categories=tuple(args.function_categories),
+    )
     clouds = load_clouds(args.out)
     per_category = Counter(clouds.categories.tolist())
     print(

@@ -117,6 +117,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="P",
         help="share of tool draws that are spliced tools, one tool's head on another category's body",
     )
+    recipe.add_argument(
+        "--extra-clouds",
+        default=None,
+        metavar="DIR",
+        help="add DIR/clouds' clouds of categories DATA lacks (`cpmlang data clouds --function-categories spatula ladle`)",
+    )
     seg.add_argument("--out", default=None, metavar="DIR", help="export directory (default weights/segmenter)")
     seg.add_argument("--force", action="store_true", help="allow replacing the shipped weights/segmenter")
     seg.add_argument("--no-progress", action="store_true")
@@ -155,6 +161,7 @@ def run_train_segmenter(args: argparse.Namespace) -> int:
         config=config,
         anisotropic_scale=args.anisotropic_scale,
         splice=args.splice,
+        extra_clouds=args.extra_clouds,
     )
 
     def fmt(value):

@@ -55,12 +55,18 @@ class ViewPlan:
     dropout: float
 
 
-def plan_view(index: int, base_seed: int = 0) -> ViewPlan:
-    """The scene ``index`` of a cloud dataset with ``base_seed`` (deterministic)."""
+def plan_view(index: int, base_seed: int = 0, function_categories: tuple[str, ...] = ()) -> ViewPlan:
+    """The scene ``index`` of a cloud dataset with ``base_seed`` (deterministic).
+
+    ``function_categories``, when given, replace the drawn task's F categories (the anchors
+    stay the task's): a cloud set of categories no task plays, such as the wide-headed tools
+    of :mod:`cpmlang.objects.wide_tools`.
+    """
     rng = np.random.default_rng([base_seed, index, 7919])
     tasks = all_tasks()
     spec = tasks[int(rng.integers(len(tasks)))]
     task, functions, anchors = spec.name, spec.function_categories, spec.anchor_categories
+    functions = tuple(function_categories) or functions
     noise = 0.0 if rng.random() < 0.3 else float(rng.uniform(0.0005, MAX_NOISE))
     return ViewPlan(
         index=index,
@@ -102,6 +108,20 @@ class CloudSet:
         lo, hi = self.offsets[c], self.offsets[c + 1]
         return self.points[lo:hi], self.masks[lo:hi]
 
+    @staticmethod
+    def join(sets: list[CloudSet]) -> CloudSet:
+        """The clouds of ``sets``, one after the other."""
+        sizes = np.concatenate([np.diff(s.offsets) for s in sets])
+        return CloudSet(
+            points=np.concatenate([s.points for s in sets]),
+            masks=np.concatenate([s.masks for s in sets]),
+            offsets=np.concatenate([[0], np.cumsum(sizes)]),
+            categories=np.concatenate([s.categories for s in sets]),
+            seeds=np.concatenate([s.seeds for s in sets]),
+            roles=np.concatenate([s.roles for s in sets]),
+            parts=np.concatenate([s.parts for s in sets]),
+        )
+
     def select(self, keep: np.ndarray) -> CloudSet:
         """The clouds where ``keep`` (C,) bool is true."""
         chosen = np.flatnonzero(keep)
@@ -126,13 +146,13 @@ def _full_masks(observation) -> np.ndarray:
     return masks
 
 
-def render_shard(shard: int, shard_size: int, base_seed: int, out_dir: str) -> int:
+def render_shard(shard: int, shard_size: int, base_seed: int, out_dir: str, function_categories: tuple[str, ...] = ()) -> int:
     """Render one shard's scenes and write it; returns the shard number."""
     from cpmlang.sim import make_scene
 
     points, masks, sizes, categories, seeds, roles, parts, plans = [], [], [], [], [], [], [], []
     for index in range(shard * shard_size, (shard + 1) * shard_size):
-        plan = plan_view(index, base_seed)
+        plan = plan_view(index, base_seed, function_categories)
         try:
             scene = make_scene(
                 plan.function_category,
@@ -179,19 +199,31 @@ def generate_clouds(
     shard_size: int = DEFAULT_SHARD_SIZE,
     base_seed: int = 0,
     progress: bool = True,
+    function_categories: tuple[str, ...] = (),
 ) -> dict:
-    """Render (or resume) ``num`` scenes, rounded up to whole shards, into ``DIR/clouds``."""
+    """Render (or resume) ``num`` scenes, rounded up to whole shards, into ``DIR/clouds``.
+
+    ``function_categories``: F is drawn from these instead of the task's (:func:`plan_view`).
+    """
     from tqdm import tqdm
+
+    from cpmlang.objects.catalog import CATEGORIES
+    from cpmlang.objects.generators import unknown_category
 
     if num < 1:
         raise CpmError(f"--num must be at least 1, got {num}")
+    for category in function_categories:
+        if category not in CATEGORIES:
+            raise unknown_category(category)
     cloud_dir = Path(out_dir) / "clouds"
     cloud_dir.mkdir(parents=True, exist_ok=True)
     manifest = {"kind": "segmenter clouds", "shard_size": shard_size, "base_seed": base_seed, "format_version": 1}
+    if function_categories:  # only then, so that the manifests of existing cloud sets still match
+        manifest["function_categories"] = list(function_categories)
     start_or_resume(cloud_dir, manifest, "cloud dataset")
     num_shards = -(-num // shard_size)
     pending = [s for s in range(num_shards) if not (cloud_dir / f"shard-{s:05d}.npz").exists()]
-    jobs = [(s, shard_size, base_seed, str(cloud_dir)) for s in pending]
+    jobs = [(s, shard_size, base_seed, str(cloud_dir), tuple(function_categories)) for s in pending]
     bar = tqdm(total=len(pending) * shard_size, desc="segmenter scenes", unit="scene", disable=not progress, mininterval=5)
     if workers <= 1:
         results = map(_render_shard_args, jobs)

@@ -204,8 +204,9 @@ def read_manifest(path: str | Path, required: tuple[str, ...] = ("shard_size", "
 
 def start_or_resume(folder: Path, manifest: dict, what: str) -> None:
     """Write ``folder/manifest.json`` for a new sharded dataset, or check that the one there was
-    made with the same ``shard_size``, ``base_seed`` and ``keyposes`` (2 where a manifest has
-    none), so resuming adds matching shards.
+    made with the same ``shard_size``, ``base_seed``, ``keyposes`` (2 where a manifest has
+    none) and ``function_categories`` (none where a manifest has none), so resuming adds
+    matching shards.
 
     Raises:
         CpmError: the existing manifest records other settings, naming the file, the key and both
@@ -217,7 +218,7 @@ def start_or_resume(folder: Path, manifest: dict, what: str) -> None:
         return
     existing = read_manifest(manifest_file)
     defaults = {"keyposes": 2}
-    for key in ("shard_size", "base_seed", "keyposes"):
+    for key in ("shard_size", "base_seed", "keyposes", "function_categories"):
         if existing.get(key, defaults.get(key)) != manifest.get(key, defaults.get(key)):
             raise CpmError(
                 f"{manifest_file}: the existing {what} was made with {key}={existing.get(key, defaults.get(key))}, "

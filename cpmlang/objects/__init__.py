@@ -48,7 +48,7 @@ def load_generators() -> None:
 
     Idempotent; done before any lazy name of this package is handed out.
     """
-    for module in ("cpmlang.objects.containers", "cpmlang.objects.tools"):
+    for module in ("cpmlang.objects.containers", "cpmlang.objects.tools", "cpmlang.objects.wide_tools"):
         importlib.import_module(module)  # each registers its categories on import
     from cpmlang.objects.generators import check_registry
 

@@ -43,6 +43,10 @@ CATEGORIES: dict[str, CategoryInfo] = {
         CategoryInfo("marker", "tool", _TOOL),
         CategoryInfo("pen", "tool", _TOOL),
         CategoryInfo("flashlight", "tool", _TOOL),
+        # Tools no task plays, rendered for the part segmenter only: their head is their wide
+        # end, as on a fork or spoon (cpmlang.objects.wide_tools).
+        CategoryInfo("spatula", "tool", _TOOL),
+        CategoryInfo("ladle", "tool", _TOOL),
     ]
 }
 

@@ -95,6 +95,25 @@ def blade(xs, spine, edge, thickness, cz=0.0, bevel=0.5, code=HEAD, chunks=4) ->
     return _lofted(x_rings(xs, sections, 0.0, cz), code, chunks)
 
 
+def bowl_shell(xs, width, depth, thickness: float, across: int) -> Solid:
+    """A concave head (a spoon's or ladle's bowl) along x: at station i a parabola ``width[i]``
+    wide and ``depth[i]`` deep under its rim at z = 0, ``thickness`` thick, ``across`` points
+    across; its head faces."""
+    y = np.linspace(-1, 1, across)
+    upper = -np.asarray(depth)[:, None] * (1 - y**2)  # the inner (top) surface, rim at z = 0
+    ys = np.concatenate([y, y[::-1]])[None] * (np.asarray(width)[:, None] / 2)
+    zs = np.concatenate([upper, upper[:, ::-1] - thickness], axis=1)
+    rings = x_rings(xs, np.stack([ys, zs], axis=-1))
+    bowl = loft(rings, HEAD)
+    # Collision: the curved shell cut across and along into small, nearly flat pieces, so the
+    # hulls do not fill the bowl's hollow.
+    top, bottom = rings[:, :across], rings[:, across:][:, ::-1]
+    cuts = np.linspace(0, across - 1, 5).round().astype(int)
+    for c0, c1 in zip(cuts[:-1], cuts[1:]):
+        bowl.pieces += chunk_hulls(np.concatenate([top[:, c0 : c1 + 1], bottom[:, c0 : c1 + 1]], axis=1), 4)
+    return bowl
+
+
 def _tool(category: str, seed: int, solids: list[Solid]) -> PartLabelledObject:
     return assemble.tool(category, seed, solids)
 
@@ -195,20 +214,7 @@ def spoon(rng: np.random.Generator, seed: int) -> PartLabelledObject:
     u = (xs - x0) / bowl_len
     skew = 2.0 ** rng.uniform(-0.6, 0.6)  # the widest point nearer the tip or the handle
     w = np.maximum(bowl_w * np.clip(np.sin(np.pi * u**skew), 0, 1) ** rng.uniform(0.45, 0.8), 0.0015)
-    d = depth * (w / bowl_w) ** 1.5
-    k = 10
-    y = np.linspace(-1, 1, k)
-    upper = -d[:, None] * (1 - y**2)  # the inner (top) surface, rim at z = 0
-    ys = np.concatenate([y, y[::-1]])[None] * (w[:, None] / 2)
-    zs = np.concatenate([upper, upper[:, ::-1] - t], axis=1)
-    rings = x_rings(xs, np.stack([ys, zs], axis=-1))
-    bowl = loft(rings, HEAD)
-    # Collision: the curved shell cut across and along into small, nearly flat pieces, so the
-    # hulls do not fill the bowl's hollow.
-    top, bottom = rings[:, :k], rings[:, k:][:, ::-1]
-    cuts = np.linspace(0, k - 1, 5).round().astype(int)
-    for c0, c1 in zip(cuts[:-1], cuts[1:]):
-        bowl.pieces += chunk_hulls(np.concatenate([top[:, c0 : c1 + 1], bottom[:, c0 : c1 + 1]], axis=1), 4)
+    bowl = bowl_shell(xs, w, depth * (w / bowl_w) ** 1.5, t, 10)
 
     neck_w, end_w, t_handle = rng.uniform(0.004, 0.008), rng.uniform(0.01, 0.025), rng.uniform(0.002, 0.0045)
     rise = rng.uniform(0.0, 0.015)

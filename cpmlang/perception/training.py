@@ -174,6 +174,7 @@ def train_segmenter(
     balance: bool = True,
     anisotropic_scale: tuple[float, float] | None = None,
     splice: float = 0.0,
+    extra_clouds: str | Path | None = None,
 ) -> dict:
     """Train, evaluate and export the segmenter; returns the card's numbers.
 
@@ -192,10 +193,13 @@ def train_segmenter(
             another category's body (:mod:`cpmlang.perception.splicing`; as many are made as
             there are training tool clouds); 0 (the default): none. Recorded like
             ``anisotropic_scale``.
+        extra_clouds: a second cloud set (``DIR/clouds``) whose clouds of categories
+            ``data_dir`` lacks join the training set, test and held-out rules alike: the
+            segmenter-only tools of ``cpmlang data clouds --function-categories spatula ladle``.
     """
     import lightning as L
 
-    from cpmlang.data.clouds import load_clouds
+    from cpmlang.data.clouds import CloudSet, load_clouds
     from cpmlang.errors import CpmError
     from cpmlang.perception.segmenter import DEFAULT_DIRECTORY
     from cpmlang.training import build_trainer
@@ -211,6 +215,14 @@ def train_segmenter(
         anisotropic_scale = (low, high)
     L.seed_everything(seed, verbose=False)
     clouds = load_clouds(data_dir)
+    extra_categories: list[str] = []
+    if extra_clouds:
+        extra = load_clouds(extra_clouds)
+        new = ~np.isin(extra.categories, clouds.categories) & ~np.isin(extra.categories, list(holdout))
+        if not new.any():
+            raise CpmError(f"{extra_clouds}/clouds: no cloud of a category that {data_dir}/clouds lacks (or not held out)")
+        extra_categories = sorted(set(extra.categories[new].tolist()))
+        clouds = CloudSet.join([clouds, extra.select(new)])
     held = np.isin(clouds.categories, list(holdout))
     train = clouds.select((clouds.parts != "test") & ~held)
     test_seen = clouds.select((clouds.parts == "test") & ~held)
@@ -262,6 +274,8 @@ def train_segmenter(
         "anisotropic_scale": list(anisotropic_scale) if anisotropic_scale else None,
         "splice": splice,
         "spliced_clouds": int((categories == SPLICED).sum()),
+        "extra_clouds": str(extra_clouds) if extra_clouds else None,
+        "extra_categories": extra_categories,
         "loss_curve": model.loss_curve,
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in config.__dict__.items()},
     }
@@ -378,6 +392,8 @@ def _recipe_options(result: dict) -> list[str]:
             f"spliced tools (one tool's head on another category's body) {result['splice']:.0%} of the tool draws "
             f"({result['spliced_clouds']} made)"
         )
+    if result.get("extra_categories"):
+        options.append(f"clouds of {', '.join(result['extra_categories'])} added from {result['extra_clouds']}")
     return options
 
 

@@ -75,3 +75,16 @@ def test_clouds_beside_demonstrations_are_not_taken_for_a_task(clouds_dir):
         load_demonstrations(clouds_dir)
     with pytest.raises(CpmError, match="no dataset here"):
         dataset_statistics(clouds_dir)
+
+
+def test_function_categories_replace_the_tasks_and_are_kept_in_the_manifest(tmp_path):
+    plans = [plan_view(i, function_categories=("spatula", "ladle")) for i in range(40)]
+    assert {p.function_category for p in plans} == {"spatula", "ladle"}
+    assert all(p.anchor_category in get_task(p.task).anchor_categories for p in plans)
+    generate_clouds(2, tmp_path, shard_size=2, progress=False, function_categories=("spatula",))
+    clouds = load_clouds(tmp_path)
+    assert set(clouds.categories[clouds.roles == "function"]) == {"spatula"}
+    with pytest.raises(CpmError, match="function_categories"):
+        generate_clouds(2, tmp_path, shard_size=2, progress=False)
+    with pytest.raises(CpmError, match="unknown object category 'spatulaa'"):
+        generate_clouds(2, tmp_path / "other", shard_size=2, progress=False, function_categories=("spatulaa",))

@@ -36,6 +36,8 @@ SIZES = {
     "flashlight": [("length", 0.12, 0.25)],
     "scissors": [("length", 0.15, 0.22)],
     "can_opener": [("length", 0.15, 0.20)],
+    "spatula": [("length", 0.22, 0.32)],
+    "ladle": [("length", 0.24, 0.34)],
 }
 
 

@@ -246,3 +246,26 @@ def test_train_segmenter_cli_takes_the_recipe_options(data_dir, tmp_path, capsys
     assert "point_features must be a list of distinct names of axial, height, shape" in capsys.readouterr().err
     assert main([*args, "--anisotropic-scale", "1.2", "0.8"]) == 1
     assert "anisotropic_scale must be (low, high) with 0 < low <= high" in capsys.readouterr().err
+
+
+def test_extra_clouds_add_only_the_categories_the_data_lacks(data_dir, tmp_path):
+    from cpmlang.data.clouds import generate_clouds, load_clouds
+
+    extra = tmp_path / "wide"
+    generate_clouds(4, extra, shard_size=4, progress=False, function_categories=("spatula", "ladle"))
+    added = sorted(set(load_clouds(extra).categories) - set(load_clouds(data_dir).categories))
+    assert "spatula" in added or "ladle" in added
+    result = train_segmenter(
+        str(data_dir),
+        tmp_path / "seg",
+        max_steps=1,
+        batch_size=4,
+        config=TINY,
+        progress=False,
+        evaluate=False,
+        extra_clouds=extra,
+    )
+    assert result["extra_categories"] == added
+    assert f"clouds of {', '.join(added)} added from {extra}" in (tmp_path / "seg" / "README.md").read_text()
+    with pytest.raises(CpmError, match="no cloud of a category"):
+        train_segmenter(str(data_dir), tmp_path / "bad", max_steps=1, config=TINY, progress=False, extra_clouds=data_dir)
