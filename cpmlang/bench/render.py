@@ -280,9 +280,22 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
 
 
 def write_experiment_files(results: dict[str, dict], scale: Scale, out: Path, command: str | None) -> None:
-    """``<out>/experiments/<slug>.json``: each experiment's result, with its provenance."""
+    """``<out>/experiments/<slug>.json``: each experiment's result, with its provenance.
+
+    A file whose result is unchanged keeps the provenance it has: a staged run rewrites every
+    experiment of the report, and the command and commit of a file are those that computed it.
+    """
     from cpmlang.bench.report import provenance
 
     for result in results.values():
         path = out / "experiments" / f"{Experiment(result['task'], result['split'], result['method']).slug}.json"
-        atomic_write_text(path, json.dumps({"provenance": provenance(command), "scale": scale.name, **result}, indent=2) + "\n")
+        body = {"scale": scale.name, **result}
+        origin = provenance(command)
+        if path.exists():
+            try:
+                previous = json.loads(path.read_text())
+            except (OSError, ValueError):
+                previous = {}
+            if json.loads(json.dumps(body)) == {k: v for k, v in previous.items() if k != "provenance"}:
+                origin = previous.get("provenance", origin)
+        atomic_write_text(path, json.dumps({"provenance": origin, **body}, indent=2) + "\n")

@@ -273,3 +273,15 @@ def test_a_second_training_seed_is_its_own_training_and_row(smoke_data, tmp_path
     assert "### Training variance" in report and "| safe_place | fork |" in report
     (row,) = json.loads((tmp_path / "out" / "REPORT.json").read_text())["training_variance"]
     assert row["experiment"] == second.name and row["paired"]["verdict"] in ("ahead", "tie", "behind")
+
+
+def test_an_unchanged_experiment_file_keeps_the_provenance_that_computed_it(tmp_path):
+    from cpmlang.bench.render import write_experiment_files
+
+    result = {"task": "pour", "split": "category:mug", "method": "cpm", "score": 50.0, "per_case": [1.0, 2.0]}
+    write_experiment_files({"a": result}, SCALE, tmp_path, "stage 1")
+    (path,) = (tmp_path / "experiments").glob("*.json")
+    write_experiment_files({"a": dict(result)}, SCALE, tmp_path, "stage 2")
+    assert json.loads(path.read_text())["provenance"]["command"] == "stage 1"
+    write_experiment_files({"a": {**result, "score": 51.0}}, SCALE, tmp_path, "stage 3")
+    assert json.loads(path.read_text())["provenance"]["command"] == "stage 3"
