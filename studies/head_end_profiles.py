@@ -13,7 +13,10 @@ Protocol (fixed before the run):
   full-batch steps, weight decay 1e-3, seed 0;
 * **measure**: leave-one-category-out accuracy (trained on the other eight tool categories),
   per category; 0.5 is a coin, below 0.5 means the category's head sits where the other
-  categories' bodies do.
+  categories' bodies do;
+* **why** (a second table): per category, the share of its clouds whose head end (the last
+  third of the length) is wider, and higher, than its other end (the first third), from the
+  same profiles.
 
 With ``--extra DIR`` the tool clouds of ``DIR`` whose categories the renders lack (the
 segmenter-only spatula and ladle, ``cpmlang data clouds --function-categories spatula ladle``)
@@ -23,7 +26,8 @@ move a left-out fork or spoon? Its result is ``results/segmenter-head-end-wide.{
 Usage::
 
     python studies/head_end_profiles.py        # results/segmenter-head-end.{json,md}
-    python studies/head_end_profiles.py --extra data/clouds-wide-val
+    cpmlang data clouds --num 300 --seed 11 --function-categories spatula ladle --out data/wide-val
+    python studies/head_end_profiles.py --extra data/wide-val
 """
 
 from __future__ import annotations
@@ -111,6 +115,15 @@ def main() -> None:
             labels += [1.0, 0.0]
             categories += [category, category]
     x, y, categories = np.array(features), np.array(labels), np.array(categories)
+    ends = {}
+    third = BINS // 3
+    for category in sorted(set(categories)):
+        forward = x[(categories == category) & (y > 0.5), :-1].reshape(-1, 4, BINS)
+        width, height = forward[:, 0], forward[:, 3]
+        ends[category] = {
+            "head_end_wider": float((width[:, -third:].mean(1) > width[:, :third].mean(1)).mean()),
+            "head_end_higher": float((height[:, -third:].mean(1) > height[:, :third].mean(1)).mean()),
+        }
     rows = {}
     for category in sorted(seen):
         out = categories == category
@@ -140,9 +153,17 @@ def main() -> None:
     ]
     for category, row in rows.items():
         lines.append(f"| {category} | {row['clouds']} | {row['logistic']:.2f} | {row['hidden_layer']:.2f} |")
+    lines += [
+        "",
+        "Which end is wider and which is higher (share of a category's clouds; the head end is the last third of the length):",
+        "",
+        "| category | head end wider | head end higher |",
+        "|---|---:|---:|",
+        *(f"| {c} | {e['head_end_wider']:.2f} | {e['head_end_higher']:.2f} |" for c, e in ends.items()),
+    ]
     write_result(
         "segmenter-head-end-wide" if added else "segmenter-head-end",
-        {"renders": list(RENDERS), "extra": args.extra, "extra_categories": added, "bins": BINS, "categories": rows},
+        {"renders": list(RENDERS), "extra": args.extra, "extra_categories": added, "bins": BINS, "categories": rows, "ends": ends},
         "\n".join(lines),
         command="python studies/head_end_profiles.py " + " ".join(sys.argv[1:]),
     )
