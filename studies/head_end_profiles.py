@@ -163,7 +163,14 @@ def main() -> None:
     ]
     write_result(
         "segmenter-head-end-wide" if added else "segmenter-head-end",
-        {"renders": list(RENDERS), "extra": args.extra, "extra_categories": added, "bins": BINS, "categories": rows, "ends": ends},
+        {
+            "renders": list(RENDERS),
+            "extra": args.extra,
+            "extra_categories": added,
+            "bins": BINS,
+            "categories": rows,
+            "ends": ends,
+        },
         "\n".join(lines),
         command="python studies/head_end_profiles.py " + " ".join(sys.argv[1:]),
     )
