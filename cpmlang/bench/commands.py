@@ -92,7 +92,13 @@ def data_command(data_dir: str | Path, out_dir: str | Path | None) -> int:
 
 
 def segmenter_command(
-    data_dir: str, cache: str | None, max_steps: int, out_dir: str | None, compare: list[str] | None, val: str
+    data_dir: str,
+    cache: str | None,
+    max_steps: int,
+    out_dir: str | None,
+    compare: list[str] | None,
+    val: str,
+    extra_clouds: str | None = None,
 ) -> int:
     """``bench segmenter``: the held-out-group benchmark, or (``compare``) trained segmenters on a validation render."""
     from cpmlang.bench.segmenter import run_segmenter_benchmark
@@ -108,7 +114,9 @@ def segmenter_command(
         return 0
     from cpmlang.bench.segmenter import DEFAULT_CACHE
 
-    data = run_segmenter_benchmark(data_dir, cache or DEFAULT_CACHE, max_steps, out_dir=out_dir, log=_stderr)
+    data = run_segmenter_benchmark(
+        data_dir, cache or DEFAULT_CACHE, max_steps, out_dir=out_dir, log=_stderr, extra_clouds=extra_clouds
+    )
     for key, value in data["summary"].items():
         print(f"{key}: {'n/a' if value is None else round(value, 3)}")
     return 0

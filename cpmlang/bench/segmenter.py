@@ -39,21 +39,40 @@ def group_segmenter_folder(group: str, cache: str | Path = DEFAULT_CACHE) -> Pat
     return Path(cache) / group
 
 
+CLOCK_CAP_MINUTES = 120.0  # a held-out segmenter's safety net (the budget is its steps; reported when it binds)
+
+
 def ensure_group_segmenter(
-    group: str, data_dir: str, cache: str | Path = DEFAULT_CACHE, max_steps: int = 2000, log=None, config=None
+    group: str,
+    data_dir: str,
+    cache: str | Path = DEFAULT_CACHE,
+    max_steps: int = 2000,
+    log=None,
+    config=None,
+    extra_clouds: str | None = None,
 ) -> dict:
-    """The metrics of the segmenter that held ``group`` out, training it first if it is not cached."""
+    """The metrics of the segmenter that held ``group`` out, training it first if it is not
+    cached with this budget and these extra clouds (``train_segmenter``'s ``extra_clouds``)."""
     from cpmlang.perception.training import train_segmenter
 
     folder = group_segmenter_folder(group, cache)
     metrics = folder / "metrics.json"
     if metrics.exists():
         result = json.loads(metrics.read_text())
-        if result.get("max_steps") == max_steps:
+        if result.get("max_steps") == max_steps and result.get("extra_clouds") == (str(extra_clouds) if extra_clouds else None):
             return result
     if log:
         log(f"training the segmenter that holds out {', '.join(HOLDOUT_GROUPS[group])} ({max_steps} steps) -> {folder}")
-    return train_segmenter(data_dir, folder, HOLDOUT_GROUPS[group], max_steps=max_steps, config=config, progress=False)
+    return train_segmenter(
+        data_dir,
+        folder,
+        HOLDOUT_GROUPS[group],
+        max_steps=max_steps,
+        max_time_minutes=CLOCK_CAP_MINUTES,
+        config=config,
+        progress=False,
+        extra_clouds=extra_clouds,
+    )
 
 
 def load_group_segmenter(category: str, cache: str | Path = DEFAULT_CACHE):
@@ -117,6 +136,7 @@ def run_segmenter_benchmark(
     out_dir=None,
     log=None,
     config=None,
+    extra_clouds: str | None = None,
 ) -> dict:
     """Train (or reuse) the held-out-group segmenters and write ``results/segmenter.{json,md}``."""
     from cpmlang.bench.report import write_result
@@ -130,7 +150,9 @@ def run_segmenter_benchmark(
     if not (shipped_folder / "metrics.json").exists():
         raise CpmError(f"{shipped_folder}/metrics.json: no measured segmenter; train it with `cpmlang train segmenter`")
     shipped_result = json.loads((shipped_folder / "metrics.json").read_text())
-    groups = {group: ensure_group_segmenter(group, data_dir, cache, max_steps, log, config) for group in HOLDOUT_GROUPS}
+    groups = {
+        group: ensure_group_segmenter(group, data_dir, cache, max_steps, log, config, extra_clouds) for group in HOLDOUT_GROUPS
+    }
     # Measured here, not read from the training runs' metrics, so the report follows the
     # inference code of this commit.
     clouds = load_clouds(data_dir)
@@ -157,6 +179,7 @@ def run_segmenter_benchmark(
             "data": f"{data_dir}/clouds",
             "max_steps": max_steps,
             "groups": {g: list(c) for g, c in HOLDOUT_GROUPS.items()},
+            "extra_clouds": extra_clouds,
         },
         "shipped": {
             k: shipped_result.get(k)
@@ -190,7 +213,12 @@ def run_segmenter_benchmark(
         },
     }
     write_result(
-        "segmenter", data, _markdown(data), out_dir, command=f"cpmlang bench segmenter --data {data_dir} --max-steps {max_steps}"
+        "segmenter",
+        data,
+        _markdown(data),
+        out_dir,
+        command=f"cpmlang bench segmenter --data {data_dir} --max-steps {max_steps}"
+        + (f" --extra-clouds {extra_clouds}" if extra_clouds else ""),
     )
     return data
 
@@ -206,6 +234,13 @@ def _markdown(data: dict) -> str:
         "Protocol (fixed before the run):",
         "",
         *protocol_bullets(__doc__, "Protocol (fixed before the run):"),
+        *(
+            [
+                f"- **extra clouds**: the held-out segmenters also trained on the clouds of `{extra}` whose categories `DIR/clouds` lacks"
+            ]
+            if (extra := data["protocol"].get("extra_clouds"))
+            else []
+        ),
         "",
         "| measure | value | target |",
         "|---|---:|---:|",

@@ -152,6 +152,12 @@ def register(subparsers) -> None:
         help="instead: score these trained segmenters on --val clouds (results/segmenter-val.md)",
     )
     segmenter.add_argument("--val", default="data/val", help="with --compare: a validation render (default data/val)")
+    segmenter.add_argument(
+        "--extra-clouds",
+        default=None,
+        metavar="DIR",
+        help="train the held-out segmenters with DIR/clouds' categories added (`train segmenter --extra-clouds`)",
+    )
     segmenter.add_argument("--out", default=None)
     segmenter.set_defaults(func=_segmenter)
 
@@ -407,7 +413,7 @@ def _primitives(args) -> int:
 def _segmenter(args) -> int:
     from cpmlang.bench.commands import segmenter_command
 
-    return segmenter_command(args.data, args.cache, args.max_steps, args.out, args.compare, args.val)
+    return segmenter_command(args.data, args.cache, args.max_steps, args.out, args.compare, args.val, args.extra_clouds)
 
 
 def _gates(args) -> int:
