@@ -77,6 +77,16 @@ def test_segmenter_benchmark_trains_each_group_once_and_reports(data_dir, tmp_pa
     report = (tmp_path / "out" / "segmenter.md").read_text()
     assert "held-out categories" in report and "Protocol" in report
     load_group_segmenter("fork", cache)
+    extra = tmp_path / "wide"
+    generate_clouds(4, extra, shard_size=4, progress=False, function_categories=("spatula", "ladle"))
+    run_segmenter_benchmark(
+        str(data_dir), cache, max_steps=2, shipped=shipped, out_dir=tmp_path / "out", config=TINY, extra_clouds=str(extra)
+    )
+    for group in HOLDOUT_GROUPS:  # other training data: each group retrained, and says so
+        metrics = json.loads((cache / group / "metrics.json").read_text())
+        assert metrics["extra_clouds"] == str(extra) and metrics["extra_categories"]
+        assert (cache / group / "metrics.json").stat().st_mtime_ns != stamps[group]
+    assert f"trained on the clouds of `{extra}`" in (tmp_path / "out" / "segmenter.md").read_text()
 
 
 def test_recipes_are_compared_on_validation_clouds(data_dir, tmp_path):
