@@ -18,6 +18,10 @@ Protocol (fixed before the run):
   also measured with the network's own handle (``handle_rule=None``), so the report shows what
   the handle rule (``results/segmenter-handle-rule-round2.md``, chosen on validation clouds)
   changes.
+
+Length (~340 lines, over the project's ~300): the benchmark's training of the held-out
+segmenters, its measures and its report, and the validation comparison of trained segmenters
+(``--compare``), which shares the measures.
 """
 
 from __future__ import annotations
