@@ -19,7 +19,9 @@ Protocol (fixed before the run):
   alone, the score ``cpmlang eval`` gives) as a paired difference per case with its interval;
   the same for the rank 0 of ``cpmlang run --robot`` (the sampler's first executable sample:
   what a user of ``--robot`` is given), on which issue 17's targets are read; seconds per
-  execution (median) in one process;
+  execution (median, wall clock) in one process, and the CPU seconds of an executed sample
+  (median; planning, physics and scoring), the timing target's measure, which a loaded
+  machine does not inflate;
 * **videos**: per task, the first executed success and the first failure seen in physics (an
   executed sample that fails its task, or F slipping or dropped, or the arm hitting A while
   moving), in ``<out>/robot/``.
@@ -130,13 +132,18 @@ def run_robot_benchmark(
 
 
 def _compact(row: dict) -> dict:
-    keys = ("rank", "outcome", "message", "waypoint", "score", "success", "teleported_score", "seconds")
+    keys = ("rank", "outcome", "message", "waypoint", "score", "success", "teleported_score", "seconds", "cpu_seconds")
     return {
         "index": row["index"],
         "function": row["function"],
         "anchor": row["anchor"],
-        "executions": [{k: e[k] for k in keys} for e in row["executions"]],
+        "executions": [{k: e.get(k) for k in keys} for e in row["executions"]],
     }
+
+
+def _cpu(summary: dict) -> str:
+    value = summary.get("cpu_seconds_executed_median")
+    return "n/a" if value is None else f"{value:.1f}"
 
 
 def _summarise(rows: list[dict]) -> dict:
@@ -171,6 +178,12 @@ def _summarise(rows: list[dict]) -> dict:
         "outcomes": outcomes,
         "seconds_median": float(np.median(seconds)),
         "seconds_executed_median": float(np.median([sum(e["seconds"].values()) for e in executed])) if executed else None,
+        # The target's measure (seconds of CPU): unlike the wall clock it does not grow with the load.
+        "cpu_seconds_executed_median": (
+            float(np.median([sum(e["cpu_seconds"].values()) for e in timed]))
+            if (timed := [e for e in executed if e.get("cpu_seconds")])
+            else None
+        ),
     }
     if executed:
         summary |= {
@@ -242,8 +255,9 @@ def _markdown(data: dict) -> str:
     lines = protocol_header("CPM's trajectories on a simulated Franka Panda", sys.modules[__name__], "Per-case results")
     lines += [
         "",
-        "| task | cases | samples | executable | rank 0 executable | executed score | teleported score | executed - teleported | s per execution (median) |",
-        "|---|---:|---:|---|---|---:|---:|---|---:|",
+        "| task | cases | samples | executable | rank 0 executable | executed score | teleported score | executed - teleported "
+        "| s per execution (median) | CPU s per executed sample (median) |",
+        "|---|---:|---:|---|---|---:|---:|---|---:|---:|",
     ]
     for name, entry in data["tasks"].items():
         s = entry["summary"]
@@ -252,7 +266,7 @@ def _markdown(data: dict) -> str:
         difference = f"{_interval(s, 'difference', percent=False)} ({s['difference_verdict']})" if "difference" in s else "n/a"
         lines.append(
             f"| {name} | {s['cases']} | {s['executions']} | {_interval(s, 'executable')} | {_interval(s, 'rank0_executable')} | "
-            f"{executed} | {teleported} | {difference} | {s['seconds_median']:.1f} |"
+            f"{executed} | {teleported} | {difference} | {s['seconds_median']:.1f} | {_cpu(s)} |"
         )
     lines += [
         "",

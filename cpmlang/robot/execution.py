@@ -50,7 +50,9 @@ HOLDS = ("friction", "constraint")
 
 @dataclass
 class Execution:
-    """How one trajectory went on the arm (module docstring); ``seconds`` per stage."""
+    """How one trajectory went on the arm (module docstring); ``seconds`` per stage, wall clock
+    and (``cpu_seconds``) this process's CPU time: on a loaded machine the wall clock grows, the
+    CPU time does not."""
 
     outcome: str
     message: str
@@ -62,6 +64,7 @@ class Execution:
     base: list | None = None
     details: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
+    cpu_seconds: dict = field(default_factory=dict)
 
     @property
     def executable(self) -> bool:
@@ -79,15 +82,20 @@ class Execution:
 
 
 class _Clock:
+    """Seconds per stage, wall clock and CPU."""
+
     def __init__(self):
         self.seconds: dict[str, float] = {}
-        self._start = time.perf_counter()
+        self.cpu_seconds: dict[str, float] = {}
+        self._start, self._cpu_start = time.perf_counter(), time.process_time()
 
-    def lap(self, name: str) -> dict[str, float]:
-        now = time.perf_counter()
+    def lap(self, name: str) -> dict[str, dict[str, float]]:
+        """End stage ``name``: the ``seconds`` and ``cpu_seconds`` of an :class:`Execution` so far."""
+        now, cpu = time.perf_counter(), time.process_time()
         self.seconds[name] = round(now - self._start, 3)
-        self._start = now
-        return dict(self.seconds)
+        self.cpu_seconds[name] = round(cpu - self._cpu_start, 3)
+        self._start, self._cpu_start = now, cpu
+        return {"seconds": dict(self.seconds), "cpu_seconds": dict(self.cpu_seconds)}
 
 
 def execute_trajectory(
@@ -136,7 +144,7 @@ def execute_trajectory(
             why = ", ".join(f"{count} collide with {what}" for what, count in rejected.items() if count) or "none found"
             message = f"no grasp: of {len(candidates)} candidates on the parts F may be held by, {why}"
             return Execution(
-                "no_grasp", message, details={"candidates": len(candidates), "rejected": rejected}, seconds=clock.lap("planning")
+                "no_grasp", message, details={"candidates": len(candidates), "rejected": rejected}, **clock.lap("planning")
             )
         bases = [base] if base is not None else viable_bases(world, scene, poses, grasps)
         failures, plan = [], None
@@ -155,8 +163,8 @@ def execute_trajectory(
                 break
         if not failures and plan is None:
             message = "no base position around the scene reaches a grasp at the table pose and at every key pose"
-            return Execution("unreachable", message, 0, details={"grasps": len(grasps)}, seconds=clock.lap("planning"))
-    seconds = clock.lap("planning")
+            return Execution("unreachable", message, 0, details={"grasps": len(grasps)}, **clock.lap("planning"))
+    planned = clock.lap("planning")
     where = {"base": np.round(base, 6).tolist()}
     if plan is None:
         farthest = max(failures, key=lambda f: -1 if f.waypoint is None else f.waypoint)
@@ -166,13 +174,13 @@ def execute_trajectory(
             farthest.waypoint,
             **where,
             details={"grasps_tried": len(failures)},
-            seconds=seconds,
+            **planned,
         )
     where["grasp"] = plan.grasp.to_dict()
     try:
         executed_poses, physics = run_physics(simulator, plan, base, object_kind(simulator.function), hold, video)
     except PlanFailure as failure:
-        return Execution(failure.outcome, failure.message, failure.waypoint, **where, seconds=clock.lap("physics"))
+        return Execution(failure.outcome, failure.message, failure.waypoint, **where, **clock.lap("physics"))
     clock.lap("physics")
     executed, teleported = score_on(simulator, task, executed_poses), score_on(simulator, task, poses)
     return Execution(
@@ -183,7 +191,7 @@ def execute_trajectory(
         teleported_score=teleported.score,
         **where,
         details={"executed": executed.details, "executed_poses": np.round(executed_poses, 6).tolist(), **physics},
-        seconds=clock.lap("scoring"),
+        **clock.lap("scoring"),
     )
 
 

@@ -52,8 +52,10 @@ def test_the_same_seed_gives_the_same_execution(pour_case, pour_execution):
     scene, poses = pour_case
     again = execute_trajectory(scene, poses, "pour", seed=0)
     first, second = pour_execution.to_dict(), again.to_dict()
-    first.pop("seconds"), second.pop("seconds")
+    first.pop("seconds"), second.pop("seconds"), first.pop("cpu_seconds"), second.pop("cpu_seconds")
     assert first == second
+    assert set(again.cpu_seconds) == set(again.seconds) == {"planning", "physics", "scoring"}
+    assert 0 < sum(again.cpu_seconds.values())
 
 
 def test_an_unreachable_trajectory_names_its_waypoint(pour_case):
