@@ -269,3 +269,7 @@ def test_extra_clouds_add_only_the_categories_the_data_lacks(data_dir, tmp_path)
     assert f"clouds of {', '.join(added)} added from {extra}" in (tmp_path / "seg" / "README.md").read_text()
     with pytest.raises(CpmError, match="no cloud of a category"):
         train_segmenter(str(data_dir), tmp_path / "bad", max_steps=1, config=TINY, progress=False, extra_clouds=data_dir)
+    with pytest.raises(CpmError, match="--function-categories spatula ladle --out .*missing"):
+        train_segmenter(
+            str(data_dir), tmp_path / "bad", max_steps=1, config=TINY, progress=False, extra_clouds=tmp_path / "missing"
+        )
