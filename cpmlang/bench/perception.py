@@ -5,7 +5,6 @@ its seeds) are run through ``cpmlang run``'s pipeline under four conditions: the
 true part masks; masks predicted by a segmenter; true masks on a cloud rendered with depth
 noise and point dropout; and predicted masks on that noisy cloud. Every sample is simulated and
 scored. The cases are the sampler benchmark's seed-0 draw (:func:`cpmlang.bench.sampler.cases`).
-
 Which segmenter, so that no number leaks:
 
 * ``instance`` (default): the shipped primitives and the shipped segmenter on the instance
@@ -255,6 +254,8 @@ def run_perception_benchmark(
         )
     else:
         raise CpmError(f"unknown perception setting {setting!r}; expected 'instance' or 'category'")
+    held = f" --segmenters {segmenter_cache}" if Path(segmenter_cache) != Path(DEFAULT_CACHE) else ""
+    command += "".join(f" --{t.replace('safe_', '')}-cases {n}" for t, n in (cases or {}).items()) + held
     if tasks is not None and set(tasks) != {"pour", "safe_place"}:
         name += "-" + "-".join(tasks)
         command += " --tasks " + " ".join(tasks)

@@ -222,6 +222,7 @@ def run_segmenter_benchmark(
         _markdown(data),
         out_dir,
         command=f"cpmlang bench segmenter --data {data_dir} --max-steps {max_steps}"
+        + (f" --cache {cache}" if Path(cache) != Path(DEFAULT_CACHE) else "")
         + (f" --extra-clouds {extra_clouds}" if extra_clouds else ""),
     )
     return data
