@@ -99,6 +99,7 @@ def segmenter_command(
     compare: list[str] | None,
     val: str,
     extra_clouds: str | None = None,
+    force: bool = False,
 ) -> int:
     """``bench segmenter``: the held-out-group benchmark, or (``compare``) trained segmenters on a validation render."""
     from cpmlang.bench.segmenter import run_segmenter_benchmark
@@ -115,7 +116,7 @@ def segmenter_command(
     from cpmlang.bench.segmenter import DEFAULT_CACHE
 
     data = run_segmenter_benchmark(
-        data_dir, cache or DEFAULT_CACHE, max_steps, out_dir=out_dir, log=_stderr, extra_clouds=extra_clouds
+        data_dir, cache or DEFAULT_CACHE, max_steps, out_dir=out_dir, log=_stderr, extra_clouds=extra_clouds, force=force
     )
     for key, value in data["summary"].items():
         print(f"{key}: {'n/a' if value is None else round(value, 3)}")

@@ -19,7 +19,7 @@ Protocol (fixed before the run):
   the handle rule (``results/segmenter-handle-rule-round2.md``, chosen on validation clouds)
   changes.
 
-Length (~340 lines, over the project's ~300): the benchmark's training of the held-out
+Length (~360 lines, over the project's ~300): the benchmark's training of the held-out
 segmenters, its measures and its report, and the validation comparison of trained segmenters
 (``--compare``), which shares the measures.
 """
@@ -54,17 +54,31 @@ def ensure_group_segmenter(
     log=None,
     config=None,
     extra_clouds: str | None = None,
+    force: bool = False,
 ) -> dict:
     """The metrics of the segmenter that held ``group`` out, training it first if it is not
-    cached with this budget and these extra clouds (``train_segmenter``'s ``extra_clouds``)."""
+    cached with this budget and these extra clouds (``train_segmenter``'s ``extra_clouds``).
+
+    Raises:
+        CpmError: the cache is the shipped one, its segmenter was trained otherwise and
+            ``force`` is false (the shipped weights are never replaced by accident).
+    """
+    from cpmlang.errors import CpmError
     from cpmlang.perception.training import train_segmenter
 
     folder = group_segmenter_folder(group, cache)
     metrics = folder / "metrics.json"
+    extra = str(extra_clouds) if extra_clouds else None
     if metrics.exists():
         result = json.loads(metrics.read_text())
-        if result.get("max_steps") == max_steps and result.get("extra_clouds") == (str(extra_clouds) if extra_clouds else None):
+        if result.get("max_steps") == max_steps and result.get("extra_clouds") == extra:
             return result
+        if Path(cache).resolve() == DEFAULT_CACHE.resolve() and not force:
+            raise CpmError(
+                f"{folder}: the shipped held-out segmenter was trained with {result.get('max_steps')} steps and extra "
+                f"clouds {result.get('extra_clouds')}, this run asks for {max_steps} and {extra}; pass --force to retrain "
+                "the shipped weights, or --cache DIR to train elsewhere"
+            )
     if log:
         log(f"training the segmenter that holds out {', '.join(HOLDOUT_GROUPS[group])} ({max_steps} steps) -> {folder}")
     return train_segmenter(
@@ -141,8 +155,10 @@ def run_segmenter_benchmark(
     log=None,
     config=None,
     extra_clouds: str | None = None,
+    force: bool = False,
 ) -> dict:
-    """Train (or reuse) the held-out-group segmenters and write ``results/segmenter.{json,md}``."""
+    """Train (or reuse) the held-out-group segmenters and write ``results/segmenter.{json,md}``
+    (``force``: :func:`ensure_group_segmenter`'s)."""
     from cpmlang.bench.report import write_result
     from cpmlang.data.clouds import load_clouds
     from cpmlang.errors import CpmError
@@ -155,7 +171,8 @@ def run_segmenter_benchmark(
         raise CpmError(f"{shipped_folder}/metrics.json: no measured segmenter; train it with `cpmlang train segmenter`")
     shipped_result = json.loads((shipped_folder / "metrics.json").read_text())
     groups = {
-        group: ensure_group_segmenter(group, data_dir, cache, max_steps, log, config, extra_clouds) for group in HOLDOUT_GROUPS
+        group: ensure_group_segmenter(group, data_dir, cache, max_steps, log, config, extra_clouds, force)
+        for group in HOLDOUT_GROUPS
     }
     # Measured here, not read from the training runs' metrics, so the report follows the
     # inference code of this commit.

@@ -158,6 +158,9 @@ def register(subparsers) -> None:
         metavar="DIR",
         help="train the held-out segmenters with DIR/clouds' categories added (`train segmenter --extra-clouds`)",
     )
+    segmenter.add_argument(
+        "--force", action="store_true", help="allow retraining the shipped held-out segmenters (weights/segmenter-held-out)"
+    )
     segmenter.add_argument("--out", default=None)
     segmenter.set_defaults(func=_segmenter)
 
@@ -413,7 +416,9 @@ def _primitives(args) -> int:
 def _segmenter(args) -> int:
     from cpmlang.bench.commands import segmenter_command
 
-    return segmenter_command(args.data, args.cache, args.max_steps, args.out, args.compare, args.val, args.extra_clouds)
+    return segmenter_command(
+        args.data, args.cache, args.max_steps, args.out, args.compare, args.val, args.extra_clouds, args.force
+    )
 
 
 def _gates(args) -> int:

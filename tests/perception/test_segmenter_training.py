@@ -107,3 +107,12 @@ def test_recipes_are_compared_on_validation_clouds(data_dir, tmp_path):
     )
     assert [row["rules"] for row in data["segmenters"].values()][: len(POST_PROCESSING)] == list(POST_PROCESSING.values())
     assert "no test cloud is used" in (tmp_path / "out" / "segmenter-val.md").read_text()
+
+
+def test_the_shipped_held_out_segmenters_are_not_retrained_by_accident(tmp_path):
+    from cpmlang.bench.segmenter import DEFAULT_CACHE, ensure_group_segmenter
+
+    before = (DEFAULT_CACHE / "fork-mug" / "model.safetensors").read_bytes()
+    with pytest.raises(CpmError, match="pass --force to retrain the shipped weights"):
+        ensure_group_segmenter("fork-mug", str(tmp_path), DEFAULT_CACHE, max_steps=3)
+    assert (DEFAULT_CACHE / "fork-mug" / "model.safetensors").read_bytes() == before
