@@ -5,7 +5,9 @@ more tools whose head is the wide end. Of the nine task tools only the fork and 
 one; the pen, screwdriver, marker and knife put a narrow or thin head at the end opposite a
 thick handle, and a segmenter trained with the fork (or spoon) held out learns "the wide end is
 the body" (``results/segmenter-head-end.md``). ``cpmlang data clouds --function-categories
-spatula ladle`` renders them into a segmenter cloud set of their own.
+spatula ladle`` renders them into a segmenter cloud set of their own. Added to training they
+helped the validation categories and hurt the test groups (an unseen pan taken for one of
+them, ``results/segmenter-held-out-wide-tools.md``), so no shipped segmenter uses them.
 
 Both are built like the tools of :mod:`cpmlang.objects.tools`: along x, head towards +x, a flat
 handle rising to a head that lies on the table.

@@ -217,12 +217,13 @@ def train_segmenter(
     clouds = load_clouds(data_dir)
     extra_categories: list[str] = []
     if extra_clouds:
-        if not any((Path(extra_clouds) / "clouds").glob("shard-*.npz")):
+        try:
+            extra = load_clouds(extra_clouds)
+        except CpmError:  # its message would give the command for the main set's clouds
             raise CpmError(
                 f"{extra_clouds}/clouds: no extra clouds; render the wide-headed tools with `cpmlang data clouds --num 800 "
                 f"--seed 21 --function-categories spatula ladle --out {extra_clouds}`"
-            )
-        extra = load_clouds(extra_clouds)
+            ) from None
         new = ~np.isin(extra.categories, clouds.categories) & ~np.isin(extra.categories, list(holdout))
         if not new.any():
             raise CpmError(f"{extra_clouds}/clouds: no cloud of a category that {data_dir}/clouds lacks (or not held out)")
