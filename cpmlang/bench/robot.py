@@ -69,11 +69,14 @@ def _run_case(task, graph, primitives, index: int, scene, samples: int, hold: st
     return {"index": index, "executions": executions, "poses": poses.tolist()}  # full precision: the videos re-execute them
 
 
+DEFAULT_CACHE = "runs/robot"
+
+
 def run_robot_benchmark(
     cases: dict[str, int],
     samples: int = 5,
     out_dir=None,
-    cache: str | Path = "runs/robot",
+    cache: str | Path = DEFAULT_CACHE,
     log: Callable[[str], None] | None = None,
     hold: str = "friction",
 ) -> dict:
@@ -94,6 +97,7 @@ def run_robot_benchmark(
     from cpmlang.paths import results_dir
     from cpmlang.tasks import get_task, load_task_skill
 
+    command = _command(cases, samples, out_dir, cache, hold)
     out = Path(out_dir) if out_dir else results_dir()
     report = "robot" if hold == "friction" else f"robot-{hold}"
     cache = Path(cache) if hold == "friction" else Path(f"{cache}-{hold}")
@@ -123,12 +127,21 @@ def run_robot_benchmark(
         "tasks": {n: {"summary": t["summary"], "videos": t["videos"]} for n, t in per_task.items()},
     }
     data["per_case"] = {n: [_compact(row) for row in t["cases"]] for n, t in per_task.items()}
-    command = f"cpmlang bench robot --pour-cases {cases.get('pour', 0)} --safe-place-cases {cases.get('safe_place', 0)} --samples {samples}"
-    if hold != "friction":
-        command += f" --hold {hold}"
     data["hold"] = hold
     write_result(report, data, _markdown(data), out, command=command)
     return data
+
+
+def _command(cases: dict[str, int], samples: int, out_dir, cache, hold: str) -> str:
+    """The command line that reruns this benchmark, non-default folders included."""
+    command = f"cpmlang bench robot --pour-cases {cases.get('pour', 0)} --safe-place-cases {cases.get('safe_place', 0)} --samples {samples}"
+    if hold != "friction":
+        command += f" --hold {hold}"
+    if Path(cache) != Path(DEFAULT_CACHE):
+        command += f" --cache {cache}"
+    if out_dir is not None:
+        command += f" --out {out_dir}"
+    return command
 
 
 def _compact(row: dict) -> dict:

@@ -6,6 +6,7 @@ each verb's parser is a few lines, and the verbs call into cpmlang.bench.
 
 from __future__ import annotations
 
+from cpmlang.bench.robot import DEFAULT_CACHE as ROBOT_CACHE
 from cpmlang.cli.arguments import non_negative_int, positive_int
 from cpmlang.models.sampling import SAMPLERS
 from cpmlang.tasks import task_names
@@ -30,7 +31,7 @@ def register(subparsers) -> None:
     robot.add_argument("--pour-cases", type=non_negative_int, default=10)
     robot.add_argument("--safe-place-cases", type=non_negative_int, default=10)
     robot.add_argument("--samples", type=positive_int, default=5)
-    robot.add_argument("--cache", default="runs/robot", help="per-case results, so a killed run resumes")
+    robot.add_argument("--cache", default=ROBOT_CACHE, help="per-case results, so a killed run resumes")
     robot.add_argument(
         "--hold",
         choices=("friction", "constraint"),

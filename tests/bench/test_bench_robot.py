@@ -16,7 +16,10 @@ def test_bench_robot_writes_its_report_and_resumes(tmp_path):
     assert sum(summary["outcomes"].values()) == 1
     assert 0.0 <= summary["executable"] <= 1.0
     report = json.loads((out / "robot.json").read_text())
-    assert report["provenance"]["command"].startswith("cpmlang bench robot")
+    assert (
+        report["provenance"]["command"]
+        == f"cpmlang bench robot --pour-cases 1 --safe-place-cases 0 --samples 1 --cache {cache} --out {out}"
+    )
     assert "| pour | 1 | 1 |" in (out / "robot.md").read_text()
     assert len(list(cache.glob("pour-*.json"))) == 1
     # A rerun reads the cached case instead of executing it again.
@@ -25,3 +28,12 @@ def test_bench_robot_writes_its_report_and_resumes(tmp_path):
     )
     again = run_robot_benchmark({"pour": 1}, samples=1, out_dir=out, cache=cache)
     assert again["tasks"]["pour"]["summary"] == summary
+
+
+def test_bench_robot_command_names_only_non_default_folders():
+    from cpmlang.bench.robot import DEFAULT_CACHE, _command
+
+    cases = {"pour": 20, "safe_place": 20}
+    base = "cpmlang bench robot --pour-cases 20 --safe-place-cases 20 --samples 5"
+    assert _command(cases, 5, None, DEFAULT_CACHE, "friction") == base
+    assert _command(cases, 5, "res", "c", "constraint") == base + " --hold constraint --cache c --out res"
