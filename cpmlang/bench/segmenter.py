@@ -57,11 +57,12 @@ def ensure_group_segmenter(
     force: bool = False,
 ) -> dict:
     """The metrics of the segmenter that held ``group`` out, training it first if it is not
-    cached with this budget and these extra clouds (``train_segmenter``'s ``extra_clouds``).
+    cached with this budget and these extra clouds (``train_segmenter``'s ``extra_clouds``), or
+    if its cached training stopped on the clock cap before the budget.
 
     Raises:
-        CpmError: the cache is the shipped one, its segmenter was trained otherwise and
-            ``force`` is false (the shipped weights are never replaced by accident).
+        CpmError: the cache is the shipped one, its segmenter was trained otherwise or short of
+            the budget, and ``force`` is false (the shipped weights are never replaced by accident).
     """
     from cpmlang.errors import CpmError
     from cpmlang.perception.training import train_segmenter
@@ -71,12 +72,19 @@ def ensure_group_segmenter(
     extra = str(extra_clouds) if extra_clouds else None
     if metrics.exists():
         result = json.loads(metrics.read_text())
-        if result.get("max_steps") == max_steps and result.get("extra_clouds") == extra:
+        same = result.get("max_steps") == max_steps and result.get("extra_clouds") == extra
+        # A training the clock cap stopped short of its budget is not this budget's segmenter.
+        if same and result.get("steps", max_steps) >= max_steps:
             return result
         if Path(cache).resolve() == DEFAULT_CACHE.resolve() and not force:
+            trained = (
+                f"stopped by the clock cap at {result.get('steps')} of its {max_steps} steps"
+                if same
+                else f"was trained with {result.get('max_steps')} steps and extra clouds {result.get('extra_clouds')}, "
+                f"this run asks for {max_steps} and {extra}"
+            )
             raise CpmError(
-                f"{folder}: the shipped held-out segmenter was trained with {result.get('max_steps')} steps and extra "
-                f"clouds {result.get('extra_clouds')}, this run asks for {max_steps} and {extra}; pass --force to retrain "
+                f"{folder}: the shipped held-out segmenter {trained}; pass --force to retrain "
                 "the shipped weights, or --cache DIR to train elsewhere"
             )
     if log:

@@ -116,3 +116,22 @@ def test_the_shipped_held_out_segmenters_are_not_retrained_by_accident(tmp_path)
     with pytest.raises(CpmError, match="pass --force to retrain the shipped weights"):
         ensure_group_segmenter("fork-mug", str(tmp_path), DEFAULT_CACHE, max_steps=3)
     assert (DEFAULT_CACHE / "fork-mug" / "model.safetensors").read_bytes() == before
+
+
+def test_a_held_out_segmenter_short_of_its_budget_is_retrained(data_dir, tmp_path, monkeypatch):
+    import cpmlang.bench.segmenter as bench_segmenter
+    from cpmlang.bench.segmenter import ensure_group_segmenter, group_segmenter_folder
+
+    shipped = tmp_path / "shipped"
+    folder = group_segmenter_folder("fork-mug", shipped)
+    folder.mkdir(parents=True)
+    # As the clock cap leaves it: the budget recorded, fewer steps reached.
+    (folder / "metrics.json").write_text(json.dumps({"steps": 1, "max_steps": 2, "clock_cap_bound": True, "extra_clouds": None}))
+    monkeypatch.setattr(bench_segmenter, "DEFAULT_CACHE", shipped)
+    with pytest.raises(CpmError, match="stopped by the clock cap at 1 of its 2 steps"):
+        ensure_group_segmenter("fork-mug", str(data_dir), shipped, max_steps=2, config=TINY)
+    result = ensure_group_segmenter("fork-mug", str(data_dir), shipped, max_steps=2, config=TINY, force=True)
+    assert result["steps"] == 2 and json.loads((folder / "metrics.json").read_text())["steps"] == 2
+    # Now it is this budget's segmenter: read back, not trained again.
+    (folder / "model.safetensors").unlink()
+    assert ensure_group_segmenter("fork-mug", str(data_dir), shipped, max_steps=2, config=TINY)["steps"] == 2
