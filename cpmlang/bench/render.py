@@ -1,5 +1,14 @@
 """Rendering the benchmark's report: markdown tables beside the paper's numbers, bar plots of
-the per-category scores, ``REPORT.md`` and ``REPORT.json``, and one JSON per experiment."""
+the per-category scores, ``REPORT.md`` and ``REPORT.json``, and one JSON per experiment.
+
+A report may also carry a second sampler's table 2 (:func:`sampler_beside_lines`): the same
+trainings, test cases and sample seeds evaluated with another sampler (``bench tables
+--sampler ddpm --out DIR``), read from that run's ``REPORT.json`` (``bench tables --beside DIR``).
+
+Length (~360 lines, over the project's ~300): every section of the one report (tables, paired
+differences, training variance, the second sampler, costs) is rendered here, from the same
+aggregates.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +24,7 @@ from cpmlang.bench.paper_numbers import paper_value
 from cpmlang.bench.scales import Scale
 from cpmlang.files import atomic_write_text
 
-__all__ = ["plot_categories", "render_table", "write_experiment_files", "write_report"]
+__all__ = ["load_beside", "plot_categories", "render_table", "sampler_beside_lines", "write_experiment_files", "write_report"]
 
 
 def _fmt(mean, std=None, interval=None) -> str:
@@ -161,6 +170,78 @@ def _variance_lines(results: dict[str, dict], scale: Scale) -> tuple[list[str], 
     return lines + [""], data
 
 
+def sampler_label(scale: Scale) -> str:
+    """The diffusion sampler a scale's evaluations use, as the report names it (``ddpm-fast``)."""
+    return scale.sampler + (f"-{scale.sampler_steps}" if scale.sampler_steps else "")
+
+
+def load_beside(folder: str | Path) -> dict:
+    """Another run's ``REPORT.json`` for :func:`sampler_beside_lines`: ``{"sampler", "scale",
+    "experiments", "folder"}``.
+
+    Raises:
+        CpmError: the folder has no readable ``REPORT.json``, or it names no sampler.
+    """
+    from cpmlang.errors import CpmError
+
+    path = Path(folder) / "REPORT.json"
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CpmError(f"{path}: expected the REPORT.json of a `bench tables --sampler ...` run ({error})") from None
+    if not report.get("sampler"):
+        raise CpmError(f"{path}: names no sampler (written before reports recorded theirs); rerun its `bench tables` command")
+    return {
+        "sampler": report["sampler"],
+        "scale": report.get("scale"),
+        "experiments": report["experiments"],
+        "folder": str(folder),
+    }
+
+
+def sampler_beside_lines(results: dict[str, dict], scale: Scale, beside: dict) -> tuple[list[str], dict]:
+    """Table 2 again with the sampler of ``beside`` (:func:`load_beside`), for the methods that
+    run evaluated: each cell as this report's sampler, the other, and the other minus this one
+    paired on the same test cases and sample seeds; then CPM against each baseline with the
+    other sampler. Markdown lines and the data."""
+    table = TABLES["table2"]
+    other, label = beside["experiments"], beside["sampler"]
+    columns = [(t, c) for t in PAPER_TASKS for c in scale.categories[t]]
+    methods = [
+        m for m in table.methods(PAPER_TASKS[0]) if any(Experiment(t, f"category:{c}", m).name in other for t, c in columns)
+    ]
+    if not methods:
+        return [], {}
+    this = sampler_label(scale)
+    lines = [
+        f"### Table 2 with {label} beside {this} (task score)",
+        "",
+        f"The same trainings, test cases and sample seeds evaluated with {label} (`{beside['folder']}`); each cell: "
+        f"{this} / {label} / {label} minus {this} on the same cases (paired, 95% bootstrap interval).",
+        "",
+        "| Method | " + " | ".join(f"{t}: {c}" for t, c in columns) + " |",
+        "|---|" + "---:|" * len(columns),
+    ]
+    cells = []
+    for method in methods:
+        row = []
+        for task, category in columns:
+            name = Experiment(task, f"category:{category}", method).name
+            a, b = (results.get(name) or {}).get("score"), (other.get(name) or {}).get("score")
+            pair = paired_between({"a": other.get(name) or {}, "b": results.get(name) or {}}, [("a", "b")])
+            difference = (
+                f"{pair['difference']:+.1f} [{pair['ci'][0]:+.1f}, {pair['ci'][1]:+.1f}] {pair['verdict']}" if pair else "n/a"
+            )
+            row.append(f"{_fmt(a)} / {_fmt(b)} / {difference}")
+            cells.append({"method": method, "task": task, "category": category, "this": a, "other": b, "paired": pair})
+        lines.append(f"| {_label(method, PAPER_TASKS[0])} | " + " | ".join(row) + " |")
+    lines.append("")
+    paired, pairs = _paired_lines(table, other, [(t, (c,), f"{t}: {c}") for t, c in columns])
+    if paired:
+        lines += [f"With {label}:", "", *paired]
+    return lines, {"sampler": label, "folder": beside["folder"], "cells": cells, "paired": pairs}
+
+
 def plot_categories(table: Table, results: dict[str, dict], scale: Scale, path: Path) -> Path:
     """Grouped bars of a category table (ours, with the spread over seeds; the paper's as x)."""
     import matplotlib
@@ -199,10 +280,20 @@ def plot_categories(table: Table, results: dict[str, dict], scale: Scale, path: 
     return path
 
 
-def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Path, summary: dict, command: str | None) -> Path:
+def write_report(
+    results: dict[str, dict],
+    scale: Scale,
+    out: Path,
+    data_dir: Path,
+    summary: dict,
+    command: str | None,
+    beside: dict | None = None,
+) -> Path:
+    """Write ``<out>/REPORT.md`` and ``REPORT.json`` (and the plots); with ``beside``
+    (:func:`load_beside`) also table 2 with that run's sampler. Returns the markdown's path."""
     from cpmlang.bench.report import write_result
 
-    sampler = scale.sampler + (f"-{scale.sampler_steps}" if scale.sampler_steps else "")
+    sampler = sampler_label(scale)
     budget = f"{scale.train_steps} steps" if scale.train_steps else "the config's stopping rule"
     if scale.train_time:
         budget += f" or {scale.train_time} (DD:HH:MM:SS), whichever comes first"
@@ -247,6 +338,10 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
             lines += [f"![{table.key}]({image.name})", ""]
     variance_lines, variance = _variance_lines(results, scale)
     lines += variance_lines
+    second = {}
+    if beside is not None:
+        beside_lines, second = sampler_beside_lines(results, scale, beside)
+        lines += beside_lines
     missing = [e.name for e in all_experiments(scale) if e.name not in results]
     if missing:
         lines += [
@@ -269,9 +364,11 @@ def write_report(results: dict[str, dict], scale: Scale, out: Path, data_dir: Pa
     ]
     data = {
         "scale": scale.name,
+        "sampler": sampler,
         "data_dir": str(data_dir),
         "tables": tables,
         "training_variance": variance,
+        "second_sampler": second,
         "experiments": results,
         "summary": {k: v for k, v in summary.items() if k != "report"},
     }

@@ -34,7 +34,7 @@ from cpmlang.bench.experiments import (
 )
 from cpmlang.bench.jobs import bench_job
 from cpmlang.bench.pool import run_jobs
-from cpmlang.bench.render import write_experiment_files, write_report
+from cpmlang.bench.render import load_beside, write_experiment_files, write_report
 from cpmlang.bench.scales import SCALES, Scale, default_cache, default_out, get_scale, scales_markdown
 from cpmlang.files import atomic_write_text
 
@@ -105,6 +105,7 @@ def run_tables(
     ray_address: str | None = None,
     gates: bool = True,
     archive_dir: str | Path | None = None,
+    beside: str | Path | None = None,
 ) -> dict:
     """Compute (or take from the cache) the selected experiments and write the report.
 
@@ -129,6 +130,10 @@ def run_tables(
         archive_dir: the committed copy of the finished results (default ``<out>/archive``;
             :mod:`cpmlang.bench.archive`): restored into the cache first, and each experiment
             is added to it as soon as all its seeds are evaluated, so a run spans sessions.
+        beside: the report folder of the same scale's run with another ``sampler`` (e.g.
+            ``--sampler ddpm --out DIR``); its table 2 goes into this report beside this one's
+            (:func:`~cpmlang.bench.render.sampler_beside_lines`). Read before any work, so a
+            wrong folder fails at once.
 
     Returns:
         A summary: ``trained``, ``train_cached``, ``evaluated``, ``eval_cached``, ``skipped``
@@ -137,6 +142,11 @@ def run_tables(
     from cpmlang.parallel import make_executor
 
     scale = get_scale(scale) if isinstance(scale, str) else scale
+    second = load_beside(beside) if beside is not None else None
+    if second is not None and second["scale"] != scale.name:
+        from cpmlang.errors import CpmError
+
+        raise CpmError(f"--beside {beside}: a {second['scale']} run's report; this run is {scale.name} (its test cases differ)")
     make_executor(backend, workers, ray_address=ray_address)  # a bad backend, or Ray missing, fails before any work
     jobs = {"backend": backend, "ray_address": ray_address, "threads": threads}
     log = log or (lambda message: None)
@@ -248,6 +258,6 @@ def run_tables(
     # 3. Results: every experiment of every table whose seeds are all cached (selected or not).
     results = collect_results(cache, data_dir, summary["skipped"])
     write_experiment_files(results, scale, out, command)
-    summary["report"] = str(write_report(results, scale, out, data_dir, summary, command))
+    summary["report"] = str(write_report(results, scale, out, data_dir, summary, command, second))
     log(f"wrote {summary['report']}")
     return summary

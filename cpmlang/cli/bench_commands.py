@@ -291,6 +291,13 @@ def register(subparsers) -> None:
         "--sampler-steps", type=positive_int, default=None, help="denoising steps of --sampler (default: the sampler's own)"
     )
     tables.add_argument(
+        "--beside",
+        default=None,
+        metavar="DIR",
+        help="the report folder of this scale's run with another --sampler: its table 2 goes into this report beside this "
+        "one's, paired on the same cases (issue 16's DDPM-200 column)",
+    )
+    tables.add_argument(
         "--no-gates",
         action="store_true",
         help="run the tables without the world's gates (cpmlang bench gates) first, saying so in the log",
@@ -405,6 +412,7 @@ def _tables(args) -> int:
         ray_address=args.ray_address,
         gates=not args.no_gates,
         archive_dir=args.archive,
+        beside=args.beside,
     )
 
 

@@ -285,3 +285,23 @@ def test_an_unchanged_experiment_file_keeps_the_provenance_that_computed_it(tmp_
     assert json.loads(path.read_text())["provenance"]["command"] == "stage 1"
     write_experiment_files({"a": {**result, "score": 51.0}}, SCALE, tmp_path, "stage 3")
     assert json.loads(path.read_text())["provenance"]["command"] == "stage 3"
+
+
+def test_another_samplers_run_goes_beside_the_report(smoke_data, smoke_run, tmp_path):
+    """``--sampler`` writes a report that names its sampler; ``--beside`` puts its table 2 into
+    the scale's own report, paired on the same cases; another scale's report is refused."""
+    from cpmlang.errors import CpmError
+
+    data, cache = _copy(smoke_data, smoke_run, tmp_path)
+    only = ["safe_place/category:fork/cpm"]
+    options = dict(data_dir=data, cache_dir=cache, only=only, log=None)
+    run_tables(SCALE, out_dir=tmp_path / "ddim2", sampler="ddim", sampler_steps=2, **options)
+    assert json.loads((tmp_path / "ddim2" / "REPORT.json").read_text())["sampler"] == "ddim-2"
+    summary = run_tables(SCALE, out_dir=tmp_path / "main", beside=tmp_path / "ddim2", **options)
+    assert not summary["evaluated"]  # the scale's own evaluations are cached
+    assert "### Table 2 with ddim-2 beside ddim-4" in (tmp_path / "main" / "REPORT.md").read_text()
+    second = json.loads((tmp_path / "main" / "REPORT.json").read_text())["second_sampler"]
+    (fork,) = [c for c in second["cells"] if c["category"] == "fork"]
+    assert fork["paired"]["cases"] >= 1 and fork["paired"]["verdict"] in ("ahead", "tie", "behind")
+    with pytest.raises(CpmError, match="a smoke run's report; this run is cpu"):
+        run_tables(SCALES["cpu"], out_dir=tmp_path / "cpu", beside=tmp_path / "ddim2", **options)
