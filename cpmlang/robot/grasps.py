@@ -23,6 +23,13 @@ executable sample (a pair of scissors that had no usable grasp got three) and 28
 samples executed; pouring, on 12 development cases x 2 samples, kept every outcome (22
 executed) and its mean executed score (80.5 against 81.7: two pours held elsewhere).
 
+A thinner pinch was tried and not adopted (`results/robot-development-safe_place-thin-pinch.md`):
+with :data:`MIN_COVER` at 2 mm and the fingertips taken down to 1 mm above the table, a fork's
+or scissors' handle lying flat (2.5-5 mm thick) had grasps where it had none (no grasp 7 to 3
+of 54 development samples), but in physics the fingers then closed on nothing (1 to 6): the
+last millimetres of the real fingertip do not press where the box model's do. Executed samples
+stayed at 29.
+
 Which part a grasp holds is a rule on the part names, not a model: a contact within
 :data:`HEAD_CLEARANCE` of a tool's ``head`` rejects the grasp (a knife is never held by its
 blade); a tool is held by its ``body``; a container by its ``handle`` or its ``body`` first,
@@ -36,7 +43,7 @@ nearly they approach from above.
 collision meshes), for checks that do not need the arm: the open gripper against F at the
 table pose, and the gripper against A and the table along the trajectory.
 
-Length (~330 lines, a little over the project's ~300): the candidates and the gripper model they
+Length (~340 lines, a little over the project's ~300): the candidates and the gripper model they
 are measured with share the finger's dimensions, and each rule above is a few lines of it.
 """
 
