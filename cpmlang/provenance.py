@@ -22,8 +22,11 @@ def git_commit(start: str | Path | None = None, *, mark_dirty: bool = False) -> 
     directory, then the package), read from ``.git`` directly (no git process); None outside a
     checkout.
 
-    ``mark_dirty``: append ``-dirty`` when tracked files have uncommitted changes (this one check
-    runs ``git status``; a missing git leaves the commit unmarked).
+    ``mark_dirty``: append ``-dirty`` when tracked files outside ``results/`` have uncommitted
+    changes (this one check runs ``git status``; a missing git leaves the commit unmarked).
+    ``results/`` is left out because a benchmark run in a checkout rewrites its own committed
+    report and videos there before it records where it came from: every such run read as
+    dirty.
     """
     candidates = [Path(start) if start else Path.cwd(), Path(__file__).resolve().parent]
     for base in candidates:
@@ -66,7 +69,10 @@ def _read_head(git: Path) -> str | None:
 def _is_dirty(directory: Path) -> bool:
     try:
         status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=directory, capture_output=True, text=True
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)results"],
+            cwd=directory,
+            capture_output=True,
+            text=True,
         )
     except OSError:
         return False
