@@ -170,11 +170,6 @@ def _variance_lines(results: dict[str, dict], scale: Scale) -> tuple[list[str], 
     return lines + [""], data
 
 
-def sampler_label(scale: Scale) -> str:
-    """The diffusion sampler a scale's evaluations use, as the report names it (``ddpm-fast``)."""
-    return scale.sampler + (f"-{scale.sampler_steps}" if scale.sampler_steps else "")
-
-
 def load_beside(folder: str | Path) -> dict:
     """Another run's ``REPORT.json`` for :func:`sampler_beside_lines`: ``{"sampler", "scale",
     "experiments", "folder"}``.
@@ -212,7 +207,7 @@ def sampler_beside_lines(results: dict[str, dict], scale: Scale, beside: dict) -
     ]
     if not methods:
         return [], {}
-    this = sampler_label(scale)
+    this = scale.sampler_label
     lines = [
         f"### Table 2 with {label} beside {this} (task score)",
         "",
@@ -293,7 +288,7 @@ def write_report(
     (:func:`load_beside`) also table 2 with that run's sampler. Returns the markdown's path."""
     from cpmlang.bench.report import write_result
 
-    sampler = sampler_label(scale)
+    sampler = scale.sampler_label
     budget = f"{scale.train_steps} steps" if scale.train_steps else "the config's stopping rule"
     if scale.train_time:
         budget += f" or {scale.train_time} (DD:HH:MM:SS), whichever comes first"

@@ -64,6 +64,11 @@ class Scale:
     def with_changes(self, **changes: Any) -> Scale:
         return replace(self, **changes)
 
+    @property
+    def sampler_label(self) -> str:
+        """The diffusion sampler as reports name it: ``ddpm-fast``, ``ddim-20``."""
+        return self.sampler + (f"-{self.sampler_steps}" if self.sampler_steps else "")
+
 
 _PAPER_CATEGORIES = {"pour": ("bowl", "wine_glass", "mug", "pan"), "safe_place": ("fork", "pen", "scissors")}
 
@@ -177,6 +182,6 @@ def scales_markdown() -> str:
         categories = "; ".join(f"{t}: {', '.join(c)}" for t, c in s.categories.items())
         lines.append(
             f"| `{s.name}` | `{s.model}` | {s.train_steps or 'config'}{' (≤ ' + s.train_time + ')' if s.train_time else ''} | "
-            f"{s.cases['pour']} / {s.cases['safe_place']} | {s.samples} | {len(s.seeds)} | {s.sampler}{'-' + str(s.sampler_steps) if s.sampler_steps else ''} | {categories} | {s.cost} |"
+            f"{s.cases['pour']} / {s.cases['safe_place']} | {s.samples} | {len(s.seeds)} | {s.sampler_label} | {categories} | {s.cost} |"
         )
     return "\n".join(lines)
