@@ -5,10 +5,10 @@ import sys
 # says why), then ends the command quietly with the usual status.
 _pressed: list[int] = []
 signal.signal(signal.SIGINT, lambda signum, frame: _pressed.append(signum))
-from cpmlang.cli import main  # noqa: E402 - after the handler on purpose
+from cpmlang.cli import exit_process, main  # noqa: E402 - after the handler on purpose
 
 signal.signal(signal.SIGINT, signal.default_int_handler)
 if _pressed:
     print("interrupted", file=sys.stderr)
-    sys.exit(130)
-sys.exit(main())
+    exit_process(130)
+exit_process(main())

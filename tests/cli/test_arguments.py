@@ -162,3 +162,20 @@ def test_ctrl_c_while_starting_is_quiet(delay):
     assert b"Traceback" not in err
     # 0: it had finished; -SIGINT: the signal came while the interpreter was exiting, quietly
     assert process.returncode in (0, 130, -signal.SIGINT), err
+
+
+@pytest.mark.parametrize("status", [130, 3])
+def test_the_process_exit_keeps_its_status_and_runs_the_atexit_handlers(tmp_path, status):
+    """:func:`cpmlang.cli.exit_process` after Ctrl-C leaves the interpreter's shutdown out (it
+    could turn 130 into death by SIGINT), but not the atexit handlers or the buffered output."""
+    code = (
+        "import atexit, pathlib, sys\n"
+        "from cpmlang.cli import exit_process\n"
+        f"atexit.register(lambda: pathlib.Path({str(tmp_path / 'ran')!r}).write_text('yes'))\n"
+        "sys.stdout.write('buffered')\n"
+        f"exit_process({status})\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
+    assert done.returncode == status, done.stderr
+    assert done.stdout == b"buffered"
+    assert (tmp_path / "ran").read_text() == "yes"
