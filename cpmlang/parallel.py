@@ -4,7 +4,10 @@ An executor takes a picklable top-level ``function`` and a list of ``jobs`` (one
 and yields ``function(job)`` for every job, **in the order they finish**. The jobs must not
 depend on each other or on the order they run in; each writes its own result file (a data shard,
 a trained model, an evaluation) atomically, so a run killed part-way resumes at the missing files
-with either backend.
+with either backend. A job that needs another's result is a *follow-up*: ``follow_up(result)``
+(called in this process as each result arrives) returns the jobs that result makes possible, and
+they join the same pool, so a worker is never left idle waiting for the last of the first jobs
+(``bench tables`` evaluates each model as soon as its training ends).
 
 Backends (``--backend`` on the command line):
 
@@ -29,6 +32,8 @@ not yet finished are cancelled.
 from __future__ import annotations
 
 import os
+import queue
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -44,9 +49,19 @@ RAY_MISSING = "--backend ray needs Ray, which is not installed: pip install 'cpm
 class Executor:
     """Runs independent jobs; see the module docstring."""
 
-    def map_unordered(self, function: Callable[[Any], Any], jobs: Iterable[Any]) -> Iterator[Any]:
-        """Yield ``function(job)`` for each job as it finishes (in no fixed order)."""
+    def map_unordered(
+        self,
+        function: Callable[[Any], Any],
+        jobs: Iterable[Any],
+        follow_up: Callable[[Any], Iterable[Any]] | None = None,
+    ) -> Iterator[Any]:
+        """Yield ``function(job)`` for each job as it finishes (in no fixed order), and for each
+        job that ``follow_up`` returns for a finished one's result (see the module docstring)."""
         raise NotImplementedError
+
+
+def _follow_ups(follow_up: Callable[[Any], Iterable[Any]] | None, result: Any) -> list:
+    return list(follow_up(result)) if follow_up else []
 
 
 class LocalExecutor(Executor):
@@ -67,24 +82,42 @@ class LocalExecutor(Executor):
         self.initializer = initializer
         self.max_tasks_per_child = max_tasks_per_child
 
-    def map_unordered(self, function, jobs):
-        jobs = list(jobs)
+    def map_unordered(self, function, jobs, follow_up=None):
+        waiting = deque(jobs)
         if self.workers <= 1:
-            for job in jobs:
-                yield function(job)
+            while waiting:
+                result = function(waiting.popleft())
+                waiting.extend(_follow_ups(follow_up, result))
+                yield result
         elif self.start_method == "fork":
             import multiprocessing
 
             pool = multiprocessing.get_context("fork").Pool(
                 self.workers, _worker_start, (self.initializer,), maxtasksperchild=self.max_tasks_per_child
             )
+            finished: queue.SimpleQueue = queue.SimpleQueue()  # (ok, result or exception), from the pool's threads
             try:
-                yield from pool.imap_unordered(function, jobs)
+                running = 0
+                while waiting or running:
+                    while waiting:
+                        pool.apply_async(
+                            function,
+                            (waiting.popleft(),),
+                            callback=lambda r: finished.put((True, r)),
+                            error_callback=lambda e: finished.put((False, e)),
+                        )
+                        running += 1
+                    ok, result = finished.get()
+                    running -= 1
+                    if not ok:
+                        raise result
+                    waiting.extend(_follow_ups(follow_up, result))
+                    yield result
             finally:
                 pool.terminate()
         else:
             import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor, as_completed
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
             with ProcessPoolExecutor(
                 self.workers,
@@ -93,12 +126,16 @@ class LocalExecutor(Executor):
                 initargs=(self.initializer,),
                 max_tasks_per_child=self.max_tasks_per_child,
             ) as pool:
-                futures = [pool.submit(function, job) for job in jobs]
+                running = {pool.submit(function, job) for job in waiting}
                 try:
-                    for future in as_completed(futures):
-                        yield future.result()
+                    while running:
+                        done, running = wait(running, return_when=FIRST_COMPLETED)
+                        for future in done:
+                            result = future.result()
+                            running |= {pool.submit(function, job) for job in _follow_ups(follow_up, result)}
+                            yield result
                 finally:
-                    for future in futures:
+                    for future in running:
                         future.cancel()
 
 
@@ -157,7 +194,7 @@ class RayExecutor(Executor):
             where = self.address or os.environ.get("RAY_ADDRESS") or "a new local instance"
             raise CpmError(f"cannot join the Ray cluster ({where}): {error}") from None
 
-    def map_unordered(self, function, jobs):
+    def map_unordered(self, function, jobs, follow_up=None):
         jobs = list(jobs)
         if not jobs:
             return
@@ -167,12 +204,12 @@ class RayExecutor(Executor):
         task = ray.remote(num_cpus=self.cpus_per_job)(_ray_task)
         cwd = os.getcwd()
         environment = {k: v for k, v in os.environ.items() if k.startswith("CPMLANG_")}
-        limit = self.workers or len(jobs)
+        limit = self.workers or None
         waiting = list(reversed(jobs))
         running: list = []
         try:
             while waiting or running:
-                while waiting and len(running) < limit:
+                while waiting and (limit is None or len(running) < limit):
                     running.append(task.remote(cwd, environment, function, waiting.pop()))
                 (done,), running = ray.wait(running, num_returns=1)
                 try:
@@ -182,6 +219,7 @@ class RayExecutor(Executor):
                     if isinstance(cause, BaseException):
                         raise cause from error
                     raise
+                waiting[:0] = reversed(_follow_ups(follow_up, result))  # popped from the end: after the first jobs
                 yield result
         finally:
             for ref in running:

@@ -49,6 +49,53 @@ def test_local_backend_runs_every_job_and_reraises_errors(options):
     assert type(error) is CpmError and "unknown scale 'no-such-scale'" in str(error)
 
 
+def _step(job):
+    """Test jobs: ("square", v) -> v*v; ("wait", path) waits up to 60 s for the file; ("go", path)
+    returns at once (its follow-up writes the file)."""
+    import time
+    from pathlib import Path
+
+    kind, value = job
+    if kind == "square":
+        return kind, value * value
+    if kind == "wait":
+        deadline = time.monotonic() + 60
+        while not Path(value).exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return kind, Path(value).exists()
+    if kind == "touch":
+        Path(value).write_text("x")
+    return kind, value
+
+
+def _squares_below_50(result):
+    kind, value = result
+    return [("square", value)] if kind == "square" and value < 50 else []
+
+
+def _touch_after_go(result):
+    kind, value = result
+    return [("touch", value)] if kind == "go" else []
+
+
+@pytest.mark.parametrize(
+    "options", [{"workers": 1}, {"workers": 2, "start_method": "fork", "max_tasks_per_child": 1}, {"workers": 2}]
+)
+def test_follow_up_jobs_run_in_the_same_pool(options):
+    executor = LocalExecutor(**options)
+    results = executor.map_unordered(_step, [("square", 2), ("square", 3)], _squares_below_50)
+    assert sorted(v for _, v in results) == [4, 9, 16, 81, 256]  # 2 -> 4 -> 16 -> 256; 3 -> 9 -> 81
+
+
+@pytest.mark.parametrize("options", [{"workers": 2, "start_method": "fork"}, {"workers": 2}])
+def test_a_follow_up_starts_while_a_first_job_still_runs(tmp_path, options):
+    """The first job waits for a file that only the other job's follow-up writes: were follow-ups
+    held until every first job had finished, it would wait out its 60 s and find none."""
+    flag = str(tmp_path / "flag")
+    results = dict(LocalExecutor(**options).map_unordered(_step, [("wait", flag), ("go", flag)], _touch_after_go))
+    assert results == {"wait": True, "go": flag, "touch": flag}
+
+
 def test_run_jobs_reports_each_result():
     seen = []
     assert sorted(run_jobs(math.sqrt, [4.0, 9.0], workers=2, progress=seen.append)) == [2.0, 3.0]
@@ -129,6 +176,9 @@ def test_ray_backend_runs_every_job_and_reraises_errors_as_local(ray_instance):
     seen = []
     assert sorted(run_jobs(math.sqrt, [4.0, 9.0], workers=2, progress=seen.append, backend="ray")) == [2.0, 3.0]
     assert sorted(seen) == [2.0, 3.0]
+    # follow-ups (the driver's function; the tasks' must be importable on a worker): 16 -> 4 -> 2 -> 1.41
+    results = make_executor("ray", 2).map_unordered(math.sqrt, [16.0], lambda r: [r] if r > 1.5 else [])
+    assert sorted(results) == [math.sqrt(2.0), 2.0, 4.0]
 
 
 @pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it

@@ -33,21 +33,23 @@ def run_jobs(
     backend: str = "local",
     ray_address: str | None = None,
     threads: int = 1,
+    follow_up=None,
 ) -> list[dict]:
     """Run jobs and return their results in the order they finish (see :mod:`cpmlang.parallel`).
 
     ``local``: in this process (``workers <= 1`` or a single job) or in a pool of fresh (spawned)
     processes that die with this one. ``ray``: as Ray tasks of ``threads`` CPUs each, ``workers``
     of them at once (None: as many as the cluster runs). ``progress(result)`` is called as each
-    job finishes.
+    job finishes; ``follow_up(result)`` returns jobs that result makes possible, run in the same
+    pool (:mod:`cpmlang.parallel`).
     """
     from cpmlang.parallel import make_executor
 
-    if backend == "local" and len(specs) <= 1:
+    if backend == "local" and len(specs) <= 1 and follow_up is None:
         workers = 1
     executor = make_executor(backend, workers, ray_address=ray_address, initializer=_die_with_parent, cpus_per_job=threads)
     results = []
-    with closing(executor.map_unordered(function, specs)) as finished:
+    with closing(executor.map_unordered(function, specs, follow_up)) as finished:
         for result in finished:
             results.append(result)
             if progress:

@@ -241,13 +241,32 @@ def run_tables(
     for experiment in to_train:  # a stale record must not stand while its training reruns
         (cache.model_folder(experiment) / "done.json").unlink(missing_ok=True)
     # The trainings first (the long poles), then the evaluations whose training is already
-    # done, in one pool: a worker that a long training leaves idle evaluates meanwhile.
+    # done, in one pool; each training's own evaluations join the pool as soon as it ends, so a
+    # worker is never left idle behind the last long training.
     retraining = {cache.model_folder(e) for e in to_train}
     early = [(e, s) for e, s in to_evaluate if cache.trained(e) and cache.model_folder(e) not in retraining]
     first = [("train", cache.train_spec(e, threads)) for e in to_train]
     first += [("eval", cache.eval_spec(e, s, threads)) for e, s in early]
-    run_jobs(bench_job, first, workers, lambda r: (trained_one if r["job"] == "train" else evaluated_one)(r), **jobs)
-    # A training run again has a new record, hence new evaluation keys: list them afresh.
+    waiting_on = {}  # a training's name -> the evaluations that wait for it
+    for e, s in to_evaluate:
+        if cache.model_folder(e) in retraining:
+            waiting_on.setdefault(e.training.name, []).append((e, s))
+
+    def evaluations_after(record: dict) -> list:
+        if record["job"] != "train" or not record["ok"]:
+            return []
+        # The specs are made now: an evaluation's key holds the finished training's record.
+        return [("eval", cache.eval_spec(e, s, threads)) for e, s in waiting_on.pop(record["experiment"], [])]
+
+    run_jobs(
+        bench_job,
+        first,
+        workers,
+        lambda r: (trained_one if r["job"] == "train" else evaluated_one)(r),
+        follow_up=evaluations_after,
+        **jobs,
+    )
+    # What is left (an evaluation whose training failed, or one made stale): listed afresh.
     to_evaluate = [(e, s) for e in selected for s in scale.seeds if cache.evaluated(e, s) is None]
     ready = [(e, s) for e, s in to_evaluate if cache.trained(e)]
     for experiment, seed in to_evaluate:

@@ -118,19 +118,30 @@ def test_evaluations_of_finished_trainings_share_the_pool_with_the_trainings(smo
     import cpmlang.bench.tables as tables
 
     data, cache, experiment, other = _killed_mid_run(smoke_data, smoke_run, tmp_path)
-    pools = []
+    pools, follow_ups = [], []
 
-    def recording(function, specs, *args, **kwargs):
-        pools.append([(kind, spec["experiment"]["method"], spec["experiment"]["split"]) for kind, spec in specs])
-        return real(function, specs, *args, **kwargs)
+    def named(specs):
+        return [(kind, spec["experiment"]["method"], spec["experiment"]["split"]) for kind, spec in specs]
+
+    def recording(function, specs, *args, follow_up=None, **kwargs):
+        pools.append(named(specs))
+
+        def recorded(result):
+            jobs = follow_up(result)
+            follow_ups.extend(named(jobs))
+            return jobs
+
+        return real(function, specs, *args, follow_up=recorded if follow_up else None, **kwargs)
 
     real = tables.run_jobs
     monkeypatch.setattr(tables, "run_jobs", recording)
     run_tables("smoke", data_dir=data, out_dir=tmp_path / "out", cache_dir=cache, log=None)
     # The training first, the evaluation that needs no training beside it; the new training's
-    # evaluation after it.
+    # evaluation joins that pool when the training ends, and nothing is left for a second one.
     assert pools[0] == [("train", "pc_ddpm", "instance"), ("eval", "primitive:touch", "category:fork")]
-    assert pools[1] == [("eval", "pc_ddpm", "instance")]
+    assert follow_ups == [("eval", "pc_ddpm", "instance")]
+    assert pools[1:] == [[]]
+    assert (tmp_path / "out" / "REPORT.md").is_file()
 
 
 def test_only_selects_tables_and_globs():
