@@ -139,13 +139,15 @@ def _quiet_broken_pipe() -> int:
 def exit_process(status: int) -> NoReturn:
     """End the process with ``status``, as the ``cpmlang`` script and ``python -m cpmlang`` do.
 
-    After Ctrl-C (status 130) the interpreter's own shutdown cannot be trusted with the status: a
-    KeyboardInterrupt that escaped code run by ``exec`` of a string (scipy runs one while it
-    imports, and the work imports scipy lazily) leaves CPython's "exit by SIGINT" flag set, so a
+    After Ctrl-C (status 130) the interpreter's own shutdown cannot be trusted with the status:
+    when the KeyboardInterrupt had come up through ``exec`` of a string (scipy runs one while it
+    imports, and the work imports scipy lazily), ``Py_RunMain`` killed the process with SIGINT
+    at exit (seen in gdb; CPython's "unhandled KeyboardInterrupt" flag, by all signs), so a
     clean 130 became death by SIGINT (-2): 7 of 30 times with the ``signals/run-sigint`` probe's
-    Ctrl-C sent 0.35-0.6 s after the start (CPython 3.11), 0 of 30 with this exit. And a half-imported extension can
-    abort while it is torn down. So the atexit handlers (multiprocessing's pool clean-up among
-    them) run and the streams are flushed here, and the process then exits at once. Files being
+    Ctrl-C sent 0.35-0.6 s after the start (CPython 3.11), 0 of 30 with this exit. And a
+    half-imported extension can abort while it is torn down. So the atexit handlers
+    (multiprocessing's pool clean-up among them) run and the streams are flushed here, and the
+    process then exits at once. Files being
     written are already whole or absent: the unwinding that led here closed them."""
     if status != 130:
         sys.exit(status)
