@@ -244,13 +244,14 @@ def run_tables(
     # done, in one pool; each training's own evaluations join the pool as soon as it ends, so a
     # worker is never left idle behind the last long training.
     retraining = {cache.model_folder(e) for e in to_train}
-    early = [(e, s) for e, s in to_evaluate if cache.trained(e) and cache.model_folder(e) not in retraining]
-    first = [("train", cache.train_spec(e, threads)) for e in to_train]
-    first += [("eval", cache.eval_spec(e, s, threads)) for e, s in early]
-    waiting_on = {}  # a training's name -> the evaluations that wait for it
+    early, waiting_on = [], {}  # waiting_on: a training's name -> the evaluations that wait for it
     for e, s in to_evaluate:
         if cache.model_folder(e) in retraining:
             waiting_on.setdefault(e.training.name, []).append((e, s))
+        elif cache.trained(e):
+            early.append((e, s))
+    first = [("train", cache.train_spec(e, threads)) for e in to_train]
+    first += [("eval", cache.eval_spec(e, s, threads)) for e, s in early]
 
     def evaluations_after(record: dict) -> list:
         if record["job"] != "train" or not record["ok"]:

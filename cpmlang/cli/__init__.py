@@ -147,8 +147,8 @@ def exit_process(status: int) -> NoReturn:
     Ctrl-C sent 0.35-0.6 s after the start (CPython 3.11), 0 of 30 with this exit. And a
     half-imported extension can abort while it is torn down. So the atexit handlers
     (multiprocessing's pool clean-up among them) run and the streams are flushed here, and the
-    process then exits at once. Files being
-    written are already whole or absent: the unwinding that led here closed them."""
+    process then exits at once. Files being written are already whole or absent: the unwinding
+    that led here closed them."""
     if status != 130:
         sys.exit(status)
     import atexit
