@@ -6,8 +6,11 @@ depend on each other or on the order they run in; each writes its own result fil
 a trained model, an evaluation) atomically, so a run killed part-way resumes at the missing files
 with either backend. A job that needs another's result is a *follow-up*: ``follow_up(result)``
 (called in this process as each result arrives) returns the jobs that result makes possible, and
-they join the same pool, so a worker is never left idle waiting for the last of the first jobs
-(``bench tables`` evaluates each model as soon as its training ends).
+they join the same pool ahead of every job not yet started, so a worker is never left idle
+waiting for the last of the first jobs and what a finished job began is completed first
+(``bench tables`` evaluates each model as soon as its training ends, before the next training
+starts: a run killed at a session's end loses the least). The local pools therefore hold no more
+jobs in flight than they have workers.
 
 Backends (``--backend`` on the command line):
 
@@ -87,7 +90,7 @@ class LocalExecutor(Executor):
         if self.workers <= 1:
             while waiting:
                 result = function(waiting.popleft())
-                waiting.extend(_follow_ups(follow_up, result))
+                waiting.extendleft(reversed(_follow_ups(follow_up, result)))
                 yield result
         elif self.start_method == "fork":
             import multiprocessing
@@ -99,7 +102,7 @@ class LocalExecutor(Executor):
             try:
                 running = 0
                 while waiting or running:
-                    while waiting:
+                    while waiting and running < self.workers:
                         pool.apply_async(
                             function,
                             (waiting.popleft(),),
@@ -111,7 +114,7 @@ class LocalExecutor(Executor):
                     running -= 1
                     if not ok:
                         raise result
-                    waiting.extend(_follow_ups(follow_up, result))
+                    waiting.extendleft(reversed(_follow_ups(follow_up, result)))
                     yield result
             finally:
                 pool.terminate()
@@ -126,13 +129,15 @@ class LocalExecutor(Executor):
                 initargs=(self.initializer,),
                 max_tasks_per_child=self.max_tasks_per_child,
             ) as pool:
-                running = {pool.submit(function, job) for job in waiting}
+                running: set = set()
                 try:
-                    while running:
+                    while waiting or running:
+                        while waiting and len(running) < self.workers:
+                            running.add(pool.submit(function, waiting.popleft()))
                         done, running = wait(running, return_when=FIRST_COMPLETED)
                         for future in done:
                             result = future.result()
-                            running |= {pool.submit(function, job) for job in _follow_ups(follow_up, result)}
+                            waiting.extendleft(reversed(_follow_ups(follow_up, result)))
                             yield result
                 finally:
                     for future in running:
@@ -219,7 +224,7 @@ class RayExecutor(Executor):
                     if isinstance(cause, BaseException):
                         raise cause from error
                     raise
-                waiting[:0] = reversed(_follow_ups(follow_up, result))  # popped from the end: after the first jobs
+                waiting.extend(reversed(_follow_ups(follow_up, result)))  # popped from the end: next
                 yield result
         finally:
             for ref in running:

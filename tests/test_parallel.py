@@ -96,6 +96,23 @@ def test_a_follow_up_starts_while_a_first_job_still_runs(tmp_path, options):
     assert results == {"wait": True, "go": flag, "touch": flag}
 
 
+def test_follow_ups_run_before_the_jobs_not_yet_started_serially():
+    results = LocalExecutor(workers=1).map_unordered(_step, [("square", 2), ("square", 3)], _squares_below_50)
+    assert [v for _, v in results] == [4, 16, 256, 9, 81]  # 2's chain is finished before 3 starts
+
+
+@pytest.mark.parametrize("options", [{"workers": 2, "start_method": "fork"}, {"workers": 2}])
+def test_a_follow_up_goes_ahead_of_a_first_job_not_yet_started(tmp_path, options):
+    """Two workers, three first jobs: "wait" holds one worker until the flag exists, "go" ends at
+    once and its follow-up writes the flag. The follow-up must take the free worker before
+    "square" (queued first) does; so "touch" has finished before "square" is even started."""
+    flag = str(tmp_path / "flag")
+    jobs = [("wait", flag), ("go", flag), ("square", 3)]
+    order = [kind for kind, _ in LocalExecutor(**options).map_unordered(_step, jobs, _touch_after_go)]
+    assert order.index("touch") < order.index("square"), order
+    assert sorted(order) == ["go", "square", "touch", "wait"]
+
+
 def test_run_jobs_reports_each_result():
     seen = []
     assert sorted(run_jobs(math.sqrt, [4.0, 9.0], workers=2, progress=seen.append)) == [2.0, 3.0]

@@ -202,6 +202,18 @@ class Cache:
         path = self.model_folder(experiment) / "done.json"
         return _read_entry(path) if path.is_file() else None
 
+    def expected_training_seconds(self, experiment: Experiment) -> float | None:
+        """The median wall-clock seconds of this cache's finished trainings of the same method
+        on the same task (any split, seed or key; restored archive records count), or None
+        where there is none: what the scheduler orders the trainings by."""
+        training = experiment.training
+        seconds = []
+        for record in (self.root / "models").glob(f"{training.task}__*__{training.method}*/done.json"):
+            entry = _read_entry(record)
+            if entry.get("ok") and entry.get("inputs", {}).get("method") == training.method:
+                seconds.append(float(entry["seconds"]))
+        return float(np.median(seconds)) if seconds else None
+
     def has_weights(self, experiment: Experiment) -> bool:
         """Whether the finished training's artifacts are here (a training restored from the
         archive, :mod:`cpmlang.bench.archive`, has its record only)."""

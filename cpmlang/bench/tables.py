@@ -240,6 +240,10 @@ def run_tables(
         archive_experiment(cache, experiment, scale.seeds, archive)
     for experiment in to_train:  # a stale record must not stand while its training reruns
         (cache.model_folder(experiment) / "done.json").unlink(missing_ok=True)
+    # Longest first (the cache's past trainings of the same method and task give the estimate;
+    # a method never trained here counts as the longest): two workers given a 70-minute
+    # training last would finish together an hour later than given it first.
+    to_train.sort(key=lambda e: -(cache.expected_training_seconds(e) or float("inf")))
     # The trainings first (the long poles), then the evaluations whose training is already
     # done, in one pool; each training's own evaluations join the pool as soon as it ends, so a
     # worker is never left idle behind the last long training.
