@@ -23,6 +23,12 @@ from __future__ import annotations
 
 import importlib
 
+from cpmlang import numerics as _numerics
+
+# Before anything loads numpy or torch: the same floating-point paths on every x86-64 machine,
+# so a dataset rebuilt elsewhere matches bit for bit (cpmlang.numerics says why and how to opt out).
+_numerics.pin()
+
 __version__ = "0.1.0"
 
 _API = {

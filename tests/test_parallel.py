@@ -101,16 +101,34 @@ def test_follow_ups_run_before_the_jobs_not_yet_started_serially():
     assert [v for _, v in results] == [4, 16, 256, 9, 81]  # 2's chain is finished before 3 starts
 
 
+def _logged_step(job):
+    """Test jobs in a folder: each appends its kind to ``starts`` as it starts; "wait" waits up
+    to 60 s for ``flag``, "touch" writes it, "go" and "square" return at once."""
+    import time
+    from pathlib import Path
+
+    kind, folder = job
+    with open(Path(folder) / "starts", "a") as starts:
+        starts.write(kind + "\n")
+    if kind == "wait":
+        deadline = time.monotonic() + 60
+        while not (Path(folder) / "flag").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    if kind == "touch":
+        (Path(folder) / "flag").write_text("x")
+    return kind, folder
+
+
 @pytest.mark.parametrize("options", [{"workers": 2, "start_method": "fork"}, {"workers": 2}])
 def test_a_follow_up_goes_ahead_of_a_first_job_not_yet_started(tmp_path, options):
     """Two workers, three first jobs: "wait" holds one worker until the flag exists, "go" ends at
-    once and its follow-up writes the flag. The follow-up must take the free worker before
-    "square" (queued first) does; so "touch" has finished before "square" is even started."""
-    flag = str(tmp_path / "flag")
-    jobs = [("wait", flag), ("go", flag), ("square", 3)]
-    order = [kind for kind, _ in LocalExecutor(**options).map_unordered(_step, jobs, _touch_after_go)]
-    assert order.index("touch") < order.index("square"), order
-    assert sorted(order) == ["go", "square", "touch", "wait"]
+    once and its follow-up "touch" writes the flag. The follow-up must take the free worker
+    before "square" (queued first) does; were it queued behind, "square" would start first."""
+    jobs = [("wait", str(tmp_path)), ("go", str(tmp_path)), ("square", str(tmp_path))]
+    finished = sorted(kind for kind, _ in LocalExecutor(**options).map_unordered(_logged_step, jobs, _touch_after_go))
+    assert finished == ["go", "square", "touch", "wait"]
+    starts = (tmp_path / "starts").read_text().split()
+    assert starts.index("touch") < starts.index("square"), starts
 
 
 def test_run_jobs_reports_each_result():

@@ -22,7 +22,7 @@ from pathlib import Path
 from cpmlang.bench.cache import Cache
 from cpmlang.bench.experiments import Experiment
 
-__all__ = ["archive_experiment", "restore_archive"]
+__all__ = ["archive_experiment", "archived_under_other_inputs", "restore_archive"]
 
 
 def _copy(source: Path, target: Path) -> None:
@@ -57,3 +57,25 @@ def restore_archive(cache: Cache, archive: Path) -> int:
             _copy(source, target)
             restored += 1
     return restored
+
+
+def archived_under_other_inputs(cache: Cache, experiments: list[Experiment], archive: Path) -> dict[str, list[str]]:
+    """The selected trainings that the archive holds only under other keys, each with the
+    inputs that differ (``data``, ``split_file``, ``config`` ...): results that cannot be
+    reused, and why. A dataset rebuilt under other numerics (:mod:`cpmlang.numerics`) shows
+    here as ``data`` and ``split_file``."""
+    from cpmlang.bench.cache import _read_entry
+
+    stale: dict[str, list[str]] = {}
+    for experiment in {e.training for e in experiments}:
+        current = cache.model_folder(experiment)
+        if (archive / current.relative_to(cache.root) / "done.json").is_file():
+            continue
+        inputs = cache.training_inputs(experiment)
+        for record in sorted((archive / "models").glob(f"{experiment.slug}-*/done.json")):
+            archived = _read_entry(record).get("inputs", {})
+            if archived.get("method") != experiment.method or archived.get("train_seed", 0) != experiment.train_seed:
+                continue
+            stale[experiment.name] = sorted(k for k in inputs.keys() | archived.keys() if inputs.get(k) != archived.get(k))
+            break
+    return dict(sorted(stale.items()))

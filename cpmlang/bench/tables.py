@@ -19,7 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cpmlang.bench.aggregate import aggregate, collect_results
-from cpmlang.bench.archive import archive_experiment, restore_archive
+from cpmlang.bench.archive import archive_experiment, archived_under_other_inputs, restore_archive
 from cpmlang.bench.cache import Cache, split_digest
 from cpmlang.bench.experiments import (
     ABLATIONS,
@@ -184,6 +184,15 @@ def run_tables(
         return True
 
     selected = [e for e in select_experiments(scale, only) if available(e)]
+    stale = archived_under_other_inputs(cache, selected, archive)
+    if stale:
+        differing = sorted({k for keys in stale.values() for k in keys})
+        log(
+            f"{len(stale)} of the selected trainings are archived only under other inputs ({', '.join(differing)} differ), "
+            f"so their results are not reused, e.g. {next(iter(stale))}; a dataset rebuilt under other numerics or code "
+            "differs in data and split_file (cpmlang.numerics)"
+        )
+        summary["archived_under_other_inputs"] = stale
 
     # 1. Train what is not cached (each training once, however many experiments use it).
     trainings = {}

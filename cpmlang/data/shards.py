@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpmlang import numerics
 from cpmlang.errors import CpmError
 from cpmlang.files import atomic_save_npz, atomic_write_text
 from cpmlang.objects.catalog import PART_NAMES
@@ -205,13 +206,15 @@ def read_manifest(path: str | Path, required: tuple[str, ...] = ("shard_size", "
 def start_or_resume(folder: Path, manifest: dict, what: str) -> None:
     """Write ``folder/manifest.json`` for a new sharded dataset, or check that the one there was
     made with the same ``shard_size``, ``base_seed``, ``keyposes`` (2 where a manifest has
-    none) and ``function_categories`` (none where a manifest has none), so resuming adds
+    none), ``function_categories`` (none where a manifest has none) and ``numerics``
+    (:mod:`cpmlang.numerics`; not checked where a manifest has none), so resuming adds
     matching shards.
 
     Raises:
         CpmError: the existing manifest records other settings, naming the file, the key and both
             values; ``what`` names the dataset in the message ("dataset", "cloud dataset").
     """
+    manifest = {**manifest, "numerics": numerics.mode()}
     manifest_file = folder / "manifest.json"
     if not manifest_file.exists():
         write_manifest(manifest_file, manifest)
@@ -224,3 +227,10 @@ def start_or_resume(folder: Path, manifest: dict, what: str) -> None:
                 f"{manifest_file}: the existing {what} was made with {key}={existing.get(key, defaults.get(key))}, "
                 f"this run asks for {manifest.get(key, defaults.get(key))}; use another --out or the same settings"
             )
+    # A manifest from before numerics were recorded says nothing either way.
+    if "numerics" in existing and "numerics" in manifest and existing["numerics"] != manifest["numerics"]:
+        raise CpmError(
+            f"{manifest_file}: the existing {what} was made with {existing['numerics']} numerics, this process runs "
+            f"{manifest['numerics']} ones, so new shards would not match the old bit for bit; "
+            f"{'set' if existing['numerics'] == 'native' else 'unset'} {numerics.NATIVE_VARIABLE}=1 or use another --out"
+        )

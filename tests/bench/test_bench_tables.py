@@ -79,6 +79,9 @@ def test_changing_a_split_file_invalidates_only_its_experiments(smoke_data, smok
     assert summary["trained"] == ["safe_place/category:fork/pc_ddpm"]
     assert sorted(summary["evaluated"]) == ["safe_place/category:fork/pc_ddpm@0"]
     assert "safe_place/instance/pc_ddpm@0" in summary["eval_cached"]
+    # The archive (written by the first run) holds that training under the old split only: the
+    # run says which input differs.
+    assert summary["archived_under_other_inputs"] == {"safe_place/category:fork/pc_ddpm": ["split_file"]}
 
 
 def test_changing_a_config_value_invalidates_the_training(smoke_data, smoke_run, tmp_path):

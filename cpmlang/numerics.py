@@ -1,0 +1,81 @@
+"""Portable numerics: the same floating-point results on every x86-64 machine.
+
+numpy, OpenBLAS (numpy's BLAS), and torch (MKL, oneDNN and ATen's own kernels) pick their SIMD
+code paths from the CPU they run on. An AVX-512 path and an AVX2 path can round differently in
+the last bits (a transcendental function, the order of a sum). A simulation amplifies such a bit
+into another outcome now and then: on an AVX-512 machine ``data generate --task pour --num 2400``
+kept 896 demonstrations where an AVX2 machine kept 897, and the benchmark cache keys the data by
+its contents (:func:`cpmlang.bench.cache.data_fingerprint`), so not one archived result could be
+reused. Pinned to the AVX2 paths, an AVX-512 machine rebuilds the AVX2 machine's dataset bit for
+bit (seen on 2026-12-24: the same fingerprints for both tasks).
+
+:func:`pin` sets, for this process and every process it starts, the variables below. Each takes
+effect only where its library has not been loaded yet, so ``import cpmlang`` calls it first thing
+(the ``cpmlang`` command loads nothing before it). A variable the user has set is kept, and
+``CPMLANG_NATIVE_NUMERICS=1`` turns the pinning off (each library's fastest paths; results may
+then differ by machine). Only x86-64 machines with AVX2 are pinned: elsewhere there is no
+AVX-512/AVX2 choice to make. :func:`mode` says what is in effect; ``data generate`` records it in
+the dataset's manifest and refuses to extend a dataset made under the other.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+
+__all__ = ["NATIVE_VARIABLE", "PORTABLE_ENVIRONMENT", "mode", "pin"]
+
+NATIVE_VARIABLE = "CPMLANG_NATIVE_NUMERICS"
+
+# numpy's dispatched AVX-512 targets (numpy 2.x names; the ones a CPU lacks are not dispatched
+# anyway), OpenBLAS's AVX2 kernels, ATen's AVX2 kernels, MKL's and oneDNN's AVX2 code paths.
+_NUMPY_AVX512 = (
+    "AVX512F AVX512CD AVX512VL AVX512BW AVX512DQ AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR "
+    "AVX512VNNI AVX512IFMA AVX512VBMI AVX512VBMI2 AVX512BITALG AVX512BF16 AVX512VPOPCNTDQ AVX512FP16 X86_V4"
+)
+PORTABLE_ENVIRONMENT = {
+    "NPY_DISABLE_CPU_FEATURES": _NUMPY_AVX512,
+    "OPENBLAS_CORETYPE": "Haswell",
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "MKL_CBWR": "AVX2",
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+}
+
+
+def _cpu_flags() -> set[str]:
+    """The CPU's feature flags (Linux), or none where they cannot be read."""
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            return next((set(line.split(":", 1)[1].split()) for line in cpuinfo if line.startswith("flags")), set())
+    except OSError:
+        return set()
+
+
+def _pinnable() -> bool:
+    return platform.machine().lower() in ("x86_64", "amd64") and "avx2" in _cpu_flags()
+
+
+def pin() -> None:
+    """Pin the AVX2 code paths for this process and its children (module docstring); a no-op
+    with ``CPMLANG_NATIVE_NUMERICS=1``, off x86-64 or without AVX2."""
+    if os.environ.get(NATIVE_VARIABLE, "") not in ("", "0") or not _pinnable():
+        return
+    for name, value in PORTABLE_ENVIRONMENT.items():
+        os.environ.setdefault(name, value)
+
+
+def mode() -> str:
+    """``"portable"`` where numpy and OpenBLAS run their x86-64 AVX2 paths (a CPU without AVX-512
+    has no others; on one with it, :func:`pin` must have run before numpy loaded), else
+    ``"native"`` (any other machine, or the pinning off). The data depend on these paths, so a dataset's manifest records this."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return "native"
+    if "avx512f" not in _cpu_flags():
+        return "portable"
+    numpy_avx512 = any(f.startswith("AVX512") and __cpu_features__.get(f) for f in __cpu_dispatch__)
+    openblas = os.environ.get("OPENBLAS_CORETYPE") == PORTABLE_ENVIRONMENT["OPENBLAS_CORETYPE"]
+    return "portable" if openblas and not numpy_avx512 else "native"
