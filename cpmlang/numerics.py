@@ -27,19 +27,29 @@ __all__ = ["NATIVE_VARIABLE", "PORTABLE_ENVIRONMENT", "mode", "pin"]
 
 NATIVE_VARIABLE = "CPMLANG_NATIVE_NUMERICS"
 
-# numpy's dispatched AVX-512 targets (numpy 2.x names; the ones a CPU lacks are not dispatched
-# anyway), OpenBLAS's AVX2 kernels, ATen's AVX2 kernels, MKL's and oneDNN's AVX2 code paths.
-_NUMPY_AVX512 = (
-    "AVX512F AVX512CD AVX512VL AVX512BW AVX512DQ AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR "
-    "AVX512VNNI AVX512IFMA AVX512VBMI AVX512VBMI2 AVX512BITALG AVX512BF16 AVX512VPOPCNTDQ AVX512FP16 X86_V4"
-)
+# What is pinned: numpy's AVX-512 targets disabled, OpenBLAS's AVX2 (Haswell) kernels, ATen's
+# AVX2 kernels, MKL's and oneDNN's AVX2 code paths.
 PORTABLE_ENVIRONMENT = {
-    "NPY_DISABLE_CPU_FEATURES": _NUMPY_AVX512,
+    "NPY_DISABLE_CPU_FEATURES": "",  # filled by _numpy_avx512_targets(): the names depend on numpy's version
     "OPENBLAS_CORETYPE": "Haswell",
     "ATEN_CPU_CAPABILITY": "avx2",
     "MKL_CBWR": "AVX2",
     "ONEDNN_MAX_CPU_ISA": "AVX2",
 }
+
+
+def _numpy_avx512_targets() -> str:
+    """numpy's dispatched AVX-512 targets, by its version, read without importing it (a name
+    numpy does not dispatch draws an ImportWarning)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        major, minor = (int(part) for part in version("numpy").split(".")[:2])
+    except (PackageNotFoundError, ValueError):
+        return ""
+    if (major, minor) >= (2, 4):  # dispatch by x86-64 level: X86_V3 is AVX2, the rest AVX-512
+        return "X86_V4 AVX512_ICL AVX512_SPR"
+    return "AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR"
 
 
 def _cpu_flags() -> set[str]:
@@ -61,7 +71,7 @@ def pin() -> None:
     if os.environ.get(NATIVE_VARIABLE, "") not in ("", "0") or not _pinnable():
         return
     for name, value in PORTABLE_ENVIRONMENT.items():
-        os.environ.setdefault(name, value)
+        os.environ.setdefault(name, value or _numpy_avx512_targets())
 
 
 def mode() -> str:
@@ -76,6 +86,6 @@ def mode() -> str:
         return "native"
     if "avx512f" not in _cpu_flags():
         return "portable"
-    numpy_avx512 = any(f.startswith("AVX512") and __cpu_features__.get(f) for f in __cpu_dispatch__)
+    numpy_avx512 = any(f.startswith(("AVX512", "X86_V4")) and __cpu_features__.get(f) for f in __cpu_dispatch__)
     openblas = os.environ.get("OPENBLAS_CORETYPE") == PORTABLE_ENVIRONMENT["OPENBLAS_CORETYPE"]
     return "portable" if openblas and not numpy_avx512 else "native"
