@@ -41,6 +41,7 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from cpmlang.errors import CpmError
+from cpmlang.numerics import PORTABLE_ENVIRONMENT
 
 __all__ = ["BACKENDS", "Executor", "LocalExecutor", "RayExecutor", "make_executor"]
 
@@ -206,7 +207,11 @@ class RayExecutor(Executor):
         self.connect()
         ray = self.ray
         # Ray retries a task whose worker died (a lost node); a job raising an error is not retried.
-        task = ray.remote(num_cpus=self.cpus_per_job)(_ray_task)
+        # The numerics pins (cpmlang.numerics) must be set when a worker process starts, before
+        # Ray's own imports load numpy there, so they go as the task's runtime environment.
+        pinned = {name: os.environ[name] for name in PORTABLE_ENVIRONMENT if name in os.environ}
+        options = {"runtime_env": {"env_vars": pinned}} if pinned else {}
+        task = ray.remote(num_cpus=self.cpus_per_job, **options)(_ray_task)
         cwd = os.getcwd()
         environment = {k: v for k, v in os.environ.items() if k.startswith("CPMLANG_")}
         limit = self.workers or None

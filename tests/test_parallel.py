@@ -15,6 +15,7 @@ import sys
 import numpy as np
 import pytest
 
+from cpmlang import numerics
 from cpmlang.bench.experiments import get_scale, run_jobs
 from cpmlang.errors import CpmError
 from cpmlang.parallel import RAY_MISSING, LocalExecutor, make_executor
@@ -223,6 +224,13 @@ def test_ray_tasks_run_in_the_drivers_folder_and_environment(ray_instance, tmp_p
     executor = make_executor("ray")
     assert list(executor.map_unordered(os.path.abspath, ["."])) == [str(tmp_path)]
     assert list(executor.map_unordered(os.getenv, ["CPMLANG_PARALLEL_TEST"])) == ["from-the-driver"]
+    # The numerics pins reach a worker as it starts, before Ray's own imports load numpy there,
+    # and from the driver, not from whatever environment the cluster was started in: a value
+    # changed in the driver after the instance started is the one the task sees.
+    worker_mode = list(executor.map_unordered(lambda _: __import__("cpmlang.numerics").numerics.mode(), [None]))
+    assert worker_mode == ["portable" if numerics._pinnable() else "native"]
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Zen")
+    assert list(executor.map_unordered(os.getenv, ["OPENBLAS_CORETYPE"])) == ["Zen"]
 
 
 @pytest.mark.slow  # end to end; CI runs it, `-m "not slow"` skips it
