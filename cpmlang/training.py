@@ -239,6 +239,10 @@ def cpu_has_bf16() -> bool:
         flags = Path("/proc/cpuinfo").read_text().split()
     except OSError:
         return "AVX512" in torch.backends.cpu.get_cpu_capability()
+    if "avx2" in flags and "AVX512" not in torch.backends.cpu.get_cpu_capability():
+        # An x86 CPU whose torch runs its AVX2 kernels (cpmlang.numerics pins them) emulates
+        # bfloat16 whatever the CPU could do, and trains as an AVX2 machine does: in float32.
+        return False
     return bool({"avx512_bf16", "amx_bf16", "bf16"} & set(flags))
 
 
@@ -248,7 +252,8 @@ def cpu_precision(precision: str) -> str:
     if not str(precision).startswith("bf16") or cpu_has_bf16():
         return precision
     warnings.warn(
-        f"precision {precision}: this CPU has no native bfloat16 (torch would emulate it, ~7x slower); training in 32-true",
+        f"precision {precision}: no native bfloat16 here (not on this CPU, or torch runs its AVX2 kernels as "
+        "cpmlang.numerics pins them; torch would emulate it, ~7x slower); training in 32-true",
         stacklevel=3,
     )
     return "32-true"

@@ -48,3 +48,17 @@ def test_a_dataset_is_not_extended_under_other_numerics(tmp_path, monkeypatch):
     # A manifest written before numerics were recorded is resumed under either.
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     start_or_resume(tmp_path, manifest, "dataset")
+
+
+@pytest.mark.skipif(not AVX512 or "avx512_bf16" not in numerics._cpu_flags(), reason="needs a CPU with native bfloat16")
+def test_pinned_torch_trains_bf16_configs_in_float32_as_an_avx2_machine_does():
+    """The ``small`` config asks for bf16-mixed; an AVX2 machine trains it in float32, and so
+    must a bfloat16 CPU whose torch is pinned to AVX2 (emulated bf16 is ~7x slower, and the
+    training would differ from the AVX2 machine's under the same cache key)."""
+    code = "import cpmlang; from cpmlang.training import cpu_has_bf16; print(cpu_has_bf16())"
+    env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENVIRONMENT}
+    run = lambda **extra: subprocess.run(
+        [sys.executable, "-c", code], env={**env, **extra}, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert run() == "False"
+    assert run(CPMLANG_NATIVE_NUMERICS="1") == "True"
