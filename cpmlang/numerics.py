@@ -1,13 +1,14 @@
-"""Portable numerics: the same floating-point results on every x86-64 machine.
+"""Portable numerics: the same floating-point results on every x86-64 machine with AVX2.
 
 numpy, OpenBLAS (numpy's BLAS), and torch (MKL, oneDNN and ATen's own kernels) pick their SIMD
 code paths from the CPU they run on. An AVX-512 path and an AVX2 path can round differently in
 the last bits (a transcendental function, the order of a sum). A simulation amplifies such a bit
 into another outcome now and then: on an AVX-512 machine ``data generate --task pour --num 2400``
-kept 896 demonstrations where an AVX2 machine kept 897, and the benchmark cache keys the data by
+kept 896 demonstrations where the earlier machines had kept 897, and the benchmark cache keys the data by
 its contents (:func:`cpmlang.bench.cache.data_fingerprint`), so not one archived result could be
-reused. Pinned to the AVX2 paths, an AVX-512 machine rebuilds the AVX2 machine's dataset bit for
-bit (seen on 2026-12-24: the same fingerprints for both tasks).
+reused. Pinned to the AVX2 paths, that AVX-512 machine (an AMD EPYC) rebuilt the earlier machines'
+dataset bit for bit: the same data fingerprints and split files for both tasks (2026-12-24). Pinned torch has no native bfloat16 (:func:`cpmlang.training.cpu_has_bf16`), so a
+``bf16-mixed`` config trains in float32 there, as on an AVX2 machine.
 
 :func:`pin` sets, for this process and every process it starts, the variables below. Each takes
 effect only where its library has not been loaded yet, so ``import cpmlang`` calls it first thing
