@@ -155,6 +155,31 @@ def test_train_export_and_resume(synthetic_data, tmp_path):
     assert load_primitive(out).config.name == "tiny"
 
 
+def test_the_same_training_twice_gives_the_same_weights_bit_for_bit(synthetic_data, tmp_path):
+    """What lets a benchmark retrain a model whose weights were not archived and call it the
+    same model: a training is a function of its inputs (seeded; one thread; the numerics
+    cpmlang.numerics pins)."""
+    from safetensors.torch import load_file
+
+    weights = []
+    for name in ("first", "second"):
+        train_primitive(
+            "align",
+            data_dir=synthetic_data,
+            config="tiny",
+            max_steps=8,
+            out_dir=tmp_path / name,
+            run_dir=tmp_path / f"{name}-run",
+            progress=False,
+            threads=1,
+        )
+        (file,) = (tmp_path / name).glob("*.safetensors")
+        weights.append(load_file(file))
+    assert weights[0].keys() == weights[1].keys() and weights[0]
+    for key in weights[0]:
+        assert torch.equal(weights[0][key], weights[1][key]), key
+
+
 def test_the_plateau_is_the_first_step_with_95_percent_of_the_improvement():
     from cpmlang.training import BestWeights
 
