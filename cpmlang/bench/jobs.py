@@ -40,7 +40,10 @@ def bench_job(job: tuple[str, dict]) -> dict:
     experiments trained earlier use the workers a long training leaves idle. The result is
     the job's record with ``"job"`` added."""
     kind, spec = job
-    return {**(train_job if kind == "train" else eval_job)(spec), "job": kind}
+    if kind == "train":
+        return {**train_job(spec), "job": kind}
+    # The sampler tells the harness which report an evaluation belongs to (bench tables --also-sampler).
+    return {**eval_job(spec), "job": kind, "sampler": [spec["sampler"], spec["sampler_steps"]]}
 
 
 def train_job(spec: dict) -> dict:

@@ -8,6 +8,10 @@ evaluate what the cache (:mod:`~cpmlang.bench.cache`) lacks as jobs (:mod:`~cpml
 :mod:`~cpmlang.bench.paper_numbers`. Results: one JSON per experiment under
 ``<out>/experiments/``, ``<out>/REPORT.md`` (+ ``REPORT.json``) with our numbers beside the
 paper's, and bar plots of the per-category scores.
+
+Length (~340 lines, over the project's ~300): :func:`run_tables` is one schedule (what to train,
+what to evaluate under one or two samplers, what waits for which training) whose parts share its
+local state; split, they would pass that state back and forth.
 """
 
 from __future__ import annotations
@@ -106,6 +110,10 @@ def run_tables(
     gates: bool = True,
     archive_dir: str | Path | None = None,
     beside: str | Path | None = None,
+    also_sampler: str | None = None,
+    also_sampler_steps: int | None = None,
+    also_only: list[str] | None = None,
+    also_out: str | Path | None = None,
 ) -> dict:
     """Compute (or take from the cache) the selected experiments and write the report.
 
@@ -134,6 +142,13 @@ def run_tables(
             ``--sampler ddpm --out DIR``); its table 2 goes into this report beside this one's
             (:func:`~cpmlang.bench.render.sampler_beside_lines`). Read before any work, so a
             wrong folder fails at once.
+        also_sampler, also_sampler_steps, also_only, also_out: evaluate the experiments that ``also_only`` selects
+            (default: all selected) a second time with ``also_sampler``, in the same pool: each
+            training's evaluations under both samplers follow it, so a model whose weights are
+            not archived is trained once for both. The second sampler's report is written to
+            ``also_out`` (default ``<out>-<sampler>``, with its own archive), exactly as a
+            ``--sampler ... --out also_out`` run would write it, and goes beside this one as
+            ``beside`` would put it.
 
     Returns:
         A summary: ``trained``, ``train_cached``, ``evaluated``, ``eval_cached``, ``skipped``
@@ -142,6 +157,10 @@ def run_tables(
     from cpmlang.parallel import make_executor
 
     scale = get_scale(scale) if isinstance(scale, str) else scale
+    if beside is not None and also_sampler is not None:
+        from cpmlang.errors import CpmError
+
+        raise CpmError("--beside and --also-sampler both name the report that goes beside this one; give one of them")
     second = load_beside(beside) if beside is not None else None
     if second is not None and second["scale"] != scale.name:
         from cpmlang.errors import CpmError
@@ -184,6 +203,20 @@ def run_tables(
         return True
 
     selected = [e for e in select_experiments(scale, only) if available(e)]
+    # The second sampler's evaluations, their own cache view (the same trainings) and report.
+    also = None
+    if also_sampler is not None:
+        from cpmlang.errors import CpmError
+        from cpmlang.models.sampling import get_sampler
+
+        get_sampler(also_sampler, also_sampler_steps)
+        also_scale = scale.with_changes(sampler=also_sampler, sampler_steps=also_sampler_steps)
+        if (also_scale.sampler, also_scale.sampler_steps) == (scale.sampler, scale.sampler_steps):
+            raise CpmError(f"--also-sampler {also_scale.sampler_label}: the run's own sampler; name another")
+        also_folder = Path(also_out) if also_out else out.with_name(f"{out.name}-{also_sampler}")
+        also = Cache(cache_root, also_scale, data_dir)
+        restore_archive(also, also_folder / "archive")
+        also_selected = [e for e in select_experiments(scale, also_only) if available(e)] if also_only else list(selected)
     stale = archived_under_other_inputs(cache, selected, archive)
     if stale:
         differing = sorted({k for keys in stale.values() for k in keys})
@@ -196,20 +229,32 @@ def run_tables(
 
     # 1. Train what is not cached (each training once, however many experiments use it).
     trainings = {}
-    for experiment in selected:
+    for experiment in selected + (also_selected if also else []):
         trainings.setdefault(cache.model_folder(experiment), experiment)
-    # 2. Evaluations not cached; a training restored without its weights is trained again
-    # when one of them needs it.
-    to_evaluate = [(e, s) for e in selected for s in scale.seeds if cache.evaluated(e, s) is None]
-    retrain = {cache.model_folder(e) for e, _ in to_evaluate if cache.trained(e) and not cache.has_weights(e)}
+    # 2. Evaluations not cached (under each sampler: the view of the cache that keys them); a
+    # training restored without its weights is trained again when one of them needs it.
+    views = [(cache, selected)] + ([(also, also_selected)] if also else [])
+    missing = [(view, e, s) for view, chosen in views for e in chosen for s in scale.seeds if view.evaluated(e, s) is None]
+    retrain = {cache.model_folder(e) for _, e, _ in missing if cache.trained(e) and not cache.has_weights(e)}
     to_train = []
     for folder, experiment in trainings.items():
         (summary["train_cached"] if cache.trained(experiment) and folder not in retrain else to_train).append(experiment)
+    # A training run now re-keys every evaluation of it (its new record is in their keys), cached or not.
+    retraining = {cache.model_folder(e) for e in to_train}
+    pending = [
+        (view, e, s)
+        for view, chosen in views
+        for e in chosen
+        for s in scale.seeds
+        if cache.model_folder(e) in retraining or view.evaluated(e, s) is None
+    ]
+    to_evaluate = [(e, s) for view, e, s in pending if view is cache]
     summary["train_cached"] = [e.training.name for e in summary["train_cached"]]
     summary["eval_cached"] = [f"{e.name}@{s}" for e in selected for s in scale.seeds if (e, s) not in to_evaluate]
     if dry_run:
         summary["to_train"] = [e.training.name for e in to_train]
         summary["to_evaluate"] = [f"{e.name}@{s}" for e, s in to_evaluate]
+        summary["to_evaluate"] += [f"{e.name}@{s} ({view.scale.sampler_label})" for view, e, s in pending if view is not cache]
         return summary
 
     if scale.gates and not gates:
@@ -232,21 +277,27 @@ def run_tables(
             summary["failed"][record["experiment"]] = record["error"]
             log(f"FAILED training {record['experiment']}: {record['error']}")
 
-    by_name = {e.name: e for e in selected}
+    by_name = {e.name: e for e in selected + (also_selected if also else [])}
 
     def evaluated_one(record: dict) -> None:
-        name = f"{record['experiment']}@{record['seed']}"
+        second = also is not None and record["sampler"] == [also.scale.sampler, also.scale.sampler_steps]
+        name = f"{record['experiment']}@{record['seed']}" + (f" ({also.scale.sampler_label})" if second else "")
         if record["ok"]:
             summary["evaluated"].append(name)
             score = "n/a" if record["score"] is None else f"{record['score']:.1f}"
             log(f"evaluated {name}: score {score} over {record['trials']} trials in {record['seconds']:.0f} s")
-            archive_experiment(cache, by_name[record["experiment"]], scale.seeds, archive)
+            if second:
+                archive_experiment(also, by_name[record["experiment"]], scale.seeds, also_folder / "archive")
+            else:
+                archive_experiment(cache, by_name[record["experiment"]], scale.seeds, archive)
         else:
             summary["failed"][name] = record["error"]
             log(f"FAILED evaluating {name}: {record['error']}")
 
     for experiment in selected:  # finished in an earlier run, not yet archived
         archive_experiment(cache, experiment, scale.seeds, archive)
+    for experiment in also_selected if also else []:
+        archive_experiment(also, experiment, scale.seeds, also_folder / "archive")
     for experiment in to_train:  # a stale record must not stand while its training reruns
         (cache.model_folder(experiment) / "done.json").unlink(missing_ok=True)
     # Longest first (the cache's past trainings of the same method and task give the estimate;
@@ -256,21 +307,20 @@ def run_tables(
     # The trainings first (the long poles), then the evaluations whose training is already
     # done, in one pool; each training's own evaluations join the pool as soon as it ends, so a
     # worker is never left idle behind the last long training.
-    retraining = {cache.model_folder(e) for e in to_train}
-    early, waiting_on = [], {}  # waiting_on: a training's name -> the evaluations that wait for it
-    for e, s in to_evaluate:
+    early, waiting_on = [], {}  # waiting_on: a training's name -> the evaluations that follow it
+    for view, e, s in pending:
         if cache.model_folder(e) in retraining:
-            waiting_on.setdefault(e.training.name, []).append((e, s))
+            waiting_on.setdefault(e.training.name, []).append((view, e, s))
         elif cache.trained(e):
-            early.append((e, s))
+            early.append((view, e, s))
     first = [("train", cache.train_spec(e, threads)) for e in to_train]
-    first += [("eval", cache.eval_spec(e, s, threads)) for e, s in early]
+    first += [("eval", view.eval_spec(e, s, threads)) for view, e, s in early]
 
     def evaluations_after(record: dict) -> list:
         if record["job"] != "train" or not record["ok"]:
             return []
         # The specs are made now: an evaluation's key holds the finished training's record.
-        return [("eval", cache.eval_spec(e, s, threads)) for e, s in waiting_on.pop(record["experiment"], [])]
+        return [("eval", view.eval_spec(e, s, threads)) for view, e, s in waiting_on.pop(record["experiment"], [])]
 
     run_jobs(
         bench_job,
@@ -281,14 +331,20 @@ def run_tables(
         **jobs,
     )
     # What is left (an evaluation whose training failed, or one made stale): listed afresh.
-    to_evaluate = [(e, s) for e in selected for s in scale.seeds if cache.evaluated(e, s) is None]
-    ready = [(e, s) for e, s in to_evaluate if cache.trained(e)]
-    for experiment, seed in to_evaluate:
-        if (experiment, seed) not in ready and experiment.training.name not in summary["failed"]:
+    pending = [(view, e, s) for view, chosen in views for e in chosen for s in scale.seeds if view.evaluated(e, s) is None]
+    ready = [(view, e, s) for view, e, s in pending if cache.trained(e)]
+    for view, experiment, seed in pending:
+        if (view, experiment, seed) not in ready and experiment.training.name not in summary["failed"]:
             summary["failed"][f"{experiment.name}@{seed}"] = "its training is not available"
-    run_jobs(bench_job, [("eval", cache.eval_spec(e, s, threads)) for e, s in ready], workers, evaluated_one, **jobs)
+    run_jobs(bench_job, [("eval", view.eval_spec(e, s, threads)) for view, e, s in ready], workers, evaluated_one, **jobs)
 
-    # 3. Results: every experiment of every table whose seeds are all cached (selected or not).
+    # 3. Results: every experiment of every table whose seeds are all cached (selected or not);
+    # the second sampler's report first, so that this one can put it beside its own.
+    if also is not None:
+        also_results = collect_results(also, data_dir, summary["skipped"])
+        write_experiment_files(also_results, also.scale, also_folder, command)
+        summary["also_report"] = str(write_report(also_results, also.scale, also_folder, data_dir, summary, command, None))
+        second = load_beside(also_folder)
     results = collect_results(cache, data_dir, summary["skipped"])
     write_experiment_files(results, scale, out, command)
     summary["report"] = str(write_report(results, scale, out, data_dir, summary, command, second))

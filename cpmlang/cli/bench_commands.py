@@ -291,6 +291,24 @@ def register(subparsers) -> None:
         "--sampler-steps", type=positive_int, default=None, help="denoising steps of --sampler (default: the sampler's own)"
     )
     tables.add_argument(
+        "--also-sampler",
+        choices=list(SAMPLERS),
+        default=None,
+        help="evaluate the --also-only experiments a second time with this sampler, in the same run: each model is trained "
+        "once for both; that sampler's report goes to --also-out and beside this one (issue 16's DDPM-200 column)",
+    )
+    tables.add_argument("--also-sampler-steps", type=positive_int, default=None, help="denoising steps of --also-sampler")
+    tables.add_argument(
+        "--also-only",
+        nargs="+",
+        default=None,
+        metavar="PATTERN",
+        help="the experiments --also-sampler evaluates (default: all selected)",
+    )
+    tables.add_argument(
+        "--also-out", default=None, metavar="DIR", help="the --also-sampler report's folder (default OUT-<sampler>)"
+    )
+    tables.add_argument(
         "--beside",
         default=None,
         metavar="DIR",
@@ -413,6 +431,10 @@ def _tables(args) -> int:
         gates=not args.no_gates,
         archive_dir=args.archive,
         beside=args.beside,
+        also_sampler=args.also_sampler,
+        also_sampler_steps=args.also_sampler_steps,
+        also_only=args.also_only,
+        also_out=args.also_out,
     )
 
 

@@ -319,3 +319,34 @@ def test_another_samplers_run_goes_beside_the_report(smoke_data, smoke_run, tmp_
     assert fork["paired"]["cases"] >= 1 and fork["paired"]["verdict"] in ("ahead", "tie", "behind")
     with pytest.raises(CpmError, match="a smoke run's report; this run is cpu"):
         run_tables(SCALES["cpu"], out_dir=tmp_path / "cpu", beside=tmp_path / "ddim2", **options)
+
+
+def test_a_second_sampler_in_the_same_run_trains_each_model_once_for_both(smoke_data, smoke_run, tmp_path, monkeypatch):
+    """``--also-sampler``: a model trained in the run is evaluated under both samplers as it
+    ends, its evaluation under the run's own sampler too (cached, but re-keyed by the new
+    training); the second sampler's report is what a ``--sampler`` run would write, and goes
+    beside the run's own."""
+    import cpmlang.bench.tables as tables
+
+    data, cache = _copy(smoke_data, smoke_run, tmp_path)
+    experiment = Experiment("safe_place", "category:fork", "cpm")
+    # As restored from an archive: the record and the evaluation, no weights.
+    shutil.rmtree(Cache(cache, SCALE, data).model_folder(experiment) / "artifacts")
+    pools = []
+    real = tables.run_jobs
+    monkeypatch.setattr(
+        tables, "run_jobs", lambda function, specs, *a, **k: pools.append(len(specs)) or real(function, specs, *a, **k)
+    )
+    options = dict(data_dir=data, cache_dir=cache, only=[experiment.name], log=None)
+    also = dict(also_sampler="ddim", also_sampler_steps=2, also_out=tmp_path / "ddim2")
+    summary = run_tables(SCALE, out_dir=tmp_path / "main", **options, **also)
+    assert summary["trained"] == [experiment.name]
+    assert sorted(summary["evaluated"]) == [f"{experiment.name}@0", f"{experiment.name}@0 (ddim-2)"]
+    assert pools == [1, 0]  # the training alone; both evaluations followed it, none was left for the end
+    assert json.loads((tmp_path / "ddim2" / "REPORT.json").read_text())["sampler"] == "ddim-2"
+    assert any((tmp_path / "ddim2" / "archive" / "evaluations").glob("*.json"))
+    assert "### Table 2 with ddim-2 beside ddim-4" in (tmp_path / "main" / "REPORT.md").read_text()
+    # The same as a --sampler run of the same trainings: nothing left to compute for it.
+    alone = run_tables(SCALE, out_dir=tmp_path / "ddim2-alone", sampler="ddim", sampler_steps=2, **options)
+    assert alone["trained"] == [] and alone["evaluated"] == []
+    assert run_tables(SCALE, out_dir=tmp_path / "main", **options, **also)["evaluated"] == []
