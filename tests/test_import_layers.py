@@ -13,7 +13,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "cpmlang"
 
 LAYERS: list[set[str]] = [
-    {"errors", "paths", "files", "parallel", "provenance", "artifacts", "training"},  # plumbing shared by every layer
+    {"errors", "paths", "files", "numerics", "parallel", "provenance", "artifacts", "training"},  # plumbing shared by every layer
     {"geometry"},  # SE(3), frames, points: the one implementation
     {"objects"},  # procedural part-labelled objects (the part catalogue)
     {"lang", "registry"},  # the .cpm language and the primitive registry check each other
