@@ -14,7 +14,9 @@ dataset bit for bit: the same data fingerprints and split files for both tasks (
 effect only where its library has not been loaded yet, so ``import cpmlang`` calls it first thing
 (the ``cpmlang`` command loads nothing before it). A variable the user has set is kept, and
 ``CPMLANG_NATIVE_NUMERICS=1`` turns the pinning off (each library's fastest paths; results may
-then differ by machine). Only x86-64 machines with AVX2 are pinned: elsewhere there is no
+then differ by machine). A process that imported numpy or torch before cpmlang is too late to
+pin: it stays native and sets ``CPMLANG_NATIVE_NUMERICS=1`` for the processes it starts, so a
+worker computes as its parent does. Only x86-64 machines with AVX2 are pinned: elsewhere there is no
 AVX-512/AVX2 choice to make. :func:`mode` says what is in effect; ``data generate`` records it in
 the dataset's manifest and refuses to extend a dataset made under the other.
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import os
 import platform
+import sys
 
 __all__ = ["NATIVE_VARIABLE", "PORTABLE_ENVIRONMENT", "mode", "pin"]
 
@@ -70,6 +73,11 @@ def pin() -> None:
     """Pin the AVX2 code paths for this process and its children (module docstring); a no-op
     with ``CPMLANG_NATIVE_NUMERICS=1``, off x86-64 or without AVX2."""
     if os.environ.get(NATIVE_VARIABLE, "") not in ("", "0") or not _pinnable():
+        return
+    if "numpy" in sys.modules or "torch" in sys.modules:
+        # Too late for this process (numpy imported before cpmlang): it runs native, and so must
+        # the processes it starts, or a worker's results would differ from its parent's.
+        os.environ[NATIVE_VARIABLE] = "1"
         return
     for name, value in PORTABLE_ENVIRONMENT.items():
         os.environ.setdefault(name, value or _numpy_avx512_targets())

@@ -2,6 +2,8 @@
 
 import pytest
 
+import cpmlang  # noqa: F401 - first, before any test module loads numpy: the suite runs the pinned numerics (cpmlang.numerics)
+
 
 @pytest.fixture(autouse=True)
 def isolated_user_folder(tmp_path_factory, monkeypatch):

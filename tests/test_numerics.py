@@ -21,7 +21,7 @@ PROBE = (
 
 
 def _probe(**environment) -> list[str]:
-    env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENVIRONMENT}
+    env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENVIRONMENT and k != numerics.NATIVE_VARIABLE}
     env.update(environment)
     return subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True).stdout.split()
 
@@ -56,9 +56,23 @@ def test_pinned_torch_trains_bf16_configs_in_float32_as_an_avx2_machine_does():
     must a bfloat16 CPU whose torch is pinned to AVX2 (emulated bf16 is ~7x slower, and the
     training would differ from the AVX2 machine's under the same cache key)."""
     code = "import cpmlang; from cpmlang.training import cpu_has_bf16; print(cpu_has_bf16())"
-    env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENVIRONMENT}
+    env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENVIRONMENT and k != numerics.NATIVE_VARIABLE}
     run = lambda **extra: subprocess.run(
         [sys.executable, "-c", code], env={**env, **extra}, capture_output=True, text=True, check=True
     ).stdout.strip()
     assert run() == "False"
     assert run(CPMLANG_NATIVE_NUMERICS="1") == "True"
+
+
+def test_a_process_too_late_to_pin_stays_native_and_so_do_its_children():
+    code = (
+        "import numpy, os, subprocess, sys; import cpmlang; from cpmlang.numerics import mode;"
+        "child = subprocess.run([sys.executable, '-c', 'import cpmlang, numpy; from cpmlang.numerics import mode; print(mode())'],"
+        " capture_output=True, text=True, check=True).stdout.strip(); print(mode(), child)"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENVIRONMENT and k != numerics.NATIVE_VARIABLE}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.split()
+    parent, child = out
+    assert parent == child  # a worker computes as its parent does
+    if AVX512:
+        assert parent == "native"
