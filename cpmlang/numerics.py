@@ -27,7 +27,7 @@ import os
 import platform
 import sys
 
-__all__ = ["NATIVE_VARIABLE", "PORTABLE_ENVIRONMENT", "mode", "pin"]
+__all__ = ["NATIVE_VARIABLE", "PORTABLE_ENVIRONMENT", "cpu_flags", "mode", "pin"]
 
 NATIVE_VARIABLE = "CPMLANG_NATIVE_NUMERICS"
 
@@ -56,7 +56,7 @@ def _numpy_avx512_targets() -> str:
     return "AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR"
 
 
-def _cpu_flags() -> set[str]:
+def cpu_flags() -> set[str]:
     """The CPU's feature flags (Linux), or none where they cannot be read."""
     try:
         with open("/proc/cpuinfo") as cpuinfo:
@@ -65,8 +65,12 @@ def _cpu_flags() -> set[str]:
         return set()
 
 
+def _x86_64() -> bool:
+    return platform.machine().lower() in ("x86_64", "amd64")
+
+
 def _pinnable() -> bool:
-    return platform.machine().lower() in ("x86_64", "amd64") and "avx2" in _cpu_flags()
+    return _x86_64() and "avx2" in cpu_flags()
 
 
 def pin() -> None:
@@ -91,9 +95,9 @@ def mode() -> str:
         from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
     except ImportError:  # numpy 1.x
         from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
-    if platform.machine().lower() not in ("x86_64", "amd64"):
+    if not _x86_64():
         return "native"
-    if "avx512f" not in _cpu_flags():
+    if "avx512f" not in cpu_flags():
         return "portable"
     numpy_avx512 = any(f.startswith(("AVX512", "X86_V4")) and __cpu_features__.get(f) for f in __cpu_dispatch__)
     openblas = os.environ.get("OPENBLAS_CORETYPE") == PORTABLE_ENVIRONMENT["OPENBLAS_CORETYPE"]

@@ -235,9 +235,10 @@ def cpu_has_bf16() -> bool:
     """Whether this CPU computes bfloat16 natively (x86 ``avx512_bf16`` or ``amx_bf16``, or an
     ARM CPU with ``bf16``); elsewhere torch emulates it, about 7x slower than float32 (measured
     on an AVX2 AMD EPYC: a 32768x128x256 linear layer 0.38 s in bf16 autocast, 0.05 s in float32)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text().split()
-    except OSError:
+    from cpmlang.numerics import cpu_flags
+
+    flags = cpu_flags()
+    if not flags:  # not Linux: no flags to read
         return "AVX512" in torch.backends.cpu.get_cpu_capability()
     if "avx2" in flags and "AVX512" not in torch.backends.cpu.get_cpu_capability():
         # An x86 CPU whose torch runs its AVX2 kernels (cpmlang.numerics pins them) emulates

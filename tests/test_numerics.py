@@ -14,7 +14,7 @@ from cpmlang import numerics
 from cpmlang.data.shards import start_or_resume
 from cpmlang.errors import CpmError
 
-AVX512 = platform.machine() == "x86_64" and "avx512f" in numerics._cpu_flags()
+AVX512 = platform.machine() == "x86_64" and "avx512f" in numerics.cpu_flags()
 PROBE = (
     "import cpmlang, numpy, torch, os; from cpmlang.numerics import mode; print(mode(), torch.backends.cpu.get_cpu_capability())"
 )
@@ -50,7 +50,7 @@ def test_a_dataset_is_not_extended_under_other_numerics(tmp_path, monkeypatch):
     start_or_resume(tmp_path, manifest, "dataset")
 
 
-@pytest.mark.skipif(not AVX512 or "avx512_bf16" not in numerics._cpu_flags(), reason="needs a CPU with native bfloat16")
+@pytest.mark.skipif(not AVX512 or "avx512_bf16" not in numerics.cpu_flags(), reason="needs a CPU with native bfloat16")
 def test_pinned_torch_trains_bf16_configs_in_float32_as_an_avx2_machine_does():
     """The ``small`` config asks for bf16-mixed; an AVX2 machine trains it in float32, and so
     must a bfloat16 CPU whose torch is pinned to AVX2 (emulated bf16 is ~7x slower, and the

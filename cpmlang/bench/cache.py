@@ -159,6 +159,7 @@ class Cache:
         self.scale = scale
         self.data_dir = Path(data_dir)
         self.config = scale.config()
+        self._training_seconds: dict[tuple, list[float]] | None = None  # expected_training_seconds' records
 
     def training_config(self, experiment: Experiment) -> dict:
         """The model config of an experiment's training: the scale's, its seed moved by the
@@ -206,12 +207,15 @@ class Cache:
         """The median wall-clock seconds of this cache's finished trainings of the same method
         on the same task (any split, seed or key; restored archive records count), or None
         where there is none: what the scheduler orders the trainings by."""
-        training = experiment.training
-        seconds = []
-        for record in (self.root / "models").glob(f"{training.task}__*__{training.method}*/done.json"):
-            entry = _read_entry(record)
-            if entry.get("ok") and entry.get("inputs", {}).get("method") == training.method:
-                seconds.append(float(entry["seconds"]))
+        if self._training_seconds is None:  # every record read once, however many trainings are ordered
+            self._training_seconds = {}
+            for record in (self.root / "models").glob("*/done.json"):
+                entry = _read_entry(record)
+                task = record.parent.name.split("__", 1)[0]  # a model folder is <task>__<split>__<method>-<key>
+                if entry.get("ok"):
+                    key = (task, entry.get("inputs", {}).get("method"))
+                    self._training_seconds.setdefault(key, []).append(float(entry["seconds"]))
+        seconds = self._training_seconds.get((experiment.training.task, experiment.training.method))
         return float(np.median(seconds)) if seconds else None
 
     def has_weights(self, experiment: Experiment) -> bool:
